@@ -19,7 +19,7 @@ use crate::signals::synth::site_distances;
 use camera::OrbitCamera;
 use glam::Vec3;
 use panels::files::{FileDialog, Purpose};
-use render::{Geometry, SceneCallback, SceneRenderer};
+use render::{BackdropCallback, Geometry, SceneCallback, SceneRenderer};
 use state::{AppState, Arrangement, Run};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -661,8 +661,19 @@ impl eframe::App for UltraposeApp {
             ctx.request_repaint();
         }
 
+        // Panels are drawn without fills over one backdrop (see `BackdropCallback`).
+        let style = ctx.global_style();
+        ctx.layer_painter(egui::LayerId::background()).add(
+            eframe::egui_wgpu::Callback::new_paint_callback(
+                ctx.content_rect(),
+                BackdropCallback {
+                    color: style.visuals.panel_fill,
+                },
+            ),
+        );
+        let panel_frame = egui::Frame::side_top_panel(&style).fill(egui::Color32::TRANSPARENT);
         let mut reset_camera = false;
-        egui::Panel::top("menu").show(ui, |ui| {
+        egui::Panel::top("menu").frame(panel_frame).show(ui, |ui| {
             ui.horizontal(|ui| {
                 if ui.button("Open…").clicked() {
                     self.files.show(Purpose::OpenRecording, "");
@@ -692,8 +703,11 @@ impl eframe::App for UltraposeApp {
                 ui.label(&self.state.status);
             });
         });
-        egui::Panel::bottom("timeline").show(ui, |ui| self.timeline.ui(ui, &mut self.state));
+        egui::Panel::bottom("timeline")
+            .frame(panel_frame)
+            .show(ui, |ui| self.timeline.ui(ui, &mut self.state));
         egui::Panel::left("view")
+            .frame(panel_frame)
             .default_size(230.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
@@ -703,6 +717,7 @@ impl eframe::App for UltraposeApp {
         let model_name = self.worker.as_ref().map(|w| w.model_name.clone());
         let mut actions = Default::default();
         egui::Panel::right("model")
+            .frame(panel_frame)
             .default_size(380.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
@@ -727,7 +742,9 @@ impl eframe::App for UltraposeApp {
         if actions.rerun {
             self.rerun(true);
         }
-        egui::CentralPanel::default().show(ui, |ui| self.viewport(ui, reset_camera));
+        egui::CentralPanel::default()
+            .frame(egui::Frame::central_panel(&style).fill(egui::Color32::TRANSPARENT))
+            .show(ui, |ui| self.viewport(ui, reset_camera));
 
         if let Some((purpose, path)) = self.files.ui(&ctx) {
             match purpose {

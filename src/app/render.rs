@@ -51,6 +51,16 @@ struct VOut { @builtin(position) pos: vec4<f32>, @location(0) uv: vec2<f32> };
 @fragment fn fs(i: VOut) -> @location(0) vec4<f32> { return textureSample(tex, samp, i.uv); }
 "#;
 
+/// The window's backdrop: one triangle over the callback's rectangle whose colour is the pass's
+/// blend constant (source factor `Constant`, destination `Zero`), so no buffer is needed.
+const BACKDROP_SHADER: &str = r#"
+@vertex fn vs(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let xy = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u));
+    return vec4<f32>(xy * 2.0 - 1.0, 0.0, 1.0);
+}
+@fragment fn fs() -> @location(0) vec4<f32> { return vec4<f32>(1.0); }
+"#;
+
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
@@ -66,6 +76,9 @@ pub struct SceneRenderer {
     lines: wgpu::RenderPipeline,
     triangles: wgpu::RenderPipeline,
     blit: wgpu::RenderPipeline,
+    backdrop: wgpu::RenderPipeline,
+    /// egui's target stores linear values (an sRGB format) rather than gamma-encoded ones.
+    srgb_target: bool,
     uniforms: wgpu::Buffer,
     scene_bind: wgpu::BindGroup,
     sampler: wgpu::Sampler,
@@ -177,6 +190,43 @@ impl SceneRenderer {
             multiview_mask: None,
             cache: None,
         });
+        let backdrop = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("backdrop"),
+            source: wgpu::ShaderSource::Wgsl(BACKDROP_SHADER.into()),
+        });
+        let constant = wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::Constant,
+            dst_factor: wgpu::BlendFactor::Zero,
+            operation: wgpu::BlendOperation::Add,
+        };
+        let backdrop_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("backdrop"),
+            layout: None,
+            vertex: wgpu::VertexState {
+                module: &backdrop,
+                entry_point: Some("vs"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: Default::default(),
+            depth_stencil: None,
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &backdrop,
+                entry_point: Some("fs"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: target_format,
+                    blend: Some(wgpu::BlendState {
+                        color: constant,
+                        alpha: constant,
+                    }),
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("view_proj"),
             size: 64,
@@ -196,6 +246,8 @@ impl SceneRenderer {
             lines,
             triangles,
             blit: blit_pipeline,
+            backdrop: backdrop_pipeline,
+            srgb_target: target_format.is_srgb(),
             uniforms,
             scene_bind,
             sampler,
@@ -365,6 +417,39 @@ impl CallbackTrait for SceneCallback {
         let Some(t) = r.target.as_ref() else { return };
         pass.set_pipeline(&r.blit);
         pass.set_bind_group(0, &t.blit_bind, &[]);
+        pass.draw(0..3, 0..1);
+    }
+}
+
+/// Fills its rectangle with one colour through the cheap backdrop pipeline. Panels drawn over it
+/// can then leave their own fill transparent: on a software rasterizer every pixel egui shades
+/// costs about ten times one of this pipeline's, and the panel fills are most of the window.
+pub struct BackdropCallback {
+    pub color: egui::Color32,
+}
+
+impl CallbackTrait for BackdropCallback {
+    fn paint(
+        &self,
+        _info: egui::PaintCallbackInfo,
+        pass: &mut wgpu::RenderPass<'static>,
+        resources: &CallbackResources,
+    ) {
+        let Some(r) = resources.get::<SceneRenderer>() else {
+            return;
+        };
+        let [cr, cg, cb, ca] = if r.srgb_target {
+            egui::Rgba::from(self.color).to_array()
+        } else {
+            self.color.to_normalized_gamma_f32()
+        };
+        pass.set_pipeline(&r.backdrop);
+        pass.set_blend_constant(wgpu::Color {
+            r: cr as f64,
+            g: cg as f64,
+            b: cb as f64,
+            a: ca as f64,
+        });
         pass.draw(0..3, 0..1);
     }
 }

@@ -30,22 +30,22 @@ fn plot(
     sets: &[(&str, Layout, egui::Color32, MarkerShape)],
     top: bool,
 ) {
-    Plot::new(id)
+    let plot = Plot::new(id)
         .height(170.0)
         .width(170.0)
         .data_aspect(1.0)
         .show_axes(false)
-        .allow_scroll(false)
-        .show(ui, |p| {
-            for (name, l, c, shape) in sets {
-                p.points(
-                    Points::new(*name, project(l, top))
-                        .color(*c)
-                        .shape(*shape)
-                        .radius(4.0),
-                );
-            }
-        });
+        .allow_scroll(false);
+    super::show_plot(ui, plot, |p| {
+        for (name, l, c, shape) in sets {
+            p.points(
+                Points::new(*name, project(l, top))
+                    .color(*c)
+                    .shape(*shape)
+                    .radius(4.0),
+            );
+        }
+    });
 }
 
 fn legend(ui: &mut egui::Ui, sets: &[(&str, Layout, egui::Color32, MarkerShape)]) {

@@ -5,3 +5,38 @@ pub mod layout;
 pub mod model;
 pub mod timeline;
 pub mod view;
+
+use crate::app::render::BackdropCallback;
+
+/// Shows `plot` with its background painted by the backdrop pipeline instead of by egui (see
+/// `BackdropCallback`): the same look, at a fraction of a software rasterizer's time.
+pub fn show_plot<R>(
+    ui: &mut egui::Ui,
+    plot: egui_plot::Plot<'_>,
+    build: impl FnOnce(&mut egui_plot::PlotUi<'_>) -> R,
+) -> egui_plot::PlotResponse<R> {
+    let background = ui.painter().add(egui::Shape::Noop);
+    let response = plot.show_background(false).show(ui, build);
+    let rect = *response.transform.frame();
+    let visuals = ui.visuals();
+    ui.painter().set(
+        background,
+        egui::Shape::Vec(vec![
+            eframe::egui_wgpu::Callback::new_paint_callback(
+                rect,
+                BackdropCallback {
+                    color: visuals.extreme_bg_color,
+                },
+            )
+            .into(),
+            egui::epaint::RectShape::stroke(
+                rect,
+                2,
+                visuals.widgets.noninteractive.bg_stroke,
+                egui::StrokeKind::Inside,
+            )
+            .into(),
+        ]),
+    );
+    response
+}

@@ -4,6 +4,7 @@
 
 use crate::app::state::AppState;
 use egui_plot::{Legend, Line, Plot, VLine};
+use std::ops::Range;
 
 #[derive(Default)]
 pub struct TimelinePanel;
@@ -101,8 +102,8 @@ impl TimelinePanel {
                 .map(|g| (g.frame as usize, g.frames.max(1) as usize))
                 .collect()
         });
-        let no_uwb: Vec<bool> = state.loaded.as_ref().map_or(Vec::new(), |l| {
-            l.frames.iter().map(|f| f.valid_pairs() == 0).collect()
+        let no_uwb = state.loaded.as_ref().map_or(Vec::new(), |l| {
+            runs(l.frames.iter().map(|f| f.valid_pairs() == 0))
         });
         let (rect, resp) = ui.allocate_exact_size(
             egui::vec2(ui.available_width(), 18.0),
@@ -111,14 +112,21 @@ impl TimelinePanel {
         let painter = ui.painter_at(rect);
         painter.rect_filled(rect, 3.0, ui.visuals().extreme_bg_color);
         let x_of = |f: usize| rect.left() + rect.width() * f as f32 / n.max(1) as f32;
-        for (k, missing) in no_uwb.iter().enumerate() {
-            if *missing {
-                painter.rect_filled(
-                    egui::Rect::from_x_y_ranges(x_of(k)..=x_of(k + 1), rect.y_range()),
-                    0.0,
-                    egui::Color32::from_rgb(120, 90, 40),
-                );
+        // runs less than a pixel apart are drawn as one rectangle
+        let mut spans: Vec<(f32, f32)> = Vec::new();
+        for r in &no_uwb {
+            let (a, b) = (x_of(r.start), x_of(r.end));
+            match spans.last_mut() {
+                Some(last) if a - last.1 < 1.0 => last.1 = b,
+                _ => spans.push((a, b)),
             }
+        }
+        for (a, b) in spans {
+            painter.rect_filled(
+                egui::Rect::from_x_y_ranges(a..=b, rect.y_range()),
+                0.0,
+                egui::Color32::from_rgb(120, 90, 40),
+            );
         }
         for (g, len) in &gaps {
             painter.rect_filled(
@@ -145,13 +153,16 @@ impl TimelinePanel {
         resp.on_hover_text("scrub; red = gaps in the data, brown = frames without UWB");
         // plot strip
         let Some(run) = &state.current else { return };
+        let buckets = (ui.available_width() / 8.0).max(1.0) as usize;
         let series = |f: fn(&crate::eval::FrameMetrics) -> f32| -> Vec<[f64; 2]> {
-            run.per_frame
+            let points = run
+                .per_frame
                 .iter()
                 .enumerate()
                 .filter(|(k, _)| run.posed.get(*k).copied().unwrap_or(false))
                 .map(|(k, m)| [k as f64, f(m) as f64])
-                .collect()
+                .collect();
+            decimate(points, buckets)
         };
         let has_gt = state
             .loaded
@@ -159,28 +170,85 @@ impl TimelinePanel {
             .is_some_and(|l| l.ground_truth.is_some());
         let cursor = state.timeline.frame as f64;
         let mut seek = None;
-        Plot::new("per-frame metrics")
+        let plot = Plot::new("per-frame metrics")
             .height(110.0)
             .legend(Legend::default())
             .allow_scroll(false)
             .allow_zoom(false)
             .allow_drag(false)
-            .show(ui, |p| {
-                if has_gt {
-                    p.line(Line::new("JPE (cm)", series(|m| m.jpe_cm)));
-                    p.line(Line::new("SIP (°)", series(|m| m.sip_deg)));
-                }
-                p.line(Line::new(
-                    "UWB violation (cm)",
-                    series(|m| m.uwb_violation_cm),
-                ));
-                p.vline(VLine::new("frame", cursor).color(egui::Color32::WHITE));
-                if p.response().clicked() {
-                    seek = p.pointer_coordinate().map(|c| c.x.max(0.0) as usize);
-                }
-            });
+            // grid lines closer than 24 px are left out: each is a long thin quad, costly to rasterize
+            .grid_spacing(24.0..=300.0);
+        super::show_plot(ui, plot, |p| {
+            if has_gt {
+                p.line(Line::new("JPE (cm)", series(|m| m.jpe_cm)));
+                p.line(Line::new("SIP (°)", series(|m| m.sip_deg)));
+            }
+            p.line(Line::new(
+                "UWB violation (cm)",
+                series(|m| m.uwb_violation_cm),
+            ));
+            p.vline(VLine::new("frame", cursor).color(egui::Color32::WHITE));
+            if p.response().clicked() {
+                seek = p.pointer_coordinate().map(|c| c.x.max(0.0) as usize);
+            }
+        });
         if let Some(f) = seek {
             state.timeline.seek(f, n);
         }
+    }
+}
+
+/// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
+fn runs(flags: impl Iterator<Item = bool>) -> Vec<Range<usize>> {
+    let mut out: Vec<Range<usize>> = Vec::new();
+    for (k, on) in flags.enumerate() {
+        match out.last_mut() {
+            Some(r) if on && r.end == k => r.end = k + 1,
+            _ if on => out.push(k..k + 1),
+            _ => {}
+        }
+    }
+    out
+}
+
+/// At most two points per bucket of consecutive points (its lowest and its highest, in frame
+/// order): a long recording's plot then costs the renderer what a short one's does (every
+/// segment is several triangles), and its peaks stay visible.
+fn decimate(points: Vec<[f64; 2]>, buckets: usize) -> Vec<[f64; 2]> {
+    if points.len() <= 2 * buckets {
+        return points;
+    }
+    points
+        .chunks(points.len().div_ceil(buckets))
+        .flat_map(|c| {
+            let lo = *c.iter().min_by(|a, b| a[1].total_cmp(&b[1])).unwrap();
+            let hi = *c.iter().max_by(|a, b| a[1].total_cmp(&b[1])).unwrap();
+            if lo[0] <= hi[0] { [lo, hi] } else { [hi, lo] }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_merge_consecutive_frames() {
+        let flags = [false, true, true, false, true, false, false, true];
+        assert_eq!(runs(flags.into_iter()), vec![1..3, 4..5, 7..8]);
+        assert!(runs([false; 3].into_iter()).is_empty());
+    }
+
+    #[test]
+    fn decimation_keeps_peaks_in_order_and_short_series_whole() {
+        let short: Vec<[f64; 2]> = (0..10).map(|k| [k as f64, k as f64]).collect();
+        assert_eq!(decimate(short.clone(), 5), short);
+        let mut long: Vec<[f64; 2]> = (0..1000).map(|k| [k as f64, 1.0]).collect();
+        long[437][1] = 50.0;
+        long[438][1] = -3.0;
+        let d = decimate(long, 10);
+        assert!(d.len() <= 20);
+        assert!(d.windows(2).all(|w| w[0][0] <= w[1][0]));
+        assert!(d.contains(&[437.0, 50.0]) && d.contains(&[438.0, -3.0]));
     }
 }
