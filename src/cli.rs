@@ -200,6 +200,9 @@ struct ViewArgs {
     /// Start a live session listening on this address (the app's "Live" source).
     #[arg(long)]
     live: Option<std::net::SocketAddr>,
+    /// SMPL model file (.npz, converted once from the official .pkl) to draw the skinned body.
+    #[arg(long)]
+    smpl_model: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -1321,6 +1324,7 @@ fn view(args: ViewArgs) -> anyhow::Result<()> {
         frame: args.frame,
         layout_panel: args.layout,
         measure_fps: args.measure_fps,
+        smpl_model: args.smpl_model,
         live: args.live,
     })
 }

@@ -3,6 +3,8 @@
 //! open the demo recording, play, scrub, change λ, and watch the worker's new prediction change
 //! the metric labels; plus a snapshot of the main view.
 
+mod common;
+
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use std::path::PathBuf;
@@ -145,6 +147,39 @@ fn a_corrupt_file_shows_an_error_and_changes_nothing() {
             .contains("unsupported file type")
     );
     assert_eq!(h.state().state.frames(), before);
+}
+
+#[test]
+fn an_smpl_model_file_draws_the_skinned_bodies() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("smpl.npz");
+    common::smpl::write_model(&model, true);
+    let faces = common::smpl::V - 2 * 24;
+    let mut h = harness(AppOptions {
+        smpl_model: Some(model),
+        ..options()
+    });
+    h.run_steps(3);
+    assert!(h.state().state.error.is_none());
+    // ground truth and prediction, each the whole mesh
+    assert!(h.state().drawn_triangles >= 2 * faces);
+    h.get_by_label("body mesh").click();
+    h.run_steps(2);
+    assert!(!h.state().state.view.show_mesh);
+    let bones = h.state().drawn_triangles;
+    assert!(bones < faces, "bones only: {bones} triangles");
+
+    // a model file without faces is refused; the loaded one stays
+    let bare = dir.path().join("no_faces.npz");
+    common::smpl::write_model(&bare, false);
+    h.state_mut().open_smpl_model(&bare);
+    h.run_steps(1);
+    let err = h.state().state.error.clone().unwrap();
+    assert!(
+        err.contains("no_faces.npz") && err.contains("faces"),
+        "{err}"
+    );
+    assert!(h.state().state.body_mesh.is_some());
 }
 
 #[test]

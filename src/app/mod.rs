@@ -42,6 +42,8 @@ pub struct AppOptions {
     pub measure_fps: Option<f32>,
     /// Start a live session on this address right away.
     pub live: Option<std::net::SocketAddr>,
+    /// An SMPL model file (`.npz`) for drawing the skinned body.
+    pub smpl_model: Option<PathBuf>,
 }
 
 pub struct UltraposeApp {
@@ -65,6 +67,8 @@ pub struct UltraposeApp {
     live: Option<(live::LiveClient, live::LiveView)>,
     /// The "start live" dialog: listen address and recording path being edited.
     live_dialog: Option<(String, String)>,
+    /// Triangles the viewport drew in the last frame.
+    pub drawn_triangles: usize,
 }
 
 impl UltraposeApp {
@@ -100,9 +104,13 @@ impl UltraposeApp {
             pending_png: None,
             live: None,
             live_dialog: None,
+            drawn_triangles: 0,
             options,
         };
         app.state.error = error;
+        if let Some(p) = app.options.smpl_model.clone() {
+            app.open_smpl_model(&p);
+        }
         if let Some(p) = app.options.recording.clone() {
             app.open(&p);
             // settings given on the command line are for a run of their own, not the stored one
@@ -124,6 +132,18 @@ impl UltraposeApp {
             }
         }
         app
+    }
+
+    /// Loads an SMPL model file for the body mesh; a bad file shows why and changes nothing.
+    pub fn open_smpl_model(&mut self, path: &Path) {
+        match state::BodyMesh::load(path) {
+            Ok(m) => {
+                self.state.status = format!("SMPL model {}", path.display());
+                self.state.body_mesh = Some(m);
+                self.state.view.show_mesh = true;
+            }
+            Err(e) => self.state.error = Some(e),
+        }
     }
 
     /// Opens a recording (`.mcap`) or a motion file (sensors synthesized with the dialog's noise
@@ -476,10 +496,20 @@ impl UltraposeApp {
             }
             g.grid(self.camera.target, 12, 0.5);
             let frame = &l.frames[f];
+            // with an SMPL model file the bodies are drawn skinned instead of as bones
+            let mesh = self.state.body_mesh.as_ref().filter(|_| v.show_mesh);
+            let gt_mesh = mesh
+                .zip(l.ground_truth.as_deref().filter(|_| gt.is_some()))
+                .map(|(m, t)| m.vertices(t, f));
             if v.show_gt
                 && let Some(p) = gt
             {
-                g.skeleton(p, Vec3::ZERO, scene::GT_COLOR, None);
+                match (mesh, &gt_mesh) {
+                    (Some(m), Some((verts, _))) => {
+                        g.mesh(verts, m.faces(), |_| scene::GT_COLOR, Vec3::ZERO)
+                    }
+                    _ => g.skeleton(p, Vec3::ZERO, scene::GT_COLOR, None),
+                }
                 if v.show_sensors && run.is_none() {
                     g.sensors(&self.sites.positions(p), frame, Vec3::ZERO, v.show_accel);
                 }
@@ -499,7 +529,27 @@ impl UltraposeApp {
                             )
                         })
                     });
-                g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref());
+                match mesh {
+                    Some(m) => {
+                        let (verts, root) = m.vertices(&r.motion, f);
+                        // per-vertex error with both bodies root-aligned, as for the joints
+                        let error = |i: usize| -> Option<f32> {
+                            let (t, t_root) = gt_mesh.as_ref().filter(|_| v.color_by_error)?;
+                            Some(((verts[i] - root) - (t[i] - *t_root)).length())
+                        };
+                        g.mesh(
+                            &verts,
+                            m.faces(),
+                            |i| {
+                                error(i).map_or(scene::PRED_COLOR, |e| {
+                                    scene::heat(e * 100.0 / scene::ERROR_SCALE_CM)
+                                })
+                            },
+                            pred_offset,
+                        );
+                    }
+                    None => g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref()),
+                }
                 let sites = self.sites.positions(p);
                 if v.show_sensors {
                     g.sensors(&sites, frame, pred_offset, v.show_accel);
@@ -523,6 +573,7 @@ impl UltraposeApp {
         } else {
             g.grid(Vec3::ZERO, 12, 0.5);
         }
+        self.drawn_triangles = g.triangles.len() / 3;
         let ppp = ui.ctx().pixels_per_point();
         let aspect = rect.width() / rect.height().max(1.0);
         let cb = SceneCallback {
@@ -672,7 +723,7 @@ impl eframe::App for UltraposeApp {
             ),
         );
         let panel_frame = egui::Frame::side_top_panel(&style).fill(egui::Color32::TRANSPARENT);
-        let mut reset_camera = false;
+        let mut view_actions = panels::view::ViewActions::default();
         egui::Panel::top("menu").frame(panel_frame).show(ui, |ui| {
             ui.horizontal(|ui| {
                 if ui.button("Open…").clicked() {
@@ -710,9 +761,8 @@ impl eframe::App for UltraposeApp {
             .frame(panel_frame)
             .default_size(230.0)
             .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| {
-                    self.view.ui(ui, &mut self.state, &mut reset_camera)
-                });
+                egui::ScrollArea::vertical()
+                    .show(ui, |ui| view_actions = self.view.ui(ui, &mut self.state));
             });
         let model_name = self.worker.as_ref().map(|w| w.model_name.clone());
         let mut actions = Default::default();
@@ -744,11 +794,15 @@ impl eframe::App for UltraposeApp {
         }
         egui::CentralPanel::default()
             .frame(egui::Frame::central_panel(&style).fill(egui::Color32::TRANSPARENT))
-            .show(ui, |ui| self.viewport(ui, reset_camera));
+            .show(ui, |ui| self.viewport(ui, view_actions.reset_camera));
+        if view_actions.open_smpl_model {
+            self.files.show(Purpose::OpenSmplModel, "");
+        }
 
         if let Some((purpose, path)) = self.files.ui(&ctx) {
             match purpose {
                 Purpose::OpenRecording => self.open(&path),
+                Purpose::OpenSmplModel => self.open_smpl_model(&path),
                 Purpose::SaveRecording => self.save_recording(&path),
                 Purpose::SaveScreenshot => {
                     let crop = self.viewport_rect;

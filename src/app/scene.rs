@@ -1,6 +1,7 @@
 //! What the 3D viewport shows for one frame: ground grid and axes, ground-truth and predicted
 //! skeletons (predicted joints coloured by their error), the six sensors with their orientation
-//! axes and acceleration arrows, and the UWB pairs coloured by |d̂ − d|.
+//! axes and acceleration arrows, the UWB pairs coloured by |d̂ − d|, and with an SMPL model
+//! file the skinned bodies (the predicted one coloured per vertex by its error).
 
 use super::render::{Geometry, Vertex};
 use crate::body::fk::Pose;
@@ -88,6 +89,35 @@ impl Geometry {
                         self.tri(a, c, b, color)
                     }
                 }
+            }
+        }
+    }
+
+    /// A triangle mesh, smooth-shaded from its vertex normals, one colour per vertex.
+    pub fn mesh(
+        &mut self,
+        vertices: &[Vec3],
+        faces: &[[u32; 3]],
+        colors: impl Fn(usize) -> [f32; 4],
+        offset: Vec3,
+    ) {
+        let mut normals = vec![Vec3::ZERO; vertices.len()];
+        for f in faces {
+            let [a, b, c] = f.map(|i| vertices[i as usize]);
+            // area-weighted: the unnormalised cross product
+            let n = (b - a).cross(c - a);
+            for &i in f {
+                normals[i as usize] += n;
+            }
+        }
+        self.triangles.reserve(faces.len() * 3);
+        for f in faces {
+            for &i in f {
+                let i = i as usize;
+                self.triangles.push(Vertex {
+                    pos: (vertices[i] + offset).to_array(),
+                    color: shade(colors(i), normals[i].normalize_or_zero()),
+                });
             }
         }
     }

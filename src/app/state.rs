@@ -4,6 +4,7 @@
 use super::worker::RunResult;
 use crate::body::fk::Pose;
 use crate::body::motion::Motion;
+use crate::body::smpl_model::{ShapedBody, SmplModel};
 use crate::eval::{FrameMetrics, SequenceMetrics};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::poser::sampler::SampleSettings;
@@ -208,6 +209,8 @@ pub struct ViewOptions {
     /// |d̂ − d| drawn fully red and labelled from here on, cm.
     pub uwb_threshold_cm: f32,
     pub follow_root: bool,
+    /// Draw the skinned SMPL body instead of the bones (when a model file is loaded).
+    pub show_mesh: bool,
 }
 
 impl Default for ViewOptions {
@@ -222,6 +225,7 @@ impl Default for ViewOptions {
             show_uwb: true,
             uwb_threshold_cm: 5.0,
             follow_root: true,
+            show_mesh: true,
         }
     }
 }
@@ -241,6 +245,8 @@ pub struct AppState {
     pub view: ViewOptions,
     pub model: ModelState,
     pub current: Option<Run>,
+    /// The user's SMPL model, for drawing the skinned body.
+    pub body_mesh: Option<BodyMesh>,
     /// The run before the current one, so a change of λ shows its effect in numbers.
     pub previous: Option<Run>,
     pub error: Option<String>,
@@ -260,6 +266,7 @@ impl AppState {
                 progress: 0.0,
             },
             current: None,
+            body_mesh: None,
             previous: None,
             error: None,
             status: String::new(),
@@ -309,5 +316,41 @@ impl AppState {
         self.status = format!("opened {} ({} frames)", path.display(), loaded.len());
         self.loaded = Some(loaded);
         self.error = None;
+    }
+}
+
+/// A user-supplied SMPL model file with the body the recordings use (mean shape, β = 0).
+pub struct BodyMesh {
+    pub path: PathBuf,
+    model: SmplModel,
+    body: ShapedBody,
+}
+
+impl BodyMesh {
+    /// Loads a model `.npz`; it must carry the faces (`f`) to be drawn.
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let model = SmplModel::load(path).map_err(|e| e.to_string())?;
+        if model.faces.is_empty() {
+            return Err(format!(
+                "{}: no faces (`f`, (F,3)) in the model file; the body mesh needs them",
+                path.display()
+            ));
+        }
+        let body = model.body(&[0.0; crate::body::smpl_model::NUM_BETAS]);
+        Ok(BodyMesh {
+            path: path.to_owned(),
+            model,
+            body,
+        })
+    }
+
+    pub fn faces(&self) -> &[[u32; 3]] {
+        &self.model.faces
+    }
+
+    /// The skinned vertices of `motion` at frame `f`, and the root joint they hang from.
+    pub fn vertices(&self, motion: &Motion, f: usize) -> (Vec<Vec3>, Vec3) {
+        let pose = motion.pose(&self.body.skeleton, f);
+        (self.model.skin(&self.body, &pose), pose.joints[0])
     }
 }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Purpose {
     OpenRecording,
+    OpenSmplModel,
     SaveRecording,
     SaveScreenshot,
 }
@@ -14,6 +15,7 @@ impl Purpose {
     fn title(self) -> &'static str {
         match self {
             Purpose::OpenRecording => "Open a recording or motion file",
+            Purpose::OpenSmplModel => "Open an SMPL model (.npz) to draw the body mesh",
             Purpose::SaveRecording => "Save the annotated recording",
             Purpose::SaveScreenshot => "Save a screenshot of the viewport",
         }
@@ -29,13 +31,14 @@ impl Purpose {
             Purpose::OpenRecording => [".mcap", ".bvh", ".amc", ".npz"]
                 .iter()
                 .any(|e| name.ends_with(e)),
+            Purpose::OpenSmplModel => name.ends_with(".npz"),
             Purpose::SaveRecording => name.ends_with(".mcap"),
             Purpose::SaveScreenshot => name.ends_with(".png"),
         }
     }
 
     fn saves(self) -> bool {
-        self != Purpose::OpenRecording
+        !matches!(self, Purpose::OpenRecording | Purpose::OpenSmplModel)
     }
 }
 

@@ -7,6 +7,13 @@ use crate::app::state::{AppState, Arrangement};
 #[derive(Default)]
 pub struct ViewPanel;
 
+/// What the user asked the app to do from this panel.
+#[derive(Default)]
+pub struct ViewActions {
+    pub reset_camera: bool,
+    pub open_smpl_model: bool,
+}
+
 fn swatch(ui: &mut egui::Ui, c: [f32; 4], text: &str) {
     ui.horizontal(|ui| {
         let (r, _) = ui.allocate_exact_size(egui::vec2(14.0, 14.0), egui::Sense::hover());
@@ -20,7 +27,8 @@ fn swatch(ui: &mut egui::Ui, c: [f32; 4], text: &str) {
 }
 
 impl ViewPanel {
-    pub fn ui(&mut self, ui: &mut egui::Ui, state: &mut AppState, reset_camera: &mut bool) {
+    pub fn ui(&mut self, ui: &mut egui::Ui, state: &mut AppState) -> ViewActions {
+        let mut actions = ViewActions::default();
         let v = &mut state.view;
         ui.heading("View");
         ui.checkbox(&mut v.show_gt, "ground truth");
@@ -29,7 +37,23 @@ impl ViewPanel {
             ui.selectable_value(&mut v.arrangement, Arrangement::SideBySide, "side by side");
             ui.selectable_value(&mut v.arrangement, Arrangement::Overlaid, "overlaid");
         });
-        ui.checkbox(&mut v.color_by_error, "colour predicted joints by error");
+        ui.horizontal(|ui| {
+            ui.add_enabled(
+                state.body_mesh.is_some(),
+                egui::Checkbox::new(&mut v.show_mesh, "body mesh"),
+            )
+            .on_disabled_hover_text("needs an SMPL model file");
+            if ui
+                .button("SMPL model…")
+                .on_hover_text(
+                    "an .npz converted once from the official SMPL .pkl (see the README)",
+                )
+                .clicked()
+            {
+                actions.open_smpl_model = true;
+            }
+        });
+        ui.checkbox(&mut v.color_by_error, "colour the prediction by its error");
         ui.checkbox(&mut v.show_sensors, "sensors (orientation axes)");
         ui.checkbox(&mut v.show_accel, "acceleration arrows");
         ui.checkbox(&mut v.show_uwb, "UWB violation overlay");
@@ -40,14 +64,14 @@ impl ViewPanel {
         );
         ui.checkbox(&mut v.follow_root, "follow root");
         if ui.button("reset camera").clicked() {
-            *reset_camera = true;
+            actions.reset_camera = true;
         }
         ui.separator();
         ui.label("Legend");
         swatch(ui, GT_COLOR, "ground truth");
         swatch(ui, PRED_COLOR, "prediction");
         ui.horizontal(|ui| {
-            ui.label("joint error 0");
+            ui.label("error 0");
             let (r, _) = ui.allocate_exact_size(egui::vec2(100.0, 12.0), egui::Sense::hover());
             for k in 0..20 {
                 let c = heat(k as f32 / 19.0);
@@ -79,5 +103,9 @@ impl ViewPanel {
                 ui.label(format!("noise model: {noise}"));
             }
         }
+        if let Some(m) = &state.body_mesh {
+            ui.label(egui::RichText::new(format!("SMPL model {}", m.path.display())).small());
+        }
+        actions
     }
 }
