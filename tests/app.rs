@@ -183,6 +183,22 @@ fn an_smpl_model_file_draws_the_skinned_bodies() {
 }
 
 #[test]
+fn the_annotated_recording_exports_to_rerun() {
+    let mut h = harness(options());
+    wait_for_run(&mut h);
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("from-app.rrd");
+    h.state_mut().export_rerun(&rrd);
+    h.run_steps(1);
+    assert!(
+        h.state().state.error.is_none(),
+        "{:?}",
+        h.state().state.error
+    );
+    common::python(".ci/check_rrd.py", &[rrd.to_str().unwrap()], &["rerun"]);
+}
+
+#[test]
 fn main_view_snapshot() {
     let mut o = options();
     o.frame = Some(240);

@@ -214,8 +214,9 @@ impl UltraposeApp {
         }
     }
 
-    fn save_recording(&mut self, path: &Path) {
-        let Some(l) = &self.state.loaded else { return };
+    /// The open recording with the current run's prediction, settings and metrics.
+    fn annotated_recording(&self) -> Option<Recording> {
+        let l = self.state.loaded.as_ref()?;
         let mut rec = l.to_recording();
         if let Some(run) = self
             .state
@@ -251,9 +252,34 @@ impl UltraposeApp {
                 );
             }
         }
+        Some(rec)
+    }
+
+    fn save_recording(&mut self, path: &Path) {
+        let Some(rec) = self.annotated_recording() else {
+            return;
+        };
         match crate::record::mcap_io::write_recording(path, &rec) {
             Ok(()) => self.state.status = format!("saved {}", path.display()),
             Err(e) => self.state.error = Some(e.to_string()),
+        }
+    }
+
+    /// Writes what the app shows to a Rerun `.rrd` file (as `ultrapose export --rrd` does).
+    pub fn export_rerun(&mut self, path: &Path) {
+        let Some(rec) = self.annotated_recording() else {
+            return;
+        };
+        let logged = crate::record::rerun_log::RerunLogger::new(
+            crate::record::rerun_log::Target::File(path.to_owned()),
+        )
+        .and_then(|r| {
+            r.log_recording(&rec)?;
+            r.flush()
+        });
+        match logged {
+            Ok(()) => self.state.status = format!("saved {}", path.display()),
+            Err(e) => self.state.error = Some(format!("{e:#}")),
         }
     }
 
@@ -737,6 +763,15 @@ impl eframe::App for UltraposeApp {
                     self.files.show(Purpose::SaveRecording, "annotated.mcap");
                 }
                 if ui
+                    .add_enabled(has, egui::Button::new("Export to Rerun…"))
+                    .on_hover_text(
+                        "a .rrd file with the skeletons, sensors, UWB pairs, layout and plots",
+                    )
+                    .clicked()
+                {
+                    self.files.show(Purpose::ExportRerun, "annotated.rrd");
+                }
+                if ui
                     .add_enabled(has, egui::Button::new("Screenshot…"))
                     .clicked()
                 {
@@ -804,6 +839,7 @@ impl eframe::App for UltraposeApp {
                 Purpose::OpenRecording => self.open(&path),
                 Purpose::OpenSmplModel => self.open_smpl_model(&path),
                 Purpose::SaveRecording => self.save_recording(&path),
+                Purpose::ExportRerun => self.export_rerun(&path),
                 Purpose::SaveScreenshot => {
                     let crop = self.viewport_rect;
                     self.screenshot_pending = Some((path, crop));

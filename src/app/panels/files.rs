@@ -8,6 +8,7 @@ pub enum Purpose {
     OpenRecording,
     OpenSmplModel,
     SaveRecording,
+    ExportRerun,
     SaveScreenshot,
 }
 
@@ -17,6 +18,7 @@ impl Purpose {
             Purpose::OpenRecording => "Open a recording or motion file",
             Purpose::OpenSmplModel => "Open an SMPL model (.npz) to draw the body mesh",
             Purpose::SaveRecording => "Save the annotated recording",
+            Purpose::ExportRerun => "Export to a Rerun recording (.rrd)",
             Purpose::SaveScreenshot => "Save a screenshot of the viewport",
         }
     }
@@ -33,6 +35,7 @@ impl Purpose {
                 .any(|e| name.ends_with(e)),
             Purpose::OpenSmplModel => name.ends_with(".npz"),
             Purpose::SaveRecording => name.ends_with(".mcap"),
+            Purpose::ExportRerun => name.ends_with(".rrd"),
             Purpose::SaveScreenshot => name.ends_with(".png"),
         }
     }
