@@ -45,6 +45,12 @@ enum Command {
         /// Unit of the stored accelerations.
         #[arg(long, value_enum, default_value_t)]
         acc_unit: crate::motion_io::research::AccUnit,
+        /// Import a whole split as the reference splits the dataset: FILE is then the dataset's
+        /// folder (DIP_IMU/, TotalCapture_Real_60FPS/, UIP-DB's subjects, or the folder of a
+        /// processed split: `<split>.pt`, or GIP-DB's `<split>/person{1,2}/<split>.pt`) and `-o`
+        /// the folder for its takes.
+        #[arg(long, value_enum)]
+        split: Option<crate::motion_io::research_splits::Split>,
         #[arg(short, long)]
         out: PathBuf,
     },
@@ -452,16 +458,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             format,
             sensor_order,
             acc_unit,
+            split,
             out,
-        } => import_dataset(
-            &file,
-            &crate::motion_io::research::ResearchOptions {
+        } => {
+            let opts = crate::motion_io::research::ResearchOptions {
                 format,
                 sensor_order,
                 acc_unit,
-            },
-            &out,
-        ),
+            };
+            match split {
+                Some(split) => import_dataset_split(&file, &opts, split, &out),
+                None => import_dataset(&file, &opts, &out),
+            }
+        }
         Command::Import { file, asf, fps } => {
             let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
             println!("file        {}", file.display());
@@ -993,25 +1002,80 @@ fn import_dataset(
         } else {
             out.to_owned()
         };
-        let r = &take.report;
-        crate::record::mcap_io::write_recording(&path, &take.recording)?;
-        println!(
-            "{}: {} frames ({:.1} s) from {}",
-            path.display(),
-            r.frames,
-            r.frames as f32 / crate::body::motion::MODEL_FPS,
-            file.display()
-        );
-        println!(
-            "  sensors   stored {:?} as lw, rw, lk, rk, head, root; rotation speed follows the bones with correlation {}",
-            r.sensor_order,
-            r.order_correlation.map(|c| format!("{c:.2}")).join(" ")
-        );
-        println!(
-            "  checks    accelerations {:.2}× what the ground truth implies; {} missing IMU values filled, {} sensor frames left invalid, {} frames trimmed",
-            r.acc_ratio, r.filled_values, r.invalid_sensor_frames, r.trimmed_frames
+        write_take(&path, take, file)?;
+    }
+    Ok(())
+}
+
+/// Imports every file of a dataset's split into `out`. A file that cannot be imported is named
+/// and skipped; the others are written, and the command then fails saying how many were skipped.
+fn import_dataset_split(
+    root: &std::path::Path,
+    opts: &crate::motion_io::research::ResearchOptions,
+    split: crate::motion_io::research_splits::Split,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use crate::motion_io::research_splits::{split_files, take_name};
+    let files = split_files(opts.format, root, split).map_err(|e| anyhow::anyhow!(e))?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let (mut takes, mut skipped) = (0, 0);
+    for file in &files {
+        match crate::motion_io::research::import_research(file, opts) {
+            Ok(imported) => {
+                for mut take in imported {
+                    let name = take_name(root, file, &take.name);
+                    take.recording.set_meta("provenance", "split", split.name());
+                    write_take(&out.join(format!("{name}.mcap")), &take, file)?;
+                    takes += 1;
+                }
+            }
+            Err(e) => {
+                eprintln!("skipped: {e}");
+                skipped += 1;
+            }
+        }
+    }
+    println!(
+        "{} split of {}: {takes} takes from {} files into {}",
+        split.name(),
+        root.display(),
+        files.len() - skipped,
+        out.display()
+    );
+    if skipped > 0 {
+        anyhow::bail!(
+            "{skipped} of {} files of the {} split could not be imported (named above); the others were",
+            files.len(),
+            split.name()
         );
     }
+    Ok(())
+}
+
+/// Writes one imported take and prints what its checks found.
+fn write_take(
+    path: &std::path::Path,
+    take: &crate::motion_io::research::ResearchImport,
+    source: &std::path::Path,
+) -> anyhow::Result<()> {
+    let r = &take.report;
+    crate::record::mcap_io::write_recording(path, &take.recording)?;
+    println!(
+        "{}: {} frames ({:.1} s) from {}",
+        path.display(),
+        r.frames,
+        r.frames as f32 / crate::body::motion::MODEL_FPS,
+        source.display()
+    );
+    println!(
+        "  sensors   stored {:?} as lw, rw, lk, rk, head, root; rotation speed follows the bones with correlation {}",
+        r.sensor_order,
+        r.order_correlation.map(|c| format!("{c:.2}")).join(" ")
+    );
+    println!(
+        "  checks    accelerations {:.2}× what the ground truth implies; {} missing IMU values filled, {} sensor frames left invalid, {} frames trimmed",
+        r.acc_ratio, r.filled_values, r.invalid_sensor_frames, r.trimmed_frames
+    );
     Ok(())
 }
 

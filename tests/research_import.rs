@@ -247,3 +247,114 @@ fn a_processed_torch_split_gives_one_recording_per_take() {
     .to_string();
     assert!(e.starts_with("cut.pt: "), "{e}");
 }
+
+fn ultrapose(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn names_in(dir: &Path) -> Vec<String> {
+    let mut n: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    n.sort();
+    n
+}
+
+#[test]
+fn a_dip_imu_test_split_is_imported_by_subject_and_a_bad_file_is_skipped_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("DIP_IMU");
+    for (subject, take) in [
+        ("s_08", "01"),
+        ("s_09", "01"),
+        ("s_10", "02"),
+        ("s_10", "03"),
+    ] {
+        std::fs::create_dir_all(root.join(subject)).unwrap();
+        std::fs::copy(
+            fixture("dip_s_01_fixture.pkl"),
+            root.join(subject).join(format!("{take}.pkl")),
+        )
+        .unwrap();
+    }
+    // s_10/03.pkl is cut short
+    let path = root.join("s_10/03.pkl");
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let out = dir.path().join("dip-test");
+    let o = ultrapose(&[
+        "import-dataset",
+        root.to_str().unwrap(),
+        "--format",
+        "dip-imu",
+        "--split",
+        "test",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(stderr.contains("03.pkl"), "{stderr}");
+    assert!(
+        stderr.contains("1 of 3 files of the test split"),
+        "{stderr}"
+    );
+    // the validation subject s_08 is not in it; the good takes are, named by subject
+    assert_eq!(names_in(&out), ["s_09_01.mcap", "s_10_02.mcap"]);
+    let (rec, _) = ultrapose::record::mcap_io::read_recording(&out.join("s_09_01.mcap")).unwrap();
+    assert_eq!(rec.meta("provenance", "split"), Some("test"));
+}
+
+#[test]
+fn a_gip_db_split_imports_both_people_without_name_clashes() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("GIP-DB");
+    for p in ["person1", "person2"] {
+        let d = root.join("test").join(p);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::copy(fixture("processed_split_fixture.pt"), d.join("test.pt")).unwrap();
+    }
+    let out = dir.path().join("gip-test");
+    let o = ultrapose(&[
+        "import-dataset",
+        root.to_str().unwrap(),
+        "--format",
+        "processed-pt",
+        "--split",
+        "test",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        names_in(&out),
+        [
+            "test_person1_s1_turn.mcap",
+            "test_person1_s1_walk.mcap",
+            "test_person2_s1_turn.mcap",
+            "test_person2_s1_walk.mcap"
+        ]
+    );
+    // TotalCapture has no train split in the protocol: said in one line, nothing written
+    let o = ultrapose(&[
+        "import-dataset",
+        root.to_str().unwrap(),
+        "--format",
+        "total-capture",
+        "--split",
+        "train",
+        "-o",
+        dir.path().join("tc").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("test set only"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("tc").exists());
+}
