@@ -525,6 +525,7 @@ impl UltraposeApp {
             // with an SMPL model file the bodies are drawn skinned instead of as bones
             let mesh = self.state.body_mesh.as_ref().filter(|_| v.show_mesh);
             let gt_mesh = mesh
+                .filter(|_| v.show_gt || (v.show_pred && v.color_by_error))
                 .zip(l.ground_truth.as_deref().filter(|_| gt.is_some()))
                 .map(|(m, t)| m.vertices(t, f));
             if v.show_gt
@@ -544,37 +545,29 @@ impl UltraposeApp {
                 && let Some(r) = run
             {
                 let p = &r.pose(f);
-                let colors: Option<[[f32; 4]; NUM_JOINTS]> = (v.color_by_error && gt.is_some())
-                    .then(|| {
-                        let t = gt.unwrap();
-                        let align = t.joints[0] - p.joints[0];
-                        std::array::from_fn(|j| {
-                            scene::heat(
-                                (p.joints[j] + align - t.joints[j]).length() * 100.0
-                                    / scene::ERROR_SCALE_CM,
-                            )
-                        })
-                    });
+                // errors with both bodies root-aligned
                 match mesh {
                     Some(m) => {
                         let (verts, root) = m.vertices(&r.motion, f);
-                        // per-vertex error with both bodies root-aligned, as for the joints
-                        let error = |i: usize| -> Option<f32> {
-                            let (t, t_root) = gt_mesh.as_ref().filter(|_| v.color_by_error)?;
-                            Some(((verts[i] - root) - (t[i] - *t_root)).length())
+                        let truth = gt_mesh.as_ref().filter(|_| v.color_by_error);
+                        let color = |i: usize| match truth {
+                            Some((t, t_root)) => {
+                                scene::error_color(((verts[i] - root) - (t[i] - *t_root)).length())
+                            }
+                            None => scene::PRED_COLOR,
                         };
-                        g.mesh(
-                            &verts,
-                            m.faces(),
-                            |i| {
-                                error(i).map_or(scene::PRED_COLOR, |e| {
-                                    scene::heat(e * 100.0 / scene::ERROR_SCALE_CM)
-                                })
-                            },
-                            pred_offset,
-                        );
+                        g.mesh(&verts, m.faces(), color, pred_offset);
                     }
-                    None => g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref()),
+                    None => {
+                        let colors: Option<[[f32; 4]; NUM_JOINTS]> =
+                            gt.filter(|_| v.color_by_error).map(|t| {
+                                let align = t.joints[0] - p.joints[0];
+                                std::array::from_fn(|j| {
+                                    scene::error_color((p.joints[j] + align - t.joints[j]).length())
+                                })
+                            });
+                        g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref());
+                    }
                 }
                 let sites = self.sites.positions(p);
                 if v.show_sensors {

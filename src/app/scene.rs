@@ -26,6 +26,11 @@ pub fn heat(t: f32) -> [f32; 4] {
     }
 }
 
+/// The colour of a position error of `metres` on the legend's scale.
+pub fn error_color(metres: f32) -> [f32; 4] {
+    heat(metres * 100.0 / ERROR_SCALE_CM)
+}
+
 fn shade(c: [f32; 4], n: Vec3) -> [f32; 4] {
     let light = Vec3::new(0.4, 0.8, 0.45).normalize();
     let k = 0.55 + 0.45 * n.dot(light).max(0.0);
