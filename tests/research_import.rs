@@ -148,11 +148,7 @@ fn an_imported_take_is_posed_and_scored_from_the_cli() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("dip.mcap");
     let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(args)
-            .output()
-            .unwrap();
+        let out = ultrapose(args);
         assert!(
             out.status.success(),
             "{args:?}: {}",

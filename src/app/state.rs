@@ -11,6 +11,7 @@ use crate::poser::sampler::SampleSettings;
 use crate::record::Recording;
 use crate::signals::SensorFrame;
 use glam::Vec3;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -25,6 +26,8 @@ pub struct Loaded {
     pub ground_truth: Option<Arc<Motion>>,
     /// The MDS layouts of the measured distances, per frame (before any run).
     pub layouts: Vec<Option<LayoutPair>>,
+    /// The runs of frames without any UWB distance (the timeline marks them).
+    pub no_uwb: Vec<Range<usize>>,
 }
 
 impl Loaded {
@@ -35,11 +38,13 @@ impl Loaded {
             .iter()
             .map(|f| tracker.push(&f.dist, &f.uwb_valid, None).layouts)
             .collect();
+        let no_uwb = runs(recording.frames.iter().map(|f| f.valid_pairs() == 0));
         Loaded {
             path: path.to_owned(),
             frames: Arc::new(std::mem::take(&mut recording.frames)),
             ground_truth: recording.ground_truth.take().map(Arc::new),
             layouts,
+            no_uwb,
             recording,
         }
     }
@@ -352,5 +357,30 @@ impl BodyMesh {
     pub fn vertices(&self, motion: &Motion, f: usize) -> (Vec<Vec3>, Vec3) {
         let pose = motion.pose(&self.body.skeleton, f);
         (self.model.skin(&self.body, &pose), pose.joints[0])
+    }
+}
+
+/// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
+fn runs(flags: impl Iterator<Item = bool>) -> Vec<Range<usize>> {
+    let mut out: Vec<Range<usize>> = Vec::new();
+    for (k, on) in flags.enumerate() {
+        match out.last_mut() {
+            Some(r) if on && r.end == k => r.end = k + 1,
+            _ if on => out.push(k..k + 1),
+            _ => {}
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_merge_consecutive_frames() {
+        let flags = [false, true, true, false, true, false, false, true];
+        assert_eq!(runs(flags.into_iter()), vec![1..3, 4..5, 7..8]);
+        assert!(runs([false; 3].into_iter()).is_empty());
     }
 }

@@ -158,16 +158,11 @@ fn stem(p: &Path) -> String {
 }
 
 fn trailing_number(p: &Path) -> Option<u32> {
-    let name = p.file_name()?.to_string_lossy().into_owned();
-    let digits: String = name
-        .chars()
-        .rev()
-        .take_while(char::is_ascii_digit)
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-        .collect();
-    digits.parse().ok()
+    let name = p.file_name()?.to_str()?;
+    let digits = name
+        .rfind(|c: char| !c.is_ascii_digit())
+        .map_or(0, |i| i + 1);
+    name[digits..].parse().ok()
 }
 
 fn entries(dir: &Path) -> Result<Vec<PathBuf>, String> {

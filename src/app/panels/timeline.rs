@@ -4,7 +4,6 @@
 
 use crate::app::state::AppState;
 use egui_plot::{Legend, Line, Plot, VLine};
-use std::ops::Range;
 
 #[derive(Default)]
 pub struct TimelinePanel;
@@ -102,9 +101,6 @@ impl TimelinePanel {
                 .map(|g| (g.frame as usize, g.frames.max(1) as usize))
                 .collect()
         });
-        let no_uwb = state.loaded.as_ref().map_or(Vec::new(), |l| {
-            runs(l.frames.iter().map(|f| f.valid_pairs() == 0))
-        });
         let (rect, resp) = ui.allocate_exact_size(
             egui::vec2(ui.available_width(), 18.0),
             egui::Sense::click_and_drag(),
@@ -114,7 +110,7 @@ impl TimelinePanel {
         let x_of = |f: usize| rect.left() + rect.width() * f as f32 / n.max(1) as f32;
         // runs less than a pixel apart are drawn as one rectangle
         let mut spans: Vec<(f32, f32)> = Vec::new();
-        for r in &no_uwb {
+        for r in state.loaded.iter().flat_map(|l| &l.no_uwb) {
             let (a, b) = (x_of(r.start), x_of(r.end));
             match spans.last_mut() {
                 Some(last) if a - last.1 < 1.0 => last.1 = b,
@@ -198,19 +194,6 @@ impl TimelinePanel {
     }
 }
 
-/// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
-fn runs(flags: impl Iterator<Item = bool>) -> Vec<Range<usize>> {
-    let mut out: Vec<Range<usize>> = Vec::new();
-    for (k, on) in flags.enumerate() {
-        match out.last_mut() {
-            Some(r) if on && r.end == k => r.end = k + 1,
-            _ if on => out.push(k..k + 1),
-            _ => {}
-        }
-    }
-    out
-}
-
 /// At most two points per bucket of consecutive points (its lowest and its highest, in frame
 /// order): a long recording's plot then costs the renderer what a short one's does (every
 /// segment is several triangles), and its peaks stay visible.
@@ -231,13 +214,6 @@ fn decimate(points: Vec<[f64; 2]>, buckets: usize) -> Vec<[f64; 2]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn runs_merge_consecutive_frames() {
-        let flags = [false, true, true, false, true, false, false, true];
-        assert_eq!(runs(flags.into_iter()), vec![1..3, 4..5, 7..8]);
-        assert!(runs([false; 3].into_iter()).is_empty());
-    }
 
     #[test]
     fn decimation_keeps_peaks_in_order_and_short_series_whole() {
