@@ -7,7 +7,7 @@ use std::hint::black_box;
 use ultrapose::body::{SensorSites, Skeleton, forward_kinematics};
 use ultrapose::layout::{canonicalize, mds};
 use ultrapose::poser::config::{COND_DIM, MOTION_DIM};
-use ultrapose::poser::guidance::UwbGuidance;
+use ultrapose::poser::guidance::Guidance;
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
 use ultrapose::record::Recording;
 use ultrapose::signals::NoiseModel;
@@ -50,9 +50,17 @@ fn kernels(c: &mut Criterion) {
                 .unwrap()
         })
     });
-    let guide = UwbGuidance::new(skel, &sites, &rec.frames[..w], &dev)
-        .unwrap()
-        .expect("demo has UWB");
+    let guide = Guidance::new(
+        skel,
+        &sites,
+        &rec.frames[..w],
+        true,
+        ultrapose::poser::sampler::SampleSettings::default().orientation_weight,
+        w,
+        &dev,
+    )
+    .unwrap()
+    .expect("demo has UWB");
     g.bench_function("guidance gradient (FK + autograd)", |b| {
         b.iter(|| guide.gradient(&x).unwrap())
     });

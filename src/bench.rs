@@ -5,7 +5,7 @@ use crate::body::{SensorSites, Skeleton, forward_kinematics};
 use crate::layout::{canonicalize, mds};
 use crate::poser::config::MOTION_DIM;
 use crate::poser::driver::{Hooks, OnlinePoser, OnlineSettings, Poser};
-use crate::poser::guidance::UwbGuidance;
+use crate::poser::guidance::Guidance;
 use crate::poser::model::LoadedModel;
 use crate::poser::sampler::{SampleSettings, Sampler};
 use crate::record::Recording;
@@ -129,7 +129,15 @@ pub fn run(
         "ms",
         format!("{} tokens, batch 1", 1 + cfg.history + w),
     );
-    if let Some(g) = UwbGuidance::new(&skel, &sites, &frames[..w], &dev)? {
+    if let Some(g) = Guidance::new(
+        &skel,
+        &sites,
+        &frames[..w],
+        true,
+        SampleSettings::default().orientation_weight,
+        w,
+        &dev,
+    )? {
         let t = time(10, || g.gradient(&x).unwrap());
         push(
             "guidance gradient (FK + autograd)",

@@ -142,12 +142,15 @@ pub struct SamplingArgs {
     pub guided_max_step: Option<usize>,
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Extra guided updates of the final sample.
+    /// Steps of guided refinement of the final sample.
     #[arg(long)]
     pub refine_steps: Option<usize>,
     /// Temporal smoothing of the guidance gradient, frames.
     #[arg(long)]
     pub guidance_sigma: Option<f32>,
+    /// Weight of the IMU-orientation term of the guidance (0: UWB distances only).
+    #[arg(long)]
+    pub orientation_weight: Option<f32>,
 }
 
 impl SamplingArgs {
@@ -177,6 +180,9 @@ impl SamplingArgs {
         }
         if let Some(v) = self.guidance_sigma {
             s.guidance_sigma = v;
+        }
+        if let Some(v) = self.orientation_weight {
+            s.orientation_weight = v;
         }
         s
     }
@@ -1372,7 +1378,8 @@ fn view(args: ViewArgs) -> anyhow::Result<()> {
         || s.seed.is_some()
         || s.guided_max_step.is_some()
         || s.refine_steps.is_some()
-        || s.guidance_sigma.is_some();
+        || s.guidance_sigma.is_some()
+        || s.orientation_weight.is_some();
     let settings = overridden
         .then(|| {
             crate::poser::model::LoadedModel::load(&model)

@@ -81,6 +81,7 @@ fn sample_recording(n: usize) -> Recording {
                 seed: 9,
                 guidance_sigma: 4.5,
                 refine_steps: 3,
+                orientation_weight: 7.5,
             },
             driver: "offline".into(),
             inference_ms: (0..n).map(|i| i as f32 * 0.25).collect(),

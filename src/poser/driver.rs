@@ -10,7 +10,7 @@
 
 use super::config::MOTION_DIM;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
-use super::guidance::UwbGuidance;
+use super::guidance::Guidance;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet};
 use super::sampler::{Guide, SampleSettings, X0Model, sample};
@@ -175,11 +175,15 @@ impl Poser {
         let t = frames.len();
         let cond = self.condition(x_imu, layout, t)?;
         let (history, anchor) = self.history(previous)?;
-        let mut guide = if self.net().config.use_uwb {
-            UwbGuidance::new(&self.skeleton, &self.sites, frames, &self.device())?
-        } else {
-            None
-        };
+        let mut guide = Guidance::new(
+            &self.skeleton,
+            &self.sites,
+            frames,
+            self.net().config.use_uwb,
+            settings.orientation_weight,
+            self.net().config.window,
+            &self.device(),
+        )?;
         if let Some(g) = guide.as_mut() {
             g.smoothing = settings.guidance_sigma;
         }
@@ -463,7 +467,7 @@ impl Default for OnlineSettings {
             window: 30,
             sample: SampleSettings {
                 steps: 5,
-                refine_steps: 2,
+                refine_steps: 10,
                 ..SampleSettings::default()
             },
         }

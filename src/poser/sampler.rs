@@ -2,6 +2,7 @@
 //! tests), with UWB guidance as an optional mean shift.
 
 use super::schedule::Schedule;
+use super::smoothing::smooth_channels;
 use candle_core::{Device, Result, Tensor};
 use rand::{SeedableRng, rngs::StdRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -37,9 +38,12 @@ pub struct SampleSettings {
     /// Temporal smoothing of the guidance gradient, frames (σ of a Gaussian; 0 = none).
     #[serde(default = "default_guidance_sigma")]
     pub guidance_sigma: f32,
-    /// Extra guided updates of the final sample (the last step's shift, repeated).
+    /// Refinement of the final sample: steps of heavy-ball descent on the guidance loss.
     #[serde(default = "default_refine_steps")]
     pub refine_steps: usize,
+    /// Weight of the IMU-orientation term of the guidance loss (0: distances only, as the paper).
+    #[serde(default = "default_orientation_weight")]
+    pub orientation_weight: f32,
 }
 
 fn default_guidance_sigma() -> f32 {
@@ -47,8 +51,19 @@ fn default_guidance_sigma() -> f32 {
 }
 
 fn default_refine_steps() -> usize {
-    10
+    200
 }
+
+fn default_orientation_weight() -> f32 {
+    10.0
+}
+
+/// Momentum of the refinement's heavy-ball steps: 100 of them get as far as 400 plain ones.
+pub const REFINE_MOMENTUM: f64 = 0.9;
+
+/// σ (frames) of the smoothing of the refinement's total correction. Fitting each frame's
+/// measurements exactly would add jitter that the sampled motion does not have.
+pub const CORRECTION_SIGMA: f32 = 4.0;
 
 impl Default for SampleSettings {
     fn default() -> Self {
@@ -61,6 +76,7 @@ impl Default for SampleSettings {
             seed: 0,
             guidance_sigma: default_guidance_sigma(),
             refine_steps: default_refine_steps(),
+            orientation_weight: default_orientation_weight(),
         }
     }
 }
@@ -163,19 +179,33 @@ pub fn sample(
             Sampler::Ddim => ddim_step(&sched, k, &x, &x0, shift.as_ref())?,
         };
     }
-    // refinement: the final step's guided update, repeated on the returned sample
-    if let Some(g) = guide.filter(|_| settings.lambda != 0.0) {
+    // refinement: heavy-ball descent on the guidance loss at the final step's step size, from
+    // the returned sample; the total correction is smoothed over time
+    if let Some(g) = guide.filter(|_| settings.lambda != 0.0 && settings.refine_steps > 0) {
+        let step = settings.lambda as f64 * guidance_scale(&training, 0);
+        let start = x.clone();
+        let mut velocity = x.zeros_like()?;
         for _ in 0..settings.refine_steps {
-            x = (&x
-                + (g.direction(&x)? * (settings.lambda as f64 * guidance_scale(&training, 0)))?)?;
+            velocity = ((velocity * REFINE_MOMENTUM)? + (g.direction(&x)? * step)?)?;
+            x = (&x + &velocity)?;
         }
+        x = (&start + smooth_over_time(&(x - &start)?, CORRECTION_SIGMA)?)?;
     }
     Ok(x)
+}
+
+/// Gaussian smoothing of a tensor along its first (time) axis.
+fn smooth_over_time(x: &Tensor, sigma: f32) -> Result<Tensor> {
+    let width = x.elem_count() / x.dim(0)?.max(1);
+    let mut v = x.flatten_all()?.to_vec1::<f32>()?;
+    smooth_channels(&mut v, width, 0..width, sigma);
+    Tensor::from_vec(v, x.shape(), x.device())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::DType;
 
     /// Always predicts the same clean sample.
     struct Fixed(Tensor);
@@ -210,6 +240,36 @@ mod tests {
         assert!((500.0 * guidance_scale(&s, 0) - 5.10121).abs() < 1e-4);
         // the last step returns x̂₀ exactly
         assert!((scalar(&ddpm_step(&s, 0, &x, &x0, None, &z)?) - 0.2).abs() < 1e-7);
+        Ok(())
+    }
+
+    /// Pulls every value toward its target.
+    struct Toward(Tensor);
+    impl Guide for Toward {
+        fn direction(&self, x0: &Tensor) -> Result<Tensor> {
+            &self.0 - x0
+        }
+    }
+
+    #[test]
+    fn refinement_descends_the_guidance_loss_and_smooths_its_correction() -> Result<()> {
+        let dev = Device::Cpu;
+        // the target: 0.5 everywhere, plus a frame-to-frame alternation the smoothing removes
+        // (away from the ends, where reflection keeps some of it)
+        let target: Vec<f32> = (0..80).map(|n| 0.5 + [0.2, -0.2][n % 2]).collect();
+        let guide = Toward(Tensor::from_vec(target, (80, 1), &dev)?);
+        let settings = SampleSettings {
+            lambda: 5.0,
+            guided_max_step: 0,
+            ..Default::default()
+        };
+        let x0 = Tensor::zeros((80, 1), DType::F32, &dev)?;
+        let out = sample(&Fixed(x0), Some(&guide), &[80, 1], 50, &settings, &dev)?;
+        // what stays of the alternation is the last sampling step's guided shift, λ·Σ₀ of it
+        let kept = 0.2 * 5.0 * guidance_scale(&Schedule::sqrt(50), 0) as f32;
+        for v in out.flatten_all()?.to_vec1::<f32>()?[20..60].iter() {
+            assert!((v - 0.5).abs() < kept + 1e-3, "{v}");
+        }
         Ok(())
     }
 

@@ -439,6 +439,7 @@ fn sample_settings(s: &proto::PoseSettings) -> SampleSettings {
         seed: s.seed,
         guidance_sigma: s.guidance_sigma,
         refine_steps: s.refine_steps as usize,
+        orientation_weight: s.orientation_weight,
     }
 }
 
