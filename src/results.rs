@@ -336,7 +336,13 @@ pub fn markdown(r: &Results, model: &LoadedModel, benches: &[crate::bench::Bench
     w(&mut s, "\n## Samplers\n".into());
     w(
         &mut s,
-        "Same model and guidance; the online driver emits one pose per frame from the last 30 frames (no lookahead).\n".into(),
+        format!(
+            "Same model and guidance, refined with {} steps; the online driver emits one pose per frame from the last 30 frames (no lookahead) and refines it with {}.\n",
+            model.info.sampling.refine_steps,
+            crate::poser::driver::OnlineSettings::default()
+                .sample
+                .refine_steps
+        ),
     );
     s.push_str(HEADER);
     for run in &r.samplers {
@@ -375,7 +381,7 @@ pub fn markdown(r: &Results, model: &LoadedModel, benches: &[crate::bench::Bench
         w(&mut s, "\n## Ablations (same training budget)\n".into());
         w(
             &mut s,
-            "Each variant trained from scratch with the same settings, epochs and seed, and sampled with the shipped model's settings (the IMU-only model has no guidance: it never sees distances).\n".into(),
+            "Each variant trained from scratch with the same settings, epochs and seed, and sampled with the shipped model's settings (the IMU-only model's guidance keeps only the orientation term: it never sees distances).\n".into(),
         );
         w(
             &mut s,

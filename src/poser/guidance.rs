@@ -98,8 +98,8 @@ impl Guidance {
                     .collect()
             })
             .collect();
-        let mut ori = Vec::with_capacity(t * 5 * 9);
-        let mut ori_mask = Vec::with_capacity(t * 5);
+        let mut ori = Vec::with_capacity(t * ROOT_SENSOR * 9);
+        let mut ori_mask = Vec::with_capacity(t * ROOT_SENSOR);
         for f in frames {
             let rel = root_relative(f);
             for s in 0..ROOT_SENSOR {
@@ -184,11 +184,7 @@ impl Guidance {
         Ok((sites, Tensor::stack(&bones, 1)?))
     }
 
-    /// Predicted pairwise sensor distances (T, 15) of x̂₀ (T, 151).
-    pub fn distances(&self, x: &Tensor) -> Result<Tensor> {
-        self.pair_distances(&self.kinematics(x)?.0)
-    }
-
+    /// Pairwise distances (T, 15) of sensor sites (T, 6, 3).
     fn pair_distances(&self, sites: &Tensor) -> Result<Tensor> {
         let d = (sites.index_select(&self.pair_i, 1)? - sites.index_select(&self.pair_j, 1)?)?;
         (d.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()

@@ -1,5 +1,5 @@
 //! DDPM and DDIM sampling, generic over anything that predicts x̂₀ (the network, or a toy model in
-//! tests), with UWB guidance as an optional mean shift.
+//! tests), with UWB guidance as an optional mean shift and a guided refinement of the final sample.
 
 use super::schedule::Schedule;
 use super::smoothing::smooth_channels;
