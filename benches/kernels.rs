@@ -55,7 +55,7 @@ fn kernels(c: &mut Criterion) {
         &sites,
         &rec.frames[..w],
         true,
-        ultrapose::poser::sampler::SampleSettings::default().orientation_weight,
+        &model.info.sampling,
         w,
         &dev,
     )

@@ -134,7 +134,7 @@ pub fn run(
         &sites,
         &frames[..w],
         true,
-        SampleSettings::default().orientation_weight,
+        &model.info.sampling,
         w,
         &dev,
     )? {

@@ -175,18 +175,15 @@ impl Poser {
         let t = frames.len();
         let cond = self.condition(x_imu, layout, t)?;
         let (history, anchor) = self.history(previous)?;
-        let mut guide = Guidance::new(
+        let guide = Guidance::new(
             &self.skeleton,
             &self.sites,
             frames,
             self.net().config.use_uwb,
-            settings.orientation_weight,
+            settings,
             self.net().config.window,
             &self.device(),
         )?;
-        if let Some(g) = guide.as_mut() {
-            g.smoothing = settings.guidance_sigma;
-        }
         let model = WindowModel {
             net: self.net(),
             cond: &cond,

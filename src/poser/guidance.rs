@@ -16,8 +16,8 @@
 use super::config::MOTION_DIM;
 use super::features::TRANSLATION;
 use super::rotations::rot6d_to_matrix;
-use super::sampler::Guide;
-use super::smoothing::smooth_channels;
+use super::sampler::{Guide, SampleSettings};
+use super::smoothing::smooth_over_time;
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
@@ -25,16 +25,24 @@ use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
 use candle_core::{D, DType, Device, IndexOp, Result, Tensor, Var};
+use glam::Vec3;
 
 pub struct Guidance {
     frames: usize,
     /// T_w of the loss's mean (the model's window length).
     full_window: usize,
-    bones: Vec<[f32; 3]>,
+    /// Rest bone vectors (1, 1, 3) per joint.
+    bones: Vec<Tensor>,
     /// Joints on the way from the root to any joint that carries a sensor, in tree order.
     needed: Vec<usize>,
-    /// Per sensor: (joint, weight, offset from the joint in its rest frame).
-    sites: Vec<Vec<(usize, f32, [f32; 3])>>,
+    /// Per sensor: (joint, weight, offset (1, 1, 3) from the joint in its rest frame).
+    sites: Vec<Vec<(usize, f32, Tensor)>>,
+    /// FK starts from the root at the origin with identity rotation (T, 3, 3) and (T, 3):
+    /// neither term depends on the root's pose.
+    root_rotation: Tensor,
+    root_position: Tensor,
+    /// −1 on the channels the gradient may move, 0 on the root rotation, translation, contacts.
+    keep: Tensor,
     measured: Tensor,
     mask: Tensor,
     /// Measured root-relative orientations of the five non-root sensors (T, 5, 3, 3) and their
@@ -43,16 +51,16 @@ pub struct Guidance {
     orientation_mask: Tensor,
     pair_i: Tensor,
     pair_j: Tensor,
-    device: Device,
     /// σ (frames) of the temporal smoothing of the gradient.
-    pub smoothing: f32,
+    smoothing: f32,
     /// w_R, the weight of the orientation term.
     orientation_weight: f32,
 }
 
 impl Guidance {
     /// Targets from the frames of one window; `None` when nothing in them can guide. The
-    /// distances count only with `use_distances` (a model that was trained with UWB).
+    /// distances count only with `use_distances` (a model that was trained with UWB); the
+    /// orientation weight and the gradient's smoothing come from `settings`.
     /// `full_window`: the model's window length T_w, which the loss is normalised by whatever the
     /// length of this window. The reference's windows are always full; dividing by a short
     /// window's own length would guide each of its frames harder (21× for the 8 frames that end
@@ -62,10 +70,11 @@ impl Guidance {
         sites: &SensorSites,
         frames: &[SensorFrame],
         use_distances: bool,
-        orientation_weight: f32,
+        settings: &SampleSettings,
         full_window: usize,
         device: &Device,
     ) -> Result<Option<Self>> {
+        let orientation_weight = settings.orientation_weight;
         let has_pairs = use_distances && frames.iter().any(|f| f.valid_pairs() > 0);
         let has_orientations = orientation_weight > 0.0
             && frames
@@ -81,7 +90,8 @@ impl Guidance {
             .flat_map(|f| f.uwb_valid.map(|v| (v && use_distances) as u8 as f32))
             .collect();
         let mut needed_flag = [false; NUM_JOINTS];
-        let site_terms: Vec<Vec<(usize, f32, [f32; 3])>> = sites
+        let vector = |v: Vec3| Tensor::new(&v.to_array(), device)?.reshape((1, 1, 3));
+        let site_terms: Vec<Vec<(usize, f32, Tensor)>> = sites
             .sites
             .iter()
             .map(|s| {
@@ -93,11 +103,11 @@ impl Guidance {
                             needed_flag[c] = true;
                             k = PARENTS[c];
                         }
-                        (j, w, (s.rest - sites.rest_joints[j]).to_array())
+                        Ok((j, w, vector(s.rest - sites.rest_joints[j])?))
                     })
-                    .collect()
+                    .collect::<Result<_>>()
             })
-            .collect();
+            .collect::<Result<_>>()?;
         let mut ori = Vec::with_capacity(t * ROOT_SENSOR * 9);
         let mut ori_mask = Vec::with_capacity(t * ROOT_SENSOR);
         for f in frames {
@@ -120,7 +130,9 @@ impl Guidance {
         Ok(Some(Guidance {
             frames: t,
             full_window: full_window.max(1),
-            bones: (0..NUM_JOINTS).map(|j| skel.bone(j).to_array()).collect(),
+            bones: (0..NUM_JOINTS)
+                .map(|j| vector(skel.bone(j)))
+                .collect::<Result<_>>()?,
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
             sites: site_terms,
             measured: Tensor::from_vec(dist, (t, NUM_PAIRS), device)?,
@@ -129,8 +141,25 @@ impl Guidance {
             pair_j: idx(|p| p.1)?,
             orientations: Tensor::from_vec(ori, (t, ROOT_SENSOR, 3, 3), device)?,
             orientation_mask: Tensor::from_vec(ori_mask, (t, ROOT_SENSOR, 1, 1), device)?,
-            device: device.clone(),
-            smoothing: 0.0,
+            root_rotation: Tensor::eye(3, DType::F32, device)?
+                .unsqueeze(0)?
+                .broadcast_as((t, 3, 3))?
+                .contiguous()?,
+            root_position: Tensor::zeros((t, 3), DType::F32, device)?,
+            keep: Tensor::new(
+                (0..MOTION_DIM)
+                    .map(|c| {
+                        if c < 6 || c >= TRANSLATION {
+                            0.0f32
+                        } else {
+                            -1.0
+                        }
+                    })
+                    .collect::<Vec<_>>(),
+                device,
+            )?
+            .unsqueeze(0)?,
+            smoothing: settings.guidance_sigma,
             orientation_weight,
         }))
     }
@@ -143,32 +172,23 @@ impl Guidance {
             &x.narrow(1, 0, 6 * NUM_JOINTS)?
                 .reshape((t, NUM_JOINTS, 6))?,
         )?;
-        // the root's rotation and position cannot change distances: start from identity at 0
         let mut g: Vec<Option<Tensor>> = vec![None; NUM_JOINTS];
         let mut p: Vec<Option<Tensor>> = vec![None; NUM_JOINTS];
-        g[0] = Some(
-            Tensor::eye(3, DType::F32, &self.device)?
-                .unsqueeze(0)?
-                .broadcast_as((t, 3, 3))?
-                .contiguous()?,
-        );
-        p[0] = Some(Tensor::zeros((t, 3), DType::F32, &self.device)?);
-        let apply = |m: &Tensor, v: [f32; 3]| -> Result<Tensor> {
-            let v = Tensor::new(&v, &self.device)?.reshape((1, 1, 3))?;
-            m.broadcast_mul(&v)?.sum(D::Minus1)
-        };
+        g[0] = Some(self.root_rotation.clone());
+        p[0] = Some(self.root_position.clone());
+        let apply = |m: &Tensor, v: &Tensor| m.broadcast_mul(v)?.sum(D::Minus1);
         for &j in self.needed.iter().skip(1) {
             let par = PARENTS[j].expect("non-root");
             let gp = g[par].clone().expect("parent first");
-            p[j] = Some((p[par].as_ref().unwrap() + apply(&gp, self.bones[j])?)?);
+            p[j] = Some((p[par].as_ref().unwrap() + apply(&gp, &self.bones[j])?)?);
             g[j] = Some(gp.matmul(&rot.i((.., j))?.contiguous()?)?);
         }
         let mut site_pos = Vec::with_capacity(NUM_SENSORS);
         for terms in &self.sites {
             let mut acc: Option<Tensor> = None;
-            for &(j, w, off) in terms {
-                let term =
-                    ((p[j].as_ref().unwrap() + apply(g[j].as_ref().unwrap(), off)?)? * w as f64)?;
+            for (j, w, off) in terms {
+                let term = ((p[*j].as_ref().unwrap() + apply(g[*j].as_ref().unwrap(), off)?)?
+                    * *w as f64)?;
                 acc = Some(match acc {
                     Some(a) => (a + term)?,
                     None => term,
@@ -213,18 +233,15 @@ impl Guidance {
             .get(var.as_tensor())
             .cloned()
             .unwrap_or(var.as_tensor().zeros_like()?);
-        let keep: Vec<f32> = (0..MOTION_DIM)
-            .map(|c| if c < 6 || c >= TRANSLATION { 0.0 } else { -1.0 })
-            .collect();
-        let keep = Tensor::new(keep, &self.device)?.unsqueeze(0)?;
-        let g = g.broadcast_mul(&keep)?;
+        let g = g.broadcast_mul(&self.keep)?;
         // per-frame gradients follow per-frame errors; a correction smoothed over time fixes the
-        // slowly varying pose error without adding jitter
-        let mut flat = g.flatten_all()?.to_vec1::<f32>()?;
+        // slowly varying pose error without adding jitter (the masked channels stay zero)
+        let g = g.reshape(x0.shape())?;
         if self.smoothing > 0.0 {
-            smooth_channels(&mut flat, MOTION_DIM, 0..TRANSLATION, self.smoothing);
+            smooth_over_time(&g, self.smoothing)
+        } else {
+            Ok(g)
         }
-        Tensor::from_vec(flat, x0.shape(), &self.device)
     }
 }
 
@@ -242,6 +259,15 @@ mod tests {
     use crate::poser::features::encode_frame;
     use crate::signals::synthesize;
     use glam::{Quat, Vec3};
+
+    /// Settings with the gradient unsmoothed, so each frame's gradient is its own.
+    fn unsmoothed(orientation_weight: f32) -> SampleSettings {
+        SampleSettings {
+            orientation_weight,
+            guidance_sigma: 0.0,
+            ..Default::default()
+        }
+    }
 
     fn setup(t: usize, full_window: usize, orientation_weight: f32) -> (Guidance, Tensor) {
         let skel = Skeleton::smpl_male();
@@ -261,7 +287,7 @@ mod tests {
             &sites,
             &frames,
             true,
-            orientation_weight,
+            &unsmoothed(orientation_weight),
             full_window,
             &dev,
         )
@@ -347,12 +373,13 @@ mod tests {
             f.imu_valid = [true; NUM_SENSORS];
         }
         let dev = Device::Cpu;
-        let none = Guidance::new(skel, &sites, &frames, true, 0.0, 2, &dev)?;
+        let none = Guidance::new(skel, &sites, &frames, true, &unsmoothed(0.0), 2, &dev)?;
         assert!(
             none.is_none(),
             "no pair and no orientation term: nothing guides"
         );
-        let g = Guidance::new(skel, &sites, &frames, false, 10.0, 2, &dev)?.expect("orientations");
+        let g = Guidance::new(skel, &sites, &frames, false, &unsmoothed(10.0), 2, &dev)?
+            .expect("orientations");
         // identity orientations measured, a bent pose predicted: the gradient unbends it
         assert!(g.loss(&x0)?.to_scalar::<f32>()? > 0.1);
         assert!(g.gradient(&x0)?.abs()?.max_all()?.to_scalar::<f32>()? > 1e-3);

@@ -2,7 +2,7 @@
 //! tests), with UWB guidance as an optional mean shift and a guided refinement of the final sample.
 
 use super::schedule::Schedule;
-use super::smoothing::smooth_channels;
+use super::smoothing::smooth_over_time;
 use candle_core::{Device, Result, Tensor};
 use rand::{SeedableRng, rngs::StdRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -192,14 +192,6 @@ pub fn sample(
         x = (&start + smooth_over_time(&(x - &start)?, CORRECTION_SIGMA)?)?;
     }
     Ok(x)
-}
-
-/// Gaussian smoothing of a tensor along its first (time) axis.
-fn smooth_over_time(x: &Tensor, sigma: f32) -> Result<Tensor> {
-    let width = x.elem_count() / x.dim(0)?.max(1);
-    let mut v = x.flatten_all()?.to_vec1::<f32>()?;
-    smooth_channels(&mut v, width, 0..width, sigma);
-    Tensor::from_vec(v, x.shape(), x.device())
 }
 
 #[cfg(test)]
