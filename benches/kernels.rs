@@ -57,12 +57,12 @@ fn kernels(c: &mut Criterion) {
         true,
         &model.info.sampling,
         w,
-        &dev,
     )
-    .unwrap()
     .expect("demo has UWB");
-    g.bench_function("guidance gradient (FK + autograd)", |b| {
-        b.iter(|| guide.gradient(&x).unwrap())
+    let xv = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let mut out = vec![0.0f32; xv.len()];
+    g.bench_function("guidance gradient (FK + reverse pass)", |b| {
+        b.iter(|| guide.gradient(&xv, &mut out))
     });
     g.finish();
 }

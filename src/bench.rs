@@ -19,6 +19,97 @@ pub struct Row {
     pub value: f64,
     pub unit: String,
     pub note: String,
+    /// The PyTorch twin's figure for the same work, in `unit` (`bench --torch`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torch: Option<f64>,
+}
+
+impl Row {
+    /// ultrapose's time over PyTorch's for the same work (< 1: ultrapose is faster).
+    pub fn torch_ratio(&self) -> Option<f64> {
+        let t = self.torch?;
+        Some(if self.unit == "tokens/s" {
+            t / self.value
+        } else {
+            self.value / t
+        })
+    }
+}
+
+/// What `../shared/bench/torch_poser_bench.py --json` writes: the PyTorch twin of the compact
+/// preset timed on this machine.
+#[derive(Clone, Debug, Deserialize)]
+pub struct TorchTwin {
+    pub torch: String,
+    pub threads: usize,
+    pub latent: usize,
+    pub denoiser_step_201_ms: f64,
+    pub denoiser_step_61_ms: f64,
+    pub estimator_170_ms: f64,
+    pub train_step_b64_ms: f64,
+    pub train_tokens_per_s: f64,
+}
+
+impl TorchTwin {
+    pub fn read(path: &std::path::Path) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| {
+            format!(
+                "{}: not a torch_poser_bench.py --json report",
+                path.display()
+            )
+        })
+    }
+
+    /// The twin's figure for a bench row, in the row's unit.
+    fn figure(&self, what: &str) -> Option<f64> {
+        Some(match what {
+            ROW_DENOISER_FULL => self.denoiser_step_201_ms,
+            ROW_DENOISER_ONLINE => self.denoiser_step_61_ms,
+            ROW_ESTIMATOR => self.estimator_170_ms,
+            ROW_TRAIN_STEP => self.train_step_b64_ms / 1e3,
+            ROW_TRAIN_THROUGHPUT => self.train_tokens_per_s,
+            _ => return None,
+        })
+    }
+}
+
+const ROW_DENOISER_FULL: &str = "denoiser step (one window)";
+const ROW_DENOISER_ONLINE: &str = "denoiser step (online window)";
+const ROW_ESTIMATOR: &str = "rotation estimator (one window)";
+const ROW_TRAIN_STEP: &str = "training step (fwd + bwd + Adam)";
+const ROW_TRAIN_THROUGHPUT: &str = "training throughput";
+
+impl BenchReport {
+    /// Sets each row's PyTorch figure from the twin run with this report's thread count, and
+    /// prints the side-by-side table (ratio > 1: ultrapose is slower).
+    pub fn compare(&mut self, twins: &[TorchTwin]) {
+        let Some(twin) = twins.iter().find(|t| t.threads == self.threads) else {
+            if !twins.is_empty() {
+                println!(
+                    "no PyTorch figures for {} threads (have: {:?})",
+                    self.threads,
+                    twins.iter().map(|t| t.threads).collect::<Vec<_>>()
+                );
+            }
+            return;
+        };
+        println!(
+            "\nagainst PyTorch {} ({} threads; ratio = ultrapose / PyTorch time, < 1 is faster)",
+            twin.torch, twin.threads
+        );
+        for row in &mut self.rows {
+            row.torch = twin.figure(&row.what);
+            if let (Some(t), Some(ratio)) = (row.torch, row.torch_ratio()) {
+                println!(
+                    "{:<44} {:>10.3} {:>10.3} {:<10} ratio {ratio:.2}",
+                    row.what, row.value, t, row.unit
+                );
+            }
+        }
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -71,6 +162,7 @@ pub fn run(
             value,
             unit: unit.into(),
             note,
+            torch: None,
         });
     };
     let name = model.info.name.clone();
@@ -116,31 +208,47 @@ pub fn run(
     let cond = Tensor::randn(0f32, 1.0, (w, 1, 154), &dev)?;
     let hist = Tensor::zeros((cfg.history, 1, MOTION_DIM), DType::F32, &dev)?;
     let steps = Tensor::new(&[10u32], &dev)?;
-    let t = time(10, || {
-        model
-            .net
-            .denoiser
-            .forward(&x, &cond, &hist, &steps, false)
-            .unwrap()
+    let kernel = crate::poser::kernels::Isa::best().name();
+    for (what, frames) in [
+        (ROW_DENOISER_FULL, w),
+        (ROW_DENOISER_ONLINE, OnlineSettings::default().window.min(w)),
+    ] {
+        let (x, cond) = (x.narrow(0, 0, frames)?, cond.narrow(0, 0, frames)?);
+        let t = time(20, || {
+            model
+                .net
+                .denoiser
+                .forward(&x, &cond, &hist, &steps, false)
+                .unwrap()
+        });
+        push(
+            what,
+            t * 1e3,
+            "ms",
+            format!(
+                "{} tokens, batch 1, {kernel} kernel",
+                1 + cfg.history + frames
+            ),
+        );
+    }
+    let layout = Tensor::randn(0f32, 1.0, (w, 1, crate::poser::networks::LAYOUT_DIM), &dev)?;
+    let x_imu = Tensor::randn(0f32, 1.0, (w, 1, crate::poser::config::IMU_DIM), &dev)?;
+    let betas = Tensor::zeros((w, 1, crate::poser::networks::BETA_DIM), DType::F32, &dev)?;
+    let t = time(20, || {
+        model.net.condition(&x_imu, &layout, &betas, false).unwrap()
     });
     push(
-        "denoiser step (one window)",
+        ROW_ESTIMATOR,
         t * 1e3,
         "ms",
-        format!("{} tokens, batch 1", 1 + cfg.history + w),
+        format!("{w} frames, batch 1, with the layout's orientation"),
     );
-    if let Some(g) = Guidance::new(
-        &skel,
-        &sites,
-        &frames[..w],
-        true,
-        &model.info.sampling,
-        w,
-        &dev,
-    )? {
-        let t = time(10, || g.gradient(&x).unwrap());
+    if let Some(g) = Guidance::new(&skel, &sites, &frames[..w], true, &model.info.sampling, w) {
+        let xv = x.flatten_all()?.to_vec1::<f32>()?;
+        let mut out = vec![0.0f32; xv.len()];
+        let t = time(200, || g.gradient(&xv, &mut out));
         push(
-            "guidance gradient (FK + autograd)",
+            "guidance gradient (FK + reverse pass)",
             t * 1e3,
             "ms",
             format!("{w} frames"),
@@ -233,13 +341,13 @@ pub fn run(
         let el = start.elapsed().as_secs_f64() / steps as f64;
         let tokens = ts.batch * (1 + cfg.history + cfg.window);
         push(
-            "training step (fwd + bwd + Adam)",
+            ROW_TRAIN_STEP,
             el,
             "s",
             format!("batch {}, {} tokens", ts.batch, tokens),
         );
         push(
-            "training throughput",
+            ROW_TRAIN_THROUGHPUT,
             tokens as f64 / el,
             "tokens/s",
             String::new(),

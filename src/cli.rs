@@ -113,6 +113,10 @@ enum Command {
         export_minutes: Option<f64>,
         #[arg(long)]
         json: Option<PathBuf>,
+        /// The PyTorch twin's `--json` reports (`../shared/bench/torch_poser_bench.py`): the
+        /// one with this run's thread count gives a ratio column.
+        #[arg(long, num_args = 1..)]
+        torch: Vec<PathBuf>,
     },
     /// Train a poser model (or continue training one).
     Train(TrainArgs),
@@ -527,7 +531,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 motion = motion.slice(0..n);
             }
             if let Some(total) = loop_to_seconds {
-                motion = looped(&motion, (total * motion.fps) as usize);
+                motion = motion.looped((total * motion.fps) as usize);
             }
             let rec = crate::record::Recording::synthesized(
                 &motion,
@@ -559,7 +563,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             live,
             export_minutes,
             json,
+            torch,
         } => {
+            let twins = torch
+                .iter()
+                .map(|p| crate::bench::TorchTwin::read(p))
+                .collect::<anyhow::Result<Vec<_>>>()?;
             let (rec, _) = crate::record::read_recording(&recording)?;
             let m = crate::poser::model::LoadedModel::load(&model)?;
             println!(
@@ -569,7 +578,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 rayon::current_num_threads(),
                 m.info.name
             );
-            let report = crate::bench::run(
+            let mut report = crate::bench::run(
                 m,
                 &rec,
                 &recording.display().to_string(),
@@ -578,6 +587,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     export_minutes,
                 },
             )?;
+            report.compare(&twins);
             if let Some(j) = json {
                 std::fs::write(&j, serde_json::to_string_pretty(&report)? + "\n")?;
             }
@@ -1615,19 +1625,6 @@ fn export(args: ExportArgs) -> anyhow::Result<()> {
         println!("{}, {}", jp.display(), sp.display());
     }
     Ok(())
-}
-
-/// The motion repeated to `frames` frames; each repeat starts where the previous one ended (x, z).
-fn looped(m: &crate::body::Motion, frames: usize) -> crate::body::Motion {
-    let mut out = m.clone();
-    let mut shift = glam::Vec3::ZERO;
-    while out.len() < frames {
-        shift += (m.root[m.len() - 1] - m.root[0]) * glam::Vec3::new(1.0, 0.0, 1.0);
-        let take = (frames - out.len()).min(m.len());
-        out.local_rot.extend_from_slice(&m.local_rot[..take]);
-        out.root.extend(m.root[..take].iter().map(|&p| p + shift));
-    }
-    out
 }
 
 fn live(args: LiveArgs) -> anyhow::Result<()> {

@@ -439,14 +439,36 @@ pub fn markdown(r: &Results, model: &LoadedModel, benches: &[crate::bench::Bench
                 b.git_commit, b.cores, b.threads, b.model, b.recording, b.peak_rss_mb
             ),
         );
+        // the PyTorch twin's figures (`bench --torch`) side by side, when the run had them
+        let torch = b.rows.iter().any(|x| x.torch.is_some());
         w(
             &mut s,
-            "| what | value | unit | note |\n|---|---|---|---|".into(),
+            if torch {
+                "| what | value | PyTorch | ratio | unit | note |\n|---|---|---|---|---|---|".into()
+            } else {
+                "| what | value | unit | note |\n|---|---|---|---|".into()
+            },
         );
         for x in &b.rows {
+            let row = match (torch, x.torch.zip(x.torch_ratio())) {
+                (false, _) => format!("| {} | {:.3} | {} | {} |", x.what, x.value, x.unit, x.note),
+                (true, None) => format!(
+                    "| {} | {:.3} | | | {} | {} |",
+                    x.what, x.value, x.unit, x.note
+                ),
+                (true, Some((t, ratio))) => {
+                    format!(
+                        "| {} | {:.3} | {t:.3} | {ratio:.2}× | {} | {} |",
+                        x.what, x.value, x.unit, x.note
+                    )
+                }
+            };
+            w(&mut s, row);
+        }
+        if torch {
             w(
                 &mut s,
-                format!("| {} | {:.3} | {} | {} |", x.what, x.value, x.unit, x.note),
+                "\nPyTorch: `../shared/bench/torch_poser_bench.py THREADS --json F`, the same run as `ultrapose bench --torch F`; ratio = ultrapose's time over PyTorch's (< 1: ultrapose is faster).".into(),
             );
         }
     }

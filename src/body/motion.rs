@@ -49,6 +49,21 @@ impl Motion {
         (0..self.len()).map(|f| self.pose(skel, f)).collect()
     }
 
+    /// The motion repeated to `frames` frames; each repeat starts where the previous one ended
+    /// (x, z).
+    pub fn looped(&self, frames: usize) -> Motion {
+        let mut out = self.clone();
+        let mut shift = Vec3::ZERO;
+        while out.len() < frames && !self.is_empty() {
+            shift += (self.root[self.len() - 1] - self.root[0]) * Vec3::new(1.0, 0.0, 1.0);
+            let take = (frames - out.len()).min(self.len());
+            out.local_rot.extend_from_slice(&self.local_rot[..take]);
+            out.root
+                .extend(self.root[..take].iter().map(|&p| p + shift));
+        }
+        out
+    }
+
     pub fn slice(&self, range: std::ops::Range<usize>) -> Motion {
         Motion {
             fps: self.fps,

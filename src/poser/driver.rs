@@ -182,8 +182,7 @@ impl Poser {
             self.net().config.use_uwb,
             settings,
             self.net().config.window,
-            &self.device(),
-        )?;
+        );
         let model = WindowModel {
             net: self.net(),
             cond: &cond,
@@ -481,8 +480,28 @@ pub struct OnlinePose {
     pub seconds: f64,
 }
 
+/// Moves the x/z root translation of `rows` so that they continue from `posed` (the pose emitted
+/// for the frame before them) by the window's own per-frame steps; `estimate` is the window's
+/// estimate of that frame. Each window's translation is only known relative to its anchor, and
+/// windows one frame apart disagree there: taking a root as the anchor's plus the window's
+/// displacement would chain every frame to the frame a window earlier, 30 interleaved chains
+/// that drift apart (and, fed back as jagged history, diverge).
+fn continue_translation(
+    rows: &mut [[f32; MOTION_DIM]],
+    estimate: &[f32; MOTION_DIM],
+    posed: &[f32; MOTION_DIM],
+) {
+    for c in [TRANSLATION, TRANSLATION + 2] {
+        let shift = posed[c] - estimate[c];
+        for r in rows.iter_mut() {
+            r[c] += shift;
+        }
+    }
+}
+
 /// The online driver: for each new frame it samples the last `window` frames (after the
-/// emitted poses before them as history) and emits the pose of the newest frame only.
+/// emitted poses before them as history) and emits the pose of the newest frame only, its root
+/// continuing from the previous emitted one by the window's last step.
 pub struct OnlinePoser<'a> {
     poser: &'a Poser,
     settings: OnlineSettings,
@@ -593,16 +612,26 @@ impl<'a> OnlinePoser<'a> {
         };
         // the same noise for every window: consecutive windows then differ only by their inputs,
         // so the emitted poses do not carry fresh sampling noise each frame
-        let (rows, _) =
+        let (mut rows, _) =
             self.poser
                 .window(&frames, &x_imu, &layout, &previous, &self.settings.sample)?;
-        let last = *rows.last().expect("one frame at least");
         // frames observed without a pose take theirs from this window
         let e = self.emitted.len();
         let fill = self.unposed.min(rows.len() - 1).min(e);
+        let first_new = rows.len() - 1 - fill;
+        // the window's own estimate of the frame before the first new row: the row before it,
+        // or the history's last frame (the anchor)
+        let estimate = match first_new {
+            0 => previous.last(),
+            i => Some(&rows[i - 1]),
+        };
+        if let (Some(est), Some(posed)) = (estimate.copied(), e.checked_sub(fill + 1)) {
+            continue_translation(&mut rows[first_new..], &est, &self.emitted[posed]);
+        }
+        let last = *rows.last().expect("one frame at least");
         self.filled.clear();
         for i in 0..fill {
-            let row = rows[rows.len() - 1 - fill + i];
+            let row = rows[first_new + i];
             self.emitted[e - fill + i] = row;
             self.filled.push(row);
         }

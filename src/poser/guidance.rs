@@ -1,9 +1,10 @@
-//! UWB-diffusion guidance: forward kinematics of the predicted x̂₀ on tensors to the six sensor
-//! sites, the squared error of their pairwise distances against the measured (valid) ones, and
-//! its gradient by candle autograd. As in the reference, distances are in cm and the loss is a
-//! mean over the 36·T_w entries of the distance matrices of a full window (each pair once;
-//! invalid pairs count zero). Ours adds an IMU-orientation term: the root-relative rotations G_s
-//! of the five non-root sensors' joints against the measured root-relative orientations R_s:
+//! UWB-diffusion guidance: forward kinematics of the predicted x̂₀ to the six sensor sites, the
+//! squared error of their pairwise distances against the measured (valid) ones, and its gradient
+//! by an explicit reverse pass through the kinematic chain (6D → matrix, the chain, the sites).
+//! As in the reference, distances are in cm and the loss is a mean over the 36·T_w entries of the
+//! distance matrices of a full window (each pair once; invalid pairs count zero). Ours adds an
+//! IMU-orientation term: the root-relative rotations G_s of the five non-root sensors' joints
+//! against the measured root-relative orientations R_s:
 //!
 //! `L = (1 / 36T_w) Σ_n Σ_{i<j valid} (100 d̂_ij − 100 d_ij)² + (w_R / T_w) Σ_n Σ_{s valid} ‖G_s − R_s‖²_F`,
 //! `g = −∂L/∂x̂₀`,
@@ -12,49 +13,111 @@
 //! depends on them). The sampler then shifts the step's mean by `λ·Σ_t·g`. The network takes the
 //! orientations as input but, on motion unlike its training data, poses the sensors' bones
 //! differently from what they measured; the term pulls them back.
+//!
+//! Each frame's loss depends on that frame's x̂₀ alone, so the reverse pass runs per frame on
+//! stack arrays (no autograd graph, no allocation): microseconds a frame, where the refinement
+//! calls it a few hundred times per window. The tests check it against candle autograd of the
+//! same loss written with tensor ops, and against finite differences.
 
 use super::config::MOTION_DIM;
 use super::features::TRANSLATION;
-use super::rotations::rot6d_to_matrix;
 use super::sampler::{Guide, SampleSettings};
-use super::smoothing::smooth_over_time;
+use super::smoothing::gaussian_weights;
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
-use candle_core::{D, DType, Device, IndexOp, Result, Tensor, Var};
-use glam::Vec3;
+use glam::{Mat3, Vec3};
+use rayon::prelude::*;
+
+/// Norms below this are clamped in the 6D decoding (as the tensor decoder does).
+const NORM_FLOOR: f32 = 1e-8;
 
 pub struct Guidance {
     frames: usize,
     /// T_w of the loss's mean (the model's window length).
     full_window: usize,
-    /// Rest bone vectors (1, 1, 3) per joint.
-    bones: Vec<Tensor>,
-    /// Joints on the way from the root to any joint that carries a sensor, in tree order.
+    /// Rest bone vector (from the parent) per joint.
+    bones: [Vec3; NUM_JOINTS],
+    /// Joints on the way from the root to any joint that carries a sensor, in tree order, root
+    /// first.
     needed: Vec<usize>,
-    /// Per sensor: (joint, weight, offset (1, 1, 3) from the joint in its rest frame).
-    sites: Vec<Vec<(usize, f32, Tensor)>>,
-    /// FK starts from the root at the origin with identity rotation (T, 3, 3) and (T, 3):
-    /// neither term depends on the root's pose.
-    root_rotation: Tensor,
-    root_position: Tensor,
-    /// −1 on the channels the gradient may move, 0 on the root rotation, translation, contacts.
-    keep: Tensor,
-    measured: Tensor,
-    mask: Tensor,
-    /// Measured root-relative orientations of the five non-root sensors (T, 5, 3, 3) and their
-    /// validity (T, 5, 1, 1).
-    orientations: Tensor,
-    orientation_mask: Tensor,
-    pair_i: Tensor,
-    pair_j: Tensor,
-    /// σ (frames) of the temporal smoothing of the gradient.
-    smoothing: f32,
+    /// Per sensor: (joint, weight, offset from the joint in its rest frame).
+    sites: Vec<Vec<(usize, f32, Vec3)>>,
+    /// Per frame: measured distances (m) and their weights (1 valid, 0 not).
+    measured: Vec<[f32; NUM_PAIRS]>,
+    mask: Vec<[f32; NUM_PAIRS]>,
+    /// Per frame: measured root-relative orientations of the five non-root sensors and whether
+    /// each counts.
+    orientations: Vec<[Mat3; ROOT_SENSOR]>,
+    orientation_mask: Vec<[bool; ROOT_SENSOR]>,
+    /// Weights of the temporal smoothing of the gradient (empty: none).
+    smoothing: Vec<f32>,
     /// w_R, the weight of the orientation term.
     orientation_weight: f32,
+    /// The unsmoothed gradient, reused across calls.
+    scratch: std::sync::Mutex<Vec<f32>>,
+}
+
+/// Gram–Schmidt decoding of one 6D rotation (columns c0, c1, c0×c1), norms clamped at
+/// [`NORM_FLOOR`]; returns the matrix and what the reverse pass needs.
+struct Decoded {
+    m: Mat3,
+    c0: Vec3,
+    c1: Vec3,
+    b: Vec3,
+    na: f32,
+    nu: f32,
+}
+
+fn decode(r: &[f32]) -> Decoded {
+    let a = Vec3::new(r[0], r[1], r[2]);
+    let b = Vec3::new(r[3], r[4], r[5]);
+    let na = a.length().max(NORM_FLOOR);
+    let c0 = a / na;
+    let u = b - c0 * c0.dot(b);
+    let nu = u.length().max(NORM_FLOOR);
+    let c1 = u / nu;
+    Decoded {
+        m: Mat3::from_cols(c0, c1, c0.cross(c1)),
+        c0,
+        c1,
+        b,
+        na,
+        nu,
+    }
+}
+
+/// ∂L/∂(6D) from ∂L/∂M of a decoded rotation (the reverse of [`decode`]).
+fn decode_backward(d: &Decoded, dm: Mat3, out: &mut [f32]) {
+    // c2 = c0 × c1
+    let mut dc0 = dm.x_axis + d.c1.cross(dm.z_axis);
+    let dc1 = dm.y_axis + dm.z_axis.cross(d.c0);
+    // c1 = u / |u| (the projection vanishes where the norm is clamped)
+    let du = if d.nu > NORM_FLOOR {
+        (dc1 - d.c1 * d.c1.dot(dc1)) / d.nu
+    } else {
+        dc1 / d.nu
+    };
+    // u = b − c0 (c0·b)
+    let c0_du = d.c0.dot(du);
+    let db = du - d.c0 * c0_du;
+    dc0 -= du * d.c0.dot(d.b) + d.b * c0_du;
+    // c0 = a / |a|
+    let da = if d.na > NORM_FLOOR {
+        (dc0 - d.c0 * d.c0.dot(dc0)) / d.na
+    } else {
+        dc0 / d.na
+    };
+    out[..3].copy_from_slice(&da.to_array());
+    out[3..6].copy_from_slice(&db.to_array());
+}
+
+/// `a bᵀ`.
+fn outer(a: Vec3, b: Vec3) -> Mat3 {
+    Mat3::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
 impl Guidance {
@@ -72,8 +135,7 @@ impl Guidance {
         use_distances: bool,
         settings: &SampleSettings,
         full_window: usize,
-        device: &Device,
-    ) -> Result<Option<Self>> {
+    ) -> Option<Self> {
         let orientation_weight = settings.orientation_weight;
         let has_pairs = use_distances && frames.iter().any(|f| f.valid_pairs() > 0);
         let has_orientations = orientation_weight > 0.0
@@ -81,17 +143,10 @@ impl Guidance {
                 .iter()
                 .any(|f| f.imu_valid[ROOT_SENSOR] && f.imu_valid[..ROOT_SENSOR].contains(&true));
         if !has_pairs && !has_orientations {
-            return Ok(None);
+            return None;
         }
-        let t = frames.len();
-        let dist: Vec<f32> = frames.iter().flat_map(|f| f.dist).collect();
-        let mask: Vec<f32> = frames
-            .iter()
-            .flat_map(|f| f.uwb_valid.map(|v| (v && use_distances) as u8 as f32))
-            .collect();
         let mut needed_flag = [false; NUM_JOINTS];
-        let vector = |v: Vec3| Tensor::new(&v.to_array(), device)?.reshape((1, 1, 3));
-        let site_terms: Vec<Vec<(usize, f32, Tensor)>> = sites
+        let site_terms = sites
             .sites
             .iter()
             .map(|s| {
@@ -103,151 +158,176 @@ impl Guidance {
                             needed_flag[c] = true;
                             k = PARENTS[c];
                         }
-                        Ok((j, w, vector(s.rest - sites.rest_joints[j])?))
+                        (j, w, s.rest - sites.rest_joints[j])
                     })
-                    .collect::<Result<_>>()
+                    .collect()
             })
-            .collect::<Result<_>>()?;
-        let mut ori = Vec::with_capacity(t * ROOT_SENSOR * 9);
-        let mut ori_mask = Vec::with_capacity(t * ROOT_SENSOR);
-        for f in frames {
-            let rel = root_relative(f);
-            for s in 0..ROOT_SENSOR {
-                for r in 0..3 {
-                    for c in 0..3 {
-                        ori.push(rel.ori[s].col(c)[r]);
-                    }
-                }
-                ori_mask.push((f.imu_valid[s] && f.imu_valid[ROOT_SENSOR]) as u8 as f32);
+            .collect();
+        for &j in &SENSOR_JOINTS {
+            let mut k = Some(j);
+            while let Some(c) = k {
+                needed_flag[c] = true;
+                k = PARENTS[c];
             }
         }
-        let idx = |f: fn(&(usize, usize)) -> usize| {
-            Tensor::new(
-                PAIRS.iter().map(|p| f(p) as u32).collect::<Vec<_>>(),
-                device,
-            )
-        };
-        Ok(Some(Guidance {
-            frames: t,
+        let (orientations, orientation_mask) = frames
+            .iter()
+            .map(|f| {
+                let rel = root_relative(f);
+                (
+                    std::array::from_fn(|s| rel.ori[s]),
+                    std::array::from_fn(|s| f.imu_valid[s] && f.imu_valid[ROOT_SENSOR]),
+                )
+            })
+            .unzip();
+        Some(Guidance {
+            frames: frames.len(),
             full_window: full_window.max(1),
-            bones: (0..NUM_JOINTS)
-                .map(|j| vector(skel.bone(j)))
-                .collect::<Result<_>>()?,
+            bones: std::array::from_fn(|j| skel.bone(j)),
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
             sites: site_terms,
-            measured: Tensor::from_vec(dist, (t, NUM_PAIRS), device)?,
-            mask: Tensor::from_vec(mask, (t, NUM_PAIRS), device)?,
-            pair_i: idx(|p| p.0)?,
-            pair_j: idx(|p| p.1)?,
-            orientations: Tensor::from_vec(ori, (t, ROOT_SENSOR, 3, 3), device)?,
-            orientation_mask: Tensor::from_vec(ori_mask, (t, ROOT_SENSOR, 1, 1), device)?,
-            root_rotation: Tensor::eye(3, DType::F32, device)?
-                .unsqueeze(0)?
-                .broadcast_as((t, 3, 3))?
-                .contiguous()?,
-            root_position: Tensor::zeros((t, 3), DType::F32, device)?,
-            keep: Tensor::new(
-                (0..MOTION_DIM)
-                    .map(|c| {
-                        if c < 6 || c >= TRANSLATION {
-                            0.0f32
-                        } else {
-                            -1.0
-                        }
-                    })
-                    .collect::<Vec<_>>(),
-                device,
-            )?
-            .unsqueeze(0)?,
-            smoothing: settings.guidance_sigma,
+            measured: frames.iter().map(|f| f.dist).collect(),
+            mask: frames
+                .iter()
+                .map(|f| f.uwb_valid.map(|v| (v && use_distances) as u8 as f32))
+                .collect(),
+            orientations,
+            orientation_mask,
+            smoothing: if settings.guidance_sigma > 0.0 {
+                gaussian_weights(settings.guidance_sigma)
+            } else {
+                Vec::new()
+            },
             orientation_weight,
-        }))
+            scratch: Default::default(),
+        })
     }
 
-    /// Root-relative FK of x̂₀ (T, 151): the sensor sites (T, 6, 3) and the global rotations of
-    /// the five non-root sensor joints (T, 5, 3, 3).
-    fn kinematics(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
-        let t = self.frames;
-        let rot = rot6d_to_matrix(
-            &x.narrow(1, 0, 6 * NUM_JOINTS)?
-                .reshape((t, NUM_JOINTS, 6))?,
-        )?;
-        let mut g: Vec<Option<Tensor>> = vec![None; NUM_JOINTS];
-        let mut p: Vec<Option<Tensor>> = vec![None; NUM_JOINTS];
-        g[0] = Some(self.root_rotation.clone());
-        p[0] = Some(self.root_position.clone());
-        let apply = |m: &Tensor, v: &Tensor| m.broadcast_mul(v)?.sum(D::Minus1);
-        for &j in self.needed.iter().skip(1) {
+    /// Frame `n`'s share of `L` at its x̂₀ row `x` (151); with `grad`, also writes `∂L/∂x` there
+    /// (zero on the channels neither term depends on).
+    fn frame(&self, n: usize, x: &[f32], grad: Option<&mut [f32]>) -> f32 {
+        let tw = self.full_window as f32;
+        // forward: the chain from the root at the origin with identity rotation
+        let mut dec: [Option<Decoded>; NUM_JOINTS] = std::array::from_fn(|_| None);
+        let mut g = [Mat3::IDENTITY; NUM_JOINTS];
+        let mut p = [Vec3::ZERO; NUM_JOINTS];
+        for &j in &self.needed[1..] {
             let par = PARENTS[j].expect("non-root");
-            let gp = g[par].clone().expect("parent first");
-            p[j] = Some((p[par].as_ref().unwrap() + apply(&gp, &self.bones[j])?)?);
-            g[j] = Some(gp.matmul(&rot.i((.., j))?.contiguous()?)?);
+            let d = decode(&x[6 * j..6 * j + 6]);
+            p[j] = p[par] + g[par] * self.bones[j];
+            g[j] = g[par] * d.m;
+            dec[j] = Some(d);
         }
-        let mut site_pos = Vec::with_capacity(NUM_SENSORS);
-        for terms in &self.sites {
-            let mut acc: Option<Tensor> = None;
-            for (j, w, off) in terms {
-                let term = ((p[*j].as_ref().unwrap() + apply(g[*j].as_ref().unwrap(), off)?)?
-                    * *w as f64)?;
-                acc = Some(match acc {
-                    Some(a) => (a + term)?,
-                    None => term,
-                });
+        let site: [Vec3; NUM_SENSORS] = std::array::from_fn(|s| {
+            self.sites[s]
+                .iter()
+                .map(|&(j, w, off)| w * (p[j] + g[j] * off))
+                .sum()
+        });
+        // the loss and its gradient with respect to the sites and the sensor joints' rotations
+        let dist_scale = 1e4 / (36.0 * tw);
+        let mut loss = 0.0f32;
+        let mut d_site = [Vec3::ZERO; NUM_SENSORS];
+        for (k, &(i, j)) in PAIRS.iter().enumerate() {
+            if self.mask[n][k] == 0.0 {
+                continue;
             }
-            site_pos.push(acc.expect("every site has a joint"));
+            let delta = site[i] - site[j];
+            let d = (delta.length_squared() + 1e-12).sqrt();
+            let e = d - self.measured[n][k];
+            loss += dist_scale * self.mask[n][k] * e * e;
+            let gd = 2.0 * dist_scale * self.mask[n][k] * e / d;
+            d_site[i] += gd * delta;
+            d_site[j] -= gd * delta;
         }
-        let sites = Tensor::stack(&site_pos, 1)?; // (T, 6, 3)
-        let bones: Vec<Tensor> = SENSOR_JOINTS[..ROOT_SENSOR]
-            .iter()
-            .map(|&j| g[j].clone().expect("sensor joints are needed"))
-            .collect();
-        Ok((sites, Tensor::stack(&bones, 1)?))
-    }
-
-    /// Pairwise distances (T, 15) of sensor sites (T, 6, 3).
-    fn pair_distances(&self, sites: &Tensor) -> Result<Tensor> {
-        let d = (sites.index_select(&self.pair_i, 1)? - sites.index_select(&self.pair_j, 1)?)?;
-        (d.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()
-    }
-
-    /// The guidance loss `L` (cm²) of x̂₀ (T, [1,] 151).
-    pub fn loss(&self, x0: &Tensor) -> Result<Tensor> {
-        let x = x0.reshape((self.frames, MOTION_DIM))?;
-        let (sites, bones) = self.kinematics(&x)?;
-        let err = ((self.pair_distances(&sites)? - &self.measured)? * 100.0)?;
-        let l = ((err.sqr()? * &self.mask)?.sum_all()? / (36.0 * self.full_window as f64))?;
-        if self.orientation_weight == 0.0 {
-            return Ok(l);
+        let mut dg = [Mat3::ZERO; NUM_JOINTS];
+        let wo = self.orientation_weight / tw;
+        if wo != 0.0 {
+            for s in 0..ROOT_SENSOR {
+                if self.orientation_mask[n][s] {
+                    let diff = g[SENSOR_JOINTS[s]] - self.orientations[n][s];
+                    loss += wo
+                        * (diff.x_axis.length_squared()
+                            + diff.y_axis.length_squared()
+                            + diff.z_axis.length_squared());
+                    dg[SENSOR_JOINTS[s]] += diff * (2.0 * wo);
+                }
+            }
         }
-        let e = (bones - &self.orientations)?
-            .sqr()?
-            .broadcast_mul(&self.orientation_mask)?;
-        l + (e.sum_all()? * (self.orientation_weight as f64 / self.full_window as f64))?
+        let Some(grad) = grad else { return loss };
+        // reverse: sites → joints → up the chain → each joint's 6D
+        let mut dp = [Vec3::ZERO; NUM_JOINTS];
+        for (s, terms) in self.sites.iter().enumerate() {
+            for &(j, w, off) in terms {
+                dp[j] += w * d_site[s];
+                dg[j] += outer(w * d_site[s], off);
+            }
+        }
+        grad.fill(0.0);
+        for &j in self.needed[1..].iter().rev() {
+            let par = PARENTS[j].expect("non-root");
+            let d = dec[j].as_ref().expect("decoded on the way down");
+            // p_j = p_par + G_par b_j,  G_j = G_par R_j
+            let dpj = dp[j];
+            dp[par] += dpj;
+            dg[par] += outer(dpj, self.bones[j]) + dg[j] * d.m.transpose();
+            decode_backward(d, g[par].transpose() * dg[j], &mut grad[6 * j..6 * j + 6]);
+        }
+        loss
     }
 
-    /// `g = −∂L/∂x̂₀`, masked, in the shape of `x0`.
-    pub fn gradient(&self, x0: &Tensor) -> Result<Tensor> {
-        let var = Var::from_tensor(&x0.reshape((self.frames, MOTION_DIM))?.detach())?;
-        let grads = self.loss(var.as_tensor())?.backward()?;
-        let g = grads
-            .get(var.as_tensor())
-            .cloned()
-            .unwrap_or(var.as_tensor().zeros_like()?);
-        let g = g.broadcast_mul(&self.keep)?;
+    /// The guidance loss `L` (cm²) of x̂₀, frame-major rows of 151.
+    pub fn loss(&self, x0: &[f32]) -> f64 {
+        x0.chunks_exact(MOTION_DIM)
+            .take(self.frames)
+            .enumerate()
+            .map(|(n, x)| self.frame(n, x, None) as f64)
+            .sum()
+    }
+
+    /// `g = −∂L/∂x̂₀`, masked (the root rotation, translation and contacts stay zero) and
+    /// smoothed over time, into `out` (the layout of `x0`).
+    pub fn gradient(&self, x0: &[f32], out: &mut [f32]) {
+        assert_eq!(x0.len(), self.frames * MOTION_DIM, "one x̂₀ row per frame");
+        let frame_gradients = |raw: &mut [f32]| {
+            let rows = raw
+                .par_chunks_mut(MOTION_DIM)
+                .zip(x0.par_chunks(MOTION_DIM))
+                .enumerate()
+                .with_min_len(16);
+            rows.for_each(|(n, (g, x))| {
+                self.frame(n, x, Some(g));
+                g.iter_mut().for_each(|v| *v = -*v);
+            });
+        };
+        if self.smoothing.is_empty() {
+            frame_gradients(out);
+            return;
+        }
+        let mut raw = self.scratch.lock().expect("guidance scratch");
+        raw.resize(x0.len(), 0.0);
+        frame_gradients(&mut raw);
         // per-frame gradients follow per-frame errors; a correction smoothed over time fixes the
-        // slowly varying pose error without adding jitter (the masked channels stay zero)
-        let g = g.reshape(x0.shape())?;
-        if self.smoothing > 0.0 {
-            smooth_over_time(&g, self.smoothing)
-        } else {
-            Ok(g)
+        // slowly varying pose error without adding jitter (reflected at the ends, row by row so
+        // the channels vectorise; the masked channels stay zero)
+        let (t, r) = (self.frames, self.smoothing.len() / 2);
+        let moving = 6..TRANSLATION;
+        for (f, dst) in out.chunks_exact_mut(MOTION_DIM).enumerate() {
+            dst.fill(0.0);
+            for (k, &w) in self.smoothing.iter().enumerate() {
+                let src = super::smoothing::reflect(f as isize + k as isize - r as isize, t);
+                let src = &raw[src * MOTION_DIM..][moving.clone()];
+                for (d, s) in dst[moving.clone()].iter_mut().zip(src) {
+                    *d += w * s;
+                }
+            }
         }
     }
 }
 
 impl Guide for Guidance {
-    fn direction(&self, x0: &Tensor) -> Result<Tensor> {
-        self.gradient(x0)
+    fn direction(&self, x0: &[f32], out: &mut [f32]) {
+        self.gradient(x0, out)
     }
 }
 
@@ -257,8 +337,10 @@ mod tests {
     use crate::body::Motion;
     use crate::body::rotation::axis_angle_to_quat;
     use crate::poser::features::encode_frame;
+    use crate::poser::rotations::rot6d_to_matrix;
     use crate::signals::synthesize;
-    use glam::{Quat, Vec3};
+    use candle_core::{D, Device, IndexOp, Result, Tensor, Var};
+    use glam::Quat;
 
     /// Settings with the gradient unsmoothed, so each frame's gradient is its own.
     fn unsmoothed(orientation_weight: f32) -> SampleSettings {
@@ -269,7 +351,7 @@ mod tests {
         }
     }
 
-    fn setup(t: usize, full_window: usize, orientation_weight: f32) -> (Guidance, Tensor) {
+    fn setup(t: usize, full_window: usize, settings: &SampleSettings) -> (Guidance, Vec<f32>) {
         let skel = Skeleton::smpl_male();
         let sites = SensorSites::from_offsets(skel);
         let rots: Vec<[Quat; NUM_JOINTS]> = (0..t)
@@ -281,108 +363,229 @@ mod tests {
             .collect();
         let m = Motion::new(60.0, rots, vec![Vec3::new(0.0, 0.9, 0.0); t]);
         let frames = synthesize(&m, skel, &sites);
-        let dev = Device::Cpu;
-        let g = Guidance::new(
-            skel,
-            &sites,
-            &frames,
-            true,
-            &unsmoothed(orientation_weight),
-            full_window,
-            &dev,
-        )
-        .unwrap()
-        .unwrap();
-        let x: Vec<f32> = (0..t)
+        let g = Guidance::new(skel, &sites, &frames, true, settings, full_window).unwrap();
+        let x = (0..t)
             .flat_map(|f| encode_frame(&m.local_rot[f], m.root[f], Vec3::ZERO, [0.0; 4]))
             .collect();
-        (g, Tensor::from_vec(x, (t, 1, MOTION_DIM), &dev).unwrap())
+        (g, x)
+    }
+
+    /// `x` plus seeded noise of standard deviation `sd`.
+    fn perturbed(x: &[f32], sd: f32, seed: u64) -> Vec<f32> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        x.iter()
+            .map(|v| v + sd * (rng.random::<f32>() * 2.0 - 1.0))
+            .collect()
+    }
+
+    fn gradient(g: &Guidance, x: &[f32]) -> Vec<f32> {
+        let mut out = vec![0.0; x.len()];
+        g.gradient(x, &mut out);
+        out
+    }
+
+    /// The same loss written with candle tensor ops, differentiated by candle autograd: what the
+    /// reverse pass replaces.
+    fn autograd_gradient(g: &Guidance, x: &[f32]) -> Result<(f64, Vec<f32>)> {
+        let dev = Device::Cpu;
+        let t = g.frames;
+        let vec3 = |v: Vec3| Tensor::new(&v.to_array(), &dev)?.reshape((1, 3));
+        let var = Var::from_tensor(&Tensor::from_slice(x, (t, MOTION_DIM), &dev)?)?;
+        let rot = rot6d_to_matrix(
+            &var.as_tensor()
+                .narrow(1, 0, 6 * NUM_JOINTS)?
+                .reshape((t, NUM_JOINTS, 6))?,
+        )?;
+        let apply = |m: &Tensor, v: &Tensor| m.broadcast_mul(v)?.sum(D::Minus1);
+        let mut gl: Vec<Option<Tensor>> = vec![None; NUM_JOINTS];
+        let mut pl: Vec<Option<Tensor>> = vec![None; NUM_JOINTS];
+        gl[0] = Some(
+            Tensor::eye(3, candle_core::DType::F32, &dev)?
+                .broadcast_as((t, 3, 3))?
+                .contiguous()?,
+        );
+        pl[0] = Some(Tensor::zeros((t, 3), candle_core::DType::F32, &dev)?);
+        for &j in &g.needed[1..] {
+            let par = PARENTS[j].unwrap();
+            let gp = gl[par].clone().unwrap();
+            pl[j] =
+                Some((pl[par].as_ref().unwrap() + apply(&gp, &vec3(g.bones[j])?.unsqueeze(0)?)?)?);
+            gl[j] = Some(gp.matmul(&rot.i((.., j))?.contiguous()?)?);
+        }
+        let mut sites = Vec::new();
+        for terms in &g.sites {
+            let mut acc = Tensor::zeros((t, 3), candle_core::DType::F32, &dev)?;
+            for &(j, w, off) in terms {
+                let at = (pl[j].as_ref().unwrap()
+                    + apply(gl[j].as_ref().unwrap(), &vec3(off)?.unsqueeze(0)?)?)?;
+                acc = (acc + (at * w as f64)?)?;
+            }
+            sites.push(acc);
+        }
+        let sites = Tensor::stack(&sites, 1)?;
+        let idx = |f: fn(&(usize, usize)) -> usize| {
+            Tensor::new(PAIRS.iter().map(|p| f(p) as u32).collect::<Vec<_>>(), &dev)
+        };
+        let d =
+            (sites.index_select(&idx(|p| p.0)?, 1)? - sites.index_select(&idx(|p| p.1)?, 1)?)?;
+        let dist = (d.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?;
+        let measured = Tensor::from_vec(g.measured.concat(), (t, NUM_PAIRS), &dev)?;
+        let mask = Tensor::from_vec(g.mask.concat(), (t, NUM_PAIRS), &dev)?;
+        let err = ((dist - measured)? * 100.0)?;
+        let mut l = ((err.sqr()? * mask)?.sum_all()? / (36.0 * g.full_window as f64))?;
+        let ori: Vec<f32> = g
+            .orientations
+            .iter()
+            .flat_map(|o| o.iter().flat_map(|m| m.transpose().to_cols_array()))
+            .collect();
+        let ori_mask: Vec<f32> = g
+            .orientation_mask
+            .iter()
+            .flat_map(|m| m.map(|v| v as u8 as f32))
+            .collect();
+        let bones = Tensor::stack(
+            &SENSOR_JOINTS[..ROOT_SENSOR]
+                .iter()
+                .map(|&j| gl[j].clone().unwrap())
+                .collect::<Vec<_>>(),
+            1,
+        )?;
+        let e = (bones - Tensor::from_vec(ori, (t, ROOT_SENSOR, 3, 3), &dev)?)?
+            .sqr()?
+            .broadcast_mul(&Tensor::from_vec(ori_mask, (t, ROOT_SENSOR, 1, 1), &dev)?)?;
+        l = (l + (e.sum_all()? * (g.orientation_weight as f64 / g.full_window as f64))?)?;
+        let grads = l.backward()?;
+        let dx = grads
+            .get(var.as_tensor())
+            .unwrap()
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        Ok((l.to_scalar::<f32>()? as f64, dx))
     }
 
     #[test]
-    fn a_perfect_x0_needs_no_guidance() -> Result<()> {
-        let (g, x0) = setup(4, 4, 10.0);
-        assert!(g.loss(&x0)?.to_scalar::<f32>()? < 1e-6);
-        assert!(g.gradient(&x0)?.abs()?.max_all()?.to_scalar::<f32>()? < 1e-3);
+    fn a_perfect_x0_needs_no_guidance() {
+        let (g, x0) = setup(4, 4, &unsmoothed(10.0));
+        assert!(g.loss(&x0) < 1e-6);
+        assert!(gradient(&g, &x0).iter().all(|v| v.abs() < 1e-3));
+    }
+
+    #[test]
+    fn reverse_pass_matches_candle_autograd() -> Result<()> {
+        for (w, seed) in [(10.0, 1), (0.0, 2)] {
+            let (g, x0) = setup(5, 7, &unsmoothed(w));
+            let x = perturbed(&x0, 0.1, seed);
+            let (l, want) = autograd_gradient(&g, &x)?;
+            assert!(
+                (g.loss(&x) - l).abs() < 1e-4 * l.max(1.0),
+                "loss {} vs {l}",
+                g.loss(&x)
+            );
+            let got = gradient(&g, &x);
+            let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                // autograd's gradient is ∂L/∂x; ours is −∂L/∂x with the root rotation masked
+                let b = if i % MOTION_DIM < 6 || i % MOTION_DIM >= TRANSLATION {
+                    0.0
+                } else {
+                    -b
+                };
+                assert!(
+                    (a - b).abs() < 1e-4 * scale,
+                    "index {i}: {a} vs autograd {b}"
+                );
+            }
+        }
         Ok(())
     }
 
     #[test]
-    fn gradient_matches_finite_differences() -> Result<()> {
-        let (g, x0) = setup(3, 3, 10.0);
-        let noisy = (&x0 + Tensor::randn(0f32, 0.05, x0.shape(), &Device::Cpu)?)?;
-        let grad = g.gradient(&noisy)?.flatten_all()?.to_vec1::<f32>()?;
-        let base = noisy.flatten_all()?.to_vec1::<f32>()?;
+    fn gradient_matches_finite_differences() {
+        let (g, x0) = setup(3, 3, &unsmoothed(10.0));
+        let noisy = perturbed(&x0, 0.05, 3);
+        let grad = gradient(&g, &noisy);
         let h = 1e-3f32;
         for idx in [
             6 * 4 + 1,
             6 * 18 + 3,
             MOTION_DIM + 6 * 16 + 2,
-            2 * MOTION_DIM + 6 * 1 + 5,
+            2 * MOTION_DIM + 6 + 5,
             2,
         ] {
-            let eval = |delta: f32| -> Result<f64> {
-                let mut v = base.clone();
+            let eval = |delta: f32| {
+                let mut v = noisy.clone();
                 v[idx] += delta;
-                Ok(g.loss(&Tensor::from_vec(v, noisy.shape(), &Device::Cpu)?)?
-                    .to_scalar::<f32>()? as f64)
+                g.loss(&v)
             };
-            let fd = -(eval(h)? - eval(-h)?) / (2.0 * h as f64);
+            let fd = -(eval(h) - eval(-h)) / (2.0 * h as f64);
             let want = if idx % MOTION_DIM < 6 { 0.0 } else { fd };
             assert!(
                 (grad[idx] as f64 - want).abs() < 2e-2 * want.abs().max(1.0),
-                "index {idx}: autograd {} vs fd {fd}",
+                "index {idx}: reverse pass {} vs fd {fd}",
                 grad[idx]
             );
         }
-        Ok(())
     }
 
     #[test]
-    fn one_cm_too_long_everywhere_gives_the_notes_gradient_scale() -> Result<()> {
+    fn the_gradient_is_smoothed_over_time_as_the_smoothing_helper_does() {
+        let settings = SampleSettings {
+            guidance_sigma: 3.0,
+            ..unsmoothed(10.0)
+        };
+        let (smooth, x0) = setup(12, 12, &settings);
+        let (raw, _) = setup(12, 12, &unsmoothed(10.0));
+        let x = perturbed(&x0, 0.1, 4);
+        let mut want = gradient(&raw, &x);
+        super::super::smoothing::smooth_channels(&mut want, MOTION_DIM, 0..MOTION_DIM, 3.0);
+        for (a, b) in gradient(&smooth, &x).iter().zip(&want) {
+            assert!((a - b).abs() < 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn one_cm_too_long_everywhere_gives_the_notes_gradient_scale() {
         // L = 15/36 cm² when every pair is 1 cm long in every frame
-        let (g, x0) = setup(5, 5, 0.0);
+        let (g, x0) = setup(5, 5, &unsmoothed(0.0));
         let shorter = Guidance {
-            measured: (&g.measured - 0.01)?,
+            measured: g.measured.iter().map(|m| m.map(|d| d - 0.01)).collect(),
             ..g
         };
-        let l = shorter.loss(&x0)?.to_scalar::<f32>()?;
+        let l = shorter.loss(&x0);
         assert!((l - 15.0 / 36.0).abs() < 1e-3, "{l}");
-        Ok(())
     }
 
     #[test]
-    fn a_short_window_is_guided_per_frame_as_a_full_one() -> Result<()> {
-        let (full, x_full) = setup(6, 6, 10.0);
-        let (short, _) = setup(3, 6, 10.0);
-        let noisy = (&x_full + Tensor::randn(0f32, 0.05, x_full.shape(), &Device::Cpu)?)?;
-        let g_full = full.gradient(&noisy)?.narrow(0, 0, 3)?;
-        let g_short = short.gradient(&noisy.narrow(0, 0, 3)?)?;
-        let diff = (g_full - g_short)?.abs()?.max_all()?.to_scalar::<f32>()?;
-        assert!(diff < 1e-5, "{diff}");
-        Ok(())
+    fn a_short_window_is_guided_per_frame_as_a_full_one() {
+        let (full, x_full) = setup(6, 6, &unsmoothed(10.0));
+        let (short, _) = setup(3, 6, &unsmoothed(10.0));
+        let noisy = perturbed(&x_full, 0.05, 5);
+        let g_full = gradient(&full, &noisy);
+        let g_short = gradient(&short, &noisy[..3 * MOTION_DIM]);
+        for (a, b) in g_full[..3 * MOTION_DIM].iter().zip(&g_short) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
     }
 
     #[test]
-    fn without_distances_the_orientations_still_guide() -> Result<()> {
+    fn without_distances_the_orientations_still_guide() {
         let skel = Skeleton::smpl_male();
         let sites = SensorSites::from_offsets(skel);
-        let (_, x0) = setup(2, 2, 0.0);
+        let (_, x0) = setup(2, 2, &unsmoothed(0.0));
         let mut frames = vec![SensorFrame::empty(0.0); 2];
         for f in frames.iter_mut() {
             f.imu_valid = [true; NUM_SENSORS];
         }
-        let dev = Device::Cpu;
-        let none = Guidance::new(skel, &sites, &frames, true, &unsmoothed(0.0), 2, &dev)?;
+        let none = Guidance::new(skel, &sites, &frames, true, &unsmoothed(0.0), 2);
         assert!(
             none.is_none(),
             "no pair and no orientation term: nothing guides"
         );
-        let g = Guidance::new(skel, &sites, &frames, false, &unsmoothed(10.0), 2, &dev)?
+        let g = Guidance::new(skel, &sites, &frames, false, &unsmoothed(10.0), 2)
             .expect("orientations");
         // identity orientations measured, a bent pose predicted: the gradient unbends it
-        assert!(g.loss(&x0)?.to_scalar::<f32>()? > 0.1);
-        assert!(g.gradient(&x0)?.abs()?.max_all()?.to_scalar::<f32>()? > 1e-3);
-        Ok(())
+        assert!(g.loss(&x0) > 0.1);
+        assert!(gradient(&g, &x0).iter().any(|v| v.abs() > 1e-3));
     }
 }

@@ -6,7 +6,12 @@
 //! step one `h·W_hhᵀ` GEMM and the gate math in place, keeping the gates and cell states for the
 //! backward pass (BPTT). Backward runs one GEMM per step for `∂h` and a
 //! single GEMM over all steps for `∂W_hh`. Gate order is PyTorch's: i, f, g, o.
+//!
+//! Out of training, small batches take the inference path instead: the same input projection,
+//! then per step and batch row the [`super::kernels`] step (SIMD `W_hh·h` and the gates in one
+//! pass), with no autograd graph and nothing kept for a backward pass.
 
+use super::kernels::{Isa, PackCache, lstm_step, project, sigmoid, tanh};
 use candle_core::{CpuStorage, CustomOp2, Device, Layout, Module, Result, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
@@ -17,6 +22,8 @@ pub struct LstmLayer {
     pub b_ih: Tensor,
     pub b_hh: Tensor,
     hidden: usize,
+    /// `W_ih` packed for the inference kernel.
+    packed_ih: PackCache,
 }
 
 pub struct Lstm {
@@ -49,6 +56,7 @@ impl Lstm {
                     b_ih: vb.get_with_hints(4 * hidden, &format!("bias_ih_l{l}"), init)?,
                     b_hh: vb.get_with_hints(4 * hidden, &format!("bias_hh_l{l}"), init)?,
                     hidden,
+                    packed_ih: PackCache::default(),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -56,35 +64,93 @@ impl Lstm {
     }
 
     /// `x`: (T, B, input), time-major, zero initial state. Returns the last layer's h: (T, B, H).
+    /// Out of training (`train` false) the result carries no gradient.
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         let mut h = x.clone();
         for (l, layer) in self.layers.iter().enumerate() {
             if l > 0 && train && self.dropout > 0.0 {
                 h = candle_nn::ops::dropout(&h, self.dropout)?;
             }
-            h = layer.forward(&h)?;
+            h = if !train && h.dim(1)? <= INFERENCE_MAX_BATCH {
+                layer.infer(&h, Isa::best())?
+            } else {
+                layer.forward(&h)?
+            };
         }
         Ok(h)
     }
 }
 
+/// Up to this batch the inference path's per-row steps beat one GEMM per step.
+const INFERENCE_MAX_BATCH: usize = 4;
+
 impl LstmLayer {
-    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+    /// `x·W_ihᵀ + b_ih + b_hh` for every step at once: (T, B, in) → (T, B, 4H).
+    fn input_projection(&self, x: &Tensor) -> Result<Tensor> {
         let (t, b, inp) = x.dims3()?;
-        let hid = self.hidden;
-        // (T·B, in) × (in, 4H) + bias → (T, B, 4H)
-        let xp = x
-            .reshape((t * b, inp))?
+        x.reshape((t * b, inp))?
             .matmul(&self.w_ih.t()?)?
             .broadcast_add(&(&self.b_ih + &self.b_hh)?)?
-            .reshape((t, b, 4 * hid))?;
+            .reshape((t, b, 4 * self.hidden))
+    }
+
+    /// The training path: the fused recurrence with its backward pass.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let xp = self.input_projection(x)?;
         xp.apply_op2(
             &self.w_hh,
             Recurrence {
-                hidden: hid,
+                hidden: self.hidden,
                 saved: Default::default(),
             },
         )
+    }
+}
+
+impl LstmLayer {
+    /// The input projection on the `isa` kernel where it has one, else as in training.
+    fn infer_projection(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
+        let (t, b, inp) = x.dims3()?;
+        let g4 = 4 * self.hidden;
+        let mut y = vec![0.0f32; t * b * g4];
+        let done = with_data(&self.w_ih, |w| {
+            with_data(&(&self.b_ih + &self.b_hh)?, |bias| {
+                with_data(x, |x| {
+                    Ok(isa == Isa::Avx512
+                        && project(isa, &self.packed_ih.get(w, g4, inp), bias, x, &mut y))
+                })
+            })
+        })?;
+        if done {
+            Tensor::from_vec(y, (t, b, g4), x.device())
+        } else {
+            self.input_projection(x)
+        }
+    }
+
+    /// The inference path on the `isa` kernel: no graph, nothing saved.
+    pub fn infer(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
+        let (t_len, b, _) = x.dims3()?;
+        let hid = self.hidden;
+        let xp = self.infer_projection(&x.detach(), isa)?;
+        let mut out = vec![0.0f32; t_len * b * hid];
+        with_data(&xp, |xp| {
+            with_data(&self.w_hh, |w| {
+                let mut gates = vec![0.0f32; 4 * hid];
+                let mut h = vec![0.0f32; b * hid];
+                let mut c = vec![0.0f32; b * hid];
+                for t in 0..t_len {
+                    for i in 0..b {
+                        gates.copy_from_slice(&xp[(t * b + i) * 4 * hid..][..4 * hid]);
+                        let (hr, cr) = (&mut h[i * hid..][..hid], &mut c[i * hid..][..hid]);
+                        lstm_step(isa, w, &mut gates, hr, cr, t == 0);
+                        out[(t * b + i) * hid..][..hid].copy_from_slice(hr);
+                    }
+                }
+                Ok(())
+            })
+        })?;
+        Tensor::from_vec(out, (t_len, b, hid), x.device())
     }
 }
 
@@ -92,32 +158,6 @@ impl Module for Lstm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         Lstm::forward(self, x, false)
     }
-}
-
-/// Logistic function through the vectorisable [`fast_exp`].
-#[inline(always)]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + fast_exp(-x))
-}
-
-#[inline(always)]
-fn tanh(x: f32) -> f32 {
-    1.0 - 2.0 / (fast_exp(2.0 * x) + 1.0)
-}
-
-/// `exp` by range reduction `x = n·ln2 + r` and a degree-6 polynomial in r (relative error
-/// ≈ 2e-7 over the float range): branch-free, so gate loops vectorise; `f32::exp` is a libm call.
-#[inline(always)]
-fn fast_exp(x: f32) -> f32 {
-    let x = x.clamp(-87.0, 88.0);
-    // round to nearest with the 1.5·2²³ trick (vectorises, unlike `round`)
-    let n = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
-    let r = x - n * std::f32::consts::LN_2;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    f32::from_bits(((n as i32 + 127) as u32) << 23) * p
 }
 
 fn gemm_parallelism(work: usize) -> gemm::Parallelism {
@@ -221,7 +261,7 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]
 }
 
 /// Runs `f` on a tensor's contiguous f32 data without copying it.
-fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+pub(crate) fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
     let t = t.contiguous()?;
     let (storage, layout) = t.storage_and_layout();
     match &*storage {
@@ -460,6 +500,28 @@ mod tests {
     }
 
     #[test]
+    fn inference_path_matches_plain_ops_on_every_kernel() -> Result<()> {
+        let dev = Device::Cpu;
+        // 19 hidden units: rows and columns that do not fill a SIMD register
+        for (b, hid) in [(1usize, 32usize), (2, 19)] {
+            let vm = VarMap::new();
+            let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+            let lstm = Lstm::new(vb, 5, hid, 2, 0.0)?;
+            let x = Tensor::randn(0f32, 1.0, (7, b, 5), &dev)?;
+            let plain = reference(&lstm.layers[1], &reference(&lstm.layers[0], &x)?)?;
+            for isa in Isa::available() {
+                let h = lstm.layers[1].infer(&lstm.layers[0].infer(&x, isa)?, isa)?;
+                let diff = (&h - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
+                assert!(diff < 1e-5, "{isa:?}, batch {b}: differs by {diff}");
+            }
+            let default = lstm.forward(&x, false)?;
+            let diff = (&default - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
+            assert!(diff < 1e-5, "inference forward differs by {diff}");
+        }
+        Ok(())
+    }
+
+    #[test]
     fn fused_forward_and_backward_match_plain_ops() -> Result<()> {
         let dev = Device::Cpu;
         for b in [3usize, 9] {
@@ -468,7 +530,7 @@ mod tests {
             let lstm = Lstm::new(vb, 5, 7, 1, 0.0)?;
             let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (6, b, 5), &dev)?)?;
             let probe = Tensor::randn(0f32, 1.0, (6, b, 7), &dev)?;
-            let fused = lstm.forward(x.as_tensor(), false)?;
+            let fused = lstm.forward(x.as_tensor(), true)?;
             let plain = reference(&lstm.layers[0], x.as_tensor())?;
             let diff = (&fused - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
             assert!(diff < 1e-5, "forward differs by {diff}");

@@ -4,7 +4,7 @@
 use super::config::PoserConfig;
 use super::networks::PoserNet;
 use super::sampler::SampleSettings;
-use candle_core::{DType, Device};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -85,8 +85,27 @@ impl LoadedModel {
             .varmap
             .load(&weights)
             .map_err(|e| err(&weights, format!("cannot load weights: {e}")))?;
+        model.flush_subnormal_weights()?;
         model.dir = dir.to_owned();
         Ok(model)
+    }
+
+    /// Sets weights below the normal f32 range to zero. Weight decay drives the weights of inputs
+    /// that training always shows as zero (the β channels) into the subnormal range, where each
+    /// multiply takes a microcode assist: the condition embedding ran 20× slower than its
+    /// neighbours. What is dropped is below 1.2e-38 per weight.
+    fn flush_subnormal_weights(&self) -> candle_core::Result<()> {
+        for var in self.varmap.all_vars() {
+            let v = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            if v.iter().any(|x| x.is_subnormal()) {
+                let flushed: Vec<f32> = v
+                    .iter()
+                    .map(|&x| if x.is_subnormal() { 0.0 } else { x })
+                    .collect();
+                var.set(&Tensor::from_vec(flushed, var.shape(), var.device())?)?;
+            }
+        }
+        Ok(())
     }
 
     pub fn save(&self, dir: &Path) -> anyhow::Result<()> {

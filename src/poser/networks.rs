@@ -3,17 +3,41 @@
 //! so exported reference checkpoints load by name. All tensors are time-major: (T, B, features).
 
 use super::config::{Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, MOTION_DIM, PoserConfig};
-use super::lstm::Lstm;
+use super::kernels::{Isa, PackCache, project};
+use super::lstm::{Lstm, with_data};
 use super::rotations::rot6d_to_matrix;
 use candle_core::{D, DType, Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 /// A linear layer applied to the last dimension as one 2-D matmul over all leading dimensions
 /// (candle-nn's `Linear` runs one small matmul per leading index, which is slow for (T, B, F)).
-pub struct Linear(candle_nn::Linear);
+/// Out of training it runs on the projection kernel where the CPU has one.
+pub struct Linear(candle_nn::Linear, PackCache);
 
 pub fn linear(inp: usize, out: usize, vb: VarBuilder) -> Result<Linear> {
-    Ok(Linear(candle_nn::linear(inp, out, vb)?))
+    Ok(Linear(candle_nn::linear(inp, out, vb)?, PackCache::default()))
+}
+
+impl Linear {
+    /// `forward` in training, the inference kernel (no graph) otherwise.
+    pub fn apply(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let isa = Isa::best();
+        let Some(bias) = self.0.bias().filter(|_| !train && isa == Isa::Avx512) else {
+            return self.forward(x);
+        };
+        let w = self.0.weight();
+        let (out, inp) = w.dims2()?;
+        let x = x.detach().contiguous()?;
+        let mut y = vec![0.0f32; x.elem_count() / inp.max(1) * out];
+        with_data(w, |w| {
+            with_data(bias, |b| {
+                with_data(&x, |xv| Ok(project(isa, &self.1.get(w, out, inp), b, xv, &mut y)))
+            })
+        })?;
+        let mut dims = x.dims().to_vec();
+        *dims.last_mut().expect("rank ≥ 1") = out;
+        Tensor::from_vec(y, dims, x.device())
+    }
 }
 
 impl Module for Linear {
@@ -64,11 +88,11 @@ impl RotationEstimator {
 
     /// `input`: (T, B, 154) = [x_imu | layout, mirror point-major | β] → (T, B, 24).
     pub fn forward(&self, input: &Tensor, train: bool) -> Result<Tensor> {
-        let mut x = self.linear1.forward(input)?.relu()?;
+        let mut x = self.linear1.apply(input, train)?.relu()?;
         if train && self.dropout > 0.0 {
             x = candle_nn::ops::dropout(&x, self.dropout)?;
         }
-        self.linear2.forward(&self.rnn.forward(&x, train)?)
+        self.linear2.apply(&self.rnn.forward(&x, train)?, train)
     }
 
     /// Orients both layouts: `P = R·Xᵀ + E`, `P̄ = R·X̄ᵀ + E` → (T, B, 36) as [P | P̄] (3×12) flattened
@@ -158,19 +182,20 @@ impl Denoiser {
         let e_t = self
             .time_embed
             .1
-            .forward(&candle_nn::ops::silu(&self.time_embed.0.forward(&pe)?)?)?
+            .apply(&candle_nn::ops::silu(&self.time_embed.0.apply(&pe, train)?)?, train)?
             .unsqueeze(0)?;
         let hist = self
             .history_embedding
-            .forward(history)?
+            .apply(history, train)?
             .broadcast_add(&self.history_token)?
             .broadcast_add(&e_t)?;
-        let frames = (self.pose_embedding.forward(x_t)? + self.cond_embedding.forward(cond)?)?
+        let frames = (self.pose_embedding.apply(x_t, train)? + self.cond_embedding.apply(cond, train)?)?
             .broadcast_add(&e_t)?;
         let tokens = Tensor::cat(&[e_t, hist, frames], 0)?;
         let out = self.lstm.forward(&tokens, train)?;
         let n = out.dim(0)?;
-        self.pose_final.forward(&out.narrow(0, n - t_len, t_len)?)
+        self.pose_final
+            .apply(&out.narrow(0, n - t_len, t_len)?, train)
     }
 }
 

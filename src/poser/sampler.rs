@@ -2,7 +2,7 @@
 //! tests), with UWB guidance as an optional mean shift and a guided refinement of the final sample.
 
 use super::schedule::Schedule;
-use super::smoothing::smooth_over_time;
+use super::smoothing::smooth_channels;
 use candle_core::{Device, Result, Tensor};
 use rand::{SeedableRng, rngs::StdRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -59,7 +59,7 @@ fn default_orientation_weight() -> f32 {
 }
 
 /// Momentum of the refinement's heavy-ball steps: 100 of them get as far as 400 plain ones.
-pub const REFINE_MOMENTUM: f64 = 0.9;
+pub const REFINE_MOMENTUM: f32 = 0.9;
 
 /// σ (frames) of the smoothing of the refinement's total correction. Fitting each frame's
 /// measurements exactly would add jitter that the sampled motion does not have.
@@ -86,9 +86,10 @@ pub trait X0Model {
     fn predict_x0(&self, x_t: &Tensor, step: usize) -> Result<Tensor>;
 }
 
-/// Direction that lowers the guidance loss, evaluated on x̂₀ (already masked and smoothed).
+/// Direction that lowers the guidance loss, evaluated on x̂₀ (already masked and smoothed):
+/// flat slices in x̂₀'s layout, so the refinement loop runs without allocating.
 pub trait Guide {
-    fn direction(&self, x0: &Tensor) -> Result<Tensor>;
+    fn direction(&self, x0: &[f32], out: &mut [f32]);
 }
 
 /// Seeded standard-normal noise (candle's own generator cannot be seeded per call).
@@ -162,13 +163,17 @@ pub fn sample(
     let training = Schedule::sqrt(training_steps);
     let mut rng = StdRng::seed_from_u64(settings.seed);
     let mut x = gaussian(&mut rng, shape, dev)?;
+    let mut direction = vec![0.0f32; x.elem_count()];
     for k in (0..sched.len()).rev() {
         let step = sched.timesteps[k];
         let x0 = model.predict_x0(&x, step)?;
         let shift = match guide {
-            Some(g) if settings.lambda != 0.0 && step <= settings.guided_max_step => Some(
-                (g.direction(&x0)? * (settings.lambda as f64 * guidance_scale(&training, step)))?,
-            ),
+            Some(g) if settings.lambda != 0.0 && step <= settings.guided_max_step => {
+                g.direction(&x0.flatten_all()?.to_vec1::<f32>()?, &mut direction);
+                let scale = settings.lambda * guidance_scale(&training, step) as f32;
+                let d: Vec<f32> = direction.iter().map(|v| v * scale).collect();
+                Some(Tensor::from_vec(d, shape, dev)?)
+            }
             _ => None,
         };
         x = match settings.sampler {
@@ -179,19 +184,44 @@ pub fn sample(
             Sampler::Ddim => ddim_step(&sched, k, &x, &x0, shift.as_ref())?,
         };
     }
-    // refinement: heavy-ball descent on the guidance loss at the final step's step size, from
-    // the returned sample; the total correction is smoothed over time
-    if let Some(g) = guide.filter(|_| settings.lambda != 0.0 && settings.refine_steps > 0) {
-        let step = settings.lambda as f64 * guidance_scale(&training, 0);
-        let start = x.clone();
-        let mut velocity = x.zeros_like()?;
-        for _ in 0..settings.refine_steps {
-            velocity = ((velocity * REFINE_MOMENTUM)? + (g.direction(&x)? * step)?)?;
-            x = (&x + &velocity)?;
+    match guide.filter(|_| settings.lambda != 0.0 && settings.refine_steps > 0) {
+        Some(g) => {
+            let step = settings.lambda * guidance_scale(&training, 0) as f32;
+            let mut v = x.flatten_all()?.to_vec1::<f32>()?;
+            refine(
+                g,
+                &mut v,
+                shape[0],
+                settings.refine_steps,
+                step,
+                &mut direction,
+            );
+            Tensor::from_vec(v, shape, dev)
         }
-        x = (&start + smooth_over_time(&(x - &start)?, CORRECTION_SIGMA)?)?;
+        None => Ok(x),
     }
-    Ok(x)
+}
+
+/// The refinement of the final sample `x` (`frames` rows): heavy-ball descent on the guidance
+/// loss at step size `step`; the total correction is then smoothed over time.
+fn refine(g: &dyn Guide, x: &mut [f32], frames: usize, steps: usize, step: f32, dir: &mut [f32]) {
+    let start = x.to_vec();
+    let mut velocity = vec![0.0f32; x.len()];
+    for _ in 0..steps {
+        g.direction(x, dir);
+        for ((xi, vi), di) in x.iter_mut().zip(velocity.iter_mut()).zip(dir.iter()) {
+            *vi = *vi * REFINE_MOMENTUM + di * step;
+            *xi += *vi;
+        }
+    }
+    for (xi, s) in x.iter_mut().zip(&start) {
+        *xi -= s;
+    }
+    let width = x.len() / frames.max(1);
+    smooth_channels(x, width, 0..width, CORRECTION_SIGMA);
+    for (xi, s) in x.iter_mut().zip(&start) {
+        *xi += s;
+    }
 }
 
 #[cfg(test)]
@@ -236,10 +266,12 @@ mod tests {
     }
 
     /// Pulls every value toward its target.
-    struct Toward(Tensor);
+    struct Toward(Vec<f32>);
     impl Guide for Toward {
-        fn direction(&self, x0: &Tensor) -> Result<Tensor> {
-            &self.0 - x0
+        fn direction(&self, x0: &[f32], out: &mut [f32]) {
+            for ((o, t), x) in out.iter_mut().zip(&self.0).zip(x0) {
+                *o = t - x;
+            }
         }
     }
 
@@ -249,7 +281,7 @@ mod tests {
         // the target: 0.5 everywhere, plus a frame-to-frame alternation the smoothing removes
         // (away from the ends, where reflection keeps some of it)
         let target: Vec<f32> = (0..80).map(|n| 0.5 + [0.2, -0.2][n % 2]).collect();
-        let guide = Toward(Tensor::from_vec(target, (80, 1), &dev)?);
+        let guide = Toward(target);
         let settings = SampleSettings {
             lambda: 5.0,
             guided_max_step: 0,

@@ -23,17 +23,6 @@ pub fn reflect(i: isize, n: usize) -> usize {
     k as usize
 }
 
-/// Gaussian smoothing of a tensor along its first (time) axis, every channel.
-pub fn smooth_over_time(
-    x: &candle_core::Tensor,
-    sigma: f32,
-) -> candle_core::Result<candle_core::Tensor> {
-    let width = x.elem_count() / x.dim(0)?.max(1);
-    let mut v = x.flatten_all()?.to_vec1::<f32>()?;
-    smooth_channels(&mut v, width, 0..width, sigma);
-    candle_core::Tensor::from_vec(v, x.shape(), x.device())
-}
-
 /// Smooths channels `channels` of a row-major (frames × width) array in place.
 pub fn smooth_channels(
     data: &mut [f32],

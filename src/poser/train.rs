@@ -411,6 +411,8 @@ impl Adam {
             let denom = ((&self.v[i] / c2)?.sqrt()? + Self::EPS)?;
             var.set(&(w - (mhat / denom)? * self.lr)?.detach())?;
         }
+        // the inference kernels' packed copies of these weights are stale now
+        crate::poser::kernels::weights_changed();
         Ok(norm)
     }
 

@@ -1,0 +1,501 @@
+//! The hand-written inference kernels of the LSTMs, at the speed of the CPU's SIMD units:
+//!
+//! * [`lstm_step`]: one batch-1 recurrence step, `W_hh·h` and the fused gate math. Candle's
+//!   matmul hands a 1-row product to a GEMM that repacks W every step; here W is read in place,
+//!   row by row, four rows against the same `h` at once, and the gates are computed in the same
+//!   pass over cache-hot data. At batch 1 this step is bound by streaming W_hh from L2.
+//! * [`project`]: the input projection `x·W_ihᵀ + b` of every step of a window at once, a GEMM
+//!   whose W is packed (32 outputs × k, k-major: an L1-sized block) so a 12-row × 32-column
+//!   tile of results stays in registers (AVX-512). The gemm crate that candle uses has no AVX-512 kernel on stable
+//!   Rust; elsewhere `project` calls it through candle.
+//!
+//! The instruction set is chosen once at run time: AVX-512F, else AVX2 + FMA, else a portable
+//! path (plain Rust in fixed-width lanes, which the compiler turns into SSE or NEON code). Set
+//! `ULTRAPOSE_KERNEL=portable` (or `avx2`) to force a lower path; the tests run every path the
+//! machine has against plain candle ops.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// An instruction-set path of the kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    Avx512,
+    Avx2,
+    Portable,
+}
+
+impl Isa {
+    /// Every path this CPU can run, fastest first.
+    pub fn available() -> Vec<Isa> {
+        let mut out = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                out.push(Isa::Avx512);
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                out.push(Isa::Avx2);
+            }
+        }
+        out.push(Isa::Portable);
+        out
+    }
+
+    /// The fastest available path, or the one `ULTRAPOSE_KERNEL` asks for when this CPU has it.
+    pub fn best() -> Isa {
+        static BEST: OnceLock<Isa> = OnceLock::new();
+        *BEST.get_or_init(|| {
+            let available = Isa::available();
+            let asked = std::env::var("ULTRAPOSE_KERNEL").ok();
+            let wanted = match asked.as_deref() {
+                Some("portable") => Some(Isa::Portable),
+                Some("avx2") => Some(Isa::Avx2),
+                Some("avx512") => Some(Isa::Avx512),
+                _ => None,
+            };
+            match wanted {
+                Some(w) if available.contains(&w) => w,
+                _ => available[0],
+            }
+        })
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512f",
+            Isa::Avx2 => "avx2+fma",
+            Isa::Portable => "portable",
+        }
+    }
+}
+
+/// One LSTM step at batch 1 (PyTorch gate order i, f, g, o), in place:
+/// `gates` (4H) holds `W_ih·x + b` on entry, `h`/`c` (H) hold the previous state (`first`: none).
+/// On return `h` and `c` are the new state; `gates` is scratch.
+pub fn lstm_step(
+    isa: Isa,
+    w_hh: &[f32],
+    gates: &mut [f32],
+    h: &mut [f32],
+    c: &mut [f32],
+    first: bool,
+) {
+    let hid = h.len();
+    assert!(
+        gates.len() == 4 * hid && c.len() == hid && w_hh.len() == 4 * hid * hid,
+        "lstm step: shapes"
+    );
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU.
+        Isa::Avx512 => unsafe { x86::step_avx512(w_hh, gates, h, c, first) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::step_avx2(w_hh, gates, h, c, first) },
+        _ => portable_step(w_hh, gates, h, c, first),
+    }
+}
+
+/// A weight matrix (out × in, row-major) packed for [`project`]: blocks of [`BLOCK`] outputs,
+/// each stored k-major (`[k][BLOCK]`), the last block zero-padded.
+pub struct Packed {
+    out: usize,
+    inp: usize,
+    data: Vec<f32>,
+}
+
+/// Outputs per packed block: two AVX-512 registers. A block of 32 × k weights (32 KB for
+/// k = 256) stays in L1 while every tile of rows of x passes over it.
+pub const BLOCK: usize = 32;
+
+impl Packed {
+    pub fn new(w: &[f32], out: usize, inp: usize) -> Packed {
+        assert_eq!(w.len(), out * inp, "packed weights: shape");
+        let blocks = out.div_ceil(BLOCK);
+        let mut data = vec![0.0f32; blocks * inp * BLOCK];
+        for b in 0..blocks {
+            let rows = BLOCK.min(out - b * BLOCK);
+            let src = &w[b * BLOCK * inp..][..rows * inp];
+            for (k, dst) in data[b * inp * BLOCK..][..inp * BLOCK]
+                .chunks_exact_mut(BLOCK)
+                .enumerate()
+            {
+                for (i, d) in dst[..rows].iter_mut().enumerate() {
+                    *d = src[i * inp + k];
+                }
+            }
+        }
+        Packed { out, inp, data }
+    }
+}
+
+/// Bumped whenever weights change in place (the optimiser's step), so that packed copies made
+/// before are made again.
+static WEIGHTS_GENERATION: AtomicU64 = AtomicU64::new(0);
+
+/// Says that some model's weights were changed in place: every [`PackCache`] repacks.
+pub fn weights_changed() {
+    WEIGHTS_GENERATION.fetch_add(1, Ordering::SeqCst);
+}
+
+/// A layer's packed weights, made on first use and again after [`weights_changed`].
+#[derive(Default)]
+pub struct PackCache(Mutex<Option<(u64, Arc<Packed>)>>);
+
+impl PackCache {
+    pub fn get(&self, w: &[f32], out: usize, inp: usize) -> Arc<Packed> {
+        let generation = WEIGHTS_GENERATION.load(Ordering::SeqCst);
+        let mut cached = self.0.lock().expect("pack cache");
+        match &*cached {
+            Some((g, p)) if *g == generation && p.out == out && p.inp == inp => p.clone(),
+            _ => {
+                let p = Arc::new(Packed::new(w, out, inp));
+                *cached = Some((generation, p.clone()));
+                p
+            }
+        }
+    }
+}
+
+/// `y (rows × out) = x (rows × in) · Wᵀ + bias` with the AVX-512 kernel; `false` (nothing
+/// written) on a CPU without it, where the caller uses its GEMM.
+pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) -> bool {
+    let rows = x.len() / w.inp.max(1);
+    assert!(
+        x.len() == rows * w.inp && y.len() == rows * w.out && bias.len() == w.out,
+        "projection: shapes"
+    );
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::Avx512` comes from `available()`, which checked the CPU.
+        Isa::Avx512 => {
+            unsafe { x86::project_avx512(w, bias, x, y) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// `y += W·x` for row-major `W` (y.len() × x.len()), the portable path.
+#[inline(always)]
+fn matvec_portable(w: &[f32], x: &[f32], y: &mut [f32]) {
+    const L: usize = 8;
+    let k = x.len();
+    let body = k / L * L;
+    for (r, out) in y.iter_mut().enumerate() {
+        let row = &w[r * k..][..k];
+        let mut acc = [0.0f32; L];
+        for (wc, xc) in row[..body].chunks_exact(L).zip(x[..body].chunks_exact(L)) {
+            for l in 0..L {
+                acc[l] += wc[l] * xc[l];
+            }
+        }
+        let tail: f32 = row[body..].iter().zip(&x[body..]).map(|(a, b)| a * b).sum();
+        *out += acc.iter().sum::<f32>() + tail;
+    }
+}
+
+fn portable_step(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+    if !first {
+        matvec_portable(w, h, gates);
+    }
+    cell(gates, h, c, first);
+}
+
+/// The gate math of one step, branch-free so it vectorises in whichever instruction set the
+/// caller was compiled for.
+#[inline(always)]
+fn cell(gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+    let hid = h.len();
+    let (gi, rest) = gates.split_at_mut(hid);
+    let (gf, rest) = rest.split_at_mut(hid);
+    let (gg, go) = rest.split_at_mut(hid);
+    let keep = if first { 0.0 } else { 1.0 };
+    for j in 0..hid {
+        let i = sigmoid(gi[j]);
+        let f = sigmoid(gf[j]) * keep;
+        let g = tanh(gg[j]);
+        let o = sigmoid(go[j]);
+        c[j] = f * c[j] + i * g;
+        h[j] = o * tanh(c[j]);
+    }
+}
+
+/// Logistic function through the vectorisable [`fast_exp`].
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + fast_exp(-x))
+}
+
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (fast_exp(2.0 * x) + 1.0)
+}
+
+/// `exp` by range reduction `x = n·ln2 + r` and a degree-6 polynomial in r (relative error
+/// ≈ 2e-7 over the float range): branch-free, so gate loops vectorise; `f32::exp` is a libm call.
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    const SHIFTER: f32 = 12_582_912.0; // 1.5·2²³: adding it rounds to an integer, kept in the bits
+    let x = x.clamp(-87.0, 88.0);
+    // round to nearest with the shifter (vectorises, unlike `round`); n ∈ [−126, 127]
+    let shifted = x * std::f32::consts::LOG2_E + SHIFTER;
+    let n = shifted - SHIFTER;
+    let r = x - n * std::f32::consts::LN_2;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    // 2ⁿ from n's bits in the shifted value, in integer lanes (a float-to-int cast would not
+    // vectorise: Rust's saturates)
+    let n_bits = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
+    f32::from_bits(n_bits.wrapping_add(127) << 23) * p
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::cell;
+    use std::arch::x86_64::*;
+
+    /// `y += W·x`, four rows of W against the same loads of x; a tail of rows or columns that
+    /// does not fill a register goes through scalar code.
+    #[target_feature(enable = "avx512f")]
+    fn matvec_avx512(w: &[f32], x: &[f32], y: &mut [f32]) {
+        let (k, rows) = (x.len(), y.len());
+        let body = k / 16 * 16;
+        let mut r = 0;
+        // SAFETY: every load reads 16 floats at offset < body ≤ k inside a row of `w` or `x`.
+        unsafe {
+            while r + 4 <= rows {
+                let row = |i: usize| w.as_ptr().add((r + i) * k);
+                let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
+                let mut a = [_mm512_setzero_ps(); 4];
+                let mut c = 0;
+                while c < body {
+                    let xv = _mm512_loadu_ps(x.as_ptr().add(c));
+                    a[0] = _mm512_fmadd_ps(_mm512_loadu_ps(w0.add(c)), xv, a[0]);
+                    a[1] = _mm512_fmadd_ps(_mm512_loadu_ps(w1.add(c)), xv, a[1]);
+                    a[2] = _mm512_fmadd_ps(_mm512_loadu_ps(w2.add(c)), xv, a[2]);
+                    a[3] = _mm512_fmadd_ps(_mm512_loadu_ps(w3.add(c)), xv, a[3]);
+                    c += 16;
+                }
+                for (i, acc) in a.iter().enumerate() {
+                    let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
+                    y[r + i] += _mm512_reduce_add_ps(*acc) + tail;
+                }
+                r += 4;
+            }
+        }
+        super::matvec_portable(&w[r * k..], x, &mut y[r..]);
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
+        let (k, rows) = (x.len(), y.len());
+        let body = k / 8 * 8;
+        let mut r = 0;
+        // SAFETY: every load reads 8 floats at offset < body ≤ k inside a row of `w` or `x`.
+        unsafe {
+            while r + 4 <= rows {
+                let row = |i: usize| w.as_ptr().add((r + i) * k);
+                let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
+                let mut a = [_mm256_setzero_ps(); 4];
+                let mut c = 0;
+                while c < body {
+                    let xv = _mm256_loadu_ps(x.as_ptr().add(c));
+                    a[0] = _mm256_fmadd_ps(_mm256_loadu_ps(w0.add(c)), xv, a[0]);
+                    a[1] = _mm256_fmadd_ps(_mm256_loadu_ps(w1.add(c)), xv, a[1]);
+                    a[2] = _mm256_fmadd_ps(_mm256_loadu_ps(w2.add(c)), xv, a[2]);
+                    a[3] = _mm256_fmadd_ps(_mm256_loadu_ps(w3.add(c)), xv, a[3]);
+                    c += 8;
+                }
+                // the four sums at once: two rounds of pairwise adds, then the two halves
+                let s01 = _mm256_hadd_ps(a[0], a[1]);
+                let s23 = _mm256_hadd_ps(a[2], a[3]);
+                let s = _mm256_hadd_ps(s01, s23);
+                let sums = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps(s, 1));
+                let mut v = [0.0f32; 4];
+                _mm_storeu_ps(v.as_mut_ptr(), sums);
+                for (i, s) in v.iter().enumerate() {
+                    let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
+                    y[r + i] += s + tail;
+                }
+                r += 4;
+            }
+        }
+        super::matvec_portable(&w[r * k..], x, &mut y[r..]);
+    }
+
+    /// Rows of `x` per register tile of [`project_avx512`]: 12 × 2 accumulators.
+    const TILE: usize = 12;
+
+    /// `N` rows of x (starting at `x`, `k` apart) against one packed block (`k` × 32): the
+    /// 32 results of each row, without bias. Constant trip counts keep the accumulators in
+    /// registers.
+    #[inline(always)]
+    unsafe fn tile<const N: usize>(wb: *const f32, x: *const f32, k: usize) -> [[__m512; 2]; N] {
+        // SAFETY (caller): wb holds k·32 floats and x holds N rows of k floats.
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); 2]; N];
+            for kk in 0..k {
+                let p = wb.add(kk * super::BLOCK);
+                let wv = [_mm512_loadu_ps(p), _mm512_loadu_ps(p.add(16))];
+                for (t, row) in acc.iter_mut().enumerate() {
+                    let xv = _mm512_set1_ps(*x.add(t * k + kk));
+                    for (a, wv) in row.iter_mut().zip(&wv) {
+                        *a = _mm512_fmadd_ps(*wv, xv, *a);
+                    }
+                }
+            }
+            acc
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub fn project_avx512(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
+        let (k, out) = (w.inp, w.out);
+        let rows = x.len() / k.max(1);
+        for b in 0..out.div_ceil(super::BLOCK) {
+            let wb = w.data[b * k * super::BLOCK..][..k * super::BLOCK].as_ptr();
+            let cols = super::BLOCK.min(out - b * super::BLOCK);
+            let bb = &bias[b * super::BLOCK..][..cols];
+            let mut store = |r: usize, acc: &[__m512; 2]| {
+                let mut v = [0.0f32; super::BLOCK];
+                // SAFETY: two 16-float stores into a 32-float array.
+                unsafe {
+                    for (q, a) in acc.iter().enumerate() {
+                        _mm512_storeu_ps(v.as_mut_ptr().add(16 * q), *a);
+                    }
+                }
+                let dst = &mut y[r * out + b * super::BLOCK..][..cols];
+                for ((d, v), bv) in dst.iter_mut().zip(&v).zip(bb) {
+                    *d = v + bv;
+                }
+            };
+            let mut r = 0;
+            // SAFETY: rows r..r+N of x exist (r + N ≤ rows) and the block holds k·32 floats.
+            while r + TILE <= rows {
+                let acc = unsafe { tile::<TILE>(wb, x.as_ptr().add(r * k), k) };
+                for (t, a) in acc.iter().enumerate() {
+                    store(r + t, a);
+                }
+                r += TILE;
+            }
+            while r < rows {
+                let acc = unsafe { tile::<1>(wb, x.as_ptr().add(r * k), k) };
+                store(r, &acc[0]);
+                r += 1;
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub fn step_avx512(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+        if !first {
+            matvec_avx512(w, h, gates);
+        }
+        cell(gates, h, c, first);
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub fn step_avx2(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+        if !first {
+            matvec_avx2(w, h, gates);
+        }
+        cell(gates, h, c, first);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_projection_kernel_matches_a_plain_product() {
+        // 70 outputs (a padded block), 9 inputs, 13 rows (a partial tile)
+        let (out, inp, rows) = (70usize, 9usize, 13usize);
+        let w: Vec<f32> = (0..out * inp).map(|i| ((i * 31 % 97) as f32 - 48.0) / 50.0).collect();
+        let x: Vec<f32> = (0..rows * inp).map(|i| ((i * 17 % 23) as f32 - 11.0) / 7.0).collect();
+        let bias: Vec<f32> = (0..out).map(|i| i as f32 / 10.0).collect();
+        let packed = Packed::new(&w, out, inp);
+        for isa in Isa::available() {
+            let mut y = vec![f32::NAN; rows * out];
+            if !project(isa, &packed, &bias, &x, &mut y) {
+                continue;
+            }
+            for r in 0..rows {
+                for o in 0..out {
+                    let want: f32 = bias[o] + (0..inp).map(|k| x[r * inp + k] * w[o * inp + k]).sum::<f32>();
+                    assert!((y[r * out + o] - want).abs() < 1e-5, "{isa:?} ({r}, {o})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fast_exp_is_exp_to_single_precision() {
+        // over the range it does not clamp
+        for i in -1990..=2010 {
+            let x = i as f32 * 0.0437;
+            let (got, want) = (fast_exp(x) as f64, (x as f64).exp());
+            assert!((got - want).abs() <= 1e-6 * want, "exp({x}): {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn every_path_computes_the_same_step() {
+        // a shape with row and column tails (13 columns, 4·13 rows)
+        let hid = 13;
+        let w: Vec<f32> = (0..4 * hid * hid)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 80.0)
+            .collect();
+        let h0: Vec<f32> = (0..hid).map(|i| (i as f32 - 6.0) / 7.0).collect();
+        let g0: Vec<f32> = (0..4 * hid)
+            .map(|i| ((i * 13 % 29) as f32 - 14.0) / 9.0)
+            .collect();
+        let c0: Vec<f32> = (0..hid).map(|i| (i as f32 - 3.0) / 5.0).collect();
+        // the plain double-precision step
+        let mut want_c = vec![0.0f32; hid];
+        let mut want_h = vec![0.0f32; hid];
+        let sig = |v: f64| 1.0 / (1.0 + (-v).exp());
+        let pre: Vec<f64> = (0..4 * hid)
+            .map(|r| {
+                g0[r] as f64
+                    + (0..hid)
+                        .map(|k| w[r * hid + k] as f64 * h0[k] as f64)
+                        .sum::<f64>()
+            })
+            .collect();
+        for j in 0..hid {
+            let (i, f, g, o) = (
+                sig(pre[j]),
+                sig(pre[hid + j]),
+                pre[2 * hid + j].tanh(),
+                sig(pre[3 * hid + j]),
+            );
+            let c = f * c0[j] as f64 + i * g;
+            want_c[j] = c as f32;
+            want_h[j] = (o * c.tanh()) as f32;
+        }
+        for isa in Isa::available() {
+            let (mut g, mut h, mut c) = (g0.clone(), h0.clone(), c0.clone());
+            lstm_step(isa, &w, &mut g, &mut h, &mut c, false);
+            for j in 0..hid {
+                assert!(
+                    (h[j] - want_h[j]).abs() < 1e-5,
+                    "{isa:?} h[{j}]: {} vs {}",
+                    h[j],
+                    want_h[j]
+                );
+                assert!(
+                    (c[j] - want_c[j]).abs() < 1e-5,
+                    "{isa:?} c[{j}]: {} vs {}",
+                    c[j],
+                    want_c[j]
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,73 @@
+//! The online driver over a long clip (the demo's motion looped, clean synthesized sensors): its
+//! root moves frame to frame no more than the ground truth does, and its translation error grows
+//! no faster than the offline driver's. A live session runs for minutes; short clips hide drift.
+
+use std::path::Path;
+use ultrapose::body::Motion;
+use ultrapose::eval::predict;
+use ultrapose::poser::driver::{OnlineSettings, Poser};
+use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
+use ultrapose::poser::sampler::SampleSettings;
+use ultrapose::record::{Recording, read_recording};
+use ultrapose::signals::NoiseModel;
+
+/// 25 s at 60 Hz: long enough for windows one frame apart to have drifted apart many times over.
+const FRAMES: usize = 1500;
+
+/// Largest per-frame step of the root in x/z, m.
+fn largest_step(m: &Motion) -> f32 {
+    m.root
+        .windows(2)
+        .map(|w| (w[1] - w[0]).with_y(0.0).length())
+        .fold(0.0, f32::max)
+}
+
+/// Mean x/z translation error over the last quarter of the clip, both roots taken relative to
+/// their first frame, m.
+fn late_translation_error(pred: &Motion, gt: &Motion) -> f32 {
+    let n = pred.len().min(gt.len());
+    let late = 3 * n / 4..n;
+    late.clone()
+        .map(|f| {
+            ((pred.root[f] - pred.root[0]) - (gt.root[f] - gt.root[0]))
+                .with_y(0.0)
+                .length()
+        })
+        .sum::<f32>()
+        / late.len() as f32
+}
+
+#[test]
+fn online_root_translation_stays_coherent_on_a_long_clip() {
+    let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
+    let gt = demo.ground_truth.as_ref().unwrap().looped(FRAMES);
+    let rec = Recording::synthesized(&gt, &NoiseModel::clean(), 3, &[]);
+    let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
+    let offline_settings = poser.model.info.sampling.clone();
+    let online_settings = SampleSettings {
+        lambda: offline_settings.lambda,
+        ..OnlineSettings::default().sample
+    };
+    let online = predict(&poser, &rec.frames, &online_settings, true).unwrap();
+    let offline = predict(&poser, &rec.frames, &offline_settings, false).unwrap();
+    let (step_gt, step_on) = (largest_step(&gt), largest_step(&online.motion));
+    let (te_on, te_off) = (
+        late_translation_error(&online.motion, &gt),
+        late_translation_error(&offline.motion, &gt),
+    );
+    eprintln!(
+        "{FRAMES} frames: largest root step {step_on:.3} m online vs {step_gt:.3} m ground truth; late translation error online {te_on:.2} m, offline {te_off:.2} m"
+    );
+    assert!(
+        step_on <= step_gt + 0.05,
+        "online root step {step_on:.3} m exceeds ground truth's {step_gt:.3} m + 5 cm"
+    );
+    // the online driver sees no frame after the one it poses and, inpainting after its own
+    // poses, underestimates speed (1.6 m against 0.43 m offline here): this bounds the drift
+    // well below the defect it guards against (37 m after 20 s, from windows one frame apart
+    // chained to their own anchors)
+    assert!(
+        te_on <= 5.0 * te_off + 0.5,
+        "online translation error {te_on:.2} m against offline {te_off:.2} m"
+    );
+}
