@@ -263,6 +263,25 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_inference_linear_matches_candle_and_follows_weight_updates() -> Result<()> {
+        let dev = Device::Cpu;
+        let vm = candle_nn::VarMap::new();
+        let lin = linear(19, 70, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+        let x = Tensor::randn(0f32, 1.0, (13, 2, 19), &dev)?;
+        let close = |a: &Tensor, b: &Tensor| -> Result<f32> {
+            (a - b)?.abs()?.max_all()?.to_scalar::<f32>()
+        };
+        assert!(close(&lin.apply(&x, false)?, &lin.forward(&x)?)? < 1e-5);
+        // an optimiser step changes the weights in place: the packed copy must follow
+        for var in vm.all_vars() {
+            var.set(&(var.as_tensor() * 2.0)?)?;
+        }
+        crate::poser::kernels::weights_changed();
+        assert!(close(&lin.apply(&x, false)?, &lin.forward(&x)?)? < 1e-5);
+        Ok(())
+    }
+
+    #[test]
     fn paper_preset_has_the_reference_parameter_count() {
         assert_eq!(parameter_count(&PoserConfig::paper()).unwrap(), 11_436_207);
         let imu_only = PoserConfig::paper().with_ablation(Ablation::ImuOnly);
