@@ -290,15 +290,23 @@ impl Guidance {
     pub fn gradient(&self, x0: &[f32], out: &mut [f32]) {
         assert_eq!(x0.len(), self.frames * MOTION_DIM, "one x̂₀ row per frame");
         let frame_gradients = |raw: &mut [f32]| {
-            let rows = raw
-                .par_chunks_mut(MOTION_DIM)
-                .zip(x0.par_chunks(MOTION_DIM))
-                .enumerate()
-                .with_min_len(16);
-            rows.for_each(|(n, (g, x))| {
+            let one = |(n, (g, x)): (usize, (&mut [f32], &[f32]))| {
                 self.frame(n, x, Some(g));
                 g.iter_mut().for_each(|v| *v = -*v);
-            });
+            };
+            // on one thread the pool's hand-off costs more than a window's frames
+            if rayon::current_num_threads() > 1 {
+                raw.par_chunks_mut(MOTION_DIM)
+                    .zip(x0.par_chunks(MOTION_DIM))
+                    .enumerate()
+                    .with_min_len(16)
+                    .for_each(one);
+            } else {
+                raw.chunks_mut(MOTION_DIM)
+                    .zip(x0.chunks(MOTION_DIM))
+                    .enumerate()
+                    .for_each(one);
+            }
         };
         if self.smoothing.is_empty() {
             frame_gradients(out);
@@ -308,20 +316,9 @@ impl Guidance {
         raw.resize(x0.len(), 0.0);
         frame_gradients(&mut raw);
         // per-frame gradients follow per-frame errors; a correction smoothed over time fixes the
-        // slowly varying pose error without adding jitter (reflected at the ends, row by row so
-        // the channels vectorise; the masked channels stay zero)
-        let (t, r) = (self.frames, self.smoothing.len() / 2);
-        let moving = 6..TRANSLATION;
-        for (f, dst) in out.chunks_exact_mut(MOTION_DIM).enumerate() {
-            dst.fill(0.0);
-            for (k, &w) in self.smoothing.iter().enumerate() {
-                let src = super::smoothing::reflect(f as isize + k as isize - r as isize, t);
-                let src = &raw[src * MOTION_DIM..][moving.clone()];
-                for (d, s) in dst[moving.clone()].iter_mut().zip(src) {
-                    *d += w * s;
-                }
-            }
-        }
+        // slowly varying pose error without adding jitter (the masked channels stay zero)
+        let isa = super::kernels::Isa::best();
+        super::kernels::smooth_rows(isa, &self.smoothing, &raw, out, MOTION_DIM, 6..TRANSLATION);
     }
 }
 

@@ -9,6 +9,8 @@
 //!   tile of results stays in registers (AVX-512). The gemm crate that candle uses has no AVX-512 kernel on stable
 //!   Rust; elsewhere `project` calls it through candle.
 //!
+//! * [`smooth_rows`]: the guidance's Gaussian smoothing of its gradient over time.
+//!
 //! The instruction set is chosen once at run time: AVX-512F, else AVX2 + FMA, else a portable
 //! path (plain Rust in fixed-width lanes, which the compiler turns into SSE or NEON code). Set
 //! `ULTRAPOSE_KERNEL=portable` (or `avx2`) to force a lower path; the tests run every path the
@@ -178,6 +180,58 @@ pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) -> 
     }
 }
 
+/// Gaussian smoothing over time of columns `cols` of a row-major (rows × width) array: `dst`
+/// row f = Σ_k w_k · `src` row reflect(f + k − r) (`…c b a | a b c…` at the ends), zero
+/// outside `cols`. The guidance smooths its gradient this way on every refinement step.
+pub fn smooth_rows(
+    isa: Isa,
+    weights: &[f32],
+    src: &[f32],
+    dst: &mut [f32],
+    width: usize,
+    cols: std::ops::Range<usize>,
+) {
+    assert!(
+        src.len() == dst.len() && cols.end <= width,
+        "smooth rows: shapes"
+    );
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU.
+        Isa::Avx512 => unsafe { x86::smooth_avx512(weights, src, dst, width, cols) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::smooth_avx2(weights, src, dst, width, cols) },
+        _ => smooth_body(weights, src, dst, width, cols),
+    }
+}
+
+#[inline(always)]
+fn smooth_body(
+    weights: &[f32],
+    src: &[f32],
+    dst: &mut [f32],
+    width: usize,
+    cols: std::ops::Range<usize>,
+) {
+    let rows = src.len() / width.max(1);
+    let r = weights.len() / 2;
+    for (f, out) in dst.chunks_exact_mut(width).enumerate() {
+        out.fill(0.0);
+        let interior = f >= r && f + r < rows;
+        for (k, &w) in weights.iter().enumerate() {
+            let s = if interior {
+                f + k - r
+            } else {
+                super::smoothing::reflect(f as isize + k as isize - r as isize, rows)
+            };
+            let s = &src[s * width..][cols.clone()];
+            for (o, v) in out[cols.clone()].iter_mut().zip(s) {
+                *o += w * v;
+            }
+        }
+    }
+}
+
 /// `y += W·x` for row-major `W` (y.len() × x.len()), the portable path.
 #[inline(always)]
 fn matvec_portable(w: &[f32], x: &[f32], y: &mut [f32]) {
@@ -259,6 +313,7 @@ pub fn fast_exp(x: f32) -> f32 {
 mod x86 {
     use super::cell;
     use std::arch::x86_64::*;
+    use std::ops::Range;
 
     /// `y += W·x`, four rows of W against the same loads of x; a tail of rows or columns that
     /// does not fill a register goes through scalar code.
@@ -393,6 +448,16 @@ mod x86 {
     }
 
     #[target_feature(enable = "avx512f")]
+    pub fn smooth_avx512(w: &[f32], s: &[f32], d: &mut [f32], width: usize, c: Range<usize>) {
+        super::smooth_body(w, s, d, width, c)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub fn smooth_avx2(w: &[f32], s: &[f32], d: &mut [f32], width: usize, c: Range<usize>) {
+        super::smooth_body(w, s, d, width, c)
+    }
+
+    #[target_feature(enable = "avx512f")]
     pub fn step_avx512(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
         if !first {
             matvec_avx512(w, h, gates);
@@ -417,8 +482,12 @@ mod tests {
     fn the_projection_kernel_matches_a_plain_product() {
         // 70 outputs (a padded block), 9 inputs, 13 rows (a partial tile)
         let (out, inp, rows) = (70usize, 9usize, 13usize);
-        let w: Vec<f32> = (0..out * inp).map(|i| ((i * 31 % 97) as f32 - 48.0) / 50.0).collect();
-        let x: Vec<f32> = (0..rows * inp).map(|i| ((i * 17 % 23) as f32 - 11.0) / 7.0).collect();
+        let w: Vec<f32> = (0..out * inp)
+            .map(|i| ((i * 31 % 97) as f32 - 48.0) / 50.0)
+            .collect();
+        let x: Vec<f32> = (0..rows * inp)
+            .map(|i| ((i * 17 % 23) as f32 - 11.0) / 7.0)
+            .collect();
         let bias: Vec<f32> = (0..out).map(|i| i as f32 / 10.0).collect();
         let packed = Packed::new(&w, out, inp);
         for isa in Isa::available() {
@@ -428,7 +497,10 @@ mod tests {
             }
             for r in 0..rows {
                 for o in 0..out {
-                    let want: f32 = bias[o] + (0..inp).map(|k| x[r * inp + k] * w[o * inp + k]).sum::<f32>();
+                    let want: f32 = bias[o]
+                        + (0..inp)
+                            .map(|k| x[r * inp + k] * w[o * inp + k])
+                            .sum::<f32>();
                     assert!((y[r * out + o] - want).abs() < 1e-5, "{isa:?} ({r}, {o})");
                 }
             }
@@ -441,7 +513,10 @@ mod tests {
         for i in -1830..=1830 {
             let x = i as f32 * 0.0437;
             let (got, want) = (fast_exp(x) as f64, (x as f64).exp());
-            assert!((got - want).abs() <= 5e-6 * want, "exp({x}): {got} vs {want}");
+            assert!(
+                (got - want).abs() <= 5e-6 * want,
+                "exp({x}): {got} vs {want}"
+            );
         }
     }
 

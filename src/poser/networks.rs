@@ -15,7 +15,10 @@ use candle_nn::VarBuilder;
 pub struct Linear(candle_nn::Linear, PackCache);
 
 pub fn linear(inp: usize, out: usize, vb: VarBuilder) -> Result<Linear> {
-    Ok(Linear(candle_nn::linear(inp, out, vb)?, PackCache::default()))
+    Ok(Linear(
+        candle_nn::linear(inp, out, vb)?,
+        PackCache::default(),
+    ))
 }
 
 impl Linear {
@@ -31,7 +34,9 @@ impl Linear {
         let mut y = vec![0.0f32; x.elem_count() / inp.max(1) * out];
         with_data(w, |w| {
             with_data(bias, |b| {
-                with_data(&x, |xv| Ok(project(isa, &self.1.get(w, out, inp), b, xv, &mut y)))
+                with_data(&x, |xv| {
+                    Ok(project(isa, &self.1.get(w, out, inp), b, xv, &mut y))
+                })
             })
         })?;
         let mut dims = x.dims().to_vec();
@@ -182,15 +187,19 @@ impl Denoiser {
         let e_t = self
             .time_embed
             .1
-            .apply(&candle_nn::ops::silu(&self.time_embed.0.apply(&pe, train)?)?, train)?
+            .apply(
+                &candle_nn::ops::silu(&self.time_embed.0.apply(&pe, train)?)?,
+                train,
+            )?
             .unsqueeze(0)?;
         let hist = self
             .history_embedding
             .apply(history, train)?
             .broadcast_add(&self.history_token)?
             .broadcast_add(&e_t)?;
-        let frames = (self.pose_embedding.apply(x_t, train)? + self.cond_embedding.apply(cond, train)?)?
-            .broadcast_add(&e_t)?;
+        let frames = (self.pose_embedding.apply(x_t, train)?
+            + self.cond_embedding.apply(cond, train)?)?
+        .broadcast_add(&e_t)?;
         let tokens = Tensor::cat(&[e_t, hist, frames], 0)?;
         let out = self.lstm.forward(&tokens, train)?;
         let n = out.dim(0)?;
