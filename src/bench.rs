@@ -291,13 +291,7 @@ pub fn run(
             format!("{:.1}× real time", secs / el),
         );
     }
-    let online = OnlineSettings {
-        sample: SampleSettings {
-            lambda: poser.model.info.sampling.lambda,
-            ..OnlineSettings::default().sample
-        },
-        ..Default::default()
-    };
+    let online = OnlineSettings::for_model(&poser.model.info.sampling);
     let mut op = OnlinePoser::new(&poser, online.clone());
     let mut per: Vec<f64> = frames
         .iter()

@@ -1107,6 +1107,24 @@ pub fn load_poser(
     Ok((crate::poser::driver::Poser::new(model), settings))
 }
 
+/// As [`load_poser`], with the online policy's defaults under the arguments when `online`.
+fn load_poser_for(
+    args: &SamplingArgs,
+    online: bool,
+) -> anyhow::Result<(
+    crate::poser::driver::Poser,
+    crate::poser::sampler::SampleSettings,
+)> {
+    let model = crate::poser::model::LoadedModel::load(&args.model)?;
+    let base = if online {
+        crate::poser::driver::OnlineSettings::for_model(&model.info.sampling).sample
+    } else {
+        model.info.sampling.clone()
+    };
+    let settings = args.settings(&base);
+    Ok((crate::poser::driver::Poser::new(model), settings))
+}
+
 fn results(a: ResultsArgs) -> anyhow::Result<()> {
     let benches = a
         .bench
@@ -1161,7 +1179,7 @@ fn infer(args: InferArgs) -> anyhow::Result<()> {
     if scan.frames == 0 {
         anyhow::bail!("{}: holds no sensor frames", args.file.display());
     }
-    let (poser, settings) = load_poser(&args.sampling)?;
+    let (poser, settings) = load_poser_for(&args.sampling, args.online)?;
     let mut driver = crate::eval::FrameDriver::new(&poser, &settings, args.online);
     let mut metadata = scan.metadata.clone();
     let model_meta = metadata.entry("model".into()).or_default();
@@ -1328,7 +1346,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
         anyhow::bail!("nothing to evaluate: give --corpus FILE or --clips FILES");
     }
     let clips = crate::eval::run::spread(&clips, args.limit);
-    let (poser, settings) = load_poser(&args.sampling)?;
+    let (poser, settings) = load_poser_for(&args.sampling, args.online)?;
     let pass = crate::eval::EvalPass {
         clips: &clips,
         noise: &noise,
@@ -1630,11 +1648,7 @@ fn export(args: ExportArgs) -> anyhow::Result<()> {
 fn live(args: LiveArgs) -> anyhow::Result<()> {
     use crate::live::session::{LiveOptions, LiveReport, run};
     let model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
-    // online defaults are lighter than the offline ones: one pose per frame must keep up with 60 Hz
-    let base = crate::poser::sampler::SampleSettings {
-        lambda: model.info.sampling.lambda,
-        ..crate::poser::driver::OnlineSettings::default().sample
-    };
+    let base = crate::poser::driver::OnlineSettings::for_model(&model.info.sampling).sample;
     let settings = args.sampling.settings(&base);
     let poser = crate::poser::driver::Poser::new(model);
     let opts = LiveOptions {

@@ -204,7 +204,7 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
             false,
         )?);
     }
-    let online = crate::poser::driver::OnlineSettings::default().sample;
+    let online = crate::poser::driver::OnlineSettings::for_model(&poser.model.info.sampling).sample;
     out.samplers.push(ev.run(
         &poser,
         &format!("online, {}", sampler_label(&online)),
@@ -339,7 +339,7 @@ pub fn markdown(r: &Results, model: &LoadedModel, benches: &[crate::bench::Bench
         format!(
             "Same model and guidance, refined with {} steps; the online driver emits one pose per frame from the last 30 frames (no lookahead) and refines it with {}.\n",
             model.info.sampling.refine_steps,
-            crate::poser::driver::OnlineSettings::default()
+            crate::poser::driver::OnlineSettings::for_model(&model.info.sampling)
                 .sample
                 .refine_steps
         ),

@@ -7,7 +7,6 @@ use ultrapose::body::Motion;
 use ultrapose::eval::predict;
 use ultrapose::poser::driver::{OnlineSettings, Poser};
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
-use ultrapose::poser::sampler::SampleSettings;
 use ultrapose::record::{Recording, read_recording};
 use ultrapose::signals::NoiseModel;
 
@@ -44,10 +43,7 @@ fn online_root_translation_stays_coherent_on_a_long_clip() {
     let rec = Recording::synthesized(&gt, &NoiseModel::clean(), 3, &[]);
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let offline_settings = poser.model.info.sampling.clone();
-    let online_settings = SampleSettings {
-        lambda: offline_settings.lambda,
-        ..OnlineSettings::default().sample
-    };
+    let online_settings = OnlineSettings::for_model(&offline_settings).sample;
     let online = predict(&poser, &rec.frames, &online_settings, true).unwrap();
     let offline = predict(&poser, &rec.frames, &offline_settings, false).unwrap();
     let (step_gt, step_on) = (largest_step(&gt), largest_step(&online.motion));

@@ -43,20 +43,14 @@ impl LiveClient {
         std::thread::Builder::new()
             .name("live".into())
             .spawn(move || {
-                let sample = crate::poser::sampler::SampleSettings {
-                    lambda: model.info.sampling.lambda,
-                    ..OnlineSettings::default().sample
-                };
+                let online = OnlineSettings::for_model(&model.info.sampling);
                 let poser = Poser::new(model);
                 let opts = LiveOptions {
                     listen,
                     record: rec,
                     duration_s: None,
                     idle_timeout_s: f64::INFINITY,
-                    online: OnlineSettings {
-                        sample,
-                        ..Default::default()
-                    },
+                    online,
                     calibrate: None,
                     fuser: Default::default(),
                     status_every_s: f64::INFINITY,

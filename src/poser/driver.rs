@@ -459,12 +459,21 @@ pub struct OnlineSettings {
 
 impl Default for OnlineSettings {
     fn default() -> Self {
+        OnlineSettings::for_model(&SampleSettings::default())
+    }
+}
+
+impl OnlineSettings {
+    /// The online policy, in one place for `live`, the app's live source, `eval --online`,
+    /// `infer --online` and `bench`: a model's sampling settings (λ, guidance, seed) with fewer
+    /// diffusion and refinement steps, since one pose per frame must keep up with 60 Hz.
+    pub fn for_model(model: &SampleSettings) -> Self {
         OnlineSettings {
             window: 30,
             sample: SampleSettings {
                 steps: 5,
                 refine_steps: 10,
-                ..SampleSettings::default()
+                ..model.clone()
             },
         }
     }
