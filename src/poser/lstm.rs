@@ -84,6 +84,33 @@ impl Lstm {
 /// Up to this batch the inference path's per-row steps beat one GEMM per step.
 const INFERENCE_MAX_BATCH: usize = 4;
 
+/// `x·Wᵀ + bias` over the last dimension of `x` on the projection kernel, `W` packed through
+/// `cache`; `None` where the CPU has no such kernel (the caller's candle GEMM runs instead).
+pub(crate) fn project_tensor(
+    isa: Isa,
+    cache: &PackCache,
+    w: &Tensor,
+    bias: &Tensor,
+    x: &Tensor,
+) -> Result<Option<Tensor>> {
+    if isa != Isa::Avx512 {
+        return Ok(None);
+    }
+    let (out, inp) = w.dims2()?;
+    let x = x.detach().contiguous()?;
+    let mut y = vec![0.0f32; x.elem_count() / inp.max(1) * out];
+    with_data(w, |w| {
+        with_data(bias, |b| {
+            with_data(&x, |xv| {
+                Ok(project(isa, &cache.get(w, out, inp), b, xv, &mut y))
+            })
+        })
+    })?;
+    let mut dims = x.dims().to_vec();
+    *dims.last_mut().expect("rank ≥ 1") = out;
+    Tensor::from_vec(y, dims, x.device()).map(Some)
+}
+
 impl LstmLayer {
     /// `x·W_ihᵀ + b_ih + b_hh` for every step at once: (T, B, in) → (T, B, 4H).
     fn input_projection(&self, x: &Tensor) -> Result<Tensor> {
@@ -105,34 +132,16 @@ impl LstmLayer {
             },
         )
     }
-}
-
-impl LstmLayer {
-    /// The input projection on the `isa` kernel where it has one, else as in training.
-    fn infer_projection(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
-        let (t, b, inp) = x.dims3()?;
-        let g4 = 4 * self.hidden;
-        let mut y = vec![0.0f32; t * b * g4];
-        let done = with_data(&self.w_ih, |w| {
-            with_data(&(&self.b_ih + &self.b_hh)?, |bias| {
-                with_data(x, |x| {
-                    Ok(isa == Isa::Avx512
-                        && project(isa, &self.packed_ih.get(w, g4, inp), bias, x, &mut y))
-                })
-            })
-        })?;
-        if done {
-            Tensor::from_vec(y, (t, b, g4), x.device())
-        } else {
-            self.input_projection(x)
-        }
-    }
 
     /// The inference path on the `isa` kernel: no graph, nothing saved.
     pub fn infer(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
         let (t_len, b, _) = x.dims3()?;
         let hid = self.hidden;
-        let xp = self.infer_projection(&x.detach(), isa)?;
+        let bias = (&self.b_ih + &self.b_hh)?;
+        let xp = match project_tensor(isa, &self.packed_ih, &self.w_ih, &bias, x)? {
+            Some(xp) => xp,
+            None => self.input_projection(x)?,
+        };
         let mut out = vec![0.0f32; t_len * b * hid];
         with_data(&xp, |xp| {
             with_data(&self.w_hh, |w| {
@@ -261,7 +270,7 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]
 }
 
 /// Runs `f` on a tensor's contiguous f32 data without copying it.
-pub(crate) fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
     let t = t.contiguous()?;
     let (storage, layout) = t.storage_and_layout();
     match &*storage {

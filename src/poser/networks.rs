@@ -3,8 +3,8 @@
 //! so exported reference checkpoints load by name. All tensors are time-major: (T, B, features).
 
 use super::config::{Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, MOTION_DIM, PoserConfig};
-use super::kernels::{Isa, PackCache, project};
-use super::lstm::{Lstm, with_data};
+use super::kernels::{Isa, PackCache};
+use super::lstm::{Lstm, project_tensor};
 use super::rotations::rot6d_to_matrix;
 use candle_core::{D, DType, Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
@@ -24,24 +24,12 @@ pub fn linear(inp: usize, out: usize, vb: VarBuilder) -> Result<Linear> {
 impl Linear {
     /// `forward` in training, the inference kernel (no graph) otherwise.
     pub fn apply(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let isa = Isa::best();
-        let Some(bias) = self.0.bias().filter(|_| !train && isa == Isa::Avx512) else {
-            return self.forward(x);
-        };
-        let w = self.0.weight();
-        let (out, inp) = w.dims2()?;
-        let x = x.detach().contiguous()?;
-        let mut y = vec![0.0f32; x.elem_count() / inp.max(1) * out];
-        with_data(w, |w| {
-            with_data(bias, |b| {
-                with_data(&x, |xv| {
-                    Ok(project(isa, &self.1.get(w, out, inp), b, xv, &mut y))
-                })
-            })
-        })?;
-        let mut dims = x.dims().to_vec();
-        *dims.last_mut().expect("rank ≥ 1") = out;
-        Tensor::from_vec(y, dims, x.device())
+        if let (false, Some(bias)) = (train, self.0.bias())
+            && let Some(y) = project_tensor(Isa::best(), &self.1, self.0.weight(), bias, x)?
+        {
+            return Ok(y);
+        }
+        self.forward(x)
     }
 }
 
