@@ -771,10 +771,13 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
         if clips.is_empty() {
             return Ok(None);
         }
-        let (poser, settings) = load_poser(&SamplingArgs {
-            model: dir.to_owned(),
-            ..Default::default()
-        })?;
+        let (poser, settings) = load_poser(
+            &SamplingArgs {
+                model: dir.to_owned(),
+                ..Default::default()
+            },
+            false,
+        )?;
         let pass = crate::eval::EvalPass {
             clips: &clips,
             noise: &crate::signals::NoiseModel::clean(),
@@ -1095,20 +1098,9 @@ fn write_take(
     Ok(())
 }
 
-/// Loads the poser for the sampling arguments.
+/// Loads the poser for the sampling arguments, over the model's defaults or, for the online
+/// driver, the online policy's.
 pub fn load_poser(
-    args: &SamplingArgs,
-) -> anyhow::Result<(
-    crate::poser::driver::Poser,
-    crate::poser::sampler::SampleSettings,
-)> {
-    let model = crate::poser::model::LoadedModel::load(&args.model)?;
-    let settings = args.settings(&model.info.sampling);
-    Ok((crate::poser::driver::Poser::new(model), settings))
-}
-
-/// As [`load_poser`], with the online policy's defaults under the arguments when `online`.
-fn load_poser_for(
     args: &SamplingArgs,
     online: bool,
 ) -> anyhow::Result<(
@@ -1179,7 +1171,7 @@ fn infer(args: InferArgs) -> anyhow::Result<()> {
     if scan.frames == 0 {
         anyhow::bail!("{}: holds no sensor frames", args.file.display());
     }
-    let (poser, settings) = load_poser_for(&args.sampling, args.online)?;
+    let (poser, settings) = load_poser(&args.sampling, args.online)?;
     let mut driver = crate::eval::FrameDriver::new(&poser, &settings, args.online);
     let mut metadata = scan.metadata.clone();
     let model_meta = metadata.entry("model".into()).or_default();
@@ -1346,7 +1338,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
         anyhow::bail!("nothing to evaluate: give --corpus FILE or --clips FILES");
     }
     let clips = crate::eval::run::spread(&clips, args.limit);
-    let (poser, settings) = load_poser_for(&args.sampling, args.online)?;
+    let (poser, settings) = load_poser(&args.sampling, args.online)?;
     let pass = crate::eval::EvalPass {
         clips: &clips,
         noise: &noise,

@@ -22,7 +22,7 @@
 use super::config::MOTION_DIM;
 use super::features::TRANSLATION;
 use super::sampler::{Guide, SampleSettings};
-use super::smoothing::gaussian_weights;
+use super::smoothing::{gaussian_weights, smooth_rows};
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
@@ -36,7 +36,6 @@ use rayon::prelude::*;
 const NORM_FLOOR: f32 = 1e-8;
 
 pub struct Guidance {
-    frames: usize,
     /// T_w of the loss's mean (the model's window length).
     full_window: usize,
     /// Rest bone vector (from the parent) per joint.
@@ -145,25 +144,20 @@ impl Guidance {
         if !has_pairs && !has_orientations {
             return None;
         }
-        let mut needed_flag = [false; NUM_JOINTS];
-        let site_terms = sites
+        let site_terms: Vec<Vec<(usize, f32, Vec3)>> = sites
             .sites
             .iter()
             .map(|s| {
                 s.weights
                     .iter()
-                    .map(|&(j, w)| {
-                        let mut k = Some(j);
-                        while let Some(c) = k {
-                            needed_flag[c] = true;
-                            k = PARENTS[c];
-                        }
-                        (j, w, s.rest - sites.rest_joints[j])
-                    })
+                    .map(|&(j, w)| (j, w, s.rest - sites.rest_joints[j]))
                     .collect()
             })
             .collect();
-        for &j in &SENSOR_JOINTS {
+        // the chains from the root to every joint a site or an orientation term reads
+        let mut needed_flag = [false; NUM_JOINTS];
+        let read = site_terms.iter().flatten().map(|t| t.0);
+        for j in read.chain(SENSOR_JOINTS) {
             let mut k = Some(j);
             while let Some(c) = k {
                 needed_flag[c] = true;
@@ -181,7 +175,6 @@ impl Guidance {
             })
             .unzip();
         Some(Guidance {
-            frames: frames.len(),
             full_window: full_window.max(1),
             bones: std::array::from_fn(|j| skel.bone(j)),
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
@@ -279,7 +272,6 @@ impl Guidance {
     /// The guidance loss `L` (cm²) of x̂₀, frame-major rows of 151.
     pub fn loss(&self, x0: &[f32]) -> f64 {
         x0.chunks_exact(MOTION_DIM)
-            .take(self.frames)
             .enumerate()
             .map(|(n, x)| self.frame(n, x, None) as f64)
             .sum()
@@ -288,7 +280,11 @@ impl Guidance {
     /// `g = −∂L/∂x̂₀`, masked (the root rotation, translation and contacts stay zero) and
     /// smoothed over time, into `out` (the layout of `x0`).
     pub fn gradient(&self, x0: &[f32], out: &mut [f32]) {
-        assert_eq!(x0.len(), self.frames * MOTION_DIM, "one x̂₀ row per frame");
+        assert_eq!(
+            x0.len(),
+            self.measured.len() * MOTION_DIM,
+            "one x̂₀ row per frame"
+        );
         let frame_gradients = |raw: &mut [f32]| {
             let one = |(n, (g, x)): (usize, (&mut [f32], &[f32]))| {
                 self.frame(n, x, Some(g));
@@ -317,8 +313,8 @@ impl Guidance {
         frame_gradients(&mut raw);
         // per-frame gradients follow per-frame errors; a correction smoothed over time fixes the
         // slowly varying pose error without adding jitter (the masked channels stay zero)
-        let isa = super::kernels::Isa::best();
-        super::kernels::smooth_rows(isa, &self.smoothing, &raw, out, MOTION_DIM, 6..TRANSLATION);
+        out.fill(0.0);
+        smooth_rows(&self.smoothing, &raw, out, MOTION_DIM, 6..TRANSLATION);
     }
 }
 
@@ -386,7 +382,7 @@ mod tests {
     /// reverse pass replaces.
     fn autograd_gradient(g: &Guidance, x: &[f32]) -> Result<(f64, Vec<f32>)> {
         let dev = Device::Cpu;
-        let t = g.frames;
+        let t = g.measured.len();
         let vec3 = |v: Vec3| Tensor::new(&v.to_array(), &dev)?.reshape((1, 3));
         let var = Var::from_tensor(&Tensor::from_slice(x, (t, MOTION_DIM), &dev)?)?;
         let rot = rot6d_to_matrix(

@@ -6,13 +6,12 @@
 //!   pass over cache-hot data. At batch 1 this step is bound by streaming W_hh from L2.
 //! * [`project`]: the input projection `x·W_ihᵀ + b` of every step of a window at once, a GEMM
 //!   whose W is packed (32 outputs × k, k-major: an L1-sized block) so a 12-row × 32-column
-//!   tile of results stays in registers (AVX-512). The gemm crate that candle uses has no AVX-512 kernel on stable
-//!   Rust; elsewhere `project` calls it through candle.
+//!   tile of results stays in registers (AVX-512). The gemm crate that candle uses has no
+//!   AVX-512 kernel on stable Rust; on other paths candle's GEMM runs instead.
 //!
-//! * [`smooth_rows`]: the guidance's Gaussian smoothing of its gradient over time.
-//!
-//! The instruction set is chosen once at run time: AVX-512F, else AVX2 + FMA, else a portable
-//! path (plain Rust in fixed-width lanes, which the compiler turns into SSE or NEON code). Set
+//! The instruction set is chosen once at run time: AVX-512F (intrinsics), else AVX2 + FMA (the
+//! portable code compiled for it), else the portable path (plain Rust in fixed-width lanes,
+//! which the compiler turns into SSE or NEON code). Set
 //! `ULTRAPOSE_KERNEL=portable` (or `avx2`) to force a lower path; the tests run every path the
 //! machine has against plain candle ops.
 
@@ -63,6 +62,11 @@ impl Isa {
                 _ => available[0],
             }
         })
+    }
+
+    /// Whether [`project`] has a kernel on this path (elsewhere candle's GEMM runs).
+    pub fn projects(self) -> bool {
+        self == Isa::Avx512
     }
 
     pub fn name(self) -> &'static str {
@@ -161,74 +165,19 @@ impl PackCache {
     }
 }
 
-/// `y (rows × out) = x (rows × in) · Wᵀ + bias` with the AVX-512 kernel; `false` (nothing
-/// written) on a CPU without it, where the caller uses its GEMM.
-pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) -> bool {
+/// `y (rows × out) = x (rows × in) · Wᵀ + bias` with the AVX-512 kernel; only on a path that
+/// [`Isa::projects`].
+pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
     let rows = x.len() / w.inp.max(1);
     assert!(
         x.len() == rows * w.inp && y.len() == rows * w.out && bias.len() == w.out,
         "projection: shapes"
     );
-    match isa {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Isa::Avx512` comes from `available()`, which checked the CPU.
-        Isa::Avx512 => {
-            unsafe { x86::project_avx512(w, bias, x, y) };
-            true
-        }
-        _ => false,
-    }
-}
-
-/// Gaussian smoothing over time of columns `cols` of a row-major (rows × width) array: `dst`
-/// row f = Σ_k w_k · `src` row reflect(f + k − r) (`…c b a | a b c…` at the ends), zero
-/// outside `cols`. The guidance smooths its gradient this way on every refinement step.
-pub fn smooth_rows(
-    isa: Isa,
-    weights: &[f32],
-    src: &[f32],
-    dst: &mut [f32],
-    width: usize,
-    cols: std::ops::Range<usize>,
-) {
-    assert!(
-        src.len() == dst.len() && cols.end <= width,
-        "smooth rows: shapes"
-    );
-    match isa {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU.
-        Isa::Avx512 => unsafe { x86::smooth_avx512(weights, src, dst, width, cols) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::smooth_avx2(weights, src, dst, width, cols) },
-        _ => smooth_body(weights, src, dst, width, cols),
-    }
-}
-
-#[inline(always)]
-fn smooth_body(
-    weights: &[f32],
-    src: &[f32],
-    dst: &mut [f32],
-    width: usize,
-    cols: std::ops::Range<usize>,
-) {
-    let rows = src.len() / width.max(1);
-    let r = weights.len() / 2;
-    for (f, out) in dst.chunks_exact_mut(width).enumerate() {
-        out.fill(0.0);
-        let interior = f >= r && f + r < rows;
-        for (k, &w) in weights.iter().enumerate() {
-            let s = if interior {
-                f + k - r
-            } else {
-                super::smoothing::reflect(f as isize + k as isize - r as isize, rows)
-            };
-            let s = &src[s * width..][cols.clone()];
-            for (o, v) in out[cols.clone()].iter_mut().zip(s) {
-                *o += w * v;
-            }
-        }
+    assert!(isa.projects(), "no projection kernel on {}", isa.name());
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `Isa::Avx512` comes from `available()`, which checked the CPU.
+    unsafe {
+        x86::project_avx512(w, bias, x, y)
     }
 }
 
@@ -251,6 +200,7 @@ fn matvec_portable(w: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
+#[inline(always)]
 fn portable_step(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
     if !first {
         matvec_portable(w, h, gates);
@@ -313,7 +263,6 @@ pub fn fast_exp(x: f32) -> f32 {
 mod x86 {
     use super::cell;
     use std::arch::x86_64::*;
-    use std::ops::Range;
 
     /// `y += W·x`, four rows of W against the same loads of x; a tail of rows or columns that
     /// does not fill a register goes through scalar code.
@@ -340,43 +289,6 @@ mod x86 {
                 for (i, acc) in a.iter().enumerate() {
                     let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
                     y[r + i] += _mm512_reduce_add_ps(*acc) + tail;
-                }
-                r += 4;
-            }
-        }
-        super::matvec_portable(&w[r * k..], x, &mut y[r..]);
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
-        let (k, rows) = (x.len(), y.len());
-        let body = k / 8 * 8;
-        let mut r = 0;
-        // SAFETY: every load reads 8 floats at offset < body ≤ k inside a row of `w` or `x`.
-        unsafe {
-            while r + 4 <= rows {
-                let row = |i: usize| w.as_ptr().add((r + i) * k);
-                let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
-                let mut a = [_mm256_setzero_ps(); 4];
-                let mut c = 0;
-                while c < body {
-                    let xv = _mm256_loadu_ps(x.as_ptr().add(c));
-                    a[0] = _mm256_fmadd_ps(_mm256_loadu_ps(w0.add(c)), xv, a[0]);
-                    a[1] = _mm256_fmadd_ps(_mm256_loadu_ps(w1.add(c)), xv, a[1]);
-                    a[2] = _mm256_fmadd_ps(_mm256_loadu_ps(w2.add(c)), xv, a[2]);
-                    a[3] = _mm256_fmadd_ps(_mm256_loadu_ps(w3.add(c)), xv, a[3]);
-                    c += 8;
-                }
-                // the four sums at once: two rounds of pairwise adds, then the two halves
-                let s01 = _mm256_hadd_ps(a[0], a[1]);
-                let s23 = _mm256_hadd_ps(a[2], a[3]);
-                let s = _mm256_hadd_ps(s01, s23);
-                let sums = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps(s, 1));
-                let mut v = [0.0f32; 4];
-                _mm_storeu_ps(v.as_mut_ptr(), sums);
-                for (i, s) in v.iter().enumerate() {
-                    let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
-                    y[r + i] += s + tail;
                 }
                 r += 4;
             }
@@ -448,16 +360,6 @@ mod x86 {
     }
 
     #[target_feature(enable = "avx512f")]
-    pub fn smooth_avx512(w: &[f32], s: &[f32], d: &mut [f32], width: usize, c: Range<usize>) {
-        super::smooth_body(w, s, d, width, c)
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub fn smooth_avx2(w: &[f32], s: &[f32], d: &mut [f32], width: usize, c: Range<usize>) {
-        super::smooth_body(w, s, d, width, c)
-    }
-
-    #[target_feature(enable = "avx512f")]
     pub fn step_avx512(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
         if !first {
             matvec_avx512(w, h, gates);
@@ -465,12 +367,10 @@ mod x86 {
         cell(gates, h, c, first);
     }
 
+    /// The portable step compiled for AVX2 + FMA: its fixed-width lanes become ymm code.
     #[target_feature(enable = "avx2,fma")]
     pub fn step_avx2(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
-        if !first {
-            matvec_avx2(w, h, gates);
-        }
-        cell(gates, h, c, first);
+        super::portable_step(w, gates, h, c, first)
     }
 }
 
@@ -491,10 +391,11 @@ mod tests {
         let bias: Vec<f32> = (0..out).map(|i| i as f32 / 10.0).collect();
         let packed = Packed::new(&w, out, inp);
         for isa in Isa::available() {
-            let mut y = vec![f32::NAN; rows * out];
-            if !project(isa, &packed, &bias, &x, &mut y) {
+            if !isa.projects() {
                 continue;
             }
+            let mut y = vec![f32::NAN; rows * out];
+            project(isa, &packed, &bias, &x, &mut y);
             for r in 0..rows {
                 for o in 0..out {
                     let want: f32 = bias[o]

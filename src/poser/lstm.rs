@@ -93,7 +93,7 @@ pub(crate) fn project_tensor(
     bias: &Tensor,
     x: &Tensor,
 ) -> Result<Option<Tensor>> {
-    if isa != Isa::Avx512 {
+    if !isa.projects() {
         return Ok(None);
     }
     let (out, inp) = w.dims2()?;
@@ -206,17 +206,6 @@ impl<'a> Mat<'a> {
 /// `dst (m×n, row-major) = [dst +] a (m×k) · b (k×n)`.
 fn gemm_into(dst: &mut [f32], a: Mat, b: Mat, m: usize, n: usize, k: usize, accumulate: bool) {
     assert!(dst.len() >= m * n);
-    // a single row against a matrix whose columns are contiguous (h·W_hhᵀ at batch 1, the online
-    // and offline samplers' case): dot products beat gemm, which would repack W each step
-    if m == 1 && b.rs == 1 && a.cs == 1 {
-        let x = &a.data[..k];
-        for (j, d) in dst[..n].iter_mut().enumerate() {
-            let col = &b.data[j * b.cs as usize..][..k];
-            let dot = x.iter().zip(col).fold(0.0f32, |s, (p, q)| s + p * q);
-            *d = if accumulate { *d + dot } else { dot };
-        }
-        return;
-    }
     let reach = |x: Mat, r: usize, c: usize| {
         (r.saturating_sub(1) as isize * x.rs + c.saturating_sub(1) as isize * x.cs) as usize
     };

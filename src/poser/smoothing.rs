@@ -1,5 +1,6 @@
 //! The final Gaussian smoothing of a pose sequence (σ = 2 frames, radius ⌊4σ + ½⌋, reflect at
-//! the ends: `…c b a | a b c…`), applied channel by channel.
+//! the ends: `…c b a | a b c…`), applied channel by channel; the same smoothing serves the
+//! guidance's gradient and the refinement's correction.
 
 pub const SMOOTHING_SIGMA: f32 = 2.0;
 
@@ -30,24 +31,43 @@ pub fn smooth_channels(
     channels: std::ops::Range<usize>,
     sigma: f32,
 ) {
-    let n = data.len() / width;
-    if n < 2 {
+    if data.len() / width < 2 {
         return;
     }
-    let w = gaussian_weights(sigma);
-    let r = w.len() / 2;
-    // each column padded by reflection once, then a plain convolution
-    let mut padded = vec![0.0f32; n + 2 * r];
-    for c in channels {
-        for (i, v) in padded.iter_mut().enumerate() {
-            *v = data[reflect(i as isize - r as isize, n) * width + c];
-        }
-        for f in 0..n {
-            data[f * width + c] = w
-                .iter()
-                .zip(&padded[f..f + w.len()])
-                .map(|(a, b)| a * b)
-                .sum();
+    let src = data.to_vec();
+    smooth_rows(&gaussian_weights(sigma), &src, data, width, channels);
+}
+
+/// Gaussian smoothing with `weights` (odd length, centred) over time of columns `cols` of a
+/// row-major (frames × width) array `src`, into the same columns of `dst`; its other columns stay
+/// as they are. Row by row, so the columns vectorise; only the rows within the radius of an end
+/// pay for the reflection.
+pub fn smooth_rows(
+    weights: &[f32],
+    src: &[f32],
+    dst: &mut [f32],
+    width: usize,
+    cols: std::ops::Range<usize>,
+) {
+    assert!(
+        src.len() == dst.len() && cols.end <= width,
+        "smooth rows: shapes"
+    );
+    let n = src.len() / width.max(1);
+    let r = weights.len() / 2;
+    for (f, out) in dst.chunks_exact_mut(width).enumerate() {
+        let out = &mut out[cols.clone()];
+        out.fill(0.0);
+        let interior = f >= r && f + r < n;
+        for (k, &w) in weights.iter().enumerate() {
+            let row = if interior {
+                f + k - r
+            } else {
+                reflect(f as isize + k as isize - r as isize, n)
+            };
+            for (o, v) in out.iter_mut().zip(&src[row * width..][cols.clone()]) {
+                *o += w * v;
+            }
         }
     }
 }
