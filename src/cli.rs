@@ -216,6 +216,9 @@ struct ViewArgs {
     /// Start a live session listening on this address (the app's "Live" source).
     #[arg(long)]
     live: Option<std::net::SocketAddr>,
+    /// Record that live session to this file (.mcap).
+    #[arg(long, requires = "live")]
+    live_record: Option<PathBuf>,
     /// SMPL model file (.npz, converted once from the official .pkl) to draw the skinned body.
     #[arg(long)]
     smpl_model: Option<PathBuf>,
@@ -886,6 +889,20 @@ fn info(file: &std::path::Path) -> anyhow::Result<()> {
             g.frame, g.sensor_time, g.frames, g.what
         );
     }
+    if !summary.settings_changes.is_empty() {
+        println!(
+            "settings    changed {} times while posing",
+            summary.settings_changes.len()
+        );
+    }
+    for c in summary.settings_changes.iter().take(20) {
+        println!(
+            "  frame {} (t = {:.3} s): {}",
+            c.frame,
+            c.sensor_time,
+            c.settings.summary()
+        );
+    }
     Ok(())
 }
 
@@ -1417,6 +1434,7 @@ fn view(args: ViewArgs) -> anyhow::Result<()> {
         measure_fps: args.measure_fps,
         smpl_model: args.smpl_model,
         live: args.live,
+        live_record: args.live_record,
     })
 }
 
@@ -1481,8 +1499,9 @@ impl RerunSink {
             .log_block(rec, 0..rec.frames.len(), &mut self.state)
     }
 
-    fn finish(self, gaps: &[crate::record::recording::GapMark]) -> anyhow::Result<()> {
-        self.logger.log_events(&self.state, gaps)?;
+    fn finish(self, summary: &crate::record::frame_stream::StreamSummary) -> anyhow::Result<()> {
+        self.logger
+            .log_events(&self.state, &summary.gaps, &summary.settings_changes)?;
         self.logger.flush()
     }
 }
@@ -1496,7 +1515,7 @@ impl RerunSink {
     fn block(&mut self, _: &crate::record::Recording) -> anyhow::Result<()> {
         match *self {}
     }
-    fn finish(self, _: &[crate::record::recording::GapMark]) -> anyhow::Result<()> {
+    fn finish(self, _: &crate::record::frame_stream::StreamSummary) -> anyhow::Result<()> {
         match self {}
     }
 }
@@ -1605,7 +1624,7 @@ fn export(args: ExportArgs) -> anyhow::Result<()> {
         write_block(block.take())?;
     }
     for (sink, what) in rerun {
-        sink.finish(&summary.gaps)?;
+        sink.finish(&summary)?;
         println!(
             "logged {frames} frames to {what} in {:.2} s",
             start.elapsed().as_secs_f64()

@@ -207,3 +207,200 @@ fn main_view_snapshot() {
     h.run_steps(3);
     h.snapshot("main_view");
 }
+
+/// A replay for the live tests: six seconds standing still in a T-pose, with the sensors strapped
+/// on at odd angles and the wearer facing −x, then ten seconds of the demo's motion.
+fn tpose_start() -> ultrapose::record::Recording {
+    use glam::{Quat, Vec3};
+    use ultrapose::body::Motion;
+    let (demo, _) = ultrapose::record::read_recording(std::path::Path::new("recordings/demo.mcap"))
+        .unwrap();
+    let gt = demo.ground_truth.unwrap().slice(0..600);
+    let still = 360;
+    let mut rots = vec![[Quat::IDENTITY; 24]; still];
+    rots.extend_from_slice(&gt.local_rot);
+    let mut roots = vec![gt.root[0]; still];
+    roots.extend_from_slice(&gt.root);
+    let motion = Motion::new(gt.fps, rots, roots)
+        .rotated(Quat::from_rotation_y(-std::f32::consts::FRAC_PI_2));
+    let mut rec = ultrapose::record::Recording::synthesized(
+        &motion,
+        &ultrapose::signals::NoiseModel::clean(),
+        0,
+        &[],
+    );
+    for f in &mut rec.frames {
+        for (s, o) in f.ori.iter_mut().enumerate() {
+            let mount = Quat::from_scaled_axis(Vec3::new(0.3 * s as f32, -0.5, 0.2));
+            *o = (*o * mount.inverse()).normalize();
+        }
+    }
+    rec
+}
+
+fn free_address() -> std::net::SocketAddr {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// Steps the app until `done` holds (or fails the test, saying `what`).
+fn step_until(
+    h: &mut Harness<'_, UltraposeApp>,
+    what: &str,
+    done: impl Fn(&UltraposeApp) -> bool,
+) {
+    let start = Instant::now();
+    while !done(h.state()) {
+        assert!(start.elapsed() < Duration::from_secs(60), "waited for {what}");
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
+    use prost::Message;
+    use ultrapose::live::calibration::CalibrationPose;
+    use ultrapose::live::replay::{Impairments, replay};
+    use ultrapose::live::session::{LiveOptions, run};
+    use ultrapose::poser::driver::{OnlineSettings, Poser};
+    use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
+    let rec = tpose_start();
+
+    // the command line's calibration (`live --calibrate t-pose`) on the same replay
+    let listen = free_address();
+    let opts = LiveOptions {
+        listen,
+        record: None,
+        duration_s: Some(60.0),
+        idle_timeout_s: 1.0,
+        online: OnlineSettings::default(),
+        calibrate: Some(CalibrationPose::TPose),
+        fuser: Default::default(),
+        status_every_s: 1e9,
+    };
+    let poser = Poser::new(LoadedModel::load(std::path::Path::new(DEFAULT_MODEL)).unwrap());
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut still = rec.clone();
+    still.frames.truncate(330);
+    let cli = std::thread::scope(|s| {
+        let session = s.spawn(|| run(&poser, &opts, Default::default(), &stop).unwrap());
+        std::thread::sleep(Duration::from_millis(300));
+        replay(&still, listen, 1.0, 3, &Impairments::default()).unwrap();
+        session.join().unwrap()
+    })
+    .calibration
+    .expect("the command line calibrated");
+
+    // the app: a live session recording to a file; the panel's T-pose button before the replay
+    let listen = free_address();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live.mcap");
+    let mut h = harness(AppOptions {
+        live: Some(listen),
+        live_record: Some(out.clone()),
+        ..options()
+    });
+    h.run_steps(2);
+    h.get_by_label("calibrate T-pose").click();
+    h.run_steps(2);
+    let (lambda0, seen) = std::thread::scope(|s| {
+        let sender = s.spawn(|| replay(&rec, listen, 1.0, 3, &Impairments::default()).unwrap());
+        step_until(&mut h, "the app's calibration", |a| {
+            a.live_view().unwrap().calibrated.is_some()
+        });
+        let app = h.state().live_view().unwrap().calibrated.unwrap();
+        for s in 0..6 {
+            let d = app.sensor_to_bone[s].angle_between(cli.sensor_to_bone[s]);
+            assert!(d < 0.5f32.to_radians(), "sensor {s}: {d} rad from the CLI's");
+        }
+        assert!(app.heading.angle_between(cli.heading) < 0.5f32.to_radians());
+        h.get_by_label_contains("calibrated (TPose); acceleration spread while still");
+
+        // a second of posed motion after the still start, then λ to 0 on the panel's slider
+        step_until(&mut h, "posed motion", |a| {
+            a.live_view().unwrap().index > 420
+        });
+        let lambda0 = h.state().state.model.settings.lambda;
+        assert!(lambda0 > 0.0);
+        h.get_by_role_and_label(egui::accesskit::Role::Slider, "guidance λ")
+            .set_value_accesskit(0.0);
+        h.step();
+        assert_eq!(h.state().state.model.settings.lambda, 0.0);
+        let seen = h.state().live_view().unwrap().index;
+        step_until(&mut h, "the new settings in the live status", |a| {
+            a.live_view()
+                .unwrap()
+                .settings
+                .as_ref()
+                .is_some_and(|(_, s)| s.lambda == 0.0)
+        });
+        let (applied, _) = h.state().live_view().unwrap().settings.clone().unwrap();
+        assert!(
+            applied <= seen + 2,
+            "the change was sent at frame {seen} and reached the poser at frame {applied}"
+        );
+        h.get_by_label_contains("posing since frame");
+        // another second of posing with the new settings, then stop
+        step_until(&mut h, "posed motion", |a| {
+            a.live_view().unwrap().index > applied + 60
+        });
+        h.get_by_label("Stop live").click();
+        step_until(&mut h, "the session's end", |a| a.live_view().is_none());
+        sender.join().unwrap();
+        (lambda0, applied)
+    });
+
+    // the recording: the change event at its frame, the poses' settings changing there, and the
+    // poses after it no longer pulled onto the measured distances
+    let (back, _) = ultrapose::record::read_recording(&out).unwrap();
+    let change = back
+        .settings_changes
+        .iter()
+        .find(|c| c.settings.lambda == 0.0)
+        .expect("the change event");
+    assert_eq!(change.frame, seen);
+    let mut lambdas = Vec::new();
+    ultrapose::record::mcap_io::for_each_message(
+        &out,
+        |topic, _, _, data| {
+            if topic == "/pred/pose" {
+                let p = ultrapose::record::proto::BodyPose::decode(data).unwrap();
+                lambdas.push((p.frame, p.settings.unwrap().lambda));
+            }
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert!(lambdas.iter().any(|&(f, _)| f < seen));
+    for (f, l) in lambdas {
+        assert_eq!(l, if f < seen { lambda0 } else { 0.0 }, "frame {f}");
+    }
+    let sites = ultrapose::body::SensorSites::from_offsets(ultrapose::body::Skeleton::smpl_male());
+    let violation = |range: std::ops::Range<usize>| {
+        let pred = back.prediction.as_ref().unwrap();
+        let v: Vec<f32> = range
+            .filter(|&f| back.frames[f].valid_pairs() == 15)
+            .map(|f| {
+                let pose = pred.motion.pose(ultrapose::body::Skeleton::smpl_male(), f);
+                let d = ultrapose::signals::synth::site_distances(&sites.positions(&pose));
+                (0..15).map(|k| (d[k] - back.frames[f].dist[k]).abs()).sum::<f32>() / 15.0
+            })
+            .collect();
+        v.iter().sum::<f32>() / v.len() as f32
+    };
+    let s = seen as usize;
+    let (before, after) = (violation(s - 60..s), violation(s + 5..s + 60));
+    eprintln!(
+        "λ {lambda0} → 0 at frame {seen}: mean UWB violation {:.2} cm before, {:.2} cm after",
+        before * 100.0,
+        after * 100.0
+    );
+    assert!(
+        after > 1.5 * before,
+        "without guidance the UWB violation grows: {before} m before, {after} m after"
+    );
+}

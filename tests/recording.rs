@@ -7,7 +7,7 @@ use ultrapose::body::Motion;
 use ultrapose::eval::FrameMetrics;
 use ultrapose::poser::sampler::{SampleSettings, Sampler};
 use ultrapose::record::mcap_io::{RecordingWriter, write_recording};
-use ultrapose::record::recording::GapMark;
+use ultrapose::record::recording::{GapMark, SettingsChange};
 use ultrapose::record::{Prediction, Recording, read_recording};
 use ultrapose::signals::SensorFrame;
 
@@ -99,6 +99,20 @@ fn sample_recording(n: usize) -> Recording {
             frames: 2,
             what: "imu packets lost".into(),
         }],
+        settings_changes: vec![SettingsChange {
+            frame: 20,
+            sensor_time: 12.9,
+            settings: SampleSettings {
+                sampler: Sampler::Ddim,
+                steps: 5,
+                lambda: 0.5,
+                guided_max_step: 20,
+                seed: 9,
+                guidance_sigma: 4.5,
+                refine_steps: 10,
+                orientation_weight: 7.5,
+            },
+        }],
         receive_ns: (0..n)
             .map(|i| 1_000_000_000 + i as u64 * 16_666_667 + 1_234)
             .collect(),
@@ -118,6 +132,7 @@ fn every_message_type_round_trips_bit_exactly() {
     assert_eq!(back.prediction, rec.prediction);
     assert_eq!(back.scores, rec.scores);
     assert_eq!(back.gaps, rec.gaps);
+    assert_eq!(back.settings_changes, rec.settings_changes);
     assert_eq!(back.receive_ns, rec.receive_ns);
     assert_eq!(back.metadata, rec.metadata);
     let topics: Vec<&str> = report.channels.iter().map(|c| c.topic.as_str()).collect();
@@ -129,6 +144,7 @@ fn every_message_type_round_trips_bit_exactly() {
         "/tf",
         "/world/gt/skeleton",
         "/world/sensors",
+        "/events/settings",
     ] {
         assert!(topics.contains(&t), "{t} in {topics:?}");
     }

@@ -1,13 +1,16 @@
 //! The app's live source: a live session (receiver, fuser, online poser, optional recording) on
-//! its own thread, reporting every finished frame; the view keeps the newest pose and the status.
+//! its own thread, reporting every finished frame and taking the model panel's settings and the
+//! calibration buttons through a channel; the view keeps the newest pose and the status.
 
 use crate::body::fk::Pose;
+use crate::live::calibration::{Calibration, CalibrationPose};
 use crate::live::fuser::StreamStats;
-use crate::live::session::{LiveFrame, LiveOptions, LiveReport};
+use crate::live::session::{CalibrationProgress, LiveControl, LiveFrame, LiveOptions, LiveReport};
 use crate::poser::driver::{OnlineSettings, Poser};
 use crate::poser::model::LoadedModel;
+use crate::poser::sampler::SampleSettings;
 use crate::signals::SensorFrame;
-use crossbeam_channel::{Receiver, bounded};
+use crossbeam_channel::{Receiver, Sender, bounded, unbounded};
 use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -22,28 +25,31 @@ pub enum LiveEvent {
 /// A running live session.
 pub struct LiveClient {
     pub rx: Receiver<LiveEvent>,
+    control: Sender<LiveControl>,
     stop: Arc<AtomicBool>,
     pub listen: SocketAddr,
     pub record: Option<PathBuf>,
 }
 
 impl LiveClient {
+    /// Starts a session posing with `online`'s window and sampling settings.
     pub fn start(
         model_dir: PathBuf,
         listen: SocketAddr,
         record: Option<PathBuf>,
+        online: OnlineSettings,
         notify: impl Fn() + Send + 'static,
     ) -> anyhow::Result<Self> {
         let model = LoadedModel::load(&model_dir)?;
         // frames the UI has not taken yet are dropped rather than piling up
         let (tx, rx) = bounded(256);
+        let (control, control_rx) = unbounded();
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let rec = record.clone();
         std::thread::Builder::new()
             .name("live".into())
             .spawn(move || {
-                let online = OnlineSettings::for_model(&model.info.sampling);
                 let poser = Poser::new(model);
                 let opts = LiveOptions {
                     listen,
@@ -60,6 +66,7 @@ impl LiveClient {
                     &opts,
                     Default::default(),
                     &s,
+                    Some(&control_rx),
                     &mut |f| {
                         let _ = tx.try_send(LiveEvent::Frame(Box::new(f)));
                         notify();
@@ -77,6 +84,7 @@ impl LiveClient {
             })?;
         Ok(LiveClient {
             rx,
+            control,
             stop,
             listen,
             record,
@@ -85,6 +93,12 @@ impl LiveClient {
 
     pub fn stop(&self) {
         self.stop.store(true, Ordering::Relaxed);
+    }
+
+    /// Tells the session; it takes the message before its next frame.
+    pub fn send(&self, c: LiveControl) {
+        // a session that ended has nothing to change; its end arrives as an event
+        let _ = self.control.send(c);
     }
 }
 
@@ -95,12 +109,32 @@ pub struct LiveView {
     pub pose: Option<Pose>,
     pub frames: u64,
     pub gaps: u64,
+    /// Capture → pose ready, ms.
     pub latency_ms: VecDeque<f64>,
     pub inference_ms: VecDeque<f64>,
+    /// Pose ready → drawn, ms.
+    pub drawn_ms: VecDeque<f64>,
+    /// When the newest pose was ready (Unix ns), until it is drawn.
+    undrawn: Option<u64>,
     pub devices: Vec<(u16, StreamStats)>,
     /// Frames per second of incoming frames, over the last second.
     pub arrivals: VecDeque<std::time::Instant>,
+    /// The newest frame's index.
+    pub index: u64,
+    /// The settings the live poses use and the frame they took effect on (`None` until changed).
+    pub settings: Option<(u64, SampleSettings)>,
+    /// The calibration under way, or how the last one ended.
+    pub calibration: Option<CalibrationProgress>,
+    /// The calibration in use.
+    pub calibrated: Option<Calibration>,
+    /// Per device, its packet count a second or more ago, for the packet rate.
+    rate_base: std::collections::BTreeMap<u16, (std::time::Instant, u64)>,
+    /// Per device, packets per second over the last second or so.
+    pub rates: std::collections::BTreeMap<u16, f64>,
 }
+
+/// A device that sent nothing for this long is shown as stopped.
+const STOPPED_AFTER_MS: f64 = 500.0;
 
 impl LiveView {
     pub fn take(&mut self, f: LiveFrame) {
@@ -120,20 +154,82 @@ impl LiveView {
         if let Some(p) = &f.pose {
             self.pose = Some(crate::body::forward_kinematics(skel, &p.local_rot, p.root));
             self.inference_ms.push_back(p.seconds * 1000.0);
+            self.undrawn = f.ready_ns;
         }
         if let Some(l) = f.latency_ms {
             self.latency_ms.push_back(l);
         }
-        for q in [&mut self.latency_ms, &mut self.inference_ms] {
+        for q in [
+            &mut self.latency_ms,
+            &mut self.inference_ms,
+            &mut self.drawn_ms,
+        ] {
             while q.len() > 600 {
                 q.pop_front();
             }
         }
+        let now = std::time::Instant::now();
+        for (id, s) in &f.devices {
+            let (t, n) = *self.rate_base.entry(*id).or_insert((now, s.packets));
+            let dt = now.duration_since(t).as_secs_f64();
+            if dt >= 1.0 {
+                self.rates.insert(*id, (s.packets - n) as f64 / dt);
+                self.rate_base.insert(*id, (now, s.packets));
+            }
+        }
         self.frame = Some(f.frame);
         self.devices = f.devices;
+        self.index = f.index;
+        if let Some(s) = f.settings {
+            self.settings = Some((f.index, s));
+        }
+        if let Some(c) = f.calibration {
+            if let CalibrationProgress::Done(c) = &c {
+                self.calibrated = Some(*c);
+            }
+            self.calibration = Some(c);
+        }
     }
 
-    pub fn ui(&self, ui: &mut egui::Ui, client: &LiveClient) {
+    /// The viewport is drawing the newest pose: how long it waited since it was ready.
+    pub fn drawing(&mut self) {
+        if let Some(ready) = self.undrawn.take() {
+            let now = crate::live::replay::unix_ns();
+            self.drawn_ms
+                .push_back(now.saturating_sub(ready) as f64 / 1e6);
+        }
+    }
+
+    /// The calibration's state in words.
+    fn calibration_text(&self) -> String {
+        let names = crate::body::SENSOR_NAMES;
+        match &self.calibration {
+            None => "not calibrated".into(),
+            Some(CalibrationProgress::Countdown { pose, seconds_left }) => {
+                format!("{pose:?}: get into the pose, hold still in {seconds_left:.0} s")
+            }
+            Some(CalibrationProgress::Holding { pose, frames }) => format!(
+                "{pose:?}: hold still… {frames} of {}",
+                crate::live::session::CALIBRATION_FRAMES
+            ),
+            Some(CalibrationProgress::Failed(e)) => format!("calibration failed: {e}"),
+            Some(CalibrationProgress::Done(c)) => format!(
+                "calibrated ({:?}); acceleration spread while still: {}",
+                c.pose,
+                names
+                    .iter()
+                    .zip(c.spread)
+                    .map(|(n, s)| format!("{n} {s:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+                    + " m/s²"
+            ),
+        }
+    }
+
+    /// The live panel; returns what the user asked the session to do.
+    pub fn ui(&self, ui: &mut egui::Ui, client: &LiveClient) -> Option<LiveControl> {
+        let mut asked = None;
         ui.heading("Live");
         ui.label(format!(
             "listening on {}{}",
@@ -153,30 +249,62 @@ impl LiveView {
             self.gaps
         ));
         ui.label(format!(
-            "latency capture to pose: median {:.1} ms, p99 {:.1} ms",
+            "latency capture to pose ready: median {:.1} ms, p99 {:.1} ms; pose ready to drawn: median {:.1} ms, p99 {:.1} ms",
             p(&self.latency_ms, 0.5),
-            p(&self.latency_ms, 0.99)
+            p(&self.latency_ms, 0.99),
+            p(&self.drawn_ms, 0.5),
+            p(&self.drawn_ms, 0.99)
         ));
         ui.label(format!(
             "inference per frame: median {:.1} ms",
             p(&self.inference_ms, 0.5)
         ));
+        if let Some((frame, s)) = &self.settings {
+            ui.label(format!("posing since frame {frame} with {}", s.summary()));
+        }
+        ui.horizontal(|ui| {
+            for (pose, label) in [
+                (CalibrationPose::TPose, "calibrate T-pose"),
+                (CalibrationPose::NPose, "calibrate N-pose"),
+            ] {
+                if ui.button(label).clicked() {
+                    asked = Some(LiveControl::Calibrate(pose));
+                }
+            }
+            if ui
+                .button("reset heading")
+                .on_hover_text("face forward and click: the body turns to face +z")
+                .clicked()
+            {
+                asked = Some(LiveControl::ResetHeading);
+            }
+        });
+        ui.label(self.calibration_text());
         egui::Grid::new("devices").striped(true).show(ui, |ui| {
-            ui.label("device");
-            ui.label("packets");
-            ui.label("lost");
-            ui.label("age");
-            ui.label("battery");
+            for h in ["device", "packets", "rate", "lost", "clock offset", "age", "battery"] {
+                ui.label(h);
+            }
             ui.end_row();
             let now = crate::live::replay::unix_ns();
             for (id, s) in &self.devices {
                 ui.label(id.to_string());
                 ui.label(s.packets.to_string());
+                ui.label(
+                    self.rates
+                        .get(id)
+                        .map_or("–".into(), |r| format!("{r:.0}/s")),
+                );
                 ui.label(s.lost.to_string());
-                ui.label(format!(
-                    "{:.0} ms",
-                    now.saturating_sub(s.last_receive_ns) as f64 / 1e6
-                ));
+                ui.label(format!("{:+.1} ms", s.clock_offset_ns as f64 / 1e6));
+                let age = now.saturating_sub(s.last_receive_ns) as f64 / 1e6;
+                if age > STOPPED_AFTER_MS {
+                    ui.colored_label(
+                        egui::Color32::from_rgb(255, 110, 100),
+                        format!("stopped {:.1} s ago", age / 1e3),
+                    );
+                } else {
+                    ui.label(format!("{age:.0} ms"));
+                }
                 ui.label(s.battery_percent.map_or("–".into(), |b| format!("{b} %")));
                 ui.end_row();
             }
@@ -197,5 +325,6 @@ impl LiveView {
                 f.valid_pairs()
             ));
         }
+        asked
     }
 }

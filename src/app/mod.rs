@@ -42,6 +42,8 @@ pub struct AppOptions {
     pub measure_fps: Option<f32>,
     /// Start a live session on this address right away.
     pub live: Option<std::net::SocketAddr>,
+    /// Record that session to this file.
+    pub live_record: Option<PathBuf>,
     /// An SMPL model file (`.npz`) for drawing the skinned body.
     pub smpl_model: Option<PathBuf>,
 }
@@ -65,6 +67,9 @@ pub struct UltraposeApp {
     fps: Option<(std::time::Instant, usize, usize)>,
     pending_png: Option<std::sync::mpsc::Receiver<Result<String, String>>>,
     live: Option<(live::LiveClient, live::LiveView)>,
+    /// The model panel's settings from before the live session, back when it ends (while live,
+    /// the panel shows and changes the online poser's).
+    settings_before_live: Option<crate::poser::sampler::SampleSettings>,
     /// The "start live" dialog: listen address and recording path being edited.
     live_dialog: Option<(String, String)>,
     /// Triangles the viewport drew in the last frame.
@@ -103,6 +108,7 @@ impl UltraposeApp {
             fps: None,
             pending_png: None,
             live: None,
+            settings_before_live: None,
             live_dialog: None,
             drawn_triangles: 0,
             options,
@@ -123,15 +129,43 @@ impl UltraposeApp {
             app.state.timeline.seek(f, n);
         }
         if let Some(addr) = app.options.live {
-            let c = cc.egui_ctx.clone();
-            match live::LiveClient::start(app.options.model.clone(), addr, None, move || {
-                c.request_repaint()
-            }) {
-                Ok(client) => app.live = Some((client, live::LiveView::default())),
-                Err(e) => app.state.error = Some(format!("{e:#}")),
+            let record = app.options.live_record.clone();
+            if let Err(e) = app.start_live(&cc.egui_ctx, addr, record) {
+                app.state.error = Some(format!("{e:#}"));
             }
         }
         app
+    }
+
+    /// The live session's view, while one runs.
+    pub fn live_view(&self) -> Option<&live::LiveView> {
+        self.live.as_ref().map(|(_, v)| v)
+    }
+
+    /// Starts a live session posing with the model panel's settings under the online policy;
+    /// the panel then shows and changes what the live poser uses.
+    fn start_live(
+        &mut self,
+        ctx: &egui::Context,
+        addr: std::net::SocketAddr,
+        record: Option<PathBuf>,
+    ) -> anyhow::Result<()> {
+        let online = crate::poser::driver::OnlineSettings::for_model(&self.state.model.settings);
+        let c = ctx.clone();
+        let client = live::LiveClient::start(
+            self.options.model.clone(),
+            addr,
+            record,
+            online.clone(),
+            move || c.request_repaint(),
+        )?;
+        self.settings_before_live = Some(std::mem::replace(
+            &mut self.state.model.settings,
+            online.sample,
+        ));
+        self.live = Some((client, live::LiveView::default()));
+        self.state.status = format!("live: listening on {addr}");
+        Ok(())
     }
 
     /// Loads an SMPL model file for the body mesh; a bad file shows why and changes nothing.
@@ -362,6 +396,9 @@ impl UltraposeApp {
         if let Some(r) = ended {
             let record = client.record.clone();
             self.live = None;
+            if let Some(s) = self.settings_before_live.take() {
+                self.state.model.settings = s;
+            }
             match r {
                 Ok(summary) => {
                     self.state.status = summary;
@@ -398,18 +435,8 @@ impl UltraposeApp {
                 Err(e) => self.state.error = Some(format!("listen address '{listen}': {e}")),
                 Ok(addr) => {
                     let rec = (!record.trim().is_empty()).then(|| PathBuf::from(record.trim()));
-                    let c = ctx.clone();
-                    match live::LiveClient::start(
-                        self.options.model.clone(),
-                        addr,
-                        rec,
-                        move || c.request_repaint(),
-                    ) {
-                        Ok(client) => {
-                            self.live = Some((client, live::LiveView::default()));
-                            self.state.status = format!("live: listening on {addr}");
-                            self.live_dialog = None;
-                        }
+                    match self.start_live(ctx, addr, rec) {
+                        Ok(()) => self.live_dialog = None,
                         Err(e) => self.state.error = Some(format!("{e:#}")),
                     }
                 }
@@ -421,7 +448,10 @@ impl UltraposeApp {
 
     /// The viewport while live: the newest predicted pose with its sensors and UWB pairs.
     fn live_geometry(&mut self, g: &mut Geometry, labels: &mut Vec<(Vec3, String)>) {
-        let Some((_, view)) = &self.live else { return };
+        let Some((_, view)) = self.live.as_mut() else {
+            return;
+        };
+        view.drawing();
         let v = &self.state.view;
         if let Some(p) = &view.pose {
             if v.follow_root {
@@ -794,13 +824,14 @@ impl eframe::App for UltraposeApp {
             });
         let model_name = self.worker.as_ref().map(|w| w.model_name.clone());
         let mut actions = Default::default();
+        let mut live_asked = None;
         egui::Panel::right("model")
             .frame(panel_frame)
             .default_size(380.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
                     if let Some((client, view)) = &self.live {
-                        view.ui(ui, client);
+                        live_asked = view.ui(ui, client);
                         ui.separator();
                     }
                     actions = self.model.ui(ui, &mut self.state, model_name.as_deref());
@@ -811,14 +842,24 @@ impl eframe::App for UltraposeApp {
                 });
             });
         let actions: panels::model::ModelActions = actions;
+        if let Some((client, _)) = &self.live {
+            // while live the panel drives the live poser: its settings go there, not to a re-run
+            if actions.changed {
+                client.send(crate::live::session::LiveControl::Settings(
+                    self.state.model.settings.clone(),
+                ));
+            }
+            if let Some(c) = live_asked {
+                client.send(c);
+            }
+        } else if actions.rerun {
+            self.rerun(true);
+        }
         if actions.cancel
             && let Some(w) = self.worker.as_mut()
         {
             w.cancel();
             self.state.model.running = None;
-        }
-        if actions.rerun {
-            self.rerun(true);
         }
         egui::CentralPanel::default()
             .frame(egui::Frame::central_panel(&style).fill(egui::Color32::TRANSPARENT))

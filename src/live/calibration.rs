@@ -24,6 +24,10 @@ pub struct Calibration {
     pub heading: Quat,
     /// Largest acceleration standard deviation seen while holding still, m/s².
     pub stillness: f32,
+    /// Per sensor, the acceleration standard deviation while holding still, m/s²: the one that
+    /// moved is the one to hold better.
+    #[serde(default)]
+    pub spread: [f32; NUM_SENSORS],
 }
 
 /// Standard deviation above which a sensor was not still enough to calibrate on, m/s².
@@ -53,6 +57,17 @@ impl Calibration {
             sensor_to_bone: [Quat::IDENTITY; NUM_SENSORS],
             heading: Quat::IDENTITY,
             stillness: 0.0,
+            spread: [0.0; NUM_SENSORS],
+        }
+    }
+
+    /// This calibration with its heading reset so that the body, as it stands in `raw` (a frame
+    /// before calibration), faces +z.
+    pub fn facing_forward(&self, raw: &SensorFrame) -> Self {
+        let root = self.apply(raw).ori[ROOT_SENSOR] * Vec3::Z;
+        Calibration {
+            heading: (Quat::from_rotation_y(-root.x.atan2(root.z)) * self.heading).normalize(),
+            ..*self
         }
     }
 
@@ -64,7 +79,7 @@ impl Calibration {
                 frames.len()
             ));
         }
-        let mut worst = 0.0f32;
+        let mut spread = [0.0f32; NUM_SENSORS];
         for s in 0..NUM_SENSORS {
             if frames.iter().any(|f| !f.imu_valid[s]) {
                 return Err(format!(
@@ -78,8 +93,9 @@ impl Calibration {
                 .map(|f| (f.acc[s] - mean).length_squared())
                 .sum::<f32>()
                 / frames.len() as f32;
-            worst = worst.max(var.sqrt());
+            spread[s] = var.sqrt();
         }
+        let worst = spread.iter().copied().fold(0.0, f32::max);
         if worst > STILL_LIMIT {
             return Err(format!(
                 "not still enough (acceleration spread {worst:.2} m/s², at most {STILL_LIMIT}): hold the pose and try again"
@@ -100,6 +116,7 @@ impl Calibration {
             sensor_to_bone,
             heading,
             stillness: worst,
+            spread,
         })
     }
 
@@ -141,6 +158,15 @@ mod tests {
                 "sensor {s}"
             );
         }
+        // turned a quarter to the left after calibrating, then reset: facing +z again
+        let mut turned = frames[0];
+        for o in &mut turned.ori {
+            *o = Quat::from_rotation_y(0.5) * *o;
+        }
+        let reset = c.facing_forward(&turned);
+        let fwd = reset.apply(&turned).ori[ROOT_SENSOR] * Vec3::Z;
+        assert!(fwd.x.abs() < 1e-4 && fwd.z > 0.999, "{fwd}");
+        assert_eq!(reset.sensor_to_bone, c.sensor_to_bone);
         let shaky: Vec<SensorFrame> = (0..60)
             .map(|k| frame(if k % 2 == 0 { 1.0 } else { -1.0 }))
             .collect();

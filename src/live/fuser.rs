@@ -68,6 +68,9 @@ pub struct StreamStats {
     pub duplicates: u64,
     pub late: u64,
     pub last_receive_ns: u64,
+    /// Receive time minus capture time of the newest packet, ns: the device clock's offset from
+    /// ours plus the network's delay.
+    pub clock_offset_ns: i64,
     pub battery_percent: Option<u8>,
     pub clock_jumps: u64,
 }
@@ -106,6 +109,7 @@ impl Fuser {
         let st = self.devices.entry(p.device).or_default();
         st.packets += 1;
         st.last_receive_ns = receive_ns;
+        st.clock_offset_ns = receive_ns as i64 - p.capture_ns as i64;
         match self.last_seq.get(&p.device) {
             Some(&last) if p.sequence == last => st.duplicates += 1,
             Some(&last) if p.sequence > last => st.lost += (p.sequence - last - 1) as u64,

@@ -8,6 +8,7 @@ use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
 use super::replay::unix_ns;
 use crate::poser::driver::{OnlinePoser, OnlineSettings, Poser};
+use crate::poser::sampler::SampleSettings;
 use crate::record::mcap_io::{RecordingWriter, pose_settings};
 use crate::record::recording::{GapMark, Metadata};
 use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
@@ -123,6 +124,87 @@ fn cpu_seconds() -> f64 {
         .unwrap_or(0.0)
 }
 
+/// What a caller tells a running session (the app's live panel).
+#[derive(Clone, Debug)]
+pub enum LiveControl {
+    /// Sampling settings for the online poser, from the next frame on.
+    Settings(SampleSettings),
+    /// Calibrate: a countdown, one still second in `pose`, then applied to every later frame.
+    Calibrate(CalibrationPose),
+    /// Turn the body to face +z as it stands at the next frame; the sensor alignment stays.
+    ResetHeading,
+}
+
+/// Where a calibration stands: reported with every frame while it runs, and once at its end.
+#[derive(Clone, Debug)]
+pub enum CalibrationProgress {
+    Countdown {
+        pose: CalibrationPose,
+        seconds_left: f64,
+    },
+    Holding {
+        pose: CalibrationPose,
+        frames: usize,
+    },
+    Done(Calibration),
+    /// It starts over after this (the countdown again).
+    Failed(String),
+}
+
+/// Frames of still data a calibration takes (one second).
+pub const CALIBRATION_FRAMES: usize = 60;
+
+/// A calibration under way: the countdown from the first frame it sees, then one still second.
+struct Calibrating {
+    pose: CalibrationPose,
+    started: Option<Instant>,
+    frames: Vec<crate::signals::SensorFrame>,
+}
+
+impl Calibrating {
+    fn new(pose: CalibrationPose) -> Self {
+        Calibrating {
+            pose,
+            started: None,
+            frames: Vec::new(),
+        }
+    }
+
+    /// Takes the next raw frame (`None` for a gap).
+    fn take(&mut self, frame: Option<&crate::signals::SensorFrame>) -> CalibrationProgress {
+        let pose = self.pose;
+        let started = *self.started.get_or_insert_with(|| {
+            println!("calibration: hold the {pose:?} still in 3…");
+            Instant::now()
+        });
+        let t = started.elapsed().as_secs_f64();
+        if t < CALIBRATION_COUNTDOWN_S {
+            return CalibrationProgress::Countdown {
+                pose,
+                seconds_left: CALIBRATION_COUNTDOWN_S - t,
+            };
+        }
+        self.frames.extend(frame);
+        if self.frames.len() < CALIBRATION_FRAMES {
+            return CalibrationProgress::Holding {
+                pose,
+                frames: self.frames.len(),
+            };
+        }
+        match Calibration::from_still(&self.frames, pose) {
+            Ok(c) => {
+                println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness);
+                CalibrationProgress::Done(c)
+            }
+            Err(e) => {
+                println!("calibration: {e}");
+                *self = Calibrating::new(pose);
+                CalibrationProgress::Failed(e)
+            }
+        }
+    }
+}
+
 /// What the session reports about each finished frame (for the app's live view and status).
 #[derive(Clone, Debug)]
 pub struct LiveFrame {
@@ -130,8 +212,14 @@ pub struct LiveFrame {
     pub frame: crate::signals::SensorFrame,
     pub pose: Option<crate::poser::driver::OnlinePose>,
     pub gap: Option<String>,
+    /// Capture → pose ready, ms (posed frames).
     pub latency_ms: Option<f64>,
+    /// When the pose was ready (Unix ns), for the viewer's pose-ready → drawn latency.
+    pub ready_ns: Option<u64>,
     pub devices: Vec<(u16, super::fuser::StreamStats)>,
+    /// The sampling settings the poses use from this frame on, where they changed here.
+    pub settings: Option<SampleSettings>,
+    pub calibration: Option<CalibrationProgress>,
 }
 
 /// Runs until the duration is up, the stream goes idle, or `stop` is set.
@@ -141,15 +229,17 @@ pub fn run(
     metadata: Metadata,
     stop: &AtomicBool,
 ) -> anyhow::Result<LiveReport> {
-    run_with(poser, opts, metadata, stop, &mut |_| {})
+    run_with(poser, opts, metadata, stop, None, &mut |_| {})
 }
 
-/// As [`run`], calling `on_frame` for every finished frame.
+/// As [`run`], taking `control` messages between frames and calling `on_frame` for every
+/// finished frame.
 pub fn run_with(
     poser: &Poser,
     opts: &LiveOptions,
     mut metadata: Metadata,
     stop: &AtomicBool,
+    control: Option<&Receiver<LiveControl>>,
     on_frame: &mut dyn FnMut(LiveFrame),
 ) -> anyhow::Result<LiveReport> {
     let recv = spawn_receiver(opts.listen)
@@ -165,10 +255,10 @@ pub fn run_with(
     );
     meta(&mut metadata, "fuser", format!("{:?}", opts.fuser));
     let mut calibration: Option<Calibration> = None;
-    let mut calib_frames = Vec::new();
     if opts.calibrate.is_none() {
         meta(&mut metadata, "calibration", "none".into());
     }
+    let mut calibrating = opts.calibrate.map(Calibrating::new);
     let mut posing = Posing {
         online: OnlinePoser::new(poser, opts.online.clone()),
         // with calibration the metadata is complete only after it: open the file then
@@ -176,18 +266,20 @@ pub fn run_with(
             Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, &metadata)?),
             _ => None,
         },
+        model: poser.model.info.name.clone(),
         settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
+        settings_changed: None,
         report: LiveReport::default(),
         unposed: Vec::new(),
+        ready_ns: 0,
     };
     let start = Instant::now();
     let cpu0 = cpu_seconds();
     let mut last_packet = Instant::now();
     let mut last_status = Instant::now();
     let mut started = false;
+    let mut reset_heading = false;
     let mut pending: Vec<FusedFrame> = Vec::new();
-    // calibration: a countdown once data flows, then one second that must be still
-    let mut countdown: Option<Instant> = None;
     if let Some(pose) = opts.calibrate {
         println!(
             "calibration: get into a {pose:?}; the countdown starts when the sensors are streaming"
@@ -222,44 +314,50 @@ pub fn run_with(
         // when frames wait, the poser is behind real time: pose only the newest
         let newest = pending.iter().rposition(|f| f.gap.is_none());
         for (i, f) in pending.drain(..).enumerate() {
-            if let Some(pose) = opts.calibrate.filter(|_| calibration.is_none()) {
-                let started = *countdown.get_or_insert_with(|| {
-                    println!("calibration: hold the {pose:?} still in 3…");
-                    Instant::now()
-                });
-                let t = started.elapsed().as_secs_f64();
-                if t < CALIBRATION_COUNTDOWN_S {
-                    continue;
+            // what the caller asked applies from the next frame on
+            for c in control.into_iter().flat_map(|c| c.try_iter()) {
+                match c {
+                    LiveControl::Settings(s) => posing.change_settings(s),
+                    LiveControl::Calibrate(pose) => calibrating = Some(Calibrating::new(pose)),
+                    LiveControl::ResetHeading => reset_heading = true,
                 }
-                // one second of still data, then calibrate
-                if f.gap.is_none() {
-                    calib_frames.push(f.frame);
-                }
-                if calib_frames.len() >= 60 {
-                    match Calibration::from_still(&calib_frames, pose) {
-                        Ok(c) => {
-                            println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness);
-                            meta(&mut metadata, "calibration", serde_json::to_string(&c)?);
-                            if let Some(p) = &opts.record {
-                                posing.writer = Some(RecordingWriter::create(p, &metadata)?);
-                            }
-                            calibration = Some(c);
-                        }
-                        Err(e) => {
-                            println!("calibration: {e}");
-                            calib_frames.clear();
-                            countdown = None;
-                        }
-                    }
-                }
-                continue;
             }
-            // a frame is posed when it is the newest, or when the frames waiting unposed would
-            // otherwise outgrow the window their poses are taken from
-            let pose_it =
-                Some(i) == newest || posing.unposed.len() + 1 >= opts.online.window.max(1);
-            let pose = posing.process(&f, pose_it, calibration.as_ref())?;
-            let devices = fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect();
+            let devices = || fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect();
+            let mut new_calibration = None;
+            if reset_heading && f.gap.is_none() {
+                reset_heading = false;
+                let c = calibration.unwrap_or_else(Calibration::identity);
+                new_calibration = Some(c.facing_forward(&f.frame));
+            }
+            let progress = calibrating
+                .as_mut()
+                .map(|c| c.take(f.gap.is_none().then_some(&f.frame)));
+            if let Some(CalibrationProgress::Done(c)) = &progress {
+                calibrating = None;
+                new_calibration = Some(*c);
+            }
+            if let Some(c) = new_calibration {
+                meta(&mut metadata, "calibration", serde_json::to_string(&c)?);
+                meta(&mut metadata, "calibration_frame", f.index.to_string());
+                match (&mut posing.writer, &opts.record) {
+                    (Some(w), _) => w.write_metadata("capture", &metadata["capture"])?,
+                    (None, Some(p)) => posing.writer = Some(RecordingWriter::create(p, &metadata)?),
+                    (None, None) => {}
+                }
+                calibration = Some(c);
+            }
+            // a frame taken by a calibration (or before the first one asked for) is not posed
+            let pose = if progress.is_some() || (opts.calibrate.is_some() && calibration.is_none())
+            {
+                posing.record(&f, calibration.as_ref())?;
+                None
+            } else {
+                // a frame is posed when it is the newest, or when the frames waiting unposed
+                // would otherwise outgrow the window their poses are taken from
+                let pose_it =
+                    Some(i) == newest || posing.unposed.len() + 1 >= opts.online.window.max(1);
+                posing.process(&f, pose_it, calibration.as_ref())?
+            };
             let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
             on_frame(LiveFrame {
                 index: f.index,
@@ -267,7 +365,10 @@ pub fn run_with(
                 pose,
                 gap: f.gap.clone(),
                 latency_ms,
-                devices,
+                ready_ns: pose.map(|_| posing.ready_ns),
+                devices: devices(),
+                settings: posing.settings_changed.take(),
+                calibration: progress,
             });
         }
         if last_status.elapsed().as_secs_f64() >= opts.status_every_s {
@@ -303,13 +404,45 @@ pub fn run_with(
 struct Posing<'p> {
     online: OnlinePoser<'p>,
     writer: Option<RecordingWriter<std::io::BufWriter<std::fs::File>>>,
+    model: String,
     settings: crate::record::proto::PoseSettings,
+    /// New sampling settings not yet applied to a frame: the next frame carries the change.
+    settings_changed: Option<SampleSettings>,
     report: LiveReport,
     /// Frames taken unposed since the last pose: (index, sensor time, capture ns).
     unposed: Vec<(u64, f64, u64)>,
+    /// When the newest pose was ready, Unix ns.
+    ready_ns: u64,
 }
 
 impl Posing<'_> {
+    /// New sampling settings, for the next frame on.
+    fn change_settings(&mut self, s: SampleSettings) {
+        self.settings = pose_settings(&self.model, "online", &s);
+        self.online.set_sample_settings(s.clone());
+        self.settings_changed = Some(s);
+    }
+
+    /// The settings change (if one waits) as an event at frame `f`.
+    fn write_change(&mut self, f: &FusedFrame) -> anyhow::Result<()> {
+        if self.settings_changed.is_some()
+            && let Some(w) = self.writer.as_mut()
+        {
+            w.write_settings_change(f.index, f.frame.time, f.receive_ns, &self.settings)?;
+        }
+        Ok(())
+    }
+
+    /// Records a frame that is not posed (a calibration is under way).
+    fn record(&mut self, f: &FusedFrame, cal: Option<&Calibration>) -> anyhow::Result<()> {
+        self.write_change(f)?;
+        self.report.frames += 1;
+        if let Some(w) = self.writer.as_mut() {
+            w.write_frame(f.index, &cal.map_or(f.frame, |c| c.apply(&f.frame)), f.receive_ns)?;
+        }
+        Ok(())
+    }
+
     /// Poses (or only observes, or marks as a gap) and records one frame.
     fn process(
         &mut self,
@@ -317,12 +450,15 @@ impl Posing<'_> {
         pose_it: bool,
         cal: Option<&Calibration>,
     ) -> anyhow::Result<Option<crate::poser::driver::OnlinePose>> {
+        self.write_change(f)?;
         let Posing {
             online,
             writer,
             settings,
             report,
             unposed,
+            ready_ns,
+            ..
         } = self;
         report.frames += 1;
         let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
@@ -354,6 +490,7 @@ impl Posing<'_> {
         }
         let pose = online.push(&frame)?;
         let done = unix_ns();
+        *ready_ns = done;
         // the frames taken unposed just before this one get their poses from its window
         let late = online.take_filled();
         let ms = (pose.seconds * 1000.0) as f32;

@@ -499,13 +499,52 @@ fn continue_translation(
     rows: &mut [[f32; MOTION_DIM]],
     estimate: &[f32; MOTION_DIM],
     posed: &[f32; MOTION_DIM],
+    skeleton: &Skeleton,
 ) {
-    for c in [TRANSLATION, TRANSLATION + 2] {
-        let shift = posed[c] - estimate[c];
-        for r in rows.iter_mut() {
-            r[c] += shift;
-        }
+    let contact = std::env::var("ULTRAPOSE_CONTACT_ROOT").ok().and_then(|v| v.parse::<f32>().ok());
+    let mut before = *estimate;
+    let mut prev = *posed;
+    for r in rows.iter_mut() {
+        let window_row = *r;
+        let net = Vec3::new(
+            r[TRANSLATION] - before[TRANSLATION],
+            0.0,
+            r[TRANSLATION + 2] - before[TRANSLATION + 2],
+        );
+        let step = match contact {
+            Some(gain) => {
+                let (w, c) = contact_step(skeleton, &prev, r);
+                let w = (w * gain).min(1.0);
+                c * w + net * (1.0 - w)
+            }
+            None => net,
+        };
+        r[TRANSLATION] = prev[TRANSLATION] + step.x;
+        r[TRANSLATION + 2] = prev[TRANSLATION + 2] + step.z;
+        before = window_row;
+        prev = *r;
     }
+}
+
+/// The x/z root step that keeps the foot joint most surely in contact where it was in `prev`,
+/// and that contact's probability.
+fn contact_step(
+    skeleton: &Skeleton,
+    prev: &[f32; MOTION_DIM],
+    row: &[f32; MOTION_DIM],
+) -> (f32, Vec3) {
+    let (rot0, root0, _) = decode_frame(prev, Vec3::ZERO);
+    let (rot1, _, logits) = decode_frame(row, Vec3::ZERO);
+    let (k, logit) = logits
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, f32::MIN), |a, b| if b.1 > a.1 { b } else { a });
+    let j = crate::body::skeleton::CONTACT_JOINTS[k];
+    let p0 = crate::body::forward_kinematics(skeleton, &rot0, root0).joints[j];
+    let p1 = crate::body::forward_kinematics(skeleton, &rot1, root0).joints[j];
+    let p = 1.0 / (1.0 + (-logit).exp());
+    (p, (p0 - p1).with_y(0.0))
 }
 
 /// The online driver: for each new frame it samples the last `window` frames (after the
@@ -545,6 +584,12 @@ impl<'a> OnlinePoser<'a> {
             last_layout: None,
             filled: Vec::new(),
         }
+    }
+
+    /// New sampling settings (λ, steps, refinement, …) for the frames from the next one on; the
+    /// window and what it holds stay.
+    pub fn set_sample_settings(&mut self, sample: SampleSettings) {
+        self.settings.sample = sample;
     }
 
     /// Takes a frame without posing it, for a caller that is behind real time: the frame joins
@@ -635,9 +680,22 @@ impl<'a> OnlinePoser<'a> {
             i => Some(&rows[i - 1]),
         };
         if let (Some(est), Some(posed)) = (estimate.copied(), e.checked_sub(fill + 1)) {
-            continue_translation(&mut rows[first_new..], &est, &self.emitted[posed]);
+            continue_translation(
+                &mut rows[first_new..],
+                &est,
+                &self.emitted[posed],
+                &self.poser.skeleton,
+            );
         }
-        let last = *rows.last().expect("one frame at least");
+        let mut last = *rows.last().expect("one frame at least");
+        if let (Some(a), Some(prev)) = (
+            std::env::var("ULTRAPOSE_ONLINE_EMA").ok().and_then(|v| v.parse::<f32>().ok()),
+            self.emitted.back().filter(|_| fill == 0),
+        ) {
+            for c in 0..TRANSLATION {
+                last[c] = a * last[c] + (1.0 - a) * prev[c];
+            }
+        }
         self.filled.clear();
         for i in 0..fill {
             let row = rows[first_new + i];

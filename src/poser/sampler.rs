@@ -58,6 +58,23 @@ fn default_orientation_weight() -> f32 {
     10.0
 }
 
+impl SampleSettings {
+    /// One line for status panels and event logs.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} {} steps, λ {}, guided steps ≤ {}, refine {}, orientation weight {}, σ {}, seed {}",
+            self.sampler,
+            self.steps,
+            self.lambda,
+            self.guided_max_step,
+            self.refine_steps,
+            self.orientation_weight,
+            self.guidance_sigma,
+            self.seed
+        )
+    }
+}
+
 /// Momentum of the refinement's heavy-ball steps: 100 of them get as far as 400 plain ones.
 pub const REFINE_MOMENTUM: f32 = 0.9;
 

@@ -4,7 +4,7 @@
 
 use super::mcap_io::{ReadReport, RecordError, for_each_message_in, ns, wxyz_quat};
 use super::proto;
-use super::recording::{GapMark, Metadata, Prediction, Recording};
+use super::recording::{GapMark, Metadata, Prediction, Recording, SettingsChange};
 use super::topics;
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
@@ -59,6 +59,8 @@ pub struct StreamSummary {
     pub metadata: Metadata,
     /// The file's gap marks and the runs of missing frames, by frame.
     pub gaps: Vec<GapMark>,
+    /// Where the sampling settings changed while posing, by frame.
+    pub settings_changes: Vec<SettingsChange>,
     /// Settings of the first predicted pose.
     pub prediction_settings: Option<proto::PoseSettings>,
     pub frames: u64,
@@ -221,6 +223,7 @@ pub fn stream_frames_from(
     };
     let mut summary = StreamSummary::default();
     let mut file_gaps: Vec<GapMark> = Vec::new();
+    let mut settings_changes: Vec<SettingsChange> = Vec::new();
     let mut counts: HashMap<String, usize> = HashMap::new();
     let mut metadata: Metadata = BTreeMap::new();
     let report = for_each_message_in(
@@ -322,6 +325,15 @@ pub fn stream_frames_from(
                         what: m.what,
                     });
                 }
+                topics::SETTINGS => {
+                    let m = proto::SettingsChange::decode(data).map_err(decode_error)?;
+                    let s = m.settings.ok_or_else(|| bad("no settings".into()))?;
+                    settings_changes.push(SettingsChange {
+                        frame: m.frame,
+                        sensor_time: m.sensor_time,
+                        settings: sample_settings(&s),
+                    });
+                }
                 _ => {}
             }
             if let Some(upto) = seq
@@ -350,6 +362,8 @@ pub fn stream_frames_from(
     summary.report = report;
     summary.metadata = metadata;
     summary.gaps = gaps;
+    settings_changes.sort_by_key(|c| c.frame);
+    summary.settings_changes = settings_changes;
     summary.prediction_settings = seq.settings;
     summary.frames = seq.next;
     summary.has_ground_truth = seq.has_ground_truth;

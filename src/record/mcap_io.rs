@@ -58,6 +58,7 @@ struct Channels {
     pred_pose: u16,
     score: u16,
     gaps: u16,
+    settings: u16,
     tf: u16,
     gt_skeleton: u16,
     pred_skeleton: u16,
@@ -121,6 +122,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let s_pose = ours(&mut w, "ultrapose.BodyPose")?;
         let s_score = ours(&mut w, "ultrapose.FrameScore")?;
         let s_gap = ours(&mut w, "ultrapose.Gap")?;
+        let s_settings = ours(&mut w, "ultrapose.SettingsChange")?;
         let s_tf = fox(&mut w, foxglove::schemas::FrameTransforms::get_schema())?;
         let s_scene = fox(&mut w, foxglove::schemas::SceneUpdate::get_schema())?;
         let s_poses = fox(&mut w, foxglove::schemas::PosesInFrame::get_schema())?;
@@ -136,6 +138,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             pred_pose: chan(s_pose, topics::PRED_POSE)?,
             score: chan(s_score, topics::PRED_SCORE)?,
             gaps: chan(s_gap, topics::GAPS)?,
+            settings: chan(s_settings, topics::SETTINGS)?,
             tf: chan(s_tf, topics::TF)?,
             gt_skeleton: chan(s_scene, topics::GT_SKELETON)?,
             pred_skeleton: chan(s_scene, topics::PRED_SKELETON)?,
@@ -358,6 +361,44 @@ impl<W: Write + Seek> RecordingWriter<W> {
         )
     }
 
+    /// A metadata record written mid-file (a calibration made during a live session): readers
+    /// keep the last record of a name, so this one replaces what the header said.
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        map: &BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        self.w
+            .as_mut()
+            .expect("writer open")
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_owned(),
+                metadata: map.clone(),
+            })
+            .map_err(io_err)
+    }
+
+    /// The poses from `frame` on are made with `settings`.
+    pub fn write_settings_change(
+        &mut self,
+        frame: u64,
+        sensor_time: f64,
+        receive_ns: u64,
+        settings: &proto::PoseSettings,
+    ) -> Result<(), RecordError> {
+        let msg = proto::SettingsChange {
+            frame,
+            sensor_time,
+            settings: Some(settings.clone()),
+        };
+        self.put(
+            self.ch.settings,
+            receive_ns,
+            ns(sensor_time),
+            &msg.encode_to_vec(),
+        )
+    }
+
     /// Ends the current chunk and pushes it to the file: everything written so far survives a
     /// crash.
     pub fn flush(&mut self) -> Result<(), RecordError> {
@@ -406,12 +447,22 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
         .prediction
         .as_ref()
         .map(|p| pose_settings(&p.model, &p.driver, &p.settings));
+    let (model, driver) = rec
+        .prediction
+        .as_ref()
+        .map_or(("", ""), |p| (p.model.as_str(), p.driver.as_str()));
     let mut gaps = rec.gaps.iter().peekable();
+    let mut changes = rec.settings_changes.iter().peekable();
     for (i, f) in rec.frames.iter().enumerate() {
         let idx = i as u64;
         let recv = rec.receive_ns.get(i).copied().unwrap_or(ns(f.time));
         while let Some(g) = gaps.next_if(|g| g.frame <= idx) {
             w.write_gap(g, recv).map_err(file)?;
+        }
+        while let Some(c) = changes.next_if(|c| c.frame <= idx) {
+            let s = pose_settings(model, driver, &c.settings);
+            w.write_settings_change(c.frame, c.sensor_time, recv, &s)
+                .map_err(file)?;
         }
         w.write_frame(idx, f, recv).map_err(file)?;
         if let Some(gt) = rec.ground_truth.as_ref().filter(|m| i < m.len()) {
@@ -772,5 +823,6 @@ pub fn read_recording_from(
     let mut rec = all.take();
     rec.metadata = summary.metadata;
     rec.gaps = summary.gaps;
+    rec.settings_changes = summary.settings_changes;
     Ok((rec, summary.report))
 }

@@ -29,6 +29,15 @@ pub struct GapMark {
     pub what: String,
 }
 
+/// The sampling settings changed while posing: the poses from `frame` on were made with
+/// `settings` (a live session's model panel moved).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SettingsChange {
+    pub frame: u64,
+    pub sensor_time: f64,
+    pub settings: SampleSettings,
+}
+
 /// From the first frame's start to the last frame's end.
 pub fn duration_s(frames: &[SensorFrame], fps: f32) -> f64 {
     match (frames.first(), frames.last()) {
@@ -45,6 +54,7 @@ pub struct Recording {
     pub prediction: Option<Prediction>,
     pub scores: Vec<FrameMetrics>,
     pub gaps: Vec<GapMark>,
+    pub settings_changes: Vec<SettingsChange>,
     /// Receive time of each frame (ns), where it differs from the capture time (live capture).
     pub receive_ns: Vec<u64>,
 }

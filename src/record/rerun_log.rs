@@ -5,7 +5,7 @@
 //! carries the `frame` and `sensor_time` timelines. Offline export sends whole columns at once;
 //! live logging sends one frame at a time through the same per-frame content.
 
-use super::recording::{GapMark, Recording};
+use super::recording::{GapMark, Recording, SettingsChange};
 use crate::body::fk::Pose;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES, SensorSites};
 use crate::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton};
@@ -338,7 +338,7 @@ impl RerunLogger {
             let end = (start + BLOCK_FRAMES).min(rec.frames.len());
             self.log_block(rec, start..end, &mut state)?;
         }
-        self.log_events(&state, &rec.gaps)
+        self.log_events(&state, &rec.gaps, &rec.settings_changes)
     }
 
     /// Frames `range` of `rec` as columns; `state` carries the layout tracking, the frame
@@ -376,10 +376,24 @@ impl RerunLogger {
         self.log_columns(rec, range, base, &mut state.tracker)
     }
 
-    /// The recording's events: who predicted it, its gaps and its UWB outages.
-    pub fn log_events(&self, state: &BlockState, gaps: &[GapMark]) -> anyhow::Result<()> {
+    /// The recording's events: who predicted it, where its settings changed, its gaps and its
+    /// UWB outages.
+    pub fn log_events(
+        &self,
+        state: &BlockState,
+        gaps: &[GapMark],
+        changes: &[SettingsChange],
+    ) -> anyhow::Result<()> {
         if let Some((t, note)) = &state.prediction_note {
             self.event(0, *t, note, false)?;
+        }
+        for c in changes {
+            self.event(
+                c.frame as usize,
+                c.sensor_time,
+                &format!("settings from here on: {}", c.settings.summary()),
+                false,
+            )?;
         }
         for g in gaps {
             self.event(

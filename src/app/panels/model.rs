@@ -13,6 +13,8 @@ pub struct ModelPanel;
 pub struct ModelActions {
     pub rerun: bool,
     pub cancel: bool,
+    /// A sampling setting changed this frame.
+    pub changed: bool,
 }
 
 fn metrics_rows(
@@ -88,6 +90,7 @@ impl ModelPanel {
                 .clicked();
             ui.checkbox(&mut state.model.live, "live re-run on change");
         });
+        act.changed = changed;
         if changed && state.model.live {
             act.rerun = true;
         }
