@@ -262,6 +262,10 @@ struct LiveArgs {
     /// Frames the online driver samples per incoming frame.
     #[arg(long, default_value_t = 30)]
     window: usize,
+    /// Weight of each new pose against the previous one in the online smoother (1 = none; its
+    /// lag is (1 − w)/w frames).
+    #[arg(long, default_value_t = crate::poser::driver::ONLINE_SMOOTHING)]
+    smoothing: f32,
     #[command(flatten)]
     sampling: SamplingArgs,
 }
@@ -1670,6 +1674,7 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
         online: crate::poser::driver::OnlineSettings {
             window: args.window,
             sample: settings.clone(),
+            smoothing: args.smoothing,
         },
         calibrate: args.calibrate,
         fuser: Default::default(),

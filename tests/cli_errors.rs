@@ -1,6 +1,8 @@
 //! Bad input reaches the user as one line that names the file and what is wrong, with a non-zero
 //! exit and no panic.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -32,11 +34,9 @@ fn bad_motion_files_fail_with_one_clear_line() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
     // truncated BVH
-    let real = ultrapose::motion_io::read_bytes(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/motion/bandai/dataset-1/dataset-1_walk_normal_001.bvh.gz"),
-    )
-    .unwrap();
+    let real =
+        ultrapose::motion_io::read_bytes(&common::fixture("cmu/bvh_iclone/06/06_01.bvh.gz"))
+            .unwrap();
     std::fs::write(p("cut.bvh"), &real[..real.len() * 2 / 3]).unwrap();
     expect_error(
         &["import", p("cut.bvh").to_str().unwrap()],

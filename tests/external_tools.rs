@@ -24,8 +24,7 @@ fn ultrapose(args: &[&str]) {
 fn recordings_open_with_the_python_mcap_reader_and_foxglove_schemas() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("walk.mcap");
-    let clip =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/motion/cmu/asfamc/02/02_01.amc.gz");
+    let clip = common::fixture("cmu/asfamc/02/02_01.amc.gz");
     ultrapose(&[
         "synth",
         clip.to_str().unwrap(),

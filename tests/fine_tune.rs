@@ -2,7 +2,8 @@
 //! data (recordings synthesized from real mocap with `uip` noise), a tiny model, a few steps; the
 //! validation loss must fall and the new model must say what it learned from.
 
-use std::path::Path;
+mod common;
+
 use std::process::Command;
 use ultrapose::poser::PoserConfig;
 use ultrapose::poser::model::LoadedModel;
@@ -12,10 +13,9 @@ use ultrapose::record::mcap_io::write_recording;
 
 #[test]
 fn fine_tuning_on_recordings_lowers_their_validation_loss() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let clip = ultrapose::motion_io::import(
-        &root.join("../shared/motion/cmu/bvh_iclone/06/06_12.bvh.gz"),
+        &common::fixture("cmu/bvh_iclone/06/06_12.bvh.gz"),
         &Default::default(),
     )
     .unwrap()

@@ -2,6 +2,8 @@
 //! everything else the file held (frames, ground truth, gaps, metadata), and `-o` may name the
 //! input.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 use ultrapose::poser::driver::Poser;
@@ -16,7 +18,7 @@ const MODEL: &str = "assets/models/udp-compact";
 fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let clip = ultrapose::motion_io::import(
-        &root.join("../shared/motion/cmu/bvh_iclone/06/06_12.bvh.gz"),
+        &common::fixture("cmu/bvh_iclone/06/06_12.bvh.gz"),
         &Default::default(),
     )
     .unwrap();

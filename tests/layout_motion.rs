@@ -1,6 +1,7 @@
 //! The spatial layout on real motion: how MDS degrades with UWB noise, and reflection tracking.
 
-use std::path::Path;
+mod common;
+
 use ultrapose::body::{SensorSites, Skeleton};
 use ultrapose::layout::{
     LayoutTracker, canonicalize, layout_motion, mds, mirror_z, resolve_reflections,
@@ -11,7 +12,7 @@ use ultrapose::signals::synthesize;
 
 fn walk() -> Vec<ultrapose::signals::SensorFrame> {
     let m = import(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/motion/cmu/asfamc/02/02_01.amc.gz"),
+        &common::fixture("cmu/asfamc/02/02_01.amc.gz"),
         &ImportOptions::default(),
     )
     .unwrap()

@@ -1,17 +1,15 @@
 //! Real mocap files of each of the five rigs import onto SMPL as plausible motion.
 
+mod common;
+
+use common::{corpus, fixture};
 use glam::Vec3;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use ultrapose::body::Skeleton;
 use ultrapose::body::rotation::quat_to_axis_angle;
 use ultrapose::body::skeleton::{ANKLE_HEIGHT, joint};
 use ultrapose::motion_io::{ImportOptions, import};
 
-fn shared(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/motion")
-        .join(rel)
-}
 
 struct WalkStats {
     advance: f32,
@@ -23,8 +21,8 @@ struct WalkStats {
     quality: f32,
 }
 
-fn walk_stats(rel: &str, fps: Option<f32>) -> WalkStats {
-    let clip = import(&shared(rel), &ImportOptions { fps, asf: None }).unwrap();
+fn walk_stats(file: &Path, fps: Option<f32>) -> WalkStats {
+    let clip = import(file, &ImportOptions { fps, asf: None }).unwrap();
     let m = &clip.motion;
     let skel = Skeleton::smpl_male();
     let poses = m.poses(skel);
@@ -69,10 +67,11 @@ fn walk_stats(rel: &str, fps: Option<f32>) -> WalkStats {
     }
 }
 
-fn check_walk(rel: &str, fps: Option<f32>, min_advance: f32) {
-    let s = walk_stats(rel, fps);
+fn check_walk(file: &Path, fps: Option<f32>, min_advance: f32) {
+    let s = walk_stats(file, fps);
     eprintln!(
-        "{rel}: advance {:.2} m, facing·travel {:.2}, feet down L {} R {}, {} alternations, mean knee flexion {:.1}°, retarget {:.1}°",
+        "{}: advance {:.2} m, facing·travel {:.2}, feet down L {} R {}, {} alternations, mean knee flexion {:.1}°, retarget {:.1}°",
+        file.display(),
         s.advance,
         s.facing_along_travel,
         s.left_down,
@@ -94,12 +93,14 @@ fn check_walk(rel: &str, fps: Option<f32>, min_advance: f32) {
 
 #[test]
 fn cmu_asf_amc_walk() {
-    check_walk("cmu/asfamc/02/02_01.amc.gz", None, 1.5);
+    check_walk(&fixture("cmu/asfamc/02/02_01.amc.gz"), None, 1.5);
 }
 
 #[test]
 fn hdm05_asf_amc_jog() {
-    let dir = shared("hdm05/asfamc/jogLeftCircle4StepsRstart");
+    let Some(dir) = corpus("hdm05/asfamc/jogLeftCircle4StepsRstart") else {
+        return;
+    };
     let first = std::fs::read_dir(&dir)
         .unwrap()
         .flatten()
@@ -107,32 +108,25 @@ fn hdm05_asf_amc_jog() {
         .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
         .min()
         .unwrap();
-    let rel = first
-        .strip_prefix(shared(""))
-        .unwrap()
-        .to_string_lossy()
-        .to_string();
-    check_walk(&rel, None, 1.0);
+    check_walk(&first, None, 1.0);
 }
 
 #[test]
 fn iclone_bvh_walk() {
-    check_walk("cmu/bvh_iclone/06/06_01.bvh.gz", None, 1.0);
+    check_walk(&fixture("cmu/bvh_iclone/06/06_01.bvh.gz"), None, 1.0);
 }
 
 #[test]
 fn bandai_bvh_walk() {
-    check_walk(
-        "bandai/dataset-1/dataset-1_walk_normal_001.bvh.gz",
-        None,
-        2.0,
-    );
+    if let Some(file) = corpus("bandai/dataset-1/dataset-1_walk_normal_001.bvh.gz") {
+        check_walk(&file, None, 2.0);
+    }
 }
 
 #[test]
 fn salsa_bvh_dances_on_the_floor() {
     // a dance, not a walk: both feet on the floor often, the body upright
-    let s = walk_stats("cmu/bvh_salsa/60/60_01_scaled.bvh.gz", Some(60.0));
+    let s = walk_stats(&fixture("cmu/bvh_salsa/60/60_01_scaled.bvh.gz"), Some(60.0));
     eprintln!(
         "salsa: feet down L {} R {}, retarget {:.1}°",
         s.left_down, s.right_down, s.quality
@@ -144,7 +138,9 @@ fn salsa_bvh_dances_on_the_floor() {
 #[test]
 fn every_clip_of_both_splits_imports_and_nearly_all_pass_the_retarget_threshold() {
     use ultrapose::motion_io::corpus::{MAX_RETARGET_ERROR_DEG, build};
-    let manifest = shared("manifest.csv");
+    let Some(manifest) = corpus("manifest.csv") else {
+        return;
+    };
     for split in ["train", "validation"] {
         let bar = indicatif::ProgressBar::hidden();
         let corpus = build(&manifest, split, &bar).unwrap();

@@ -455,7 +455,19 @@ pub struct OnlineSettings {
     /// Frames sampled per incoming frame (the pose of the last one is emitted).
     pub window: usize,
     pub sample: SampleSettings,
+    /// Weight of the newly sampled joint rotations against the previous emitted pose's (a causal
+    /// exponential smoother; 1 = none). Its lag is (1 − w)/w frames: one frame at 0.5.
+    #[serde(default = "default_online_smoothing")]
+    pub smoothing: f32,
 }
+
+fn default_online_smoothing() -> f32 {
+    ONLINE_SMOOTHING
+}
+
+/// The online policy's pose smoothing: on clean validation it takes the jitter from 2.2× ground
+/// truth's to 1.2× at the cost of a frame's lag (docs/method.md).
+pub const ONLINE_SMOOTHING: f32 = 0.5;
 
 impl Default for OnlineSettings {
     fn default() -> Self {
@@ -475,7 +487,19 @@ impl OnlineSettings {
                 refine_steps: 10,
                 ..model.clone()
             },
+            smoothing: ONLINE_SMOOTHING,
         }
+    }
+}
+
+/// The causal smoother of the emitted poses: `row`'s joint rotations (6D) move towards `prev`'s
+/// with weight 1 − `weight`. The root translation is left alone (it continues by the window's
+/// steps; smoothing it would only add lag). The smoothed pose is also the next windows' history,
+/// so the sampled windows themselves stay coherent.
+fn smooth_pose(row: &mut [f32; MOTION_DIM], prev: &[f32; MOTION_DIM], weight: f32) {
+    let w = weight.clamp(0.0, 1.0);
+    for (r, p) in row[..TRANSLATION].iter_mut().zip(&prev[..TRANSLATION]) {
+        *r = w * *r + (1.0 - w) * p;
     }
 }
 
@@ -499,52 +523,13 @@ fn continue_translation(
     rows: &mut [[f32; MOTION_DIM]],
     estimate: &[f32; MOTION_DIM],
     posed: &[f32; MOTION_DIM],
-    skeleton: &Skeleton,
 ) {
-    let contact = std::env::var("ULTRAPOSE_CONTACT_ROOT").ok().and_then(|v| v.parse::<f32>().ok());
-    let mut before = *estimate;
-    let mut prev = *posed;
-    for r in rows.iter_mut() {
-        let window_row = *r;
-        let net = Vec3::new(
-            r[TRANSLATION] - before[TRANSLATION],
-            0.0,
-            r[TRANSLATION + 2] - before[TRANSLATION + 2],
-        );
-        let step = match contact {
-            Some(gain) => {
-                let (w, c) = contact_step(skeleton, &prev, r);
-                let w = (w * gain).min(1.0);
-                c * w + net * (1.0 - w)
-            }
-            None => net,
-        };
-        r[TRANSLATION] = prev[TRANSLATION] + step.x;
-        r[TRANSLATION + 2] = prev[TRANSLATION + 2] + step.z;
-        before = window_row;
-        prev = *r;
+    for c in [TRANSLATION, TRANSLATION + 2] {
+        let shift = posed[c] - estimate[c];
+        for r in rows.iter_mut() {
+            r[c] += shift;
+        }
     }
-}
-
-/// The x/z root step that keeps the foot joint most surely in contact where it was in `prev`,
-/// and that contact's probability.
-fn contact_step(
-    skeleton: &Skeleton,
-    prev: &[f32; MOTION_DIM],
-    row: &[f32; MOTION_DIM],
-) -> (f32, Vec3) {
-    let (rot0, root0, _) = decode_frame(prev, Vec3::ZERO);
-    let (rot1, _, logits) = decode_frame(row, Vec3::ZERO);
-    let (k, logit) = logits
-        .iter()
-        .copied()
-        .enumerate()
-        .fold((0, f32::MIN), |a, b| if b.1 > a.1 { b } else { a });
-    let j = crate::body::skeleton::CONTACT_JOINTS[k];
-    let p0 = crate::body::forward_kinematics(skeleton, &rot0, root0).joints[j];
-    let p1 = crate::body::forward_kinematics(skeleton, &rot1, root0).joints[j];
-    let p = 1.0 / (1.0 + (-logit).exp());
-    (p, (p0 - p1).with_y(0.0))
 }
 
 /// The online driver: for each new frame it samples the last `window` frames (after the
@@ -680,21 +665,11 @@ impl<'a> OnlinePoser<'a> {
             i => Some(&rows[i - 1]),
         };
         if let (Some(est), Some(posed)) = (estimate.copied(), e.checked_sub(fill + 1)) {
-            continue_translation(
-                &mut rows[first_new..],
-                &est,
-                &self.emitted[posed],
-                &self.poser.skeleton,
-            );
+            continue_translation(&mut rows[first_new..], &est, &self.emitted[posed]);
         }
         let mut last = *rows.last().expect("one frame at least");
-        if let (Some(a), Some(prev)) = (
-            std::env::var("ULTRAPOSE_ONLINE_EMA").ok().and_then(|v| v.parse::<f32>().ok()),
-            self.emitted.back().filter(|_| fill == 0),
-        ) {
-            for c in 0..TRANSLATION {
-                last[c] = a * last[c] + (1.0 - a) * prev[c];
-            }
+        if let Some(prev) = self.emitted.back().filter(|_| fill == 0 && e > 0) {
+            smooth_pose(&mut last, prev, self.settings.smoothing);
         }
         self.filled.clear();
         for i in 0..fill {
