@@ -5,6 +5,7 @@
 
 #[cfg(feature = "app")]
 pub mod app;
+pub mod assets;
 pub mod bench;
 pub mod body;
 pub mod cli;

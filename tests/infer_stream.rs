@@ -103,3 +103,29 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
         );
     }
 }
+
+#[test]
+fn the_binary_finds_its_model_and_demo_from_any_directory() {
+    // as after `cargo install --path .`: the README's headless commands, run elsewhere
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(dir.path())
+        .args(["infer", "recordings/demo.mcap", "-o", "posed.mcap"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (rec, _) = read_recording(&dir.path().join("posed.mcap")).unwrap();
+    assert!(rec.prediction.is_some() && rec.frames.len() > 300);
+    // a shipped path that is nowhere still fails with one line naming it
+    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(dir.path())
+        .args(["infer", "recordings/none.mcap", "-o", "x.mcap"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("recordings/none.mcap"), "{err}");
+}

@@ -72,7 +72,10 @@ impl LoadedModel {
         })
     }
 
+    /// Loads a model directory (a shipped one such as [`DEFAULT_MODEL`] from wherever the binary
+    /// runs, see `assets`).
     pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let dir = &crate::assets::resolve(dir);
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path)
             .map_err(|e| err(&cfg_path, format!("cannot read model config: {e}")))?;
