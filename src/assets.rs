@@ -33,8 +33,8 @@ fn roots() -> Vec<PathBuf> {
 /// `path` itself where it exists or is not a shipped path (under `assets/` or `recordings/`),
 /// else the first copy of it under the roots above (or `path`, for the error to name).
 pub fn resolve(path: &Path) -> PathBuf {
-    let shipped = path.is_relative()
-        && (path.starts_with("assets") || path.starts_with("recordings"));
+    let shipped =
+        path.is_relative() && (path.starts_with("assets") || path.starts_with("recordings"));
     if path.exists() || !shipped {
         return path.to_owned();
     }

@@ -583,8 +583,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .iter()
                 .map(|p| crate::bench::TorchTwin::read(p))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            let (rec, _) =
-                crate::record::read_recording(&crate::assets::resolve(&recording))?;
+            let (rec, _) = crate::record::read_recording(&crate::assets::resolve(&recording))?;
             let m = crate::poser::model::LoadedModel::load(&model)?;
             println!(
                 "ultrapose bench on {} ({} cores, {} threads), model {}",
@@ -620,7 +619,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             // frames are sent as they are read: a recording of any length replays in bounded memory
             let mut sender = crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp)
                 .map_err(sending)?;
-            crate::record::stream_frames(&crate::assets::resolve(&a.file), |f| sender.push(&f.sensor).map_err(sending))?;
+            crate::record::stream_frames(&crate::assets::resolve(&a.file), |f| {
+                sender.push(&f.sensor).map_err(sending)
+            })?;
             let stats = sender.finish().map_err(sending)?;
             println!(
                 "sent {} datagrams to {} ({} dropped, {} reordered)",

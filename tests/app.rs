@@ -213,8 +213,8 @@ fn main_view_snapshot() {
 fn tpose_start() -> ultrapose::record::Recording {
     use glam::{Quat, Vec3};
     use ultrapose::body::Motion;
-    let (demo, _) = ultrapose::record::read_recording(std::path::Path::new("recordings/demo.mcap"))
-        .unwrap();
+    let (demo, _) =
+        ultrapose::record::read_recording(std::path::Path::new("recordings/demo.mcap")).unwrap();
     let gt = demo.ground_truth.unwrap().slice(0..600);
     let still = 360;
     let mut rots = vec![[Quat::IDENTITY; 24]; still];
@@ -246,14 +246,13 @@ fn free_address() -> std::net::SocketAddr {
 }
 
 /// Steps the app until `done` holds (or fails the test, saying `what`).
-fn step_until(
-    h: &mut Harness<'_, UltraposeApp>,
-    what: &str,
-    done: impl Fn(&UltraposeApp) -> bool,
-) {
+fn step_until(h: &mut Harness<'_, UltraposeApp>, what: &str, done: impl Fn(&UltraposeApp) -> bool) {
     let start = Instant::now();
     while !done(h.state()) {
-        assert!(start.elapsed() < Duration::from_secs(60), "waited for {what}");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "waited for {what}"
+        );
         h.step();
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -314,7 +313,10 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         let app = h.state().live_view().unwrap().calibrated.unwrap();
         for s in 0..6 {
             let d = app.sensor_to_bone[s].angle_between(cli.sensor_to_bone[s]);
-            assert!(d < 0.5f32.to_radians(), "sensor {s}: {d} rad from the CLI's");
+            assert!(
+                d < 0.5f32.to_radians(),
+                "sensor {s}: {d} rad from the CLI's"
+            );
         }
         assert!(app.heading.angle_between(cli.heading) < 0.5f32.to_radians());
         h.get_by_label_contains("calibrated (TPose); acceleration spread while still");
@@ -387,7 +389,10 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
             .map(|f| {
                 let pose = pred.motion.pose(ultrapose::body::Skeleton::smpl_male(), f);
                 let d = ultrapose::signals::synth::site_distances(&sites.positions(&pose));
-                (0..15).map(|k| (d[k] - back.frames[f].dist[k]).abs()).sum::<f32>() / 15.0
+                (0..15)
+                    .map(|k| (d[k] - back.frames[f].dist[k]).abs())
+                    .sum::<f32>()
+                    / 15.0
             })
             .collect();
         v.iter().sum::<f32>() / v.len() as f32

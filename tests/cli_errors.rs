@@ -34,9 +34,8 @@ fn bad_motion_files_fail_with_one_clear_line() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
     // truncated BVH
-    let real =
-        ultrapose::motion_io::read_bytes(&common::fixture("cmu/bvh_iclone/06/06_01.bvh.gz"))
-            .unwrap();
+    let real = ultrapose::motion_io::read_bytes(&common::fixture("cmu/bvh_iclone/06/06_01.bvh.gz"))
+        .unwrap();
     std::fs::write(p("cut.bvh"), &real[..real.len() * 2 / 3]).unwrap();
     expect_error(
         &["import", p("cut.bvh").to_str().unwrap()],

@@ -127,5 +127,8 @@ fn the_binary_finds_its_model_and_demo_from_any_directory() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("recordings/none.mcap"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("recordings/none.mcap"),
+        "{err}"
+    );
 }

@@ -10,7 +10,6 @@ use ultrapose::body::rotation::quat_to_axis_angle;
 use ultrapose::body::skeleton::{ANKLE_HEIGHT, joint};
 use ultrapose::motion_io::{ImportOptions, import};
 
-
 struct WalkStats {
     advance: f32,
     facing_along_travel: f32,

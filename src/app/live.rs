@@ -3,9 +3,9 @@
 //! calibration buttons through a channel; the view keeps the newest pose and the status.
 
 use crate::body::fk::Pose;
-use crate::live::calibration::{Calibration, CalibrationPose};
+use crate::live::calibration::{Calibration, CalibrationPose, CalibrationProgress};
 use crate::live::fuser::StreamStats;
-use crate::live::session::{CalibrationProgress, LiveControl, LiveFrame, LiveOptions, LiveReport};
+use crate::live::session::{LiveControl, LiveFrame, LiveOptions, LiveReport};
 use crate::poser::driver::{OnlineSettings, Poser};
 use crate::poser::model::LoadedModel;
 use crate::poser::sampler::SampleSettings;
@@ -210,7 +210,7 @@ impl LiveView {
             }
             Some(CalibrationProgress::Holding { pose, frames }) => format!(
                 "{pose:?}: hold still… {frames} of {}",
-                crate::live::session::CALIBRATION_FRAMES
+                crate::live::calibration::CALIBRATION_FRAMES
             ),
             Some(CalibrationProgress::Failed(e)) => format!("calibration failed: {e}"),
             Some(CalibrationProgress::Done(c)) => format!(
@@ -281,7 +281,15 @@ impl LiveView {
         });
         ui.label(self.calibration_text());
         egui::Grid::new("devices").striped(true).show(ui, |ui| {
-            for h in ["device", "packets", "rate", "lost", "clock offset", "age", "battery"] {
+            for h in [
+                "device",
+                "packets",
+                "rate",
+                "lost",
+                "clock offset",
+                "age",
+                "battery",
+            ] {
                 ui.label(h);
             }
             ui.end_row();

@@ -1,11 +1,13 @@
 //! Calibration: sensor-to-bone alignment from a short still period in a known pose (T-pose or
 //! N-pose), and a heading reset so the body faces +z. Applied to every incoming frame:
-//! `R_bone = H · R_sensor · A_i`, `a = H · a_sensor`.
+//! `R_bone = H · R_sensor · A_i`, `a = H · a_sensor`. A calibration during a live session runs as
+//! a small state machine ([`Calibrating`]): a countdown, one still second, the result.
 
 use crate::body::sensors::{NUM_SENSORS, ROOT_SENSOR};
 use crate::signals::SensorFrame;
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
+use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 pub enum CalibrationPose {
@@ -127,6 +129,79 @@ impl Calibration {
             g.acc[s] = self.heading * f.acc[s];
         }
         g
+    }
+}
+
+/// Seconds between the sensors starting to stream and the still second of calibration.
+pub const CALIBRATION_COUNTDOWN_S: f64 = 3.0;
+
+/// Where a calibration stands: reported with every frame while it runs, and once at its end.
+#[derive(Clone, Debug)]
+pub enum CalibrationProgress {
+    Countdown {
+        pose: CalibrationPose,
+        seconds_left: f64,
+    },
+    Holding {
+        pose: CalibrationPose,
+        frames: usize,
+    },
+    Done(Calibration),
+    /// It starts over after this (the countdown again).
+    Failed(String),
+}
+
+/// Frames of still data a calibration takes (one second).
+pub const CALIBRATION_FRAMES: usize = 60;
+
+/// A calibration under way: the countdown from the first frame it sees, then one still second.
+pub struct Calibrating {
+    pose: CalibrationPose,
+    started: Option<Instant>,
+    frames: Vec<SensorFrame>,
+}
+
+impl Calibrating {
+    pub fn new(pose: CalibrationPose) -> Self {
+        Calibrating {
+            pose,
+            started: None,
+            frames: Vec::new(),
+        }
+    }
+
+    /// Takes the next raw frame (`None` for a gap).
+    pub fn take(&mut self, frame: Option<&SensorFrame>) -> CalibrationProgress {
+        let pose = self.pose;
+        let started = *self.started.get_or_insert_with(|| {
+            println!("calibration: hold the {pose:?} still in 3…");
+            Instant::now()
+        });
+        let t = started.elapsed().as_secs_f64();
+        if t < CALIBRATION_COUNTDOWN_S {
+            return CalibrationProgress::Countdown {
+                pose,
+                seconds_left: CALIBRATION_COUNTDOWN_S - t,
+            };
+        }
+        self.frames.extend(frame);
+        if self.frames.len() < CALIBRATION_FRAMES {
+            return CalibrationProgress::Holding {
+                pose,
+                frames: self.frames.len(),
+            };
+        }
+        match Calibration::from_still(&self.frames, pose) {
+            Ok(c) => {
+                println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness);
+                CalibrationProgress::Done(c)
+            }
+            Err(e) => {
+                println!("calibration: {e}");
+                *self = Calibrating::new(pose);
+                CalibrationProgress::Failed(e)
+            }
+        }
     }
 }
 

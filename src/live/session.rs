@@ -3,7 +3,7 @@
 //! second (a killed process loses at most that second). Status (rates, loss, latency) is printed
 //! and kept in the report.
 
-use super::calibration::{Calibration, CalibrationPose};
+use super::calibration::{Calibrating, Calibration, CalibrationPose, CalibrationProgress};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
 use super::replay::unix_ns;
@@ -20,9 +20,6 @@ use std::time::{Duration, Instant};
 
 /// Packets waiting for the poser; beyond this the receiver drops (and counts) them.
 pub const QUEUE_CAPACITY: usize = 2048;
-
-/// Seconds between the sensors starting to stream and the still second of calibration.
-pub const CALIBRATION_COUNTDOWN_S: f64 = 3.0;
 
 pub struct LiveOptions {
     pub listen: SocketAddr,
@@ -133,76 +130,6 @@ pub enum LiveControl {
     Calibrate(CalibrationPose),
     /// Turn the body to face +z as it stands at the next frame; the sensor alignment stays.
     ResetHeading,
-}
-
-/// Where a calibration stands: reported with every frame while it runs, and once at its end.
-#[derive(Clone, Debug)]
-pub enum CalibrationProgress {
-    Countdown {
-        pose: CalibrationPose,
-        seconds_left: f64,
-    },
-    Holding {
-        pose: CalibrationPose,
-        frames: usize,
-    },
-    Done(Calibration),
-    /// It starts over after this (the countdown again).
-    Failed(String),
-}
-
-/// Frames of still data a calibration takes (one second).
-pub const CALIBRATION_FRAMES: usize = 60;
-
-/// A calibration under way: the countdown from the first frame it sees, then one still second.
-struct Calibrating {
-    pose: CalibrationPose,
-    started: Option<Instant>,
-    frames: Vec<crate::signals::SensorFrame>,
-}
-
-impl Calibrating {
-    fn new(pose: CalibrationPose) -> Self {
-        Calibrating {
-            pose,
-            started: None,
-            frames: Vec::new(),
-        }
-    }
-
-    /// Takes the next raw frame (`None` for a gap).
-    fn take(&mut self, frame: Option<&crate::signals::SensorFrame>) -> CalibrationProgress {
-        let pose = self.pose;
-        let started = *self.started.get_or_insert_with(|| {
-            println!("calibration: hold the {pose:?} still in 3…");
-            Instant::now()
-        });
-        let t = started.elapsed().as_secs_f64();
-        if t < CALIBRATION_COUNTDOWN_S {
-            return CalibrationProgress::Countdown {
-                pose,
-                seconds_left: CALIBRATION_COUNTDOWN_S - t,
-            };
-        }
-        self.frames.extend(frame);
-        if self.frames.len() < CALIBRATION_FRAMES {
-            return CalibrationProgress::Holding {
-                pose,
-                frames: self.frames.len(),
-            };
-        }
-        match Calibration::from_still(&self.frames, pose) {
-            Ok(c) => {
-                println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness);
-                CalibrationProgress::Done(c)
-            }
-            Err(e) => {
-                println!("calibration: {e}");
-                *self = Calibrating::new(pose);
-                CalibrationProgress::Failed(e)
-            }
-        }
-    }
 }
 
 /// What the session reports about each finished frame (for the app's live view and status).
@@ -438,7 +365,11 @@ impl Posing<'_> {
         self.write_change(f)?;
         self.report.frames += 1;
         if let Some(w) = self.writer.as_mut() {
-            w.write_frame(f.index, &cal.map_or(f.frame, |c| c.apply(&f.frame)), f.receive_ns)?;
+            w.write_frame(
+                f.index,
+                &cal.map_or(f.frame, |c| c.apply(&f.frame)),
+                f.receive_ns,
+            )?;
         }
         Ok(())
     }
