@@ -291,29 +291,43 @@ pub fn run(
             format!("{:.1}× real time", secs / el),
         );
     }
-    let online = OnlineSettings::for_model(&poser.model.info.sampling);
-    let mut op = OnlinePoser::new(&poser, online.clone());
-    let mut per: Vec<f64> = frames
-        .iter()
-        .take(240)
-        .map(|f| op.push(f).map(|p| p.seconds * 1e3))
-        .collect::<candle_core::Result<_>>()?;
-    per.sort_by(f64::total_cmp);
-    push(
-        "online driver, median",
-        per[per.len() / 2],
-        "ms/frame",
-        format!(
-            "window {}, {} {} steps, refine {}",
-            online.window, online.sample.sampler, online.sample.steps, online.sample.refine_steps
-        ),
-    );
-    push(
-        "online driver, p99",
-        per[(per.len() - 1) * 99 / 100],
-        "ms/frame",
-        format!("{} frames", per.len()),
-    );
+    // the online policy, and the same from noise in every window (what the warm start saves);
+    // timed once the window and its history have filled (the first frames are cheaper)
+    let policy = OnlineSettings::for_model(&poser.model.info.sampling);
+    let cold = OnlineSettings {
+        warm_steps: 0,
+        ..policy.clone()
+    };
+    let filled = policy.window + cfg.history;
+    for (name, online) in [("online driver", &policy), ("online driver from noise", &cold)] {
+        let mut op = OnlinePoser::new(&poser, online.clone());
+        let mut per: Vec<f64> = frames
+            .iter()
+            .take(filled + 240)
+            .map(|f| op.push(f).map(|p| p.seconds * 1e3))
+            .collect::<candle_core::Result<_>>()?;
+        per.drain(..filled.min(per.len()));
+        per.sort_by(f64::total_cmp);
+        let steps = match online.warm_steps {
+            0 => format!("{} steps", online.sample.steps),
+            w => format!("last {w} of {} steps from the previous window", online.sample.steps),
+        };
+        push(
+            &format!("{name}, median"),
+            per[per.len() / 2],
+            "ms/frame",
+            format!(
+                "window {}, {} {steps}, refine {}",
+                online.window, online.sample.sampler, online.sample.refine_steps
+            ),
+        );
+        push(
+            &format!("{name}, p99"),
+            per[(per.len() - 1) * 99 / 100],
+            "ms/frame",
+            format!("{} frames", per.len()),
+        );
+    }
 
     // training throughput on windows of this recording's motion
     if gt.len() >= cfg.history + cfg.window + 8 {
@@ -348,7 +362,7 @@ pub fn run(
         );
     }
     if opts.live {
-        live_latency(&poser, rec, &online, &mut push)?;
+        live_latency(&poser, rec, &policy, &mut push)?;
     }
     #[cfg(feature = "rerun")]
     if let Some(minutes) = opts.export_minutes {

@@ -270,6 +270,10 @@ struct LiveArgs {
     /// lag is (1 − w)/w frames).
     #[arg(long, default_value_t = crate::poser::driver::ONLINE_SMOOTHING)]
     smoothing: f32,
+    /// Diffusion steps each window runs from the previous window shifted by a frame (0 = from
+    /// noise with all the steps).
+    #[arg(long, default_value_t = crate::poser::driver::ONLINE_WARM_STEPS)]
+    warm_steps: usize,
     #[command(flatten)]
     sampling: SamplingArgs,
 }
@@ -1687,6 +1691,7 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
             window: args.window,
             sample: settings.clone(),
             smoothing: args.smoothing,
+            warm_steps: args.warm_steps,
         },
         calibrate: args.calibrate,
         fuser: Default::default(),

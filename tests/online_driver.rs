@@ -36,10 +36,11 @@ fn late_translation_error(pred: &Motion, gt: &Motion) -> f32 {
         / late.len() as f32
 }
 
-#[test]
-fn online_root_translation_stays_coherent_on_a_long_clip() {
+/// Poses the demo's motion looped to `frames` with both drivers: (largest root step of the
+/// ground truth, of the online poses; late translation error online, offline).
+fn drive(frames: usize) -> (f32, f32, f32, f32) {
     let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
-    let gt = demo.ground_truth.as_ref().unwrap().looped(FRAMES);
+    let gt = demo.ground_truth.as_ref().unwrap().looped(frames);
     let rec = Recording::synthesized(&gt, &NoiseModel::clean(), 3, &[]);
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let offline_settings = poser.model.info.sampling.clone();
@@ -52,18 +53,34 @@ fn online_root_translation_stays_coherent_on_a_long_clip() {
         late_translation_error(&offline.motion, &gt),
     );
     eprintln!(
-        "{FRAMES} frames: largest root step {step_on:.3} m online vs {step_gt:.3} m ground truth; late translation error online {te_on:.2} m, offline {te_off:.2} m"
+        "{frames} frames: largest root step {step_on:.3} m online vs {step_gt:.3} m ground truth; late translation error online {te_on:.2} m, offline {te_off:.2} m"
     );
+    (step_gt, step_on, te_on, te_off)
+}
+
+#[test]
+fn online_root_translation_stays_coherent_on_a_long_clip() {
+    let (step_gt, step_on, te_on, te_off) = drive(FRAMES);
     assert!(
         step_on <= step_gt + 0.05,
         "online root step {step_on:.3} m exceeds ground truth's {step_gt:.3} m + 5 cm"
     );
     // the online driver sees no frame after the one it poses and, inpainting after its own
-    // poses, underestimates speed (1.6 m against 0.43 m offline here): this bounds the drift
+    // poses, underestimates speed (1.7 m against 0.43 m offline here): this bounds the drift
     // well below the defect it guards against (37 m after 20 s, from windows one frame apart
     // chained to their own anchors)
     assert!(
         te_on <= 5.0 * te_off + 0.5,
         "online translation error {te_on:.2} m against offline {te_off:.2} m"
     );
+}
+
+/// Ten minutes, as a live session runs (about five minutes on two cores): the figures for the
+/// notes, `cargo test --release --test online_driver -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn online_root_translation_over_ten_minutes() {
+    let (step_gt, step_on, te_on, te_off) = drive(600 * 60);
+    assert!(step_on <= step_gt + 0.05);
+    assert!(te_on.is_finite() && te_off.is_finite());
 }

@@ -181,7 +181,7 @@ impl LiveView {
         self.devices = f.devices;
         self.index = f.index;
         if let Some(s) = f.settings {
-            self.settings = Some((f.index, s));
+            self.settings = Some(s);
         }
         if let Some(c) = f.calibration {
             if let CalibrationProgress::Done(c) = &c {

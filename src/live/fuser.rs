@@ -75,6 +75,45 @@ pub struct StreamStats {
     pub clock_jumps: u64,
 }
 
+/// What has arrived of one IMU device's packets: every packet up to sequence `upto_seq` (the
+/// newest of them captured at `upto_ns`), and those received past a hole.
+#[derive(Default)]
+struct Arrivals {
+    upto_seq: u32,
+    upto_ns: u64,
+    ahead: BTreeMap<u32, u64>,
+}
+
+impl Arrivals {
+    fn new(seq: u32, capture_ns: u64) -> Self {
+        Arrivals {
+            upto_seq: seq,
+            upto_ns: capture_ns,
+            ahead: BTreeMap::new(),
+        }
+    }
+
+    fn take(&mut self, seq: u32, capture_ns: u64) {
+        if seq > self.upto_seq {
+            self.ahead.insert(seq, capture_ns);
+        }
+        self.close_holes(0);
+    }
+
+    /// Moves past the packets that followed without a hole, and past holes while what has
+    /// arrived without one ends before `lost_before` (a slot waited them out: they are lost).
+    fn close_holes(&mut self, lost_before: u64) {
+        while let Some((&s, &ns)) = self.ahead.first_key_value() {
+            if s != self.upto_seq + 1 && self.upto_ns >= lost_before {
+                break;
+            }
+            self.ahead.pop_first();
+            self.upto_seq = s;
+            self.upto_ns = self.upto_ns.max(ns);
+        }
+    }
+}
+
 #[derive(Default)]
 pub struct Fuser {
     pub config: FuserConfig,
@@ -88,6 +127,8 @@ pub struct Fuser {
     uwb: [BTreeMap<u64, (f32, bool)>; NUM_PAIRS],
     last_receive: u64,
     last_seq: HashMap<u16, u32>,
+    /// Per device that sends IMU data: what of its packets has arrived.
+    imu_arrivals: HashMap<u16, Arrivals>,
     pub devices: BTreeMap<u16, StreamStats>,
     pub sensor_packets: [u64; NUM_SENSORS],
     pub pair_packets: [u64; NUM_PAIRS],
@@ -144,6 +185,7 @@ impl Fuser {
             for m in &mut self.uwb {
                 m.clear();
             }
+            self.imu_arrivals.clear();
         }
         if p.capture_ns + self.config.imu_gap_ns < self.slot_time(self.next_slot) {
             // too late for any unfinished slot
@@ -155,6 +197,10 @@ impl Fuser {
         self.frontier = Some(self.frontier.map_or(p.capture_ns, |f| f.max(p.capture_ns)));
         match &p.payload {
             Payload::Imu { flags, samples } => {
+                self.imu_arrivals
+                    .entry(p.device)
+                    .or_insert_with(|| Arrivals::new(p.sequence, p.capture_ns))
+                    .take(p.sequence, p.capture_ns);
                 for s in samples {
                     let k = s.sensor as usize;
                     self.sensor_packets[k] += 1;
@@ -241,13 +287,29 @@ impl Fuser {
         }
     }
 
-    /// Slots that no packet still on its way can change.
+    /// Slots that no packet still on its way can change: as soon as every IMU has a sample at
+    /// or after the slot and every IMU device's packets up to it have arrived (the usual case:
+    /// when the slot's own packets are in), else once a packet captured `reorder_ns` later has
+    /// arrived (a sensor is late, a packet lost).
     pub fn ready(&mut self) -> Vec<FusedFrame> {
         let mut out = Vec::new();
         let Some(front) = self.frontier else {
             return out;
         };
-        while self.slot_time(self.next_slot) + self.config.reorder_ns <= front {
+        loop {
+            let t = self.slot_time(self.next_slot);
+            let complete = t <= front
+                && self.imu.iter().all(|q| q.back().is_some_and(|p| p.t >= t))
+                && self.imu_arrivals.values().all(|a| a.upto_ns >= t);
+            let timed_out = t + self.config.reorder_ns <= front;
+            if !complete && !timed_out {
+                break;
+            }
+            if timed_out {
+                for a in self.imu_arrivals.values_mut() {
+                    a.close_holes(t);
+                }
+            }
             out.push(self.build(self.next_slot));
             self.next_slot += 1;
         }
@@ -358,5 +420,26 @@ mod tests {
         // slot 1 arrived after slot 2 but before slot 1 was finished: exact, not interpolated
         assert!((out[1].frame.acc[0].x - 0.1).abs() < 1e-5);
         assert_eq!(f.devices[&1].lost, 0);
+    }
+
+    #[test]
+    fn a_slot_is_ready_once_its_packets_are_in_unless_one_before_them_is_missing() {
+        let mut f = Fuser::new(FuserConfig::default());
+        let ready = |f: &mut Fuser, k: u64| {
+            f.push(&imu(k as u32, k * SLOT_NS, 0.1 * k as f32), k * SLOT_NS);
+            f.ready().iter().map(|s| s.index).collect::<Vec<_>>()
+        };
+        // in order: each slot as soon as its packet is in, without waiting out the reorder window
+        assert_eq!(ready(&mut f, 0), vec![0]);
+        assert_eq!(ready(&mut f, 1), vec![1]);
+        // packet 2 is late: slot 2 waits for it even though packet 3 covers it
+        assert_eq!(ready(&mut f, 3), Vec::<u64>::new());
+        assert_eq!(ready(&mut f, 2), vec![2, 3]);
+        // packet 5 is lost: slot 5 waits until a packet 25 ms past it, then the rest follow
+        assert_eq!(ready(&mut f, 4), vec![4]);
+        assert_eq!(ready(&mut f, 6), Vec::<u64>::new());
+        assert_eq!(ready(&mut f, 7), vec![5, 6, 7]);
+        assert_eq!(ready(&mut f, 8), vec![8]);
+        assert_eq!(f.devices[&1].lost, 1);
     }
 }

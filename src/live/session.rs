@@ -144,8 +144,8 @@ pub struct LiveFrame {
     /// When the pose was ready (Unix ns), for the viewer's pose-ready → drawn latency.
     pub ready_ns: Option<u64>,
     pub devices: Vec<(u16, super::fuser::StreamStats)>,
-    /// The sampling settings the poses use from this frame on, where they changed here.
-    pub settings: Option<SampleSettings>,
+    /// New sampling settings and the first frame posed with them, on the frame they took effect.
+    pub settings: Option<(u64, SampleSettings)>,
     pub calibration: Option<CalibrationProgress>,
 }
 
@@ -196,6 +196,7 @@ pub fn run_with(
         model: poser.model.info.name.clone(),
         settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
         settings_changed: None,
+        settings_applied: None,
         report: LiveReport::default(),
         unposed: Vec::new(),
         ready_ns: 0,
@@ -294,7 +295,7 @@ pub fn run_with(
                 latency_ms,
                 ready_ns: pose.map(|_| posing.ready_ns),
                 devices: devices(),
-                settings: posing.settings_changed.take(),
+                settings: posing.settings_applied.take(),
                 calibration: progress,
             });
         }
@@ -335,6 +336,8 @@ struct Posing<'p> {
     settings: crate::record::proto::PoseSettings,
     /// New sampling settings not yet applied to a frame: the next frame carries the change.
     settings_changed: Option<SampleSettings>,
+    /// The change applied, with the first frame posed with it, for the next `LiveFrame`.
+    settings_applied: Option<(u64, SampleSettings)>,
     report: LiveReport,
     /// Frames taken unposed since the last pose: (index, sensor time, capture ns).
     unposed: Vec<(u64, f64, u64)>,
@@ -350,13 +353,17 @@ impl Posing<'_> {
         self.settings_changed = Some(s);
     }
 
-    /// The settings change (if one waits) as an event at frame `f`.
+    /// The settings change (if one waits) as an event at the first frame posed with it: `f`, or
+    /// the oldest frame waiting unposed (its pose comes from `f`'s window).
     fn write_change(&mut self, f: &FusedFrame) -> anyhow::Result<()> {
-        if self.settings_changed.is_some()
-            && let Some(w) = self.writer.as_mut()
-        {
-            w.write_settings_change(f.index, f.frame.time, f.receive_ns, &self.settings)?;
+        let Some(s) = self.settings_changed.take() else {
+            return Ok(());
+        };
+        let (frame, time) = self.unposed.first().map_or((f.index, f.frame.time), |u| (u.0, u.1));
+        if let Some(w) = self.writer.as_mut() {
+            w.write_settings_change(frame, time, f.receive_ns, &self.settings)?;
         }
+        self.settings_applied = Some((frame, s));
         Ok(())
     }
 

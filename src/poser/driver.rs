@@ -13,7 +13,7 @@ use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet};
-use super::sampler::{Guide, SampleSettings, X0Model, sample};
+use super::sampler::{Guide, SampleSettings, WarmStart, X0Model, sample_from};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_SENSORS, SensorSites};
@@ -163,7 +163,8 @@ impl Poser {
         ))
     }
 
-    /// Samples one window; returns its rows with absolute roots.
+    /// Samples one window (from `warm`, rows relative to the history's last frame, where given);
+    /// returns its rows with absolute roots.
     fn window(
         &self,
         frames: &[SensorFrame],
@@ -171,6 +172,7 @@ impl Poser {
         layout: &[f32],
         previous: &[[f32; MOTION_DIM]],
         settings: &SampleSettings,
+        warm: Option<WarmStart>,
     ) -> Result<(Vec<[f32; MOTION_DIM]>, Tensor)> {
         let t = frames.len();
         let cond = self.condition(x_imu, layout, t)?;
@@ -188,13 +190,14 @@ impl Poser {
             cond: &cond,
             history: &history,
         };
-        let x0 = sample(
+        let x0 = sample_from(
             &model,
             guide.as_ref().map(|g| g as &dyn Guide),
             &[t, 1, MOTION_DIM],
             self.net().config.diffusion_steps,
             settings,
             &self.device(),
+            warm,
         )?;
         let flat = x0.flatten_all()?.to_vec1::<f32>()?;
         let rows = flat
@@ -368,6 +371,7 @@ impl<'a> SequencePoser<'a> {
             &self.layout,
             &self.history,
             &settings,
+            None,
         )?;
         let t = self.frames.len();
         let ms = (start.elapsed().as_secs_f64() * 1000.0 / t as f64) as f32;
@@ -459,11 +463,24 @@ pub struct OnlineSettings {
     /// exponential smoother; 1 = none). Its lag is (1 − w)/w frames: one frame at 0.5.
     #[serde(default = "default_online_smoothing")]
     pub smoothing: f32,
+    /// Diffusion steps each window runs when it starts from the previous window shifted by the
+    /// frames since (warm start); 0 = every window from pure noise with all `sample.steps`.
+    #[serde(default = "default_online_warm_steps")]
+    pub warm_steps: usize,
 }
 
 fn default_online_smoothing() -> f32 {
     ONLINE_SMOOTHING
 }
+
+fn default_online_warm_steps() -> usize {
+    ONLINE_WARM_STEPS
+}
+
+/// The online policy's warm start: each window runs the last two of the five diffusion steps from
+/// the previous window shifted by a frame. On clean validation it poses as well as five steps
+/// from noise (docs/method.md) at 2.5× fewer network passes.
+pub const ONLINE_WARM_STEPS: usize = 2;
 
 /// The online policy's pose smoothing: on clean validation it takes the jitter from 2.2× ground
 /// truth's to 1.2× at the cost of a frame's lag (docs/method.md).
@@ -488,6 +505,7 @@ impl OnlineSettings {
                 ..model.clone()
             },
             smoothing: ONLINE_SMOOTHING,
+            warm_steps: ONLINE_WARM_STEPS,
         }
     }
 }
@@ -532,6 +550,37 @@ fn continue_translation(
     }
 }
 
+/// The next window's start from the last one: `prev` (absolute roots) began at frame
+/// `prev_first`, the new window of `len` frames begins at `first`. Its rows are the last window's
+/// for the same frames, the newest repeated for frames it did not cover; with a history, the
+/// translation is taken relative to the frame before `first` (the anchor), else (the first
+/// windows, which start at frame 0) as it is.
+fn warm_guess(
+    prev: &[[f32; MOTION_DIM]],
+    prev_first: usize,
+    first: usize,
+    len: usize,
+    with_history: bool,
+) -> Option<Vec<f32>> {
+    let shift = first.checked_sub(prev_first)?;
+    if shift >= prev.len() {
+        return None;
+    }
+    let anchor = match (with_history, shift) {
+        (false, _) => [0.0; MOTION_DIM],
+        (true, 0) => return None,
+        (true, s) => prev[s - 1],
+    };
+    let mut out = Vec::with_capacity(len * MOTION_DIM);
+    for i in 0..len {
+        let mut row = prev[(i + shift).min(prev.len() - 1)];
+        row[TRANSLATION] -= anchor[TRANSLATION];
+        row[TRANSLATION + 2] -= anchor[TRANSLATION + 2];
+        out.extend_from_slice(&row);
+    }
+    Some(out)
+}
+
 /// The online driver: for each new frame it samples the last `window` frames (after the
 /// emitted poses before them as history) and emits the pose of the newest frame only, its root
 /// continuing from the previous emitted one by the window's last step.
@@ -551,6 +600,9 @@ pub struct OnlinePoser<'a> {
     last_layout: Option<LayoutPair>,
     /// Rows the last `push` sampled for frames taken by `observe` before it, oldest first.
     filled: Vec<[f32; MOTION_DIM]>,
+    /// The last window as sampled (absolute roots) and its first frame: the next window's warm
+    /// start.
+    last_window: Option<(Vec<[f32; MOTION_DIM]>, usize)>,
 }
 
 impl<'a> OnlinePoser<'a> {
@@ -568,6 +620,7 @@ impl<'a> OnlinePoser<'a> {
             unposed: 0,
             last_layout: None,
             filled: Vec::new(),
+            last_window: None,
         }
     }
 
@@ -651,9 +704,27 @@ impl<'a> OnlinePoser<'a> {
         };
         // the same noise for every window: consecutive windows then differ only by their inputs,
         // so the emitted poses do not carry fresh sampling noise each frame
-        let (mut rows, _) =
-            self.poser
-                .window(&frames, &x_imu, &layout, &previous, &self.settings.sample)?;
+        let warm_steps = self.settings.warm_steps;
+        let guess = self
+            .last_window
+            .as_ref()
+            .filter(|_| warm_steps > 0)
+            .and_then(|(prev, prev_first)| {
+                warm_guess(prev, *prev_first, self.count - span, span, with_history)
+            });
+        let warm = guess.as_deref().map(|x0| WarmStart {
+            x0,
+            from: warm_steps - 1,
+        });
+        let (mut rows, _) = self.poser.window(
+            &frames,
+            &x_imu,
+            &layout,
+            &previous,
+            &self.settings.sample,
+            warm,
+        )?;
+        self.last_window = Some((rows.clone(), self.count - span));
         // frames observed without a pose take theirs from this window
         let e = self.emitted.len();
         let fill = self.unposed.min(rows.len() - 1).min(e);

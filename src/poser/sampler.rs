@@ -171,6 +171,27 @@ pub fn sample(
     settings: &SampleSettings,
     dev: &Device,
 ) -> Result<Tensor> {
+    sample_from(model, guide, shape, training_steps, settings, dev, None)
+}
+
+/// A chain's start other than pure noise (SDEdit): a guess of x₀ (the online driver's previous
+/// window, shifted by the frames since), noised to the sampling schedule's index `from`, from
+/// where the chain runs its last `from + 1` steps.
+pub struct WarmStart<'a> {
+    pub x0: &'a [f32],
+    pub from: usize,
+}
+
+/// As [`sample`], from `warm` where given.
+pub fn sample_from(
+    model: &impl X0Model,
+    guide: Option<&dyn Guide>,
+    shape: &[usize],
+    training_steps: usize,
+    settings: &SampleSettings,
+    dev: &Device,
+    warm: Option<WarmStart>,
+) -> Result<Tensor> {
     let sched = match settings.sampler {
         Sampler::Ddpm if settings.steps >= training_steps => Schedule::sqrt(training_steps),
         _ => Schedule::respaced(training_steps, settings.steps),
@@ -180,8 +201,15 @@ pub fn sample(
     let training = Schedule::sqrt(training_steps);
     let mut rng = StdRng::seed_from_u64(settings.seed);
     let mut x = gaussian(&mut rng, shape, dev)?;
+    let mut top = sched.len() - 1;
+    if let Some(w) = warm.filter(|w| w.from < top && w.x0.len() == x.elem_count()) {
+        let ab = sched.alpha_bar[w.from];
+        let guess = Tensor::from_slice(w.x0, shape, dev)?;
+        x = ((guess * ab.sqrt())? + (x * (1.0 - ab).sqrt())?)?;
+        top = w.from;
+    }
     let mut direction = vec![0.0f32; x.elem_count()];
-    for k in (0..sched.len()).rev() {
+    for k in (0..=top).rev() {
         let step = sched.timesteps[k];
         let x0 = model.predict_x0(&x, step)?;
         let shift = match guide {
@@ -350,6 +378,55 @@ mod tests {
         };
         let out = sample(&Fixed(x0), None, &[2], 50, &settings, &dev)?.to_vec1::<f32>()?;
         assert!((out[0] - 0.3).abs() < 1e-6);
+        Ok(())
+    }
+
+    /// Records what the network is shown, predicting `x0` always.
+    struct Recorder(Tensor, std::cell::RefCell<Vec<(usize, Vec<f32>)>>);
+    impl X0Model for Recorder {
+        fn predict_x0(&self, x_t: &Tensor, step: usize) -> Result<Tensor> {
+            let x = x_t.flatten_all()?.to_vec1::<f32>()?;
+            self.1.borrow_mut().push((step, x));
+            Ok(self.0.clone())
+        }
+    }
+
+    #[test]
+    fn a_warm_start_noises_its_guess_to_its_step_and_runs_only_the_steps_after() -> Result<()> {
+        let dev = Device::Cpu;
+        let settings = SampleSettings {
+            sampler: Sampler::Ddim,
+            steps: 5,
+            lambda: 0.0,
+            ..Default::default()
+        };
+        let s = Schedule::respaced(50, 5);
+        let model = Recorder(Tensor::new(&[0.3f32, -1.0], &dev)?, Default::default());
+        let guess = [1.0f32, 2.0];
+        let warm = WarmStart {
+            x0: &guess,
+            from: 2,
+        };
+        let out = sample_from(&model, None, &[2], 50, &settings, &dev, Some(warm))?;
+        let seen = model.1.take();
+        let steps: Vec<usize> = seen.iter().map(|(t, _)| *t).collect();
+        assert_eq!(steps, vec![s.timesteps[2], s.timesteps[1], s.timesteps[0]]);
+        // the first input is q(x_k | guess) with the seeded noise a cold start begins from
+        let eps = gaussian(&mut StdRng::seed_from_u64(settings.seed), &[2], &dev)?.to_vec1::<f32>()?;
+        let ab = s.alpha_bar[2];
+        for c in 0..2 {
+            let want = guess[c] as f64 * ab.sqrt() + eps[c] as f64 * (1.0 - ab).sqrt();
+            assert!((seen[0].1[c] as f64 - want).abs() < 1e-6);
+        }
+        let out = out.to_vec1::<f32>()?;
+        assert!((out[0] - 0.3).abs() < 1e-6 && (out[1] + 1.0).abs() < 1e-6);
+        // without a warm start (or with one past the chain's top) all five steps run from noise
+        let cold = Recorder(Tensor::new(&[0.3f32, -1.0], &dev)?, Default::default());
+        let past = WarmStart { x0: &guess, from: 4 };
+        sample_from(&cold, None, &[2], 50, &settings, &dev, Some(past))?;
+        let seen = cold.1.take();
+        assert_eq!(seen.len(), 5);
+        assert_eq!(seen[0].1, eps);
         Ok(())
     }
 }
