@@ -299,7 +299,10 @@ pub fn run(
         ..policy.clone()
     };
     let filled = policy.window + cfg.history;
-    for (name, online) in [("online driver", &policy), ("online driver from noise", &cold)] {
+    for (name, online) in [
+        ("online driver", &policy),
+        ("online driver from noise", &cold),
+    ] {
         let mut op = OnlinePoser::new(&poser, online.clone());
         let mut per: Vec<f64> = frames
             .iter()
@@ -310,7 +313,10 @@ pub fn run(
         per.sort_by(f64::total_cmp);
         let steps = match online.warm_steps {
             0 => format!("{} steps", online.sample.steps),
-            w => format!("last {w} of {} steps from the previous window", online.sample.steps),
+            w => format!(
+                "last {w} of {} steps from the previous window",
+                online.sample.steps
+            ),
         };
         push(
             &format!("{name}, median"),

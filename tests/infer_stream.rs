@@ -14,6 +14,21 @@ use ultrapose::record::{Recording, read_recording};
 
 const MODEL: &str = "assets/models/udp-compact";
 
+/// Runs `ultrapose infer ARGS` in `dir`; it must succeed.
+fn infer_in(dir: &Path, args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(dir)
+        .arg("infer")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -36,21 +51,8 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
     let file = dir.path().join("take.mcap");
     write_recording(&file, &rec).unwrap();
 
-    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .current_dir(root)
-        .args([
-            "infer",
-            file.to_str().unwrap(),
-            "-o",
-            file.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let f = file.to_str().unwrap();
+    infer_in(root, &[f, "-o", f]);
     assert!(
         !dir.path().join("take.mcap.partial").exists(),
         "the temporary file is moved over the output"
@@ -108,16 +110,7 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
 fn the_binary_finds_its_model_and_demo_from_any_directory() {
     // as after `cargo install --path .`: the README's headless commands, run elsewhere
     let dir = tempfile::tempdir().unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .current_dir(dir.path())
-        .args(["infer", "recordings/demo.mcap", "-o", "posed.mcap"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    infer_in(dir.path(), &["recordings/demo.mcap", "-o", "posed.mcap"]);
     let (rec, _) = read_recording(&dir.path().join("posed.mcap")).unwrap();
     assert!(rec.prediction.is_some() && rec.frames.len() > 300);
     // a shipped path that is nowhere still fails with one line naming it

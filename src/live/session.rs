@@ -359,7 +359,10 @@ impl Posing<'_> {
         let Some(s) = self.settings_changed.take() else {
             return Ok(());
         };
-        let (frame, time) = self.unposed.first().map_or((f.index, f.frame.time), |u| (u.0, u.1));
+        let (frame, time) = self
+            .unposed
+            .first()
+            .map_or((f.index, f.frame.time), |u| (u.0, u.1));
         if let Some(w) = self.writer.as_mut() {
             w.write_settings_change(frame, time, f.receive_ns, &self.settings)?;
         }

@@ -13,7 +13,7 @@ use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet};
-use super::sampler::{Guide, SampleSettings, WarmStart, X0Model, sample_from};
+use super::sampler::{Guide, SampleSettings, WarmStart, X0Model, sample};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_SENSORS, SensorSites};
@@ -190,7 +190,7 @@ impl Poser {
             cond: &cond,
             history: &history,
         };
-        let x0 = sample_from(
+        let x0 = sample(
             &model,
             guide.as_ref().map(|g| g as &dyn Guide),
             &[t, 1, MOTION_DIM],

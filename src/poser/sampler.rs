@@ -162,18 +162,6 @@ pub fn ddim_step(
     Ok(next)
 }
 
-/// Runs the reverse chain from pure noise of `shape` and returns the final sample.
-pub fn sample(
-    model: &impl X0Model,
-    guide: Option<&dyn Guide>,
-    shape: &[usize],
-    training_steps: usize,
-    settings: &SampleSettings,
-    dev: &Device,
-) -> Result<Tensor> {
-    sample_from(model, guide, shape, training_steps, settings, dev, None)
-}
-
 /// A chain's start other than pure noise (SDEdit): a guess of x₀ (the online driver's previous
 /// window, shifted by the frames since), noised to the sampling schedule's index `from`, from
 /// where the chain runs its last `from + 1` steps.
@@ -182,8 +170,9 @@ pub struct WarmStart<'a> {
     pub from: usize,
 }
 
-/// As [`sample`], from `warm` where given.
-pub fn sample_from(
+/// Runs the reverse chain from pure noise of `shape` (or from `warm`) and returns the final
+/// sample.
+pub fn sample(
     model: &impl X0Model,
     guide: Option<&dyn Guide>,
     shape: &[usize],
@@ -333,7 +322,15 @@ mod tests {
             ..Default::default()
         };
         let x0 = Tensor::zeros((80, 1), DType::F32, &dev)?;
-        let out = sample(&Fixed(x0), Some(&guide), &[80, 1], 50, &settings, &dev)?;
+        let out = sample(
+            &Fixed(x0),
+            Some(&guide),
+            &[80, 1],
+            50,
+            &settings,
+            &dev,
+            None,
+        )?;
         // what stays of the alternation is the last sampling step's guided shift, λ·Σ₀ of it
         let kept = 0.2 * 5.0 * guidance_scale(&Schedule::sqrt(50), 0) as f32;
         for v in out.flatten_all()?.to_vec1::<f32>()?[20..60].iter() {
@@ -368,7 +365,8 @@ mod tests {
             lambda: 0.0,
             ..Default::default()
         };
-        let out = sample(&Fixed(x0.clone()), None, &[2], 50, &settings, &dev)?.to_vec1::<f32>()?;
+        let out =
+            sample(&Fixed(x0.clone()), None, &[2], 50, &settings, &dev, None)?.to_vec1::<f32>()?;
         assert!((out[0] - 0.3).abs() < 1e-6 && (out[1] + 1.0).abs() < 1e-6);
         let settings = SampleSettings {
             sampler: Sampler::Ddpm,
@@ -376,7 +374,7 @@ mod tests {
             lambda: 0.0,
             ..Default::default()
         };
-        let out = sample(&Fixed(x0), None, &[2], 50, &settings, &dev)?.to_vec1::<f32>()?;
+        let out = sample(&Fixed(x0), None, &[2], 50, &settings, &dev, None)?.to_vec1::<f32>()?;
         assert!((out[0] - 0.3).abs() < 1e-6);
         Ok(())
     }
@@ -407,12 +405,13 @@ mod tests {
             x0: &guess,
             from: 2,
         };
-        let out = sample_from(&model, None, &[2], 50, &settings, &dev, Some(warm))?;
+        let out = sample(&model, None, &[2], 50, &settings, &dev, Some(warm))?;
         let seen = model.1.take();
         let steps: Vec<usize> = seen.iter().map(|(t, _)| *t).collect();
         assert_eq!(steps, vec![s.timesteps[2], s.timesteps[1], s.timesteps[0]]);
         // the first input is q(x_k | guess) with the seeded noise a cold start begins from
-        let eps = gaussian(&mut StdRng::seed_from_u64(settings.seed), &[2], &dev)?.to_vec1::<f32>()?;
+        let eps =
+            gaussian(&mut StdRng::seed_from_u64(settings.seed), &[2], &dev)?.to_vec1::<f32>()?;
         let ab = s.alpha_bar[2];
         for c in 0..2 {
             let want = guess[c] as f64 * ab.sqrt() + eps[c] as f64 * (1.0 - ab).sqrt();
@@ -422,8 +421,11 @@ mod tests {
         assert!((out[0] - 0.3).abs() < 1e-6 && (out[1] + 1.0).abs() < 1e-6);
         // without a warm start (or with one past the chain's top) all five steps run from noise
         let cold = Recorder(Tensor::new(&[0.3f32, -1.0], &dev)?, Default::default());
-        let past = WarmStart { x0: &guess, from: 4 };
-        sample_from(&cold, None, &[2], 50, &settings, &dev, Some(past))?;
+        let past = WarmStart {
+            x0: &guess,
+            from: 4,
+        };
+        sample(&cold, None, &[2], 50, &settings, &dev, Some(past))?;
         let seen = cold.1.take();
         assert_eq!(seen.len(), 5);
         assert_eq!(seen[0].1, eps);
