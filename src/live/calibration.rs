@@ -82,7 +82,7 @@ impl Calibration {
             ));
         }
         let mut spread = [0.0f32; NUM_SENSORS];
-        for s in 0..NUM_SENSORS {
+        for (s, spread) in spread.iter_mut().enumerate() {
             if frames.iter().any(|f| !f.imu_valid[s]) {
                 return Err(format!(
                     "sensor {} dropped out while calibrating",
@@ -95,7 +95,7 @@ impl Calibration {
                 .map(|f| (f.acc[s] - mean).length_squared())
                 .sum::<f32>()
                 / frames.len() as f32;
-            spread[s] = var.sqrt();
+            *spread = var.sqrt();
         }
         let worst = spread.iter().copied().fold(0.0, f32::max);
         if worst > STILL_LIMIT {
