@@ -496,15 +496,16 @@ impl OnlineSettings {
     /// The online policy, in one place for `live`, the app's live source, `eval --online`,
     /// `infer --online` and `bench`: a model's sampling settings (λ, guidance, seed) with fewer
     /// diffusion and refinement steps, since one pose per frame must keep up with 60 Hz. The
-    /// refinement of a 30-frame window is cheap beside the network: 30 steps cost 2 ms a frame
-    /// more than 10 on one core and take the clean validation JPE from 8.29 to 6.95 cm (60: 6.24
-    /// cm for 4 ms, too close to the 16.7 ms a frame has on a slower laptop).
+    /// refinement of a 30-frame window is cheap beside the network: 20 steps cost about 1 ms a
+    /// frame more than 10 on one core and take the clean validation JPE from 8.29 to 7.20 cm;
+    /// 30 and 60 reach 6.95 and 6.24 cm but leave too little of the 16.7 ms a frame has (the live
+    /// bench then fell behind on up to 15 % of the frames).
     pub fn for_model(model: &SampleSettings) -> Self {
         OnlineSettings {
             window: 30,
             sample: SampleSettings {
                 steps: 5,
-                refine_steps: 30,
+                refine_steps: 20,
                 ..model.clone()
             },
             smoothing: ONLINE_SMOOTHING,
