@@ -587,7 +587,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .iter()
                 .map(|p| crate::bench::TorchTwin::read(p))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            let (rec, _) = crate::record::read_recording(&crate::assets::resolve(&recording))?;
+            let (rec, _) = crate::record::read_recording(&recording)?;
             let m = crate::poser::model::LoadedModel::load(&model)?;
             println!(
                 "ultrapose bench on {} ({} cores, {} threads), model {}",
@@ -623,9 +623,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             // frames are sent as they are read: a recording of any length replays in bounded memory
             let mut sender = crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp)
                 .map_err(sending)?;
-            crate::record::stream_frames(&crate::assets::resolve(&a.file), |f| {
-                sender.push(&f.sensor).map_err(sending)
-            })?;
+            crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
             let stats = sender.finish().map_err(sending)?;
             println!(
                 "sent {} datagrams to {} ({} dropped, {} reordered)",
@@ -1197,10 +1195,9 @@ fn results(a: ResultsArgs) -> anyhow::Result<()> {
 /// Poses a recording as a stream: frames are read, posed and written as they come, so memory does
 /// not grow with the recording's length. The output goes to a temporary file moved over `-o` at
 /// the end, so `-o` may name the input and a failed run leaves no half-written recording.
-fn infer(mut args: InferArgs) -> anyhow::Result<()> {
+fn infer(args: InferArgs) -> anyhow::Result<()> {
     use crate::record::frame_stream::{FramePose, StreamedFrame};
     use crate::record::mcap_io::{RecordError, ns, pose_settings};
-    args.file = crate::assets::resolve(&args.file);
     // a first pass gathers what the output's header holds: the metadata and the gap marks
     let scan = crate::record::scan_frames(&args.file)?;
     if scan.frames == 0 {
@@ -1443,9 +1440,7 @@ fn view(args: ViewArgs) -> anyhow::Result<()> {
         })
         .flatten();
     crate::app::run(crate::app::AppOptions {
-        recording: Some(crate::assets::resolve(
-            &args.file.unwrap_or_else(|| PathBuf::from(DEMO_RECORDING)),
-        )),
+        recording: Some(args.file.unwrap_or_else(|| PathBuf::from(DEMO_RECORDING))),
         model,
         settings,
         screenshot: args.screenshot,

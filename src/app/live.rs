@@ -184,10 +184,10 @@ impl LiveView {
             self.settings = Some(s);
         }
         if let Some(c) = f.calibration {
-            if let CalibrationProgress::Done(c) = &c {
-                self.calibrated = Some(*c);
-            }
             self.calibration = Some(c);
+        }
+        if let Some(c) = f.calibrated {
+            self.calibrated = Some(c);
         }
     }
 

@@ -24,11 +24,8 @@ pub struct Calibration {
     pub sensor_to_bone: [Quat; NUM_SENSORS],
     /// Rotation about y that turns the calibrated body to face +z.
     pub heading: Quat,
-    /// Largest acceleration standard deviation seen while holding still, m/s².
-    pub stillness: f32,
     /// Per sensor, the acceleration standard deviation while holding still, m/s²: the one that
     /// moved is the one to hold better.
-    #[serde(default)]
     pub spread: [f32; NUM_SENSORS],
 }
 
@@ -58,9 +55,13 @@ impl Calibration {
             pose: CalibrationPose::TPose,
             sensor_to_bone: [Quat::IDENTITY; NUM_SENSORS],
             heading: Quat::IDENTITY,
-            stillness: 0.0,
             spread: [0.0; NUM_SENSORS],
         }
+    }
+
+    /// The largest acceleration standard deviation seen while holding still, m/s².
+    pub fn stillness(&self) -> f32 {
+        self.spread.iter().copied().fold(0.0, f32::max)
     }
 
     /// This calibration with its heading reset so that the body, as it stands in `raw` (a frame
@@ -97,12 +98,6 @@ impl Calibration {
                 / frames.len() as f32;
             *spread = var.sqrt();
         }
-        let worst = spread.iter().copied().fold(0.0, f32::max);
-        if worst > STILL_LIMIT {
-            return Err(format!(
-                "not still enough (acceleration spread {worst:.2} m/s², at most {STILL_LIMIT}): hold the pose and try again"
-            ));
-        }
         let mean_ori: [Quat; NUM_SENSORS] = std::array::from_fn(|s| {
             crate::body::rotation::mean_rotation(frames.iter().map(|f| f.ori[s]))
         });
@@ -113,13 +108,19 @@ impl Calibration {
         let bones = bone_orientations(pose);
         let sensor_to_bone =
             std::array::from_fn(|s| ((heading * mean_ori[s]).inverse() * bones[s]).normalize());
-        Ok(Calibration {
+        let c = Calibration {
             pose,
             sensor_to_bone,
             heading,
-            stillness: worst,
             spread,
-        })
+        };
+        let worst = c.stillness();
+        if worst > STILL_LIMIT {
+            return Err(format!(
+                "not still enough (acceleration spread {worst:.2} m/s², at most {STILL_LIMIT}): hold the pose and try again"
+            ));
+        }
+        Ok(c)
     }
 
     pub fn apply(&self, f: &SensorFrame) -> SensorFrame {
@@ -193,7 +194,7 @@ impl Calibrating {
         }
         match Calibration::from_still(&self.frames, pose) {
             Ok(c) => {
-                println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness);
+                println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness());
                 CalibrationProgress::Done(c)
             }
             Err(e) => {

@@ -77,7 +77,6 @@ pub struct StreamStats {
 
 /// What has arrived of one IMU device's packets: every packet up to sequence `upto_seq` (the
 /// newest of them captured at `upto_ns`), and those received past a hole.
-#[derive(Default)]
 struct Arrivals {
     upto_seq: u32,
     upto_ns: u64,

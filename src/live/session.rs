@@ -147,6 +147,9 @@ pub struct LiveFrame {
     /// New sampling settings and the first frame posed with them, on the frame they took effect.
     pub settings: Option<(u64, SampleSettings)>,
     pub calibration: Option<CalibrationProgress>,
+    /// The calibration in use from this frame on, where it changed here (a calibration ended,
+    /// or the heading was reset).
+    pub calibrated: Option<Calibration>,
 }
 
 /// Runs until the duration is up, the stream goes idle, or `stop` is set.
@@ -193,7 +196,6 @@ pub fn run_with(
             Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, &metadata)?),
             _ => None,
         },
-        model: poser.model.info.name.clone(),
         settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
         settings_changed: None,
         settings_applied: None,
@@ -250,7 +252,6 @@ pub fn run_with(
                     LiveControl::ResetHeading => reset_heading = true,
                 }
             }
-            let devices = || fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect();
             let mut new_calibration = None;
             if reset_heading && f.gap.is_none() {
                 reset_heading = false;
@@ -264,15 +265,15 @@ pub fn run_with(
                 calibrating = None;
                 new_calibration = Some(*c);
             }
-            if let Some(c) = new_calibration {
-                meta(&mut metadata, "calibration", serde_json::to_string(&c)?);
+            if let Some(c) = &new_calibration {
+                meta(&mut metadata, "calibration", serde_json::to_string(c)?);
                 meta(&mut metadata, "calibration_frame", f.index.to_string());
                 match (&mut posing.writer, &opts.record) {
                     (Some(w), _) => w.write_metadata("capture", &metadata["capture"])?,
                     (None, Some(p)) => posing.writer = Some(RecordingWriter::create(p, &metadata)?),
                     (None, None) => {}
                 }
-                calibration = Some(c);
+                calibration = Some(*c);
             }
             // a frame taken by a calibration (or before the first one asked for) is not posed
             let pose = if progress.is_some() || (opts.calibrate.is_some() && calibration.is_none())
@@ -294,9 +295,10 @@ pub fn run_with(
                 gap: f.gap.clone(),
                 latency_ms,
                 ready_ns: pose.map(|_| posing.ready_ns),
-                devices: devices(),
+                devices: fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect(),
                 settings: posing.settings_applied.take(),
                 calibration: progress,
+                calibrated: new_calibration,
             });
         }
         if last_status.elapsed().as_secs_f64() >= opts.status_every_s {
@@ -332,7 +334,7 @@ pub fn run_with(
 struct Posing<'p> {
     online: OnlinePoser<'p>,
     writer: Option<RecordingWriter<std::io::BufWriter<std::fs::File>>>,
-    model: String,
+    /// What the predictions are written with (model, driver, sampling).
     settings: crate::record::proto::PoseSettings,
     /// New sampling settings not yet applied to a frame: the next frame carries the change.
     settings_changed: Option<SampleSettings>,
@@ -348,7 +350,7 @@ struct Posing<'p> {
 impl Posing<'_> {
     /// New sampling settings, for the next frame on.
     fn change_settings(&mut self, s: SampleSettings) {
-        self.settings = pose_settings(&self.model, "online", &s);
+        self.settings = pose_settings(&self.settings.model, "online", &s);
         self.online.set_sample_settings(s.clone());
         self.settings_changed = Some(s);
     }

@@ -739,13 +739,18 @@ impl<'a> OnlinePoser<'a> {
             0 => previous.last(),
             i => Some(&rows[i - 1]),
         };
-        if let (Some(est), Some(posed)) = (estimate.copied(), e.checked_sub(fill + 1)) {
-            continue_translation(&mut rows[first_new..], &est, &self.emitted[posed]);
+        // the new rows continue from the pose emitted before them: the root by the window's own
+        // steps, the rotations through the causal smoother
+        if let Some(mut prev) = e.checked_sub(fill + 1).map(|p| self.emitted[p]) {
+            if let Some(est) = estimate.copied() {
+                continue_translation(&mut rows[first_new..], &est, &prev);
+            }
+            for row in &mut rows[first_new..] {
+                smooth_pose(row, &prev, self.settings.smoothing);
+                prev = *row;
+            }
         }
-        let mut last = *rows.last().expect("one frame at least");
-        if let Some(prev) = self.emitted.back().filter(|_| fill == 0 && e > 0) {
-            smooth_pose(&mut last, prev, self.settings.smoothing);
-        }
+        let last = *rows.last().expect("one frame at least");
         self.filled.clear();
         for i in 0..fill {
             let row = rows[first_new + i];

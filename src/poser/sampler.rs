@@ -191,7 +191,7 @@ pub fn sample(
     let mut rng = StdRng::seed_from_u64(settings.seed);
     let mut x = gaussian(&mut rng, shape, dev)?;
     let mut top = sched.len() - 1;
-    if let Some(w) = warm.filter(|w| w.from < top && w.x0.len() == x.elem_count()) {
+    if let Some(w) = warm.filter(|w| w.from < top) {
         let ab = sched.alpha_bar[w.from];
         let guess = Tensor::from_slice(w.x0, shape, dev)?;
         x = ((guess * ab.sqrt())? + (x * (1.0 - ab).sqrt())?)?;

@@ -2,7 +2,7 @@
 //! frame order, so memory is bounded by a reorder window, not by the recording's length. Frame
 //! numbers that never arrived become empty (invalid) frames with a gap mark.
 
-use super::mcap_io::{ReadReport, RecordError, for_each_message_in, ns, wxyz_quat};
+use super::mcap_io::{ReadReport, RecordError, for_each_message_in, ns, open, wxyz_quat};
 use super::proto;
 use super::recording::{GapMark, Metadata, Prediction, Recording, SettingsChange};
 use super::topics;
@@ -378,10 +378,7 @@ pub fn stream_frames<E: From<RecordError>>(
     path: &Path,
     mut on_frame: impl FnMut(StreamedFrame) -> Result<(), E>,
 ) -> Result<StreamSummary, E> {
-    let file = std::fs::File::open(path).map_err(|e| RecordError::Io {
-        file: path.to_owned(),
-        msg: format!("cannot open: {e}"),
-    })?;
+    let file = open(path)?;
     let mut failure = None;
     let read = stream_frames_from(std::io::BufReader::new(file), path, |f| {
         on_frame(f).map_err(|e| {

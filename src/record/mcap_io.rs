@@ -443,14 +443,14 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
         other => other,
     };
     let mut w = RecordingWriter::create(path, &rec.metadata)?;
-    let settings = rec
-        .prediction
-        .as_ref()
-        .map(|p| pose_settings(&p.model, &p.driver, &p.settings));
     let (model, driver) = rec
         .prediction
         .as_ref()
         .map_or(("", ""), |p| (p.model.as_str(), p.driver.as_str()));
+    let settings = rec
+        .prediction
+        .as_ref()
+        .map(|p| pose_settings(model, driver, &p.settings));
     let mut gaps = rec.gaps.iter().peekable();
     let mut changes = rec.settings_changes.iter().peekable();
     for (i, f) in rec.frames.iter().enumerate() {
@@ -644,17 +644,22 @@ fn chunk_records(
     Ok(out)
 }
 
+/// Opens a recording to read; a shipped one (`recordings/demo.mcap`) from wherever the binary
+/// runs (see `assets`).
+pub(super) fn open(path: &Path) -> Result<std::fs::File, RecordError> {
+    std::fs::File::open(crate::assets::resolve(path)).map_err(|e| RecordError::Io {
+        file: path.to_owned(),
+        msg: format!("cannot open: {e}"),
+    })
+}
+
 /// Streams every message of a file in order: `(topic, schema name, log_time, data)`.
 pub fn for_each_message(
     path: &Path,
     visit: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), RecordError>,
     on_metadata: impl FnMut(mcap::records::Metadata),
 ) -> Result<ReadReport, RecordError> {
-    let file = std::fs::File::open(path).map_err(|e| RecordError::Io {
-        file: path.to_owned(),
-        msg: format!("cannot open: {e}"),
-    })?;
-    for_each_message_in(file, path, visit, on_metadata)
+    for_each_message_in(open(path)?, path, visit, on_metadata)
 }
 
 /// As [`for_each_message`], from any byte source; `path` names it in errors.
@@ -793,11 +798,7 @@ pub fn for_each_message_in(
 /// Reads a whole recording into memory. Frames are indexed densely by their frame number; frame
 /// numbers that never arrived become empty (invalid) frames with a gap mark.
 pub fn read_recording(path: &Path) -> Result<(Recording, ReadReport), RecordError> {
-    let file = std::fs::File::open(path).map_err(|e| RecordError::Io {
-        file: path.to_owned(),
-        msg: format!("cannot open: {e}"),
-    })?;
-    read_recording_from(std::io::BufReader::new(file), path)
+    read_recording_from(std::io::BufReader::new(open(path)?), path)
 }
 
 /// As [`read_recording`], from any byte source; `path` names it in errors.
