@@ -4,9 +4,10 @@
 use crate::body::{SensorSites, Skeleton, forward_kinematics};
 use crate::layout::{canonicalize, mds};
 use crate::poser::config::MOTION_DIM;
-use crate::poser::driver::{Hooks, OnlinePoser, OnlineSettings, Poser};
+use crate::poser::driver::{Hooks, Poser};
 use crate::poser::guidance::Guidance;
 use crate::poser::model::LoadedModel;
+use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::{SampleSettings, Sampler};
 use crate::record::Recording;
 use candle_core::{DType, Device, Tensor};
@@ -78,6 +79,9 @@ impl TorchTwin {
 
 const ROW_DENOISER_FULL: &str = "denoiser step (one window)";
 const ROW_DENOISER_ONLINE: &str = "denoiser step (online window)";
+/// Frames of the PyTorch twin's online-window step (61 tokens with the step token and the
+/// 30-frame history).
+const ONLINE_TOKENS: usize = 30;
 const ROW_ESTIMATOR: &str = "rotation estimator (one window)";
 const ROW_TRAIN_STEP: &str = "training step (fwd + bwd + Adam)";
 const ROW_TRAIN_THROUGHPUT: &str = "training throughput";
@@ -211,7 +215,7 @@ pub fn run(
     let kernel = crate::poser::kernels::Isa::best().name();
     for (what, frames) in [
         (ROW_DENOISER_FULL, w),
-        (ROW_DENOISER_ONLINE, OnlineSettings::default().window.min(w)),
+        (ROW_DENOISER_ONLINE, ONLINE_TOKENS.min(w)),
     ] {
         let (x, cond) = (x.narrow(0, 0, frames)?, cond.narrow(0, 0, frames)?);
         let t = time(20, || {
@@ -291,49 +295,30 @@ pub fn run(
             format!("{:.1}× real time", secs / el),
         );
     }
-    // the online policy, and the same from noise in every window (what the warm start saves);
-    // timed once the window and its history have filled (the first frames are cheaper)
-    let policy = OnlineSettings::for_model(&poser.model.info.sampling);
-    let cold = OnlineSettings {
-        warm_steps: 0,
-        ..policy.clone()
-    };
-    let filled = policy.window + cfg.history;
-    for (name, online) in [
-        ("online driver", &policy),
-        ("online driver from noise", &cold),
-    ] {
-        let mut op = OnlinePoser::new(&poser, online.clone());
-        let mut per: Vec<f64> = frames
-            .iter()
-            .take(filled + 240)
-            .map(|f| op.push(f).map(|p| p.seconds * 1e3))
-            .collect::<candle_core::Result<_>>()?;
-        per.drain(..filled.min(per.len()));
-        per.sort_by(f64::total_cmp);
-        let steps = match online.warm_steps {
-            0 => format!("{} steps", online.sample.steps),
-            w => format!(
-                "last {w} of {} steps from the previous window",
-                online.sample.steps
-            ),
-        };
-        push(
-            &format!("{name}, median"),
-            per[per.len() / 2],
-            "ms/frame",
-            format!(
-                "window {}, {} {steps}, refine {}",
-                online.window, online.sample.sampler, online.sample.refine_steps
-            ),
-        );
-        push(
-            &format!("{name}, p99"),
-            per[(per.len() - 1) * 99 / 100],
-            "ms/frame",
-            format!("{} frames", per.len()),
-        );
-    }
+    // the online policy, over more than a window so that window starts are timed too
+    let online = OnlineSettings::for_model(&poser.model.info.sampling);
+    let mut op = OnlinePoser::new(&poser, online.clone())?;
+    let mut per: Vec<f64> = frames
+        .iter()
+        .take(2 * cfg.window + 60)
+        .map(|f| op.push(f).map(|p| p.map_or(0.0, |p| p.seconds * 1e3)))
+        .collect::<candle_core::Result<_>>()?;
+    per.sort_by(f64::total_cmp);
+    push(
+        "online driver, median",
+        per[per.len() / 2],
+        "ms/frame",
+        format!(
+            "{} {} steps, refine {}, one token per step",
+            online.sample.sampler, online.sample.steps, online.sample.refine_steps
+        ),
+    );
+    push(
+        "online driver, p99",
+        per[(per.len() - 1) * 99 / 100],
+        "ms/frame",
+        format!("{} frames, window starts included", per.len()),
+    );
 
     // training throughput on windows of this recording's motion
     if gt.len() >= cfg.history + cfg.window + 8 {
@@ -368,7 +353,7 @@ pub fn run(
         );
     }
     if opts.live {
-        live_latency(&poser, rec, &policy, &mut push)?;
+        live_latency(&poser, rec, &online, &mut push)?;
     }
     #[cfg(feature = "rerun")]
     if let Some(minutes) = opts.export_minutes {
@@ -431,7 +416,7 @@ fn live_latency(
         100.0 * report.posed as f64 / report.frames.max(1) as f64,
         "%",
         format!(
-            "{} waited while the poser was behind; {} of them posed late from the next window",
+            "{} waited while the poser was behind; {} of them recorded with the next shown frame",
             report.behind, report.posed_late
         ),
     );

@@ -235,9 +235,13 @@ struct InferArgs {
     out: PathBuf,
     #[command(flatten)]
     sampling: SamplingArgs,
-    /// Use the online driver (one pose per frame, no lookahead) instead of the offline one.
+    /// Use the online driver (one pose per frame) instead of the offline one.
     #[arg(long)]
     online: bool,
+    /// Frames the online driver's poses wait for the frames after them (each costs 1/60 s of
+    /// latency and smooths the pose over both sides).
+    #[arg(long, default_value_t = 0, requires = "online")]
+    lookahead: usize,
     /// Also log the result to Rerun: spawn a viewer, or connect to one already running.
     #[arg(long, value_enum)]
     rerun: Option<RerunViewer>,
@@ -263,17 +267,10 @@ struct LiveArgs {
     /// Calibrate on the first second of still data in this pose.
     #[arg(long, value_enum)]
     calibrate: Option<crate::live::calibration::CalibrationPose>,
-    /// Frames the online driver samples per incoming frame.
-    #[arg(long, default_value_t = 30)]
-    window: usize,
     /// Weight of each new pose against the previous one in the online smoother (1 = none; its
     /// lag is (1 − w)/w frames).
-    #[arg(long, default_value_t = crate::poser::driver::ONLINE_SMOOTHING)]
+    #[arg(long, default_value_t = crate::poser::online::ONLINE_SMOOTHING)]
     smoothing: f32,
-    /// Diffusion steps each window runs from the previous window shifted by a frame (0 = from
-    /// noise with all the steps).
-    #[arg(long, default_value_t = crate::poser::driver::ONLINE_WARM_STEPS)]
-    warm_steps: usize,
     #[command(flatten)]
     sampling: SamplingArgs,
 }
@@ -357,6 +354,10 @@ struct EvalArgs {
     /// Use the online driver.
     #[arg(long)]
     online: bool,
+    /// Frames the online driver's poses wait for the frames after them (each costs 1/60 s of
+    /// latency and smooths the pose over both sides).
+    #[arg(long, default_value_t = 0, requires = "online")]
+    lookahead: usize,
     /// Evaluate at most this many clips (spread evenly over the list).
     #[arg(long)]
     limit: Option<usize>,
@@ -800,7 +801,7 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
             clips: &clips,
             noise: &crate::signals::NoiseModel::clean(),
             noise_seed: 0,
-            online: false,
+            driver: crate::eval::Driver::Offline,
             progress: false,
         };
         let r = crate::eval::evaluate_clips(&poser, &settings, &pass, serde_json::Value::Null)?;
@@ -1141,7 +1142,7 @@ pub fn load_poser(
 )> {
     let model = crate::poser::model::LoadedModel::load(&args.model)?;
     let base = if online {
-        crate::poser::driver::OnlineSettings::for_model(&model.info.sampling).sample
+        crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample
     } else {
         model.info.sampling.clone()
     };
@@ -1204,13 +1205,14 @@ fn infer(args: InferArgs) -> anyhow::Result<()> {
         anyhow::bail!("{}: holds no sensor frames", args.file.display());
     }
     let (poser, settings) = load_poser(&args.sampling, args.online)?;
-    let mut driver = crate::eval::FrameDriver::new(&poser, &settings, args.online);
+    let kind = crate::eval::Driver::pick(args.online, args.lookahead);
+    let mut driver = crate::eval::FrameDriver::new(&poser, &settings, kind)?;
     let mut metadata = scan.metadata.clone();
     let model_meta = metadata.entry("model".into()).or_default();
     model_meta.insert("name".into(), poser.model.info.name.clone());
     model_meta.insert("dir".into(), args.sampling.model.display().to_string());
     model_meta.insert("settings".into(), serde_json::to_string(&settings)?);
-    let pose = pose_settings(&poser.model.info.name, driver.name(), &settings);
+    let pose = pose_settings(&poser.model.info.name, kind.name(), &settings);
     let start = std::time::Instant::now();
     crate::poser::model::replace_file(&args.out, |tmp| {
         let mut w = crate::record::RecordingWriter::create(tmp, &metadata)?;
@@ -1375,7 +1377,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
         clips: &clips,
         noise: &noise,
         noise_seed: args.noise_seed,
-        online: args.online,
+        driver: crate::eval::Driver::pick(args.online, args.lookahead),
         progress: true,
     };
     let described = serde_json::json!({
@@ -1383,6 +1385,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "model_dir": args.sampling.model.display().to_string(),
         "settings": settings,
         "driver": if args.online { "online" } else { "offline" },
+        "lookahead": args.lookahead,
         "noise": noise.to_string(),
         "noise_seed": args.noise_seed,
         "clips": clips.len(),
@@ -1674,7 +1677,7 @@ fn export(args: ExportArgs) -> anyhow::Result<()> {
 fn live(args: LiveArgs) -> anyhow::Result<()> {
     use crate::live::session::{LiveOptions, LiveReport, run};
     let model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
-    let base = crate::poser::driver::OnlineSettings::for_model(&model.info.sampling).sample;
+    let base = crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample;
     let settings = args.sampling.settings(&base);
     let poser = crate::poser::driver::Poser::new(model);
     let opts = LiveOptions {
@@ -1682,11 +1685,10 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         duration_s: args.duration,
         idle_timeout_s: args.idle_timeout,
-        online: crate::poser::driver::OnlineSettings {
-            window: args.window,
+        online: crate::poser::online::OnlineSettings {
             sample: settings.clone(),
             smoothing: args.smoothing,
-            warm_steps: args.warm_steps,
+            lookahead: 0,
         },
         calibrate: args.calibrate,
         fuser: Default::default(),
@@ -1700,13 +1702,13 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
         .or_default()
         .insert("settings".into(), serde_json::to_string(&settings)?);
     println!(
-        "listening on {} ({} driver window {}, {} {} steps, λ {})",
-        args.listen, "online", args.window, settings.sampler, settings.steps, settings.lambda
+        "listening on {} (online driver, {} {} steps, λ {})",
+        args.listen, settings.sampler, settings.steps, settings.lambda
     );
     let stop = std::sync::atomic::AtomicBool::new(false);
     let r = run(&poser, &opts, meta, &stop)?;
     println!(
-        "{} frames: {} posed, {} taken while the poser was behind ({} posed late from the next window), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
+        "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
         r.frames,
         r.posed,
         r.behind,

@@ -122,7 +122,7 @@ impl Evaluator {
             clips: &clips,
             noise: &model,
             noise_seed: 0,
-            online,
+            driver: crate::eval::Driver::pick(online, 0),
             progress: false,
         };
         let report = evaluate_clips(poser, sample, &pass, serde_json::to_value(sample)?)?;
@@ -204,7 +204,7 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
             false,
         )?);
     }
-    let online = crate::poser::driver::OnlineSettings::for_model(&poser.model.info.sampling).sample;
+    let online = crate::poser::online::OnlineSettings::for_model(&poser.model.info.sampling).sample;
     out.samplers.push(ev.run(
         &poser,
         &format!("online, {}", sampler_label(&online)),
@@ -339,7 +339,7 @@ pub fn markdown(r: &Results, model: &LoadedModel, benches: &[crate::bench::Bench
         format!(
             "Same model and guidance, refined with {} steps; the online driver emits one pose per frame from the last 30 frames (no lookahead) and refines it with {}.\n",
             model.info.sampling.refine_steps,
-            crate::poser::driver::OnlineSettings::for_model(&model.info.sampling)
+            crate::poser::online::OnlineSettings::for_model(&model.info.sampling)
                 .sample
                 .refine_steps
         ),

@@ -72,7 +72,13 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
     let model = LoadedModel::load(&root.join(MODEL)).unwrap();
     let settings = model.info.sampling.clone();
     let poser = Poser::new(model);
-    let whole = ultrapose::eval::predict(&poser, &rec.frames, &settings, false).unwrap();
+    let whole = ultrapose::eval::predict(
+        &poser,
+        &rec.frames,
+        &settings,
+        ultrapose::eval::Driver::Offline,
+    )
+    .unwrap();
     assert_eq!(pred.motion.len(), whole.motion.len());
     for f in 0..whole.motion.len() {
         assert!(

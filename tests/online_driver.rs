@@ -4,9 +4,10 @@
 
 use std::path::Path;
 use ultrapose::body::Motion;
-use ultrapose::eval::predict;
-use ultrapose::poser::driver::{OnlineSettings, Poser};
+use ultrapose::eval::{Driver, predict};
+use ultrapose::poser::driver::Poser;
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
+use ultrapose::poser::online::OnlineSettings;
 use ultrapose::record::{Recording, read_recording};
 use ultrapose::signals::NoiseModel;
 
@@ -45,8 +46,14 @@ fn drive(frames: usize) -> (f32, f32, f32, f32) {
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let offline_settings = poser.model.info.sampling.clone();
     let online_settings = OnlineSettings::for_model(&offline_settings).sample;
-    let online = predict(&poser, &rec.frames, &online_settings, true).unwrap();
-    let offline = predict(&poser, &rec.frames, &offline_settings, false).unwrap();
+    let online = predict(
+        &poser,
+        &rec.frames,
+        &online_settings,
+        Driver::Online { lookahead: 0 },
+    )
+    .unwrap();
+    let offline = predict(&poser, &rec.frames, &offline_settings, Driver::Offline).unwrap();
     let (step_gt, step_on) = (largest_step(&gt), largest_step(&online.motion));
     let (te_on, te_off) = (
         late_translation_error(&online.motion, &gt),
@@ -65,12 +72,11 @@ fn online_root_translation_stays_coherent_on_a_long_clip() {
         step_on <= step_gt + 0.05,
         "online root step {step_on:.3} m exceeds ground truth's {step_gt:.3} m + 5 cm"
     );
-    // the online driver sees no frame after the one it poses and, inpainting after its own
-    // poses, underestimates speed (1.7 m against 0.43 m offline here): this bounds the drift
-    // well below the defect it guards against (37 m after 20 s, from windows one frame apart
-    // chained to their own anchors)
+    // the online driver samples the offline driver's windows frame by frame, so its root
+    // follows the same trajectory (0.44 m against 0.43 m here); the defect this guards against
+    // drifted 37 m in 20 s
     assert!(
-        te_on <= 5.0 * te_off + 0.5,
+        te_on <= 1.1 * te_off + 0.05,
         "online translation error {te_on:.2} m against offline {te_off:.2} m"
     );
 }
@@ -83,4 +89,68 @@ fn online_root_translation_over_ten_minutes() {
     let (step_gt, step_on, te_on, te_off) = drive(600 * 60);
     assert!(step_on <= step_gt + 0.05);
     assert!(te_on.is_finite() && te_off.is_finite());
+}
+
+/// The demo's first frames and the shipped model.
+fn demo_frames(n: usize) -> (Poser, Vec<ultrapose::signals::SensorFrame>) {
+    let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
+    let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
+    (poser, demo.frames[..n].to_vec())
+}
+
+#[test]
+fn a_lookahead_delays_every_pose_by_its_frames_and_the_end_flushes_them() {
+    use ultrapose::poser::online::OnlinePoser;
+    let (poser, frames) = demo_frames(40);
+    let settings = OnlineSettings {
+        lookahead: 5,
+        ..OnlineSettings::for_model(&poser.model.info.sampling)
+    };
+    let mut online = OnlinePoser::new(&poser, settings).unwrap();
+    let mut posed = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let p = online.push(f).unwrap();
+        assert_eq!(p.is_some(), i >= 5, "frame {i}");
+        posed.extend(p);
+    }
+    posed.extend(online.finish());
+    let order: Vec<usize> = posed.iter().map(|p| p.frame).collect();
+    assert_eq!(order, (0..40).collect::<Vec<_>>());
+    assert!(posed.iter().all(|p| p.root.is_finite()));
+}
+
+#[test]
+fn new_sampling_settings_apply_from_the_next_frame_even_with_other_steps() {
+    use ultrapose::poser::online::OnlinePoser;
+    let (poser, frames) = demo_frames(60);
+    let policy = OnlineSettings::for_model(&poser.model.info.sampling);
+    let mut online = OnlinePoser::new(&poser, policy.clone()).unwrap();
+    let mut reference = OnlinePoser::new(&poser, policy.clone()).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        if i == 30 {
+            // other steps need other per-step states: a new window starts here
+            online.set_sample_settings(ultrapose::poser::sampler::SampleSettings {
+                steps: 5,
+                lambda: 0.0,
+                ..policy.sample.clone()
+            });
+        }
+        let (a, b) = (
+            online.push(f).unwrap().unwrap(),
+            reference.push(f).unwrap().unwrap(),
+        );
+        let moved = (a.root - b.root).length() + (a.local_rot[18].dot(b.local_rot[18]) - 1.0).abs();
+        // (two drivers on the same frames agree to rounding)
+        if i < 30 {
+            assert!(
+                moved < 1e-5,
+                "frame {i} changed before the settings did: {moved}"
+            );
+        } else if i == 30 {
+            assert!(
+                moved > 1e-3,
+                "the new settings did not reach frame 30: {moved}"
+            );
+        }
+    }
 }

@@ -150,7 +150,7 @@ impl UltraposeApp {
         addr: std::net::SocketAddr,
         record: Option<PathBuf>,
     ) -> anyhow::Result<()> {
-        let online = crate::poser::driver::OnlineSettings::for_model(&self.state.model.settings);
+        let online = crate::poser::online::OnlineSettings::for_model(&self.state.model.settings);
         let c = ctx.clone();
         let client = live::LiveClient::start(
             self.options.model.clone(),

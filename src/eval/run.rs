@@ -3,11 +3,37 @@
 
 use super::{EvalReport, SequenceMetrics, evaluate_sequence};
 use crate::body::{Motion, SensorSites, Skeleton};
-use crate::poser::driver::{OnlinePoser, OnlineSettings, PosedFrame, Poser, SequencePoser};
+use crate::poser::driver::{PosedFrame, Poser, SequencePoser};
+use crate::poser::online::{OnlinePose, OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
 use crate::record::frame_stream::FramePose;
 use crate::record::{Prediction, Recording};
 use crate::signals::{NoiseModel, SensorFrame};
+
+/// Which driver poses: the offline one, or the online one with a lookahead of k frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Driver {
+    Offline,
+    Online { lookahead: usize },
+}
+
+impl Driver {
+    /// The online driver with this lookahead where `online`, else the offline one.
+    pub fn pick(online: bool, lookahead: usize) -> Driver {
+        match online {
+            true => Driver::Online { lookahead },
+            false => Driver::Offline,
+        }
+    }
+
+    /// "offline" or "online", as recordings name the driver.
+    pub fn name(self) -> &'static str {
+        match self {
+            Driver::Offline => "offline",
+            Driver::Online { .. } => "online",
+        }
+    }
+}
 
 /// The offline or the online driver, fed one frame at a time.
 pub enum FrameDriver<'a> {
@@ -16,26 +42,22 @@ pub enum FrameDriver<'a> {
 }
 
 impl<'a> FrameDriver<'a> {
-    pub fn new(poser: &'a Poser, settings: &SampleSettings, online: bool) -> Self {
-        if online {
-            FrameDriver::Online(OnlinePoser::new(
+    pub fn new(
+        poser: &'a Poser,
+        settings: &SampleSettings,
+        driver: Driver,
+    ) -> candle_core::Result<Self> {
+        Ok(match driver {
+            Driver::Online { lookahead } => FrameDriver::Online(OnlinePoser::new(
                 poser,
                 OnlineSettings {
                     sample: settings.clone(),
+                    lookahead,
                     ..Default::default()
                 },
-            ))
-        } else {
-            FrameDriver::Offline(SequencePoser::new(poser, settings.clone()))
-        }
-    }
-
-    /// "offline" or "online", as recordings name the driver.
-    pub fn name(&self) -> &'static str {
-        match self {
-            FrameDriver::Offline(_) => "offline",
-            FrameDriver::Online(_) => "online",
-        }
+            )?),
+            Driver::Offline => FrameDriver::Offline(SequencePoser::new(poser, settings.clone())),
+        })
     }
 
     /// Takes the next frame; returns the frames posed now, in order (the online driver poses
@@ -43,15 +65,7 @@ impl<'a> FrameDriver<'a> {
     pub fn push(&mut self, frame: &SensorFrame) -> candle_core::Result<Vec<FramePose>> {
         Ok(match self {
             FrameDriver::Offline(d) => d.push(frame)?.iter().map(offline_pose).collect(),
-            FrameDriver::Online(d) => {
-                let p = d.push(frame)?;
-                vec![FramePose {
-                    local_rot: p.local_rot,
-                    root: p.root,
-                    contact: p.contacts,
-                    inference_ms: (p.seconds * 1000.0) as f32,
-                }]
-            }
+            FrameDriver::Online(d) => d.push(frame)?.iter().map(online_pose).collect(),
         })
     }
 
@@ -59,8 +73,17 @@ impl<'a> FrameDriver<'a> {
     pub fn finish(self) -> candle_core::Result<Vec<FramePose>> {
         Ok(match self {
             FrameDriver::Offline(d) => d.finish()?.iter().map(offline_pose).collect(),
-            FrameDriver::Online(_) => Vec::new(),
+            FrameDriver::Online(mut d) => d.finish().iter().map(online_pose).collect(),
         })
+    }
+}
+
+fn online_pose(p: &OnlinePose) -> FramePose {
+    FramePose {
+        local_rot: p.local_rot,
+        root: p.root,
+        contact: p.contacts,
+        inference_ms: (p.seconds * 1000.0) as f32,
     }
 }
 
@@ -78,10 +101,10 @@ pub fn predict(
     poser: &Poser,
     frames: &[SensorFrame],
     settings: &SampleSettings,
-    online: bool,
+    driver: Driver,
 ) -> anyhow::Result<Prediction> {
-    let mut driver = FrameDriver::new(poser, settings, online);
     let name = driver.name();
+    let mut driver = FrameDriver::new(poser, settings, driver)?;
     let mut posed = Vec::with_capacity(frames.len());
     for f in frames {
         posed.extend(driver.push(f)?);
@@ -104,7 +127,7 @@ pub struct EvalPass<'a> {
     pub noise: &'a NoiseModel,
     /// Clip i is synthesized with seed `noise_seed + i`, so every model sees the same signals.
     pub noise_seed: u64,
-    pub online: bool,
+    pub driver: Driver,
     pub progress: bool,
 }
 
@@ -137,7 +160,7 @@ pub fn evaluate_clips(
             &[],
         );
         let start = std::time::Instant::now();
-        let pred = predict(poser, &rec.frames, sample, pass.online)?;
+        let pred = predict(poser, &rec.frames, sample, pass.driver)?;
         secs += start.elapsed().as_secs_f64();
         frames += rec.frames.len();
         rows.push(evaluate_sequence(

@@ -7,7 +7,8 @@ use super::calibration::{Calibrating, Calibration, CalibrationPose, CalibrationP
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
 use super::replay::unix_ns;
-use crate::poser::driver::{OnlinePoser, OnlineSettings, Poser};
+use crate::poser::driver::Poser;
+use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
 use crate::record::mcap_io::{RecordingWriter, pose_settings};
 use crate::record::recording::{GapMark, Metadata};
@@ -20,6 +21,9 @@ use std::time::{Duration, Instant};
 
 /// Packets waiting for the poser; beyond this the receiver drops (and counts) them.
 pub const QUEUE_CAPACITY: usize = 2048;
+
+/// Frames that may wait unshown while the poser is behind: half a second at 60 Hz.
+const MAX_WAITING: usize = 30;
 
 pub struct LiveOptions {
     pub listen: SocketAddr,
@@ -38,10 +42,10 @@ pub struct LiveReport {
     pub frames: u64,
     pub gaps: u64,
     pub posed: u64,
-    /// Frames taken without a pose because the poser was behind real time: of the frames that
-    /// wait, only the newest is posed (the others join its window), so latency stays bounded.
+    /// Frames that waited while the poser was behind real time: each is posed as it is taken,
+    /// but of the frames waiting only the newest is shown.
     pub behind: u64,
-    /// Of those, the frames that got their pose late, from the window of the next posed frame.
+    /// Of those, the frames whose poses were recorded with the next shown frame.
     pub posed_late: u64,
     pub malformed: u64,
     pub queue_dropped: u64,
@@ -137,7 +141,7 @@ pub enum LiveControl {
 pub struct LiveFrame {
     pub index: u64,
     pub frame: crate::signals::SensorFrame,
-    pub pose: Option<crate::poser::driver::OnlinePose>,
+    pub pose: Option<crate::poser::online::OnlinePose>,
     pub gap: Option<String>,
     /// Capture → pose ready, ms (posed frames).
     pub latency_ms: Option<f64>,
@@ -190,7 +194,14 @@ pub fn run_with(
     }
     let mut calibrating = opts.calibrate.map(Calibrating::new);
     let mut posing = Posing {
-        online: OnlinePoser::new(poser, opts.online.clone()),
+        // live poses are shown as they come: no lookahead
+        online: OnlinePoser::new(
+            poser,
+            OnlineSettings {
+                lookahead: 0,
+                ..opts.online.clone()
+            },
+        )?,
         // with calibration the metadata is complete only after it: open the file then
         writer: match &opts.record {
             Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, &metadata)?),
@@ -281,10 +292,9 @@ pub fn run_with(
                 posing.record(&f, calibration.as_ref())?;
                 None
             } else {
-                // a frame is posed when it is the newest, or when the frames waiting unposed
-                // would otherwise outgrow the window their poses are taken from
-                let pose_it =
-                    Some(i) == newest || posing.unposed.len() + 1 >= opts.online.window.max(1);
+                // a frame is shown when it is the newest, or when the frames waiting would
+                // otherwise hold their poses back for longer than MAX_WAITING frames
+                let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
                 posing.process(&f, pose_it, calibration.as_ref())?
             };
             let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
@@ -392,7 +402,7 @@ impl Posing<'_> {
         f: &FusedFrame,
         pose_it: bool,
         cal: Option<&Calibration>,
-    ) -> anyhow::Result<Option<crate::poser::driver::OnlinePose>> {
+    ) -> anyhow::Result<Option<crate::poser::online::OnlinePose>> {
         self.write_change(f)?;
         let Posing {
             online,
@@ -423,7 +433,7 @@ impl Posing<'_> {
             return Ok(None);
         }
         if !pose_it {
-            online.observe(&frame);
+            online.observe(&frame)?;
             report.behind += 1;
             unposed.push((f.index, frame.time, f.capture_ns));
             if let Some(w) = w {
@@ -431,23 +441,34 @@ impl Posing<'_> {
             }
             return Ok(None);
         }
-        let pose = online.push(&frame)?;
+        // without lookahead every frame gives its own pose at once
+        let Some(pose) = online.push(&frame)? else {
+            if let Some(w) = w {
+                w.write_frame(f.index, &frame, f.receive_ns)?;
+            }
+            return Ok(None);
+        };
         let done = unix_ns();
         *ready_ns = done;
-        // the frames taken unposed just before this one get their poses from its window
+        // the frames taken while behind, just before this one, were posed as they came
         let late = online.take_filled();
         let ms = (pose.seconds * 1000.0) as f32;
-        for (&(index, time, capture_ns), (rot, root, contacts)) in unposed
-            [unposed.len().saturating_sub(late.len())..]
-            .iter()
-            .zip(&late)
-        {
+        for (&(index, time, capture_ns), p) in unposed.iter().zip(&late) {
             report.posed_late += 1;
             report
                 .latency_ms
                 .push(done.saturating_sub(capture_ns) as f64 / 1e6);
             if let Some(w) = w.as_deref_mut() {
-                w.write_prediction(index, time, done, rot, *root, *contacts, settings, ms)?;
+                w.write_prediction(
+                    index,
+                    time,
+                    done,
+                    &p.local_rot,
+                    p.root,
+                    p.contacts,
+                    settings,
+                    (p.seconds * 1000.0) as f32,
+                )?;
             }
         }
         unposed.clear();

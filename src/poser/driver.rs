@@ -1,6 +1,6 @@
 //! Turning a stream of sensor frames into motion: the offline driver (170-frame windows after 30
-//! frames of history, translation carried across windows, Gaussian smoothing at the end) and the
-//! online driver (one pose per incoming frame, no lookahead, constant cost per frame).
+//! frames of history, translation carried across windows, Gaussian smoothing at the end). The
+//! online driver (`super::online`) runs the same windows causally, one frame at a time.
 //!
 //! Unlike the reference code, which zeroes the embedded history (so windows see only an "has
 //! history" flag), the previous window's last 30 frames really condition the next window: their
@@ -13,14 +13,13 @@ use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet};
-use super::sampler::{Guide, SampleSettings, WarmStart, X0Model, sample};
+use super::sampler::{Guide, SampleSettings, X0Model, sample};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_SENSORS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
-use crate::signals::synth::site_distances;
 use candle_core::{DType, Device, Result, Tensor};
 use glam::{Quat, Vec3};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -76,15 +75,15 @@ impl X0Model for WindowModel<'_> {
 }
 
 /// Per-frame network inputs of a frame sequence: x_imu (T·108), layout (T·36), layouts.
-struct Inputs {
-    x_imu: Vec<f32>,
-    layout: Vec<f32>,
-    pairs: Vec<Option<LayoutPair>>,
+pub(super) struct Inputs {
+    pub(super) x_imu: Vec<f32>,
+    pub(super) layout: Vec<f32>,
+    pub(super) pairs: Vec<Option<LayoutPair>>,
     imu_only: usize,
 }
 
 /// `frames` must be sanitized.
-fn inputs(
+pub(super) fn inputs(
     frames: &[SensorFrame],
     use_uwb: bool,
     tracker: &mut LayoutTracker,
@@ -143,7 +142,7 @@ impl Poser {
     }
 
     /// History tokens (H, 1, 151) from previous outputs (absolute roots), anchored at the last.
-    fn history(&self, previous: &[[f32; MOTION_DIM]]) -> Result<(Tensor, Vec3)> {
+    pub(super) fn history(&self, previous: &[[f32; MOTION_DIM]]) -> Result<(Tensor, Vec3)> {
         let h = self.net().config.history;
         let mut hist = vec![0.0f32; h * MOTION_DIM];
         let mut anchor = Vec3::ZERO;
@@ -163,8 +162,7 @@ impl Poser {
         ))
     }
 
-    /// Samples one window (from `warm`, rows relative to the history's last frame, where given);
-    /// returns its rows with absolute roots.
+    /// Samples one window; returns its rows with absolute roots.
     fn window(
         &self,
         frames: &[SensorFrame],
@@ -172,7 +170,6 @@ impl Poser {
         layout: &[f32],
         previous: &[[f32; MOTION_DIM]],
         settings: &SampleSettings,
-        warm: Option<WarmStart>,
     ) -> Result<(Vec<[f32; MOTION_DIM]>, Tensor)> {
         let t = frames.len();
         let cond = self.condition(x_imu, layout, t)?;
@@ -197,7 +194,6 @@ impl Poser {
             self.net().config.diffusion_steps,
             settings,
             &self.device(),
-            warm,
         )?;
         let flat = x0.flatten_all()?.to_vec1::<f32>()?;
         let rows = flat
@@ -212,7 +208,6 @@ impl Poser {
         Ok((rows, cond))
     }
 
-    /// The offline driver over a whole recording.
     /// The offline driver over a whole recording.
     pub fn pose_sequence(
         &self,
@@ -371,7 +366,6 @@ impl<'a> SequencePoser<'a> {
             &self.layout,
             &self.history,
             &settings,
-            None,
         )?;
         let t = self.frames.len();
         let ms = (start.elapsed().as_secs_f64() * 1000.0 / t as f64) as f32;
@@ -451,323 +445,4 @@ fn oriented_layouts(cond: &Tensor) -> Result<Vec<[Vec3; NUM_SENSORS]>> {
             std::array::from_fn(|s| Vec3::new(row[108 + s], row[108 + 12 + s], row[108 + 24 + s]))
         })
         .collect())
-}
-
-/// Settings of the online driver.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct OnlineSettings {
-    /// Frames sampled per incoming frame (the pose of the last one is emitted).
-    pub window: usize,
-    pub sample: SampleSettings,
-    /// Weight of the newly sampled joint rotations against the previous emitted pose's (a causal
-    /// exponential smoother; 1 = none). Its lag is (1 − w)/w frames: one frame at 0.5.
-    #[serde(default = "default_online_smoothing")]
-    pub smoothing: f32,
-    /// Diffusion steps each window runs when it starts from the previous window shifted by the
-    /// frames since (warm start); 0 = every window from pure noise with all `sample.steps`.
-    #[serde(default = "default_online_warm_steps")]
-    pub warm_steps: usize,
-}
-
-fn default_online_smoothing() -> f32 {
-    ONLINE_SMOOTHING
-}
-
-fn default_online_warm_steps() -> usize {
-    ONLINE_WARM_STEPS
-}
-
-/// The online policy's warm start: each window runs the last two of the five diffusion steps from
-/// the previous window shifted by a frame. On clean validation it poses as well as five steps
-/// from noise (docs/method.md) at 2.5× fewer network passes.
-pub const ONLINE_WARM_STEPS: usize = 2;
-
-/// The online policy's pose smoothing: on clean validation it takes the jitter from 2.2× ground
-/// truth's to 1.2× at the cost of a frame's lag (docs/method.md).
-pub const ONLINE_SMOOTHING: f32 = 0.5;
-
-impl Default for OnlineSettings {
-    fn default() -> Self {
-        OnlineSettings::for_model(&SampleSettings::default())
-    }
-}
-
-impl OnlineSettings {
-    /// The online policy, in one place for `live`, the app's live source, `eval --online`,
-    /// `infer --online` and `bench`: a model's sampling settings (λ, guidance, seed) with fewer
-    /// diffusion and refinement steps, since one pose per frame must keep up with 60 Hz. The
-    /// refinement of a 30-frame window is cheap beside the network: 20 steps cost about 1 ms a
-    /// frame more than 10 on one core and take the clean validation JPE from 8.29 to 7.20 cm;
-    /// 30 and 60 reach 6.95 and 6.24 cm but leave too little of the 16.7 ms a frame has (the live
-    /// bench then fell behind on up to 15 % of the frames).
-    pub fn for_model(model: &SampleSettings) -> Self {
-        OnlineSettings {
-            window: 30,
-            sample: SampleSettings {
-                steps: 5,
-                refine_steps: 20,
-                ..model.clone()
-            },
-            smoothing: ONLINE_SMOOTHING,
-            warm_steps: ONLINE_WARM_STEPS,
-        }
-    }
-}
-
-/// The causal smoother of the emitted poses: `row`'s joint rotations (6D) move towards `prev`'s
-/// with weight 1 − `weight`. The root translation is left alone (it continues by the window's
-/// steps; smoothing it would only add lag). The smoothed pose is also the next windows' history,
-/// so the sampled windows themselves stay coherent.
-fn smooth_pose(row: &mut [f32; MOTION_DIM], prev: &[f32; MOTION_DIM], weight: f32) {
-    let w = weight.clamp(0.0, 1.0);
-    for (r, p) in row[..TRANSLATION].iter_mut().zip(&prev[..TRANSLATION]) {
-        *r = w * *r + (1.0 - w) * p;
-    }
-}
-
-/// One emitted pose.
-#[derive(Clone, Copy, Debug)]
-pub struct OnlinePose {
-    pub local_rot: [Quat; NUM_JOINTS],
-    pub root: Vec3,
-    pub contacts: [f32; 4],
-    pub layout: Option<LayoutPair>,
-    pub seconds: f64,
-}
-
-/// Moves the x/z root translation of `rows` so that they continue from `posed` (the pose emitted
-/// for the frame before them) by the window's own per-frame steps; `estimate` is the window's
-/// estimate of that frame. Each window's translation is only known relative to its anchor, and
-/// windows one frame apart disagree there: taking a root as the anchor's plus the window's
-/// displacement would chain every frame to the frame a window earlier, 30 interleaved chains
-/// that drift apart (and, fed back as jagged history, diverge).
-fn continue_translation(
-    rows: &mut [[f32; MOTION_DIM]],
-    estimate: &[f32; MOTION_DIM],
-    posed: &[f32; MOTION_DIM],
-) {
-    for c in [TRANSLATION, TRANSLATION + 2] {
-        let shift = posed[c] - estimate[c];
-        for r in rows.iter_mut() {
-            r[c] += shift;
-        }
-    }
-}
-
-/// The next window's start from the last one: `prev` (absolute roots) began at frame
-/// `prev_first`, the new window of `len` frames begins at `first`. Its rows are the last window's
-/// for the same frames, the newest repeated for frames it did not cover; with a history, the
-/// translation is taken relative to the frame before `first` (the anchor), else (the first
-/// windows, which start at frame 0) as it is.
-fn warm_guess(
-    prev: &[[f32; MOTION_DIM]],
-    prev_first: usize,
-    first: usize,
-    len: usize,
-    with_history: bool,
-) -> Option<Vec<f32>> {
-    let shift = first.checked_sub(prev_first)?;
-    if shift >= prev.len() {
-        return None;
-    }
-    let anchor = match (with_history, shift) {
-        (false, _) => [0.0; MOTION_DIM],
-        (true, 0) => return None,
-        (true, s) => prev[s - 1],
-    };
-    let mut out = Vec::with_capacity(len * MOTION_DIM);
-    for i in 0..len {
-        let mut row = prev[(i + shift).min(prev.len() - 1)];
-        row[TRANSLATION] -= anchor[TRANSLATION];
-        row[TRANSLATION + 2] -= anchor[TRANSLATION + 2];
-        out.extend_from_slice(&row);
-    }
-    Some(out)
-}
-
-/// The online driver: for each new frame it samples the last `window` frames (after the
-/// emitted poses before them as history) and emits the pose of the newest frame only, its root
-/// continuing from the previous emitted one by the window's last step.
-pub struct OnlinePoser<'a> {
-    poser: &'a Poser,
-    settings: OnlineSettings,
-    tracker: LayoutTracker,
-    frames: std::collections::VecDeque<SensorFrame>,
-    x_imu: std::collections::VecDeque<[f32; 108]>,
-    layout: std::collections::VecDeque<[f32; LAYOUT_DIM]>,
-    emitted: std::collections::VecDeque<[f32; MOTION_DIM]>,
-    last_distances: Option<[f32; 15]>,
-    count: usize,
-    /// Frames taken by `observe` since the last pose; their rows in `emitted` are placeholders.
-    unposed: usize,
-    /// The newest frame's layouts.
-    last_layout: Option<LayoutPair>,
-    /// Rows the last `push` sampled for frames taken by `observe` before it, oldest first.
-    filled: Vec<[f32; MOTION_DIM]>,
-    /// The last window as sampled (absolute roots) and its first frame: the next window's warm
-    /// start.
-    last_window: Option<(Vec<[f32; MOTION_DIM]>, usize)>,
-}
-
-impl<'a> OnlinePoser<'a> {
-    pub fn new(poser: &'a Poser, settings: OnlineSettings) -> Self {
-        OnlinePoser {
-            poser,
-            settings,
-            tracker: LayoutTracker::default(),
-            frames: Default::default(),
-            x_imu: Default::default(),
-            layout: Default::default(),
-            emitted: Default::default(),
-            last_distances: None,
-            count: 0,
-            unposed: 0,
-            last_layout: None,
-            filled: Vec::new(),
-            last_window: None,
-        }
-    }
-
-    /// New sampling settings (λ, steps, refinement, …) for the frames from the next one on; the
-    /// window and what it holds stay.
-    pub fn set_sample_settings(&mut self, sample: SampleSettings) {
-        self.settings.sample = sample;
-    }
-
-    /// Takes a frame without posing it, for a caller that is behind real time: the frame joins
-    /// the window, and the next `push` fills in its pose from the window it samples.
-    pub fn observe(&mut self, frame: &SensorFrame) {
-        self.ingest(frame);
-        let hold = self.emitted.back().copied().unwrap_or([0.0; MOTION_DIM]);
-        self.emitted.push_back(hold);
-        self.unposed += 1;
-        self.trim();
-    }
-
-    /// The poses the last `push` gave the frames `observe` took before it (the newest of them,
-    /// as many as its window covered), oldest first: local rotations, root, contacts.
-    pub fn take_filled(&mut self) -> Vec<([Quat; NUM_JOINTS], Vec3, [f32; 4])> {
-        self.filled
-            .drain(..)
-            .map(|row| decode_frame(&row, Vec3::ZERO))
-            .collect()
-    }
-
-    /// A frame's network inputs into the window.
-    fn ingest(&mut self, frame: &SensorFrame) {
-        let cfg = &self.poser.net().config;
-        let (f, _) = frame.sanitized();
-        let inp = inputs(
-            std::slice::from_ref(&f),
-            cfg.use_uwb,
-            &mut self.tracker,
-            self.last_distances
-                .as_ref()
-                .filter(|_| f.valid_pairs() < 15),
-        );
-        self.frames.push_back(f);
-        self.x_imu.push_back(inp.x_imu[..].try_into().expect("108"));
-        self.layout
-            .push_back(inp.layout[..].try_into().expect("36"));
-        self.last_layout = inp.pairs[0];
-        self.count += 1;
-    }
-
-    /// Keeps the window and the emitted rows bounded.
-    fn trim(&mut self) {
-        let bound = self.settings.window.max(1) + self.poser.net().config.history;
-        while self.frames.len() > bound {
-            self.frames.pop_front();
-            self.x_imu.pop_front();
-            self.layout.pop_front();
-        }
-        while self.emitted.len() > bound {
-            self.emitted.pop_front();
-        }
-    }
-
-    pub fn push(&mut self, frame: &SensorFrame) -> Result<OnlinePose> {
-        let start = std::time::Instant::now();
-        let (k, h) = (self.settings.window.max(1), self.poser.net().config.history);
-        self.ingest(frame);
-        self.trim();
-        // until enough poses exist for a full history, sample from the first frame on
-        let bound = k + h;
-        let with_history = self.count >= bound;
-        let span = if with_history { k } else { self.frames.len() };
-        let first = self.frames.len() - span;
-        let frames: Vec<SensorFrame> = self.frames.iter().skip(first).copied().collect();
-        let x_imu: Vec<f32> = self.x_imu.iter().skip(first).flatten().copied().collect();
-        let layout: Vec<f32> = self.layout.iter().skip(first).flatten().copied().collect();
-        let previous: Vec<[f32; MOTION_DIM]> = if with_history {
-            let e = self.emitted.len();
-            // the emitted poses that precede the window's first frame
-            self.emitted.iter().take(e - (k - 1)).copied().collect()
-        } else {
-            Vec::new()
-        };
-        // the same noise for every window: consecutive windows then differ only by their inputs,
-        // so the emitted poses do not carry fresh sampling noise each frame
-        let warm_steps = self.settings.warm_steps;
-        let guess = self
-            .last_window
-            .as_ref()
-            .filter(|_| warm_steps > 0)
-            .and_then(|(prev, prev_first)| {
-                warm_guess(prev, *prev_first, self.count - span, span, with_history)
-            });
-        let warm = guess.as_deref().map(|x0| WarmStart {
-            x0,
-            from: warm_steps - 1,
-        });
-        let (mut rows, _) = self.poser.window(
-            &frames,
-            &x_imu,
-            &layout,
-            &previous,
-            &self.settings.sample,
-            warm,
-        )?;
-        self.last_window = Some((rows.clone(), self.count - span));
-        // frames observed without a pose take theirs from this window
-        let e = self.emitted.len();
-        let fill = self.unposed.min(rows.len() - 1).min(e);
-        let first_new = rows.len() - 1 - fill;
-        // the window's own estimate of the frame before the first new row: the row before it,
-        // or the history's last frame (the anchor)
-        let estimate = match first_new {
-            0 => previous.last(),
-            i => Some(&rows[i - 1]),
-        };
-        // the new rows continue from the pose emitted before them: the root by the window's own
-        // steps, the rotations through the causal smoother
-        if let Some(mut prev) = e.checked_sub(fill + 1).map(|p| self.emitted[p]) {
-            if let Some(est) = estimate.copied() {
-                continue_translation(&mut rows[first_new..], &est, &prev);
-            }
-            for row in &mut rows[first_new..] {
-                smooth_pose(row, &prev, self.settings.smoothing);
-                prev = *row;
-            }
-        }
-        let last = *rows.last().expect("one frame at least");
-        self.filled.clear();
-        for i in 0..fill {
-            let row = rows[first_new + i];
-            self.emitted[e - fill + i] = row;
-            self.filled.push(row);
-        }
-        self.unposed = 0;
-        self.emitted.push_back(last);
-        let (local_rot, root, contacts) = decode_frame(&last, Vec3::ZERO);
-        let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
-        self.last_distances = Some(site_distances(&self.poser.sites.positions(&pose)));
-        Ok(OnlinePose {
-            local_rot,
-            root,
-            contacts,
-            layout: self.last_layout,
-            seconds: start.elapsed().as_secs_f64(),
-        })
-    }
 }

@@ -104,6 +104,20 @@ pub fn lstm_step(
     }
 }
 
+/// `y += W·x` for row-major `W` (`y.len()` × `x.len()`) on the `isa` path: the batch-1 layers of
+/// the streaming networks (one frame at a time), read in place like the recurrence's `W_hh`.
+pub fn matvec(isa: Isa, w: &[f32], x: &[f32], y: &mut [f32]) {
+    assert_eq!(w.len(), x.len() * y.len(), "matvec: shapes");
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU.
+        Isa::Avx512 => unsafe { x86::matvec_avx512(w, x, y) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::matvec_avx2(w, x, y) },
+        _ => matvec_portable(w, x, y),
+    }
+}
+
 /// A weight matrix (out × in, row-major) packed for [`project`]: blocks of [`BLOCK`] outputs,
 /// each stored k-major (`[k][BLOCK]`), the last block zero-padded.
 pub struct Packed {
@@ -267,7 +281,7 @@ mod x86 {
     /// `y += W·x`, four rows of W against the same loads of x; a tail of rows or columns that
     /// does not fill a register goes through scalar code.
     #[target_feature(enable = "avx512f")]
-    fn matvec_avx512(w: &[f32], x: &[f32], y: &mut [f32]) {
+    pub fn matvec_avx512(w: &[f32], x: &[f32], y: &mut [f32]) {
         let (k, rows) = (x.len(), y.len());
         let body = k / 16 * 16;
         let mut r = 0;
@@ -367,6 +381,12 @@ mod x86 {
         cell(gates, h, c, first);
     }
 
+    /// The portable product compiled for AVX2 + FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
+        super::matvec_portable(w, x, y)
+    }
+
     /// The portable step compiled for AVX2 + FMA: its fixed-width lanes become ymm code.
     #[target_feature(enable = "avx2,fma")]
     pub fn step_avx2(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
@@ -404,6 +424,27 @@ mod tests {
                             .sum::<f32>();
                     assert!((y[r * out + o] - want).abs() < 1e-5, "{isa:?} ({r}, {o})");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn every_path_computes_the_same_matrix_vector_product() {
+        // 7 rows (a tail of rows) × 37 columns (a tail of columns)
+        let (rows, cols) = (7usize, 37usize);
+        let w: Vec<f32> = (0..rows * cols)
+            .map(|i| ((i * 29 % 83) as f32 - 41.0) / 40.0)
+            .collect();
+        let x: Vec<f32> = (0..cols).map(|i| (i as f32 - 18.0) / 9.0).collect();
+        for isa in Isa::available() {
+            let mut y: Vec<f32> = (0..rows).map(|r| r as f32).collect();
+            matvec(isa, &w, &x, &mut y);
+            for (r, got) in y.iter().enumerate() {
+                let want = r as f32 + (0..cols).map(|c| w[r * cols + c] * x[c]).sum::<f32>();
+                assert!(
+                    (got - want).abs() < 1e-4,
+                    "{isa:?} row {r}: {got} vs {want}"
+                );
             }
         }
     }

@@ -14,6 +14,8 @@ pub mod driver;
 pub mod features;
 pub mod guidance;
 pub mod model;
+pub mod online;
 pub mod sampler;
 pub mod smoothing;
+pub mod stream;
 pub mod train;

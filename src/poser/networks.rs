@@ -12,7 +12,7 @@ use candle_nn::VarBuilder;
 /// A linear layer applied to the last dimension as one 2-D matmul over all leading dimensions
 /// (candle-nn's `Linear` runs one small matmul per leading index, which is slow for (T, B, F)).
 /// Out of training it runs on the projection kernel where the CPU has one.
-pub struct Linear(candle_nn::Linear, PackCache);
+pub struct Linear(pub(super) candle_nn::Linear, PackCache);
 
 pub fn linear(inp: usize, out: usize, vb: VarBuilder) -> Result<Linear> {
     Ok(Linear(
@@ -56,9 +56,9 @@ pub const BETA_DIM: usize = 10;
 /// `Linear → ReLU → Dropout → LSTM → Linear`: a rotation (6D) and per-sensor residuals that
 /// orient the canonical MDS layout and its mirror.
 pub struct RotationEstimator {
-    linear1: Linear,
-    rnn: Lstm,
-    linear2: Linear,
+    pub(super) linear1: Linear,
+    pub(super) rnn: Lstm,
+    pub(super) linear2: Linear,
     dropout: f32,
 }
 
@@ -119,13 +119,13 @@ pub fn sinusoidal_table(len: usize, d: usize) -> Vec<f32> {
 /// The denoiser: embeds the noisy motion plus the condition, the history and the diffusion step,
 /// runs a causal LSTM over `[e_t, history…, frames…]` and predicts the clean motion x̂₀.
 pub struct Denoiser {
-    pose_embedding: Linear,
-    cond_embedding: Linear,
-    history_embedding: Linear,
+    pub(super) pose_embedding: Linear,
+    pub(super) cond_embedding: Linear,
+    pub(super) history_embedding: Linear,
     time_embed: (Linear, Linear),
-    lstm: Lstm,
-    pose_final: Linear,
-    history_token: Tensor,
+    pub(super) lstm: Lstm,
+    pub(super) pose_final: Linear,
+    pub(super) history_token: Tensor,
     timestep_table: Tensor,
 }
 
@@ -161,6 +161,15 @@ impl Denoiser {
         })
     }
 
+    /// The diffusion-step token e_t of each of `steps` (B,) u32 → (B, d).
+    pub fn step_embedding(&self, steps: &Tensor, train: bool) -> Result<Tensor> {
+        let pe = self.timestep_table.index_select(steps, 0)?;
+        self.time_embed.1.apply(
+            &candle_nn::ops::silu(&self.time_embed.0.apply(&pe, train)?)?,
+            train,
+        )
+    }
+
     /// `x_t` (T, B, 151), `cond` (T, B, 154), `history` (H, B, 151), `steps` (B,) u32 → x̂₀ (T, B, 151).
     pub fn forward(
         &self,
@@ -171,15 +180,7 @@ impl Denoiser {
         train: bool,
     ) -> Result<Tensor> {
         let t_len = x_t.dim(0)?;
-        let pe = self.timestep_table.index_select(steps, 0)?; // (B, d)
-        let e_t = self
-            .time_embed
-            .1
-            .apply(
-                &candle_nn::ops::silu(&self.time_embed.0.apply(&pe, train)?)?,
-                train,
-            )?
-            .unsqueeze(0)?;
+        let e_t = self.step_embedding(steps, train)?.unsqueeze(0)?;
         let hist = self
             .history_embedding
             .apply(history, train)?

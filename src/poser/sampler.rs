@@ -162,16 +162,15 @@ pub fn ddim_step(
     Ok(next)
 }
 
-/// A chain's start other than pure noise (SDEdit): a guess of x₀ (the online driver's previous
-/// window, shifted by the frames since), noised to the sampling schedule's index `from`, from
-/// where the chain runs its last `from + 1` steps.
-pub struct WarmStart<'a> {
-    pub x0: &'a [f32],
-    pub from: usize,
+/// The sampling schedule `settings` run on a model trained with `training_steps`.
+pub fn schedule(settings: &SampleSettings, training_steps: usize) -> Schedule {
+    match settings.sampler {
+        Sampler::Ddpm if settings.steps >= training_steps => Schedule::sqrt(training_steps),
+        _ => Schedule::respaced(training_steps, settings.steps),
+    }
 }
 
-/// Runs the reverse chain from pure noise of `shape` (or from `warm`) and returns the final
-/// sample.
+/// Runs the reverse chain from pure noise of `shape` and returns the final sample.
 pub fn sample(
     model: &impl X0Model,
     guide: Option<&dyn Guide>,
@@ -179,26 +178,15 @@ pub fn sample(
     training_steps: usize,
     settings: &SampleSettings,
     dev: &Device,
-    warm: Option<WarmStart>,
 ) -> Result<Tensor> {
-    let sched = match settings.sampler {
-        Sampler::Ddpm if settings.steps >= training_steps => Schedule::sqrt(training_steps),
-        _ => Schedule::respaced(training_steps, settings.steps),
-    };
+    let sched = schedule(settings, training_steps);
     // the shift is scaled by the training schedule at the original step, so λ means the same per
     // guided step whichever sampler runs
     let training = Schedule::sqrt(training_steps);
     let mut rng = StdRng::seed_from_u64(settings.seed);
     let mut x = gaussian(&mut rng, shape, dev)?;
-    let mut top = sched.len() - 1;
-    if let Some(w) = warm.filter(|w| w.from < top) {
-        let ab = sched.alpha_bar[w.from];
-        let guess = Tensor::from_slice(w.x0, shape, dev)?;
-        x = ((guess * ab.sqrt())? + (x * (1.0 - ab).sqrt())?)?;
-        top = w.from;
-    }
     let mut direction = vec![0.0f32; x.elem_count()];
-    for k in (0..=top).rev() {
+    for k in (0..sched.len()).rev() {
         let step = sched.timesteps[k];
         let x0 = model.predict_x0(&x, step)?;
         let shift = match guide {
@@ -220,29 +208,30 @@ pub fn sample(
     }
     match guide.filter(|_| settings.lambda != 0.0 && settings.refine_steps > 0) {
         Some(g) => {
-            let step = settings.lambda * guidance_scale(&training, 0) as f32;
             let mut v = x.flatten_all()?.to_vec1::<f32>()?;
-            refine(
-                g,
-                &mut v,
-                shape[0],
-                settings.refine_steps,
-                step,
-                &mut direction,
-            );
+            refine(g, &mut v, shape[0], settings, training_steps);
             Tensor::from_vec(v, shape, dev)
         }
         None => Ok(x),
     }
 }
 
-/// The refinement of the final sample `x` (`frames` rows): heavy-ball descent on the guidance
-/// loss at step size `step`; the total correction is then smoothed over time.
-fn refine(g: &dyn Guide, x: &mut [f32], frames: usize, steps: usize, step: f32, dir: &mut [f32]) {
+/// The refinement of a final sample `x` (`frames` rows) that `sample` ends with: heavy-ball
+/// descent on the guidance loss at step size λ·Σ₀; the total correction is then smoothed over
+/// time.
+pub fn refine(
+    g: &dyn Guide,
+    x: &mut [f32],
+    frames: usize,
+    settings: &SampleSettings,
+    training_steps: usize,
+) {
+    let step = settings.lambda * guidance_scale(&Schedule::sqrt(training_steps), 0) as f32;
+    let mut dir = vec![0.0f32; x.len()];
     let start = x.to_vec();
     let mut velocity = vec![0.0f32; x.len()];
-    for _ in 0..steps {
-        g.direction(x, dir);
+    for _ in 0..settings.refine_steps {
+        g.direction(x, &mut dir);
         for ((xi, vi), di) in x.iter_mut().zip(velocity.iter_mut()).zip(dir.iter()) {
             *vi = *vi * REFINE_MOMENTUM + di * step;
             *xi += *vi;
@@ -322,15 +311,7 @@ mod tests {
             ..Default::default()
         };
         let x0 = Tensor::zeros((80, 1), DType::F32, &dev)?;
-        let out = sample(
-            &Fixed(x0),
-            Some(&guide),
-            &[80, 1],
-            50,
-            &settings,
-            &dev,
-            None,
-        )?;
+        let out = sample(&Fixed(x0), Some(&guide), &[80, 1], 50, &settings, &dev)?;
         // what stays of the alternation is the last sampling step's guided shift, λ·Σ₀ of it
         let kept = 0.2 * 5.0 * guidance_scale(&Schedule::sqrt(50), 0) as f32;
         for v in out.flatten_all()?.to_vec1::<f32>()?[20..60].iter() {
@@ -365,8 +346,7 @@ mod tests {
             lambda: 0.0,
             ..Default::default()
         };
-        let out =
-            sample(&Fixed(x0.clone()), None, &[2], 50, &settings, &dev, None)?.to_vec1::<f32>()?;
+        let out = sample(&Fixed(x0.clone()), None, &[2], 50, &settings, &dev)?.to_vec1::<f32>()?;
         assert!((out[0] - 0.3).abs() < 1e-6 && (out[1] + 1.0).abs() < 1e-6);
         let settings = SampleSettings {
             sampler: Sampler::Ddpm,
@@ -374,61 +354,8 @@ mod tests {
             lambda: 0.0,
             ..Default::default()
         };
-        let out = sample(&Fixed(x0), None, &[2], 50, &settings, &dev, None)?.to_vec1::<f32>()?;
+        let out = sample(&Fixed(x0), None, &[2], 50, &settings, &dev)?.to_vec1::<f32>()?;
         assert!((out[0] - 0.3).abs() < 1e-6);
-        Ok(())
-    }
-
-    /// Records what the network is shown, predicting `x0` always.
-    struct Recorder(Tensor, std::cell::RefCell<Vec<(usize, Vec<f32>)>>);
-    impl X0Model for Recorder {
-        fn predict_x0(&self, x_t: &Tensor, step: usize) -> Result<Tensor> {
-            let x = x_t.flatten_all()?.to_vec1::<f32>()?;
-            self.1.borrow_mut().push((step, x));
-            Ok(self.0.clone())
-        }
-    }
-
-    #[test]
-    fn a_warm_start_noises_its_guess_to_its_step_and_runs_only_the_steps_after() -> Result<()> {
-        let dev = Device::Cpu;
-        let settings = SampleSettings {
-            sampler: Sampler::Ddim,
-            steps: 5,
-            lambda: 0.0,
-            ..Default::default()
-        };
-        let s = Schedule::respaced(50, 5);
-        let model = Recorder(Tensor::new(&[0.3f32, -1.0], &dev)?, Default::default());
-        let guess = [1.0f32, 2.0];
-        let warm = WarmStart {
-            x0: &guess,
-            from: 2,
-        };
-        let out = sample(&model, None, &[2], 50, &settings, &dev, Some(warm))?;
-        let seen = model.1.take();
-        let steps: Vec<usize> = seen.iter().map(|(t, _)| *t).collect();
-        assert_eq!(steps, vec![s.timesteps[2], s.timesteps[1], s.timesteps[0]]);
-        // the first input is q(x_k | guess) with the seeded noise a cold start begins from
-        let eps =
-            gaussian(&mut StdRng::seed_from_u64(settings.seed), &[2], &dev)?.to_vec1::<f32>()?;
-        let ab = s.alpha_bar[2];
-        for c in 0..2 {
-            let want = guess[c] as f64 * ab.sqrt() + eps[c] as f64 * (1.0 - ab).sqrt();
-            assert!((seen[0].1[c] as f64 - want).abs() < 1e-6);
-        }
-        let out = out.to_vec1::<f32>()?;
-        assert!((out[0] - 0.3).abs() < 1e-6 && (out[1] + 1.0).abs() < 1e-6);
-        // without a warm start (or with one past the chain's top) all five steps run from noise
-        let cold = Recorder(Tensor::new(&[0.3f32, -1.0], &dev)?, Default::default());
-        let past = WarmStart {
-            x0: &guess,
-            from: 4,
-        };
-        sample(&cold, None, &[2], 50, &settings, &dev, Some(past))?;
-        let seen = cold.1.take();
-        assert_eq!(seen.len(), 5);
-        assert_eq!(seen[0].1, eps);
         Ok(())
     }
 }

@@ -1,0 +1,420 @@
+//! The online driver: one pose per incoming frame, no lookahead, a small constant cost per frame.
+//!
+//! It runs the offline driver's windows causally. Both networks are causal LSTMs, so a window's
+//! row for frame i depends only on the frames up to i; the driver keeps, for every diffusion
+//! step of the sampler, the denoiser's LSTM state after the window's frames so far
+//! ([`super::stream`]), and samples each new frame as one more row of the current window:
+//! the reverse chain runs over that row alone, each step advancing its own state by one token,
+//! then the guidance refines it. A window starts every `window` frames (the model's 170) after
+//! the last 30 rows as history, as offline; within a window the translation is one coherent
+//! trajectory, so the root drifts no more than the offline driver's.
+//!
+//! What the offline driver does with later frames has causal stand-ins: the guidance gradient of
+//! each diffusion step acts on the frame alone; the refinement's correction is smoothed over the
+//! frames before (an exponential average, [`CORRECTION_SMOOTHING`]) instead of both sides; the
+//! final Gaussian smoothing becomes an exponential smoother of the joint rotations
+//! ([`ONLINE_SMOOTHING`]); and where a new window's first row lands off the trajectory before it,
+//! the root blends over from one to the other instead of stepping.
+
+use super::config::MOTION_DIM;
+use super::driver::{Poser, inputs};
+use super::features::{CONTACT, TRANSLATION, decode_frame};
+use super::guidance::Guidance;
+use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
+use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
+use super::stream::{FrameCondition, FrameNet, LstmState};
+use crate::body::skeleton::NUM_JOINTS;
+use crate::layout::{LayoutPair, LayoutTracker};
+use crate::signals::SensorFrame;
+use crate::signals::synth::site_distances;
+use candle_core::{Device, Result, Tensor};
+use glam::{Quat, Vec3};
+use std::cell::RefCell;
+use std::collections::VecDeque;
+
+/// Settings of the online driver.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OnlineSettings {
+    pub sample: SampleSettings,
+    /// Weight of the newly sampled joint rotations against the previous emitted pose's (a causal
+    /// exponential smoother; 1 = none). Its lag is (1 − w)/w frames: one frame at 0.5.
+    #[serde(default = "default_online_smoothing")]
+    pub smoothing: f32,
+    /// Frames a pose waits for the frames after it (0: none). With k > 0 the pose of frame t
+    /// comes out with frame t + k, smoothed as the offline driver smooths (Gaussian, σ = 2
+    /// frames) over the frames up to k on either side instead of the causal smoother: k/60 s
+    /// more latency for less jitter.
+    #[serde(default)]
+    pub lookahead: usize,
+}
+
+fn default_online_smoothing() -> f32 {
+    ONLINE_SMOOTHING
+}
+
+/// The online policy's pose smoothing (docs/method.md).
+pub const ONLINE_SMOOTHING: f32 = 0.4;
+
+/// Weight of each frame's own refinement correction against the smoothed correction of the
+/// frames before it: the causal stand-in for the offline refinement's temporal smoothing of its
+/// correction, without which each frame fits its own measurement noise (docs/method.md).
+pub const CORRECTION_SMOOTHING: f32 = 0.4;
+
+/// Per frame, the fraction of a new window's root offset that remains: after 30 frames 4 %.
+const ROOT_OFFSET_DECAY: f32 = 0.9;
+
+impl Default for OnlineSettings {
+    fn default() -> Self {
+        OnlineSettings::for_model(&SampleSettings::default())
+    }
+}
+
+impl OnlineSettings {
+    /// The online policy, in one place for `live`, the app's live source, `eval --online`,
+    /// `infer --online` and `bench`: the model's own sampling settings (a frame costs one token
+    /// per diffusion step, so the offline steps and refinement fit in a 60 Hz frame), smoothed.
+    pub fn for_model(model: &SampleSettings) -> Self {
+        OnlineSettings {
+            sample: model.clone(),
+            smoothing: ONLINE_SMOOTHING,
+            lookahead: 0,
+        }
+    }
+}
+
+/// One emitted pose.
+#[derive(Clone, Copy, Debug)]
+pub struct OnlinePose {
+    /// The frame it poses, counted from the driver's first (with a lookahead, k frames before
+    /// the newest).
+    pub frame: usize,
+    pub local_rot: [Quat; NUM_JOINTS],
+    pub root: Vec3,
+    pub contacts: [f32; 4],
+    pub layout: Option<LayoutPair>,
+    pub seconds: f64,
+}
+
+/// One diffusion step of the current window: its training-schedule step, its token e_t and the
+/// denoiser's state after the window's frames so far at that step's noise level.
+struct ChainStep {
+    timestep: usize,
+    e_t: Vec<f32>,
+    state: LstmState,
+}
+
+/// The window being sampled.
+struct Window {
+    /// Frames taken so far.
+    frames: usize,
+    /// The root (x, z) its translation is relative to: the history's last frame.
+    anchor: Vec3,
+    steps: Vec<ChainStep>,
+    estimator: Option<LstmState>,
+}
+
+/// The denoiser on one row: each call advances the state of the step it is asked for.
+struct RowModel<'a> {
+    net: &'a FrameNet,
+    cond: &'a FrameCondition,
+    steps: RefCell<&'a mut [ChainStep]>,
+}
+
+impl X0Model for RowModel<'_> {
+    fn predict_x0(&self, x_t: &Tensor, step: usize) -> Result<Tensor> {
+        let x = x_t.flatten_all()?.to_vec1::<f32>()?;
+        let mut steps = self.steps.borrow_mut();
+        let Some(s) = steps.iter_mut().find(|s| s.timestep == step) else {
+            candle_core::bail!("online driver: no window state for diffusion step {step}");
+        };
+        let mut x0 = vec![0.0f32; MOTION_DIM];
+        self.net
+            .predict_x0(&mut s.state, &s.e_t, &x, self.cond, &mut x0);
+        Tensor::from_vec(x0, x_t.shape(), x_t.device())
+    }
+}
+
+/// The online driver (see the module's text).
+pub struct OnlinePoser<'a> {
+    poser: &'a Poser,
+    net: FrameNet,
+    settings: OnlineSettings,
+    tracker: LayoutTracker,
+    window: Option<Window>,
+    /// The last sampled rows (absolute roots): the next window's history.
+    history: VecDeque<[f32; MOTION_DIM]>,
+    /// The last emitted (smoothed) row.
+    emitted: Option<[f32; MOTION_DIM]>,
+    last_distances: Option<[f32; 15]>,
+    count: usize,
+    /// Poses of the frames `observe` took, oldest first, for `take_filled`.
+    filled: Vec<OnlinePose>,
+    /// The refinement's correction, smoothed over frames.
+    correction: [f32; MOTION_DIM],
+    /// What the emitted root is moved by since the last window started (fading out).
+    root_offset: [f32; 3],
+    /// With a lookahead k: the last 2k + 1 rows before smoothing, with their layouts.
+    recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>)>,
+}
+
+impl<'a> OnlinePoser<'a> {
+    pub fn new(poser: &'a Poser, settings: OnlineSettings) -> Result<Self> {
+        Ok(OnlinePoser {
+            poser,
+            net: FrameNet::new(&poser.model.net)?,
+            settings,
+            tracker: LayoutTracker::default(),
+            window: None,
+            history: VecDeque::new(),
+            emitted: None,
+            last_distances: None,
+            count: 0,
+            filled: Vec::new(),
+            correction: [0.0; MOTION_DIM],
+            root_offset: [0.0; 3],
+            recent: VecDeque::new(),
+        })
+    }
+
+    /// New sampling settings (λ, steps, refinement, …) from the next frame on. A change of the
+    /// sampler's steps starts a new window there (its states are per step).
+    pub fn set_sample_settings(&mut self, sample: SampleSettings) {
+        let steps =
+            |s: &SampleSettings| schedule(s, self.poser.model.net.config.diffusion_steps).timesteps;
+        if steps(&sample) != steps(&self.settings.sample) {
+            self.window = None;
+        }
+        self.settings.sample = sample;
+    }
+
+    /// Poses a frame without returning its pose, for a caller that is behind real time; the
+    /// pose waits for [`Self::take_filled`].
+    pub fn observe(&mut self, frame: &SensorFrame) -> Result<()> {
+        let pose = self.push(frame)?;
+        self.filled.extend(pose);
+        Ok(())
+    }
+
+    /// The poses of the frames `observe` took since the last call, oldest first.
+    pub fn take_filled(&mut self) -> Vec<OnlinePose> {
+        std::mem::take(&mut self.filled)
+    }
+
+    /// A new window after the last sampled rows, with a state for every step of the sampler.
+    fn start_window(&self) -> Result<Window> {
+        let cfg = &self.poser.model.net.config;
+        let previous: Vec<[f32; MOTION_DIM]> = self.history.iter().copied().collect();
+        let (history, anchor) = self.poser.history(&previous)?;
+        let history = history.flatten_all()?.to_vec1::<f32>()?;
+        let timesteps = schedule(&self.settings.sample, cfg.diffusion_steps).timesteps;
+        let ids: Vec<u32> = timesteps.iter().map(|&t| t as u32).collect();
+        let e = self
+            .poser
+            .model
+            .net
+            .denoiser
+            .step_embedding(&Tensor::new(ids.as_slice(), &Device::Cpu)?, false)?
+            .to_vec2::<f32>()?;
+        let steps = timesteps
+            .into_iter()
+            .zip(e)
+            .map(|(timestep, e_t)| ChainStep {
+                state: self.net.start(&e_t, &history),
+                timestep,
+                e_t,
+            })
+            .collect();
+        Ok(Window {
+            frames: 0,
+            anchor,
+            steps,
+            estimator: self.net.estimator_state(),
+        })
+    }
+
+    /// Takes the next frame; returns its pose (with a lookahead k, the pose of the frame k
+    /// before it, none for the first k frames).
+    pub fn push(&mut self, frame: &SensorFrame) -> Result<Option<OnlinePose>> {
+        let start = std::time::Instant::now();
+        let cfg = &self.poser.model.net.config;
+        let (f, _) = frame.sanitized();
+        let predicted = self.last_distances.filter(|_| f.valid_pairs() < 15);
+        let inp = inputs(
+            std::slice::from_ref(&f),
+            cfg.use_uwb,
+            &mut self.tracker,
+            predicted.as_ref(),
+        );
+        if self
+            .window
+            .as_ref()
+            .is_none_or(|w| w.frames >= cfg.window.max(1))
+        {
+            self.window = Some(self.start_window()?);
+        }
+        let window = self.window.as_mut().expect("a window");
+        let cond = self
+            .net
+            .condition(&inp.x_imu, &inp.layout, window.estimator.as_mut());
+        let settings = SampleSettings {
+            seed: self.settings.sample.seed.wrapping_add(self.count as u64),
+            ..self.settings.sample.clone()
+        };
+        let guide = Guidance::new(
+            &self.poser.skeleton,
+            &self.poser.sites,
+            std::slice::from_ref(&f),
+            cfg.use_uwb,
+            &settings,
+            cfg.window,
+        );
+        let model = RowModel {
+            net: &self.net,
+            cond: &cond,
+            steps: RefCell::new(&mut window.steps),
+        };
+        // the reverse chain over this frame's row; its refinement follows, smoothed
+        let chain = SampleSettings {
+            refine_steps: 0,
+            ..settings.clone()
+        };
+        let x = sample(
+            &model,
+            guide.as_ref().map(|g| g as &dyn Guide),
+            &[1, 1, MOTION_DIM],
+            cfg.diffusion_steps,
+            &chain,
+            &Device::Cpu,
+        )?;
+        let mut row = [0.0f32; MOTION_DIM];
+        row.copy_from_slice(&x.flatten_all()?.to_vec1::<f32>()?);
+        if let Some(g) = guide.as_ref().filter(|_| settings.lambda != 0.0) {
+            let mut refined = row;
+            refine(g, &mut refined, 1, &settings, cfg.diffusion_steps);
+            let w = CORRECTION_SMOOTHING;
+            for ((c, r), x) in self.correction.iter_mut().zip(&refined).zip(&mut row) {
+                *c = w * (r - *x) + (1.0 - w) * *c;
+                *x += *c;
+            }
+        }
+        // relative to the window's anchor → absolute
+        row[TRANSLATION] += window.anchor.x;
+        row[TRANSLATION + 2] += window.anchor.z;
+        window.frames += 1;
+        if window.frames == 1 {
+            self.root_offset = self.continuation_gap(&row);
+        }
+        self.history.push_back(row);
+        while self.history.len() > cfg.history {
+            self.history.pop_front();
+        }
+        for (c, o) in (TRANSLATION..CONTACT).zip(&mut self.root_offset) {
+            row[c] += *o;
+            *o *= ROOT_OFFSET_DECAY;
+        }
+        self.count += 1;
+        // the newest pose fills the pairs the next frame misses
+        let (local_rot, root, _) = decode_frame(&row, Vec3::ZERO);
+        let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
+        self.last_distances = Some(site_distances(&self.poser.sites.positions(&pose)));
+        let k = self.settings.lookahead;
+        if k == 0 {
+            if let Some(prev) = &self.emitted {
+                smooth_pose(&mut row, prev, self.settings.smoothing);
+            }
+            self.emitted = Some(row);
+            let frame = self.count - 1;
+            return Ok(Some(emit(frame, &row, inp.pairs[0], start)));
+        }
+        self.recent.push_back((row, inp.pairs[0]));
+        if self.recent.len() > 2 * k + 1 {
+            self.recent.pop_front();
+        }
+        Ok(self
+            .count
+            .checked_sub(k + 1)
+            .map(|centre| self.centred(centre, start)))
+    }
+
+    /// The poses still waiting for frames after them: the sequence has ended.
+    pub fn finish(&mut self) -> Vec<OnlinePose> {
+        let start = std::time::Instant::now();
+        let k = self.settings.lookahead;
+        let first = self.count.saturating_sub(k);
+        let out = (first..self.count)
+            .map(|c| self.centred(c, start))
+            .collect();
+        self.recent.clear();
+        out
+    }
+
+    /// The pose of frame `centre` (one of `recent`), smoothed over the rows up to the lookahead
+    /// on either side that exist.
+    fn centred(&self, centre: usize, start: std::time::Instant) -> OnlinePose {
+        let weights = gaussian_weights(SMOOTHING_SIGMA);
+        let r = (weights.len() / 2).min(self.settings.lookahead) as isize;
+        let first = self.count - self.recent.len();
+        let mut row = self.recent[centre - first].0;
+        let mut sum = [0.0f32; CONTACT];
+        let mut total = 0.0;
+        for j in -r..=r {
+            let Some((other, _)) = (centre as isize + j)
+                .checked_sub(first as isize)
+                .and_then(|i| self.recent.get(usize::try_from(i).ok()?))
+            else {
+                continue;
+            };
+            let w = weights[(weights.len() as isize / 2 + j) as usize];
+            for (s, v) in sum.iter_mut().zip(other) {
+                *s += w * v;
+            }
+            total += w;
+        }
+        for (x, s) in row.iter_mut().zip(sum) {
+            *x = s / total;
+        }
+        emit(centre, &row, self.recent[centre - first].1, start)
+    }
+
+    /// How far a window's first row (absolute root) lands from where the rows before it were
+    /// heading (the last one plus its step): the emitted root carries this offset, fading out, so
+    /// that a new window does not show as a step of the root.
+    fn continuation_gap(&self, first: &[f32; MOTION_DIM]) -> [f32; 3] {
+        let n = self.history.len();
+        if n < 2 {
+            return [0.0; 3];
+        }
+        let (a, b) = (&self.history[n - 2], &self.history[n - 1]);
+        std::array::from_fn(|i| {
+            let c = TRANSLATION + i;
+            b[c] + (b[c] - a[c]) - first[c]
+        })
+    }
+}
+
+fn emit(
+    frame: usize,
+    row: &[f32; MOTION_DIM],
+    layout: Option<LayoutPair>,
+    start: std::time::Instant,
+) -> OnlinePose {
+    let (local_rot, root, contacts) = decode_frame(row, Vec3::ZERO);
+    OnlinePose {
+        frame,
+        local_rot,
+        root,
+        contacts,
+        layout,
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// The causal smoother of the emitted poses: `row`'s joint rotations (6D) move towards `prev`'s
+/// with weight 1 − `weight`. The root translation is left alone (it is one coherent trajectory
+/// within a window; smoothing it would only add lag).
+fn smooth_pose(row: &mut [f32; MOTION_DIM], prev: &[f32; MOTION_DIM], weight: f32) {
+    let w = weight.clamp(0.0, 1.0);
+    for (r, p) in row[..TRANSLATION].iter_mut().zip(&prev[..TRANSLATION]) {
+        *r = w * *r + (1.0 - w) * p;
+    }
+}
