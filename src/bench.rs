@@ -301,7 +301,7 @@ pub fn run(
     let mut per: Vec<f64> = frames
         .iter()
         .take(2 * cfg.window + 60)
-        .map(|f| op.push(f).map(|p| p.map_or(0.0, |p| p.seconds * 1e3)))
+        .map(|f| op.push(f).map(|p| p.map_or(0.0, |p| p.inference_ms as f64)))
         .collect::<candle_core::Result<_>>()?;
     per.sort_by(f64::total_cmp);
     push(
@@ -366,7 +366,7 @@ pub fn run(
         threads: rayon::current_num_threads(),
         model: name,
         recording: recording.into(),
-        git_commit: crate::cli::git_commit(),
+        git_commit: crate::provenance::git_commit(),
         rows,
         peak_rss_mb: peak,
     })

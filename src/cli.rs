@@ -271,6 +271,10 @@ struct LiveArgs {
     /// lag is (1 − w)/w frames).
     #[arg(long, default_value_t = crate::poser::online::ONLINE_SMOOTHING)]
     smoothing: f32,
+    /// Frames each pose waits for the frames after it (each adds 1/60 s of latency and smooths
+    /// the pose over both sides instead).
+    #[arg(long, default_value_t = 0)]
+    lookahead: usize,
     #[command(flatten)]
     sampling: SamplingArgs,
 }
@@ -677,16 +681,6 @@ fn sha256_file(path: &std::path::Path) -> anyhow::Result<String> {
     Ok(format!("{:x}", sha2::Sha256::digest(&data)))
 }
 
-pub fn git_commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn train(args: TrainArgs) -> anyhow::Result<()> {
     use crate::motion_io::corpus::Corpus;
     use crate::poser::model::LoadedModel;
@@ -749,7 +743,7 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
         (1.0 - settings.clean_fraction) * 100.0,
         settings.uwb_outage_fraction * 100.0
     );
-    rec.git_commit = git_commit();
+    rec.git_commit = crate::provenance::git_commit();
     println!(
         "training {} ({} preset, {} parameters) on {} clips ({:.1} min) for {} epochs",
         model.info.name,
@@ -801,7 +795,7 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
             clips: &clips,
             noise: &crate::signals::NoiseModel::clean(),
             noise_seed: 0,
-            driver: crate::eval::Driver::Offline,
+            driver: crate::poser::frame_driver::Driver::Offline,
             progress: false,
         };
         let r = crate::eval::evaluate_clips(&poser, &settings, &pass, serde_json::Value::Null)?;
@@ -1009,7 +1003,7 @@ fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
     rec.corpus_sha256 = format!("{:x}", hash.finalize());
     rec.corpus_minutes = frames as f32 / 3600.0;
     rec.noise = "measured sensors with uip noise on top (the paper's real-data configuration), rotated about the vertical".into();
-    rec.git_commit = git_commit();
+    rec.git_commit = crate::provenance::git_commit();
     println!(
         "fine-tuning {} on {} recordings ({:.1} min) for {} epochs",
         resume.display(),
@@ -1197,7 +1191,8 @@ fn results(a: ResultsArgs) -> anyhow::Result<()> {
 /// not grow with the recording's length. The output goes to a temporary file moved over `-o` at
 /// the end, so `-o` may name the input and a failed run leaves no half-written recording.
 fn infer(args: InferArgs) -> anyhow::Result<()> {
-    use crate::record::frame_stream::{FramePose, StreamedFrame};
+    use crate::poser::driver::PosedFrame;
+    use crate::record::frame_stream::StreamedFrame;
     use crate::record::mcap_io::{RecordError, ns, pose_settings};
     // a first pass gathers what the output's header holds: the metadata and the gap marks
     let scan = crate::record::scan_frames(&args.file)?;
@@ -1205,8 +1200,8 @@ fn infer(args: InferArgs) -> anyhow::Result<()> {
         anyhow::bail!("{}: holds no sensor frames", args.file.display());
     }
     let (poser, settings) = load_poser(&args.sampling, args.online)?;
-    let kind = crate::eval::Driver::pick(args.online, args.lookahead);
-    let mut driver = crate::eval::FrameDriver::new(&poser, &settings, kind)?;
+    let kind = crate::poser::frame_driver::Driver::pick(args.online, args.lookahead);
+    let mut driver = crate::poser::frame_driver::FrameDriver::new(&poser, &settings, kind)?;
     let mut metadata = scan.metadata.clone();
     let model_meta = metadata.entry("model".into()).or_default();
     model_meta.insert("name".into(), poser.model.info.name.clone());
@@ -1219,7 +1214,7 @@ fn infer(args: InferArgs) -> anyhow::Result<()> {
         let mut gaps = scan.gaps.iter().peekable();
         let mut write = |w: &mut crate::record::RecordingWriter<_>,
                          f: StreamedFrame,
-                         p: FramePose|
+                         p: PosedFrame|
          -> Result<(), RecordError> {
             let (i, t, recv) = (f.index, f.sensor.time, f.receive_ns);
             while let Some(g) = gaps.next_if(|g| g.frame <= i) {
@@ -1236,7 +1231,7 @@ fn infer(args: InferArgs) -> anyhow::Result<()> {
                 recv,
                 &p.local_rot,
                 p.root,
-                p.contact,
+                p.contacts,
                 &pose,
                 p.inference_ms,
             )?;
@@ -1377,7 +1372,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
         clips: &clips,
         noise: &noise,
         noise_seed: args.noise_seed,
-        driver: crate::eval::Driver::pick(args.online, args.lookahead),
+        driver: crate::poser::frame_driver::Driver::pick(args.online, args.lookahead),
         progress: true,
     };
     let described = serde_json::json!({
@@ -1391,7 +1386,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "clips": clips.len(),
         "source": args.corpus.as_ref().map(|c| c.display().to_string()).unwrap_or_else(|| "clips".into()),
         "threads": rayon::current_num_threads(),
-        "git_commit": git_commit(),
+        "git_commit": crate::provenance::git_commit(),
     });
     let report = crate::eval::evaluate_clips(&poser, &settings, &pass, described)?;
     if args.record_in_model {
@@ -1688,7 +1683,7 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
         online: crate::poser::online::OnlineSettings {
             sample: settings.clone(),
             smoothing: args.smoothing,
-            lookahead: 0,
+            lookahead: args.lookahead,
         },
         calibrate: args.calibrate,
         fuser: Default::default(),
@@ -1702,8 +1697,13 @@ fn live(args: LiveArgs) -> anyhow::Result<()> {
         .or_default()
         .insert("settings".into(), serde_json::to_string(&settings)?);
     println!(
-        "listening on {} (online driver, {} {} steps, λ {})",
-        args.listen, settings.sampler, settings.steps, settings.lambda
+        "listening on {} (online driver, {} {} steps, λ {}, lookahead {} frames: +{:.0} ms latency)",
+        args.listen,
+        settings.sampler,
+        settings.steps,
+        settings.lambda,
+        args.lookahead,
+        args.lookahead as f64 * 1000.0 / 60.0
     );
     let stop = std::sync::atomic::AtomicBool::new(false);
     let r = run(&poser, &opts, meta, &stop)?;

@@ -15,6 +15,7 @@ pub mod layout;
 pub mod live;
 pub mod motion_io;
 pub mod poser;
+pub mod provenance;
 pub mod record;
 pub mod results;
 pub mod signals;

@@ -122,7 +122,7 @@ impl Evaluator {
             clips: &clips,
             noise: &model,
             noise_seed: 0,
-            driver: crate::eval::Driver::pick(online, 0),
+            driver: crate::poser::frame_driver::Driver::pick(online, 0),
             progress: false,
         };
         let report = evaluate_clips(poser, sample, &pass, serde_json::to_value(sample)?)?;
@@ -175,7 +175,7 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
     let base = poser.model.info.sampling.clone();
     let mut out = Results {
         command: opts.command.clone(),
-        git_commit: crate::cli::git_commit(),
+        git_commit: crate::provenance::git_commit(),
         threads: rayon::current_num_threads(),
         ..Default::default()
     };

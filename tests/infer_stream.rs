@@ -76,7 +76,7 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
         &poser,
         &rec.frames,
         &settings,
-        ultrapose::eval::Driver::Offline,
+        ultrapose::poser::frame_driver::Driver::Offline,
     )
     .unwrap();
     assert_eq!(pred.motion.len(), whole.motion.len());

@@ -14,6 +14,17 @@ use ultrapose::record::read_recording;
 
 #[test]
 fn replayed_with_loss_jitter_and_reordering_every_frame_is_posed_or_marked() {
+    replay_and_check(0);
+}
+
+#[test]
+fn with_a_lookahead_every_frame_is_posed_too_and_the_held_poses_are_recorded_at_the_end() {
+    replay_and_check(5);
+}
+
+/// Replays three seconds of the demo, impaired, into a live session posing with `lookahead`,
+/// and checks its recording against the online driver on the clean clip.
+fn replay_and_check(lookahead: usize) {
     let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
     // three seconds of the demo
     let mut clip = demo.clone();
@@ -27,7 +38,10 @@ fn replayed_with_loss_jitter_and_reordering_every_frame_is_posed_or_marked() {
         .unwrap()
         .port();
     let listen: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
-    let online = OnlineSettings::default();
+    let online = OnlineSettings {
+        lookahead,
+        ..Default::default()
+    };
     let opts = LiveOptions {
         listen,
         record: Some(out.clone()),
@@ -102,11 +116,12 @@ fn replayed_with_loss_jitter_and_reordering_every_frame_is_posed_or_marked() {
     let mut reference = OnlinePoser::new(&poser, online).unwrap();
     let mut rots = Vec::new();
     let mut roots = Vec::new();
-    for f in &clip.frames[..n] {
-        let p = reference
-            .push(f)
-            .unwrap()
-            .expect("a pose per frame without lookahead");
+    let mut posed: Vec<_> = clip.frames[..n]
+        .iter()
+        .flat_map(|f| reference.push(f).unwrap())
+        .collect();
+    posed.extend(reference.finish());
+    for p in posed {
         rots.push(p.local_rot);
         roots.push(p.root);
     }

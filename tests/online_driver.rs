@@ -4,8 +4,9 @@
 
 use std::path::Path;
 use ultrapose::body::Motion;
-use ultrapose::eval::{Driver, predict};
+use ultrapose::eval::predict;
 use ultrapose::poser::driver::Poser;
+use ultrapose::poser::frame_driver::Driver;
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
 use ultrapose::poser::online::OnlineSettings;
 use ultrapose::record::{Recording, read_recording};

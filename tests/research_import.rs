@@ -302,7 +302,7 @@ fn a_dip_imu_test_split_is_imported_by_subject_and_a_bad_file_is_skipped_and_nam
     );
     // the validation subject s_08 is not in it; the good takes are, named by subject
     assert_eq!(names_in(&out), ["s_09_01.mcap", "s_10_02.mcap"]);
-    let (rec, _) = ultrapose::record::mcap_io::read_recording(&out.join("s_09_01.mcap")).unwrap();
+    let (rec, _) = ultrapose::record::read_recording(&out.join("s_09_01.mcap")).unwrap();
     assert_eq!(rec.meta("provenance", "split"), Some("test"));
 }
 

@@ -154,7 +154,7 @@ impl LiveView {
         }
         if let Some(p) = &f.pose {
             self.pose = Some(crate::body::forward_kinematics(skel, &p.local_rot, p.root));
-            self.inference_ms.push_back(p.seconds * 1000.0);
+            self.inference_ms.push_back(p.inference_ms as f64);
             self.undrawn = f.ready_ns;
         }
         if let Some(l) = f.latency_ms {

@@ -17,6 +17,7 @@ use crate::body::motion::Motion;
 use crate::body::rotation::angle_between;
 use crate::body::sensors::{NUM_PAIRS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
+pub use crate::record::recording::FrameMetrics;
 use crate::signals::SensorFrame;
 use crate::signals::synth::site_distances;
 use glam::{Quat, Vec3};
@@ -47,16 +48,6 @@ pub struct SequenceMetrics {
     pub uwb_violation_max_cm: Option<f64>,
 }
 
-/// Per-frame values for plots.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct FrameMetrics {
-    pub jpe_cm: f32,
-    pub sip_deg: f32,
-    /// Mean |d̂ − d| over the frame's valid pairs, cm (0 without pairs).
-    pub uwb_violation_cm: f32,
-}
-
-/// FK of a motion under the protocol: ignored joints at identity, translation from frame 0.
 /// A pose as the protocol scores it: the ignored joints set to identity.
 fn protocol_pose(local: &[Quat; NUM_JOINTS], root: Vec3, skel: &Skeleton) -> Pose {
     let mut r = *local;

@@ -8,4 +8,4 @@ pub mod run;
 
 pub use metrics::{FrameMetrics, SequenceMetrics, evaluate_sequence, frame_score, per_frame};
 pub use report::EvalReport;
-pub use run::{Driver, EvalPass, FrameDriver, evaluate_clips, predict};
+pub use run::{EvalPass, evaluate_clips, predict};

@@ -3,98 +3,11 @@
 
 use super::{EvalReport, SequenceMetrics, evaluate_sequence};
 use crate::body::{Motion, SensorSites, Skeleton};
-use crate::poser::driver::{PosedFrame, Poser, SequencePoser};
-use crate::poser::online::{OnlinePose, OnlinePoser, OnlineSettings};
+use crate::poser::driver::Poser;
+use crate::poser::frame_driver::{Driver, FrameDriver};
 use crate::poser::sampler::SampleSettings;
-use crate::record::frame_stream::FramePose;
 use crate::record::{Prediction, Recording};
 use crate::signals::{NoiseModel, SensorFrame};
-
-/// Which driver poses: the offline one, or the online one with a lookahead of k frames.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Driver {
-    Offline,
-    Online { lookahead: usize },
-}
-
-impl Driver {
-    /// The online driver with this lookahead where `online`, else the offline one.
-    pub fn pick(online: bool, lookahead: usize) -> Driver {
-        match online {
-            true => Driver::Online { lookahead },
-            false => Driver::Offline,
-        }
-    }
-
-    /// "offline" or "online", as recordings name the driver.
-    pub fn name(self) -> &'static str {
-        match self {
-            Driver::Offline => "offline",
-            Driver::Online { .. } => "online",
-        }
-    }
-}
-
-/// The offline or the online driver, fed one frame at a time.
-pub enum FrameDriver<'a> {
-    Offline(SequencePoser<'a>),
-    Online(OnlinePoser<'a>),
-}
-
-impl<'a> FrameDriver<'a> {
-    pub fn new(
-        poser: &'a Poser,
-        settings: &SampleSettings,
-        driver: Driver,
-    ) -> candle_core::Result<Self> {
-        Ok(match driver {
-            Driver::Online { lookahead } => FrameDriver::Online(OnlinePoser::new(
-                poser,
-                OnlineSettings {
-                    sample: settings.clone(),
-                    lookahead,
-                    ..Default::default()
-                },
-            )?),
-            Driver::Offline => FrameDriver::Offline(SequencePoser::new(poser, settings.clone())),
-        })
-    }
-
-    /// Takes the next frame; returns the frames posed now, in order (the online driver poses
-    /// each frame at once, the offline one a window at a time).
-    pub fn push(&mut self, frame: &SensorFrame) -> candle_core::Result<Vec<FramePose>> {
-        Ok(match self {
-            FrameDriver::Offline(d) => d.push(frame)?.iter().map(offline_pose).collect(),
-            FrameDriver::Online(d) => d.push(frame)?.iter().map(online_pose).collect(),
-        })
-    }
-
-    /// Poses the frames still held back; the sequence has ended.
-    pub fn finish(self) -> candle_core::Result<Vec<FramePose>> {
-        Ok(match self {
-            FrameDriver::Offline(d) => d.finish()?.iter().map(offline_pose).collect(),
-            FrameDriver::Online(mut d) => d.finish().iter().map(online_pose).collect(),
-        })
-    }
-}
-
-fn online_pose(p: &OnlinePose) -> FramePose {
-    FramePose {
-        local_rot: p.local_rot,
-        root: p.root,
-        contact: p.contacts,
-        inference_ms: (p.seconds * 1000.0) as f32,
-    }
-}
-
-fn offline_pose(p: &PosedFrame) -> FramePose {
-    FramePose {
-        local_rot: p.local_rot,
-        root: p.root,
-        contact: p.contacts,
-        inference_ms: p.inference_ms,
-    }
-}
 
 /// Runs the offline or the online driver over a recording's frames.
 pub fn predict(
@@ -113,7 +26,7 @@ pub fn predict(
     let (rots, roots) = posed.iter().map(|p| (p.local_rot, p.root)).unzip();
     Ok(Prediction {
         motion: Motion::new(crate::body::motion::MODEL_FPS, rots, roots),
-        contacts: posed.iter().map(|p| p.contact).collect(),
+        contacts: posed.iter().map(|p| p.contacts).collect(),
         model: poser.model.info.name.clone(),
         settings: settings.clone(),
         driver: name.into(),

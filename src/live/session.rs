@@ -7,12 +7,13 @@ use super::calibration::{Calibrating, Calibration, CalibrationPose, CalibrationP
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
 use super::replay::unix_ns;
-use crate::poser::driver::Poser;
+use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
 use crate::record::mcap_io::{RecordingWriter, pose_settings};
 use crate::record::recording::{GapMark, Metadata};
 use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
+use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -141,7 +142,7 @@ pub enum LiveControl {
 pub struct LiveFrame {
     pub index: u64,
     pub frame: crate::signals::SensorFrame,
-    pub pose: Option<crate::poser::online::OnlinePose>,
+    pub pose: Option<PosedFrame>,
     pub gap: Option<String>,
     /// Capture → pose ready, ms (posed frames).
     pub latency_ms: Option<f64>,
@@ -194,14 +195,7 @@ pub fn run_with(
     }
     let mut calibrating = opts.calibrate.map(Calibrating::new);
     let mut posing = Posing {
-        // live poses are shown as they come: no lookahead
-        online: OnlinePoser::new(
-            poser,
-            OnlineSettings {
-                lookahead: 0,
-                ..opts.online.clone()
-            },
-        )?,
+        online: OnlinePoser::new(poser, opts.online.clone())?,
         // with calibration the metadata is complete only after it: open the file then
         writer: match &opts.record {
             Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, &metadata)?),
@@ -211,6 +205,7 @@ pub fn run_with(
         settings_changed: None,
         settings_applied: None,
         report: LiveReport::default(),
+        taken: VecDeque::new(),
         unposed: Vec::new(),
         ready_ns: 0,
     };
@@ -325,6 +320,7 @@ pub fn run_with(
             posing.process(&f, true, calibration.as_ref())?;
         }
     }
+    posing.finish()?;
     let Posing {
         writer, mut report, ..
     } = posing;
@@ -351,8 +347,11 @@ struct Posing<'p> {
     /// The change applied, with the first frame posed with it, for the next `LiveFrame`.
     settings_applied: Option<(u64, SampleSettings)>,
     report: LiveReport,
-    /// Frames taken unposed since the last pose: (index, sensor time, capture ns).
-    unposed: Vec<(u64, f64, u64)>,
+    /// Frames taken by the poser whose poses have not come out yet (a lookahead holds them):
+    /// (index, sensor time, capture ns).
+    taken: VecDeque<(u64, f64, u64)>,
+    /// Frames posed but not shown since the last shown one, with their poses.
+    unposed: Vec<((u64, f64, u64), PosedFrame)>,
     /// When the newest pose was ready, Unix ns.
     ready_ns: u64,
 }
@@ -365,16 +364,12 @@ impl Posing<'_> {
         self.settings_changed = Some(s);
     }
 
-    /// The settings change (if one waits) as an event at the first frame posed with it: `f`, or
-    /// the oldest frame waiting unposed (its pose comes from `f`'s window).
+    /// The settings change (if one waits) as an event at `f`, the first frame posed with it.
     fn write_change(&mut self, f: &FusedFrame) -> anyhow::Result<()> {
         let Some(s) = self.settings_changed.take() else {
             return Ok(());
         };
-        let (frame, time) = self
-            .unposed
-            .first()
-            .map_or((f.index, f.frame.time), |u| (u.0, u.1));
+        let (frame, time) = (f.index, f.frame.time);
         if let Some(w) = self.writer.as_mut() {
             w.write_settings_change(frame, time, f.receive_ns, &self.settings)?;
         }
@@ -396,19 +391,44 @@ impl Posing<'_> {
         Ok(())
     }
 
-    /// Poses (or only observes, or marks as a gap) and records one frame.
+    /// Records the poses a lookahead still holds: the stream has ended.
+    fn finish(&mut self) -> anyhow::Result<()> {
+        let done = unix_ns();
+        let late = std::mem::take(&mut self.unposed);
+        let held: Vec<_> = self.taken.drain(..).zip(self.online.finish()).collect();
+        self.report.posed_late += late.len() as u64;
+        self.report.posed += held.len() as u64;
+        for ((index, time, _), p) in late.into_iter().chain(held) {
+            if let Some(w) = self.writer.as_mut() {
+                w.write_prediction(
+                    index,
+                    time,
+                    done,
+                    &p.local_rot,
+                    p.root,
+                    p.contacts,
+                    &self.settings,
+                    p.inference_ms,
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Poses (or marks as a gap) and records one frame; returns the pose to show, if any.
     fn process(
         &mut self,
         f: &FusedFrame,
         pose_it: bool,
         cal: Option<&Calibration>,
-    ) -> anyhow::Result<Option<crate::poser::online::OnlinePose>> {
+    ) -> anyhow::Result<Option<PosedFrame>> {
         self.write_change(f)?;
         let Posing {
             online,
             writer,
             settings,
             report,
+            taken,
             unposed,
             ready_ns,
             ..
@@ -432,29 +452,30 @@ impl Posing<'_> {
             }
             return Ok(None);
         }
-        if !pose_it {
-            online.observe(&frame)?;
-            report.behind += 1;
-            unposed.push((f.index, frame.time, f.capture_ns));
-            if let Some(w) = w {
-                w.write_frame(f.index, &frame, f.receive_ns)?;
-            }
-            return Ok(None);
+        // with a lookahead k the pose that comes out is that of the frame taken k frames ago
+        taken.push_back((f.index, frame.time, f.capture_ns));
+        let posed = online.push(&frame)?;
+        if let Some(w) = w.as_deref_mut() {
+            w.write_frame(f.index, &frame, f.receive_ns)?;
         }
-        // without lookahead every frame gives its own pose at once
-        let Some(pose) = online.push(&frame)? else {
-            if let Some(w) = w {
-                w.write_frame(f.index, &frame, f.receive_ns)?;
-            }
+        let Some(pose) = posed else {
             return Ok(None);
         };
+        let Some(of) = taken.pop_front() else {
+            anyhow::bail!("live session: a pose came out for no frame taken");
+        };
+        if !pose_it {
+            report.behind += 1;
+            unposed.push((of, pose));
+            return Ok(None);
+        }
         let done = unix_ns();
         *ready_ns = done;
-        // the frames taken while behind, just before this one, were posed as they came
-        let late = online.take_filled();
-        let ms = (pose.seconds * 1000.0) as f32;
-        for (&(index, time, capture_ns), p) in unposed.iter().zip(&late) {
-            report.posed_late += 1;
+        // the frames posed while behind, just before this one, are recorded with it
+        report.posed_late += unposed.len() as u64;
+        report.posed += 1;
+        report.inference_ms.push(pose.inference_ms as f64);
+        for ((index, time, capture_ns), p) in unposed.drain(..).chain([(of, pose)]) {
             report
                 .latency_ms
                 .push(done.saturating_sub(capture_ns) as f64 / 1e6);
@@ -467,28 +488,9 @@ impl Posing<'_> {
                     p.root,
                     p.contacts,
                     settings,
-                    (p.seconds * 1000.0) as f32,
+                    p.inference_ms,
                 )?;
             }
-        }
-        unposed.clear();
-        report.posed += 1;
-        report.inference_ms.push(pose.seconds * 1000.0);
-        report
-            .latency_ms
-            .push(done.saturating_sub(f.capture_ns) as f64 / 1e6);
-        if let Some(w) = w {
-            w.write_frame(f.index, &frame, f.receive_ns)?;
-            w.write_prediction(
-                f.index,
-                frame.time,
-                done,
-                &pose.local_rot,
-                pose.root,
-                pose.contacts,
-                settings,
-                ms,
-            )?;
         }
         Ok(Some(pose))
     }

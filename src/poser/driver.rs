@@ -250,9 +250,11 @@ impl Poser {
     }
 }
 
-/// One frame posed by the offline driver.
+/// One posed frame, from either driver.
 #[derive(Clone, Copy, Debug)]
 pub struct PosedFrame {
+    /// The frame it poses, counted from the driver's first.
+    pub frame: usize,
     pub local_rot: [Quat; NUM_JOINTS],
     pub root: Vec3,
     pub contacts: [f32; 4],
@@ -260,7 +262,7 @@ pub struct PosedFrame {
     pub layout: Option<LayoutPair>,
     /// The Rotation Estimator's oriented layout P (pelvis-relative, world axes).
     pub oriented: [Vec3; NUM_SENSORS],
-    /// Sampling time of this frame's window, shared over its frames, ms.
+    /// Time spent posing it, ms (offline: its window's, shared over the window's frames).
     pub inference_ms: f32,
 }
 
@@ -419,6 +421,7 @@ impl<'a> SequencePoser<'a> {
             }
             let (local_rot, root, contacts) = decode_frame(&row, Vec3::ZERO);
             out.push(PosedFrame {
+                frame: f,
                 local_rot,
                 root,
                 contacts,

@@ -12,6 +12,7 @@ pub mod schedule;
 pub use config::{Ablation, PoserConfig};
 pub mod driver;
 pub mod features;
+pub mod frame_driver;
 pub mod guidance;
 pub mod model;
 pub mod online;

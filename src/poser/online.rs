@@ -17,18 +17,18 @@
 //! the root blends over from one to the other instead of stepping.
 
 use super::config::MOTION_DIM;
-use super::driver::{Poser, inputs};
+use super::driver::{PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
 use super::stream::{FrameCondition, FrameNet, LstmState};
-use crate::body::skeleton::NUM_JOINTS;
+use crate::body::sensors::NUM_SENSORS;
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
 use crate::signals::synth::site_distances;
 use candle_core::{Device, Result, Tensor};
-use glam::{Quat, Vec3};
+use glam::Vec3;
 use std::cell::RefCell;
 use std::collections::VecDeque;
 
@@ -80,19 +80,6 @@ impl OnlineSettings {
             lookahead: 0,
         }
     }
-}
-
-/// One emitted pose.
-#[derive(Clone, Copy, Debug)]
-pub struct OnlinePose {
-    /// The frame it poses, counted from the driver's first (with a lookahead, k frames before
-    /// the newest).
-    pub frame: usize,
-    pub local_rot: [Quat; NUM_JOINTS],
-    pub root: Vec3,
-    pub contacts: [f32; 4],
-    pub layout: Option<LayoutPair>,
-    pub seconds: f64,
 }
 
 /// One diffusion step of the current window: its training-schedule step, its token e_t and the
@@ -147,14 +134,12 @@ pub struct OnlinePoser<'a> {
     emitted: Option<[f32; MOTION_DIM]>,
     last_distances: Option<[f32; 15]>,
     count: usize,
-    /// Poses of the frames `observe` took, oldest first, for `take_filled`.
-    filled: Vec<OnlinePose>,
     /// The refinement's correction, smoothed over frames.
     correction: [f32; MOTION_DIM],
     /// What the emitted root is moved by since the last window started (fading out).
     root_offset: [f32; 3],
     /// With a lookahead k: the last 2k + 1 rows before smoothing, with their layouts.
-    recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>)>,
+    recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>, [Vec3; NUM_SENSORS])>,
 }
 
 impl<'a> OnlinePoser<'a> {
@@ -169,7 +154,6 @@ impl<'a> OnlinePoser<'a> {
             emitted: None,
             last_distances: None,
             count: 0,
-            filled: Vec::new(),
             correction: [0.0; MOTION_DIM],
             root_offset: [0.0; 3],
             recent: VecDeque::new(),
@@ -185,19 +169,6 @@ impl<'a> OnlinePoser<'a> {
             self.window = None;
         }
         self.settings.sample = sample;
-    }
-
-    /// Poses a frame without returning its pose, for a caller that is behind real time; the
-    /// pose waits for [`Self::take_filled`].
-    pub fn observe(&mut self, frame: &SensorFrame) -> Result<()> {
-        let pose = self.push(frame)?;
-        self.filled.extend(pose);
-        Ok(())
-    }
-
-    /// The poses of the frames `observe` took since the last call, oldest first.
-    pub fn take_filled(&mut self) -> Vec<OnlinePose> {
-        std::mem::take(&mut self.filled)
     }
 
     /// A new window after the last sampled rows, with a state for every step of the sampler.
@@ -234,7 +205,7 @@ impl<'a> OnlinePoser<'a> {
 
     /// Takes the next frame; returns its pose (with a lookahead k, the pose of the frame k
     /// before it, none for the first k frames).
-    pub fn push(&mut self, frame: &SensorFrame) -> Result<Option<OnlinePose>> {
+    pub fn push(&mut self, frame: &SensorFrame) -> Result<Option<PosedFrame>> {
         let start = std::time::Instant::now();
         let cfg = &self.poser.model.net.config;
         let (f, _) = frame.sanitized();
@@ -256,6 +227,7 @@ impl<'a> OnlinePoser<'a> {
         let cond = self
             .net
             .condition(&inp.x_imu, &inp.layout, window.estimator.as_mut());
+        let oriented = cond.oriented();
         let settings = SampleSettings {
             seed: self.settings.sample.seed.wrapping_add(self.count as u64),
             ..self.settings.sample.clone()
@@ -324,9 +296,9 @@ impl<'a> OnlinePoser<'a> {
             }
             self.emitted = Some(row);
             let frame = self.count - 1;
-            return Ok(Some(emit(frame, &row, inp.pairs[0], start)));
+            return Ok(Some(emit(frame, &row, (inp.pairs[0], oriented), start)));
         }
-        self.recent.push_back((row, inp.pairs[0]));
+        self.recent.push_back((row, inp.pairs[0], oriented));
         if self.recent.len() > 2 * k + 1 {
             self.recent.pop_front();
         }
@@ -337,7 +309,7 @@ impl<'a> OnlinePoser<'a> {
     }
 
     /// The poses still waiting for frames after them: the sequence has ended.
-    pub fn finish(&mut self) -> Vec<OnlinePose> {
+    pub fn finish(&mut self) -> Vec<PosedFrame> {
         let start = std::time::Instant::now();
         let k = self.settings.lookahead;
         let first = self.count.saturating_sub(k);
@@ -350,7 +322,7 @@ impl<'a> OnlinePoser<'a> {
 
     /// The pose of frame `centre` (one of `recent`), smoothed over the rows up to the lookahead
     /// on either side that exist.
-    fn centred(&self, centre: usize, start: std::time::Instant) -> OnlinePose {
+    fn centred(&self, centre: usize, start: std::time::Instant) -> PosedFrame {
         let weights = gaussian_weights(SMOOTHING_SIGMA);
         let r = (weights.len() / 2).min(self.settings.lookahead) as isize;
         let first = self.count - self.recent.len();
@@ -358,7 +330,7 @@ impl<'a> OnlinePoser<'a> {
         let mut sum = [0.0f32; CONTACT];
         let mut total = 0.0;
         for j in -r..=r {
-            let Some((other, _)) = (centre as isize + j)
+            let Some((other, ..)) = (centre as isize + j)
                 .checked_sub(first as isize)
                 .and_then(|i| self.recent.get(usize::try_from(i).ok()?))
             else {
@@ -373,7 +345,8 @@ impl<'a> OnlinePoser<'a> {
         for (x, s) in row.iter_mut().zip(sum) {
             *x = s / total;
         }
-        emit(centre, &row, self.recent[centre - first].1, start)
+        let (_, layout, oriented) = self.recent[centre - first];
+        emit(centre, &row, (layout, oriented), start)
     }
 
     /// How far a window's first row (absolute root) lands from where the rows before it were
@@ -392,20 +365,23 @@ impl<'a> OnlinePoser<'a> {
     }
 }
 
+/// The posed frame of a row, with its layouts (canonical pair, oriented) and the time since
+/// `start`.
 fn emit(
     frame: usize,
     row: &[f32; MOTION_DIM],
-    layout: Option<LayoutPair>,
+    (layout, oriented): (Option<LayoutPair>, [Vec3; NUM_SENSORS]),
     start: std::time::Instant,
-) -> OnlinePose {
+) -> PosedFrame {
     let (local_rot, root, contacts) = decode_frame(row, Vec3::ZERO);
-    OnlinePose {
+    PosedFrame {
         frame,
         local_rot,
         root,
         contacts,
         layout,
-        seconds: start.elapsed().as_secs_f64(),
+        oriented,
+        inference_ms: (start.elapsed().as_secs_f64() * 1000.0) as f32,
     }
 }
 

@@ -4,12 +4,12 @@
 
 use super::mcap_io::{ReadReport, RecordError, for_each_message_in, ns, open, wxyz_quat};
 use super::proto;
+use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, Prediction, Recording, SettingsChange};
 use super::topics;
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::body::skeleton::NUM_JOINTS;
-use crate::eval::FrameMetrics;
 use crate::poser::sampler::{SampleSettings, Sampler};
 use crate::signals::SensorFrame;
 use glam::{Quat, Vec3};
@@ -511,4 +511,37 @@ impl Collector {
             ..Default::default()
         }
     }
+}
+
+/// Reads a whole recording into memory. Frames are indexed densely by their frame number; frame
+/// numbers that never arrived become empty (invalid) frames with a gap mark.
+pub fn read_recording(path: &Path) -> Result<(Recording, ReadReport), RecordError> {
+    read_recording_from(std::io::BufReader::new(open(path)?), path)
+}
+
+/// As [`read_recording`], from any byte source; `path` names it in errors.
+pub fn read_recording_from(
+    source: impl Read,
+    path: &Path,
+) -> Result<(Recording, ReadReport), RecordError> {
+    let mut all = Collector::default();
+    let summary = stream_frames_from(source, path, |f| {
+        all.push(f);
+        Ok(())
+    })?;
+    if all.is_empty() {
+        return Err(RecordError::Corrupt {
+            file: path.to_owned(),
+            msg: if summary.report.truncated {
+                "cut off before its first complete frame".into()
+            } else {
+                "holds no sensor frames".into()
+            },
+        });
+    }
+    let mut rec = all.take();
+    rec.metadata = summary.metadata;
+    rec.gaps = summary.gaps;
+    rec.settings_changes = summary.settings_changes;
+    Ok((rec, summary.report))
 }

@@ -5,14 +5,13 @@
 //! streams records without loading the file and recovers what such a file holds.
 
 use super::foxglove_geometry as geo;
-use super::frame_stream::{Collector, stream_frames_from};
 use super::proto;
+use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, Recording};
 use super::topics;
 use crate::body::fk::forward_kinematics;
 use crate::body::sensors::{NUM_PAIRS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
-use crate::eval::FrameMetrics;
 use crate::poser::sampler::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::synth::site_distances;
@@ -793,37 +792,4 @@ pub fn for_each_message_in(
         return Err(corrupt("no channels (empty or not an MCAP file)".into()));
     }
     Ok(report)
-}
-
-/// Reads a whole recording into memory. Frames are indexed densely by their frame number; frame
-/// numbers that never arrived become empty (invalid) frames with a gap mark.
-pub fn read_recording(path: &Path) -> Result<(Recording, ReadReport), RecordError> {
-    read_recording_from(std::io::BufReader::new(open(path)?), path)
-}
-
-/// As [`read_recording`], from any byte source; `path` names it in errors.
-pub fn read_recording_from(
-    source: impl Read,
-    path: &Path,
-) -> Result<(Recording, ReadReport), RecordError> {
-    let mut all = Collector::default();
-    let summary = stream_frames_from(source, path, |f| {
-        all.push(f);
-        Ok(())
-    })?;
-    if all.is_empty() {
-        return Err(RecordError::Corrupt {
-            file: path.to_owned(),
-            msg: if summary.report.truncated {
-                "cut off before its first complete frame".into()
-            } else {
-                "holds no sensor frames".into()
-            },
-        });
-    }
-    let mut rec = all.take();
-    rec.metadata = summary.metadata;
-    rec.gaps = summary.gaps;
-    rec.settings_changes = summary.settings_changes;
-    Ok((rec, summary.report))
 }

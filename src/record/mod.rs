@@ -7,8 +7,8 @@ pub mod mcap_io;
 pub mod proto;
 pub mod recording;
 
-pub use frame_stream::{StreamedFrame, scan_frames, stream_frames};
-pub use mcap_io::{ReadReport, RecordingWriter, read_recording};
+pub use frame_stream::{StreamedFrame, read_recording, scan_frames, stream_frames};
+pub use mcap_io::{ReadReport, RecordingWriter};
 pub use recording::{Prediction, Recording};
 
 /// Channel topics; they mirror the Rerun entity tree.

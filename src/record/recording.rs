@@ -2,7 +2,6 @@
 //! per-frame scores and capture metadata.
 
 use crate::body::motion::Motion;
-use crate::eval::FrameMetrics;
 use crate::poser::sampler::SampleSettings;
 use crate::signals::SensorFrame;
 use std::collections::BTreeMap;
@@ -135,4 +134,13 @@ impl Recording {
         }
         rec
     }
+}
+
+/// A frame's scores as a recording keeps them for plots (the evaluation computes them).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameMetrics {
+    pub jpe_cm: f32,
+    pub sip_deg: f32,
+    /// Mean |d̂ − d| over the frame's valid pairs, cm (0 without pairs).
+    pub uwb_violation_cm: f32,
 }

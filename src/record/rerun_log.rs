@@ -5,11 +5,11 @@
 //! carries the `frame` and `sensor_time` timelines. Offline export sends whole columns at once;
 //! live logging sends one frame at a time through the same per-frame content.
 
+use super::recording::FrameMetrics;
 use super::recording::{GapMark, Recording, SettingsChange};
 use crate::body::fk::Pose;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES, SensorSites};
 use crate::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton};
-use crate::eval::FrameMetrics;
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
 use crate::signals::synth::site_distances;
