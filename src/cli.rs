@@ -41,20 +41,20 @@ enum Command {
     ImportDataset {
         file: PathBuf,
         #[arg(long, value_enum)]
-        format: crate::motion_io::research::ResearchFormat,
+        format: crate::record::research::ResearchFormat,
         /// Stored index of each of lw, rw, lk, rk, head, root (default: the format's).
         /// `-o` names the recording, or for `processed-pt` the folder for its takes.
-        #[arg(long, value_parser = crate::motion_io::research::parse_order)]
+        #[arg(long, value_parser = crate::record::research::parse_order)]
         sensor_order: Option<[usize; 6]>,
         /// Unit of the stored accelerations.
         #[arg(long, value_enum, default_value_t)]
-        acc_unit: crate::motion_io::research::AccUnit,
+        acc_unit: crate::record::research::AccUnit,
         /// Import a whole split as the reference splits the dataset: FILE is then the dataset's
         /// folder (DIP_IMU/, TotalCapture_Real_60FPS/, UIP-DB's subjects, or the folder of a
         /// processed split: `<split>.pt`, or GIP-DB's `<split>/person{1,2}/<split>.pt`) and `-o`
         /// the folder for its takes.
         #[arg(long, value_enum)]
-        split: Option<crate::motion_io::research_splits::Split>,
+        split: Option<crate::record::research_splits::Split>,
         #[arg(short, long)]
         out: PathBuf,
     },
@@ -494,7 +494,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             split,
             out,
         } => {
-            let opts = crate::motion_io::research::ResearchOptions {
+            let opts = crate::record::research::ResearchOptions {
                 format,
                 sensor_order,
                 acc_unit,
@@ -1033,11 +1033,11 @@ fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
 /// (many takes) the folder that receives `<take>.mcap` for each.
 fn import_dataset(
     file: &std::path::Path,
-    opts: &crate::motion_io::research::ResearchOptions,
+    opts: &crate::record::research::ResearchOptions,
     out: &std::path::Path,
 ) -> anyhow::Result<()> {
-    let takes = crate::motion_io::research::import_research(file, opts)?;
-    let split = opts.format == crate::motion_io::research::ResearchFormat::ProcessedPt;
+    let takes = crate::record::research::import_research(file, opts)?;
+    let split = opts.format == crate::record::research::ResearchFormat::ProcessedPt;
     if split {
         std::fs::create_dir_all(out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
@@ -1057,16 +1057,16 @@ fn import_dataset(
 /// and skipped; the others are written, and the command then fails saying how many were skipped.
 fn import_dataset_split(
     root: &std::path::Path,
-    opts: &crate::motion_io::research::ResearchOptions,
-    split: crate::motion_io::research_splits::Split,
+    opts: &crate::record::research::ResearchOptions,
+    split: crate::record::research_splits::Split,
     out: &std::path::Path,
 ) -> anyhow::Result<()> {
-    use crate::motion_io::research_splits::{split_files, take_name};
+    use crate::record::research_splits::{split_files, take_name};
     let files = split_files(opts.format, root, split).map_err(|e| anyhow::anyhow!(e))?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let (mut takes, mut skipped) = (0, 0);
     for file in &files {
-        match crate::motion_io::research::import_research(file, opts) {
+        match crate::record::research::import_research(file, opts) {
             Ok(imported) => {
                 for mut take in imported {
                     let name = take_name(root, file, &take.name);
@@ -1101,7 +1101,7 @@ fn import_dataset_split(
 /// Writes one imported take and prints what its checks found.
 fn write_take(
     path: &std::path::Path,
-    take: &crate::motion_io::research::ResearchImport,
+    take: &crate::record::research::ResearchImport,
     source: &std::path::Path,
 ) -> anyhow::Result<()> {
     let r = &take.report;

@@ -60,7 +60,7 @@ pub fn dw3000_line(data: &[u8]) {
 
 /// A research-dataset pickle, read as each format.
 pub fn research_pickle(data: &[u8]) {
-    use crate::motion_io::research::{ResearchFormat, ResearchOptions, import_research_bytes};
+    use crate::record::research::{ResearchFormat, ResearchOptions, import_research_bytes};
     for format in [
         ResearchFormat::DipImu,
         ResearchFormat::TotalCapture,

@@ -1,7 +1,8 @@
 //! ultrapose: wearable full-body motion capture from six IMUs and UWB ranging.
 //!
 //! The modules follow the data flow: `body` → `motion_io` → `signals` → `layout` → `poser` →
-//! `eval` / `record` → `live` → `app`.
+//! `record` → `eval` → `live` → `app`, each using only those before it (docs/architecture.md;
+//! `tests/architecture.rs` checks it).
 
 #[cfg(feature = "app")]
 pub mod app;

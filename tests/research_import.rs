@@ -4,7 +4,7 @@
 use glam::{Mat3, Quat, Vec3};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use ultrapose::motion_io::research::{AccUnit, ResearchFormat, ResearchOptions, import_research};
+use ultrapose::record::research::{AccUnit, ResearchFormat, ResearchOptions, import_research};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -233,7 +233,7 @@ fn a_processed_torch_split_gives_one_recording_per_take() {
     assert_eq!(rec.meta("provenance", "take"), Some("0"));
     // a cut archive is refused with the file named
     let bytes = std::fs::read(fixture("processed_split_fixture.pt")).unwrap();
-    let e = ultrapose::motion_io::research::import_research_bytes(
+    let e = ultrapose::record::research::import_research_bytes(
         Path::new("cut.pt"),
         &bytes[..bytes.len() - 300],
         &opts(ResearchFormat::ProcessedPt),

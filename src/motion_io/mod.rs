@@ -7,8 +7,6 @@ pub mod bvh;
 pub mod corpus;
 pub mod pickle;
 pub mod resample;
-pub mod research;
-pub mod research_splits;
 pub mod retarget;
 pub mod source;
 pub mod torch_pt;

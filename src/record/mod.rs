@@ -1,11 +1,14 @@
 //! Recordings and exports: the `.mcap` recording format every part of ultrapose reads and writes,
-//! Rerun logging, and exports to BVH, AMASS-style npz and CSV.
+//! the research datasets' takes imported as recordings, Rerun logging, and exports to BVH,
+//! AMASS-style npz and CSV.
 
 pub mod foxglove_geometry;
 pub mod frame_stream;
 pub mod mcap_io;
 pub mod proto;
 pub mod recording;
+pub mod research;
+pub mod research_splits;
 
 pub use frame_stream::{StreamedFrame, read_recording, scan_frames, stream_frames};
 pub use mcap_io::{ReadReport, RecordingWriter};

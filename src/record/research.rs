@@ -4,13 +4,13 @@
 //! them. Each file is checked on the way in: shapes, missing values, acceleration units against
 //! what the ground-truth motion implies, and the sensor order against the ground-truth bones.
 
-use super::pickle::{self, NdArray, Py};
-use super::{ImportError, read_bytes};
+use super::Recording;
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::rotation::{angle_between, axis_angle_to_quat};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_JOINTS, SENSOR_NAMES};
 use crate::body::skeleton::Skeleton;
-use crate::record::Recording;
+use crate::motion_io::pickle::{self, NdArray, Py};
+use crate::motion_io::{ImportError, read_bytes};
 use crate::signals::NoiseModel;
 use glam::{Mat3, Quat, Vec3};
 use std::path::Path;
@@ -182,7 +182,7 @@ pub fn import_research_bytes(
         .file_stem()
         .map_or("take".into(), |s| s.to_string_lossy().to_string());
     if opts.format == ResearchFormat::ProcessedPt {
-        let root = super::torch_pt::load(bytes).map_err(bad)?;
+        let root = crate::motion_io::torch_pt::load(bytes).map_err(bad)?;
         let list = |key: &str| -> Result<&[Py], String> {
             match root.get(key) {
                 Some(Py::List(l)) => Ok(l),
