@@ -83,6 +83,12 @@ enum Command {
     },
     /// Print what a recording holds: channels, frames, duration, metadata, gaps.
     Info { file: PathBuf },
+    /// Write a clean, indexed copy of a damaged or cut-off recording from what is intact.
+    Recover {
+        file: PathBuf,
+        #[arg(short, long)]
+        out: PathBuf,
+    },
     /// Run the poser on a recording's sensor data and write the recording with predictions.
     Infer(InferArgs),
     /// Export a recording: to Rerun (.rrd or a viewer), BVH, AMASS-style npz, CSV.
@@ -576,6 +582,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Info { file } => info(&file),
+        Command::Recover { file, out } => recover(&file, &out),
         Command::Infer(args) => infer(args),
         Command::Metrics { files, json } => metrics(&files, json.as_deref()),
         Command::Export(args) => export(args),
@@ -820,6 +827,25 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
         state.epoch,
         state.step,
         state.seconds
+    );
+    Ok(())
+}
+
+fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    let (rec, report) = crate::record::read_recording(file)?;
+    crate::poser::model::replace_file(out, |tmp| {
+        Ok(crate::record::mcap_io::write_recording(tmp, &rec)?)
+    })?;
+    let what = match (report.damage(), report.truncated) {
+        (Some(d), _) => d,
+        (None, true) => "the file was cut off; every complete chunk was kept".into(),
+        (None, false) => "nothing was damaged".into(),
+    };
+    println!(
+        "{}: {} frames recovered into {} ({what})",
+        file.display(),
+        rec.frames.len(),
+        out.display()
     );
     Ok(())
 }

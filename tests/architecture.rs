@@ -82,5 +82,9 @@ fn no_module_imports_one_above_it() {
     }
     upward.sort();
     upward.dedup();
-    assert!(upward.is_empty(), "imports that reach up:\n{}", upward.join("\n"));
+    assert!(
+        upward.is_empty(),
+        "imports that reach up:\n{}",
+        upward.join("\n")
+    );
 }

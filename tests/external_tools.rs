@@ -49,6 +49,33 @@ fn recordings_open_with_the_python_mcap_reader_and_foxglove_schemas() {
 }
 
 #[test]
+fn a_recovered_damaged_recording_opens_in_the_python_mcap_reader_with_its_indexes() {
+    let dir = tempfile::tempdir().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/demo.mcap");
+    let mut bytes = std::fs::read(&demo).unwrap();
+    let chunks = common::mcap_chunks(&bytes);
+    for c in [3, chunks.len() / 2] {
+        common::damage_chunk(&mut bytes, chunks[c]);
+    }
+    let (bad, out) = (
+        dir.path().join("damaged.mcap"),
+        dir.path().join("recovered.mcap"),
+    );
+    std::fs::write(&bad, &bytes).unwrap();
+    ultrapose(&[
+        "recover",
+        bad.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    python(
+        ".ci/check_recording.py",
+        &[out.to_str().unwrap(), "--prediction"],
+        &["mcap", "foxglove_schemas_protobuf", "google.protobuf"],
+    );
+}
+
+#[test]
 fn exports_open_in_rerun_numpy_and_a_pypi_bvh_parser() {
     let dir = tempfile::tempdir().unwrap();
     let d = |n: &str| dir.path().join(n).to_str().unwrap().to_owned();

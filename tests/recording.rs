@@ -1,5 +1,7 @@
 //! The MCAP recording format: bit-exact round trips, damaged files, and a writer killed mid-stream.
 
+mod common;
+
 use glam::{Quat, Vec3};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -248,5 +250,87 @@ fn a_killed_writer_leaves_a_readable_file() {
     assert_eq!(rec.frames.len() % 60, 0, "whole flushed seconds survive");
     for (i, f) in rec.frames.iter().enumerate() {
         assert_eq!(*f, frame(i));
+    }
+}
+
+/// Every message of a file in order: (topic, log time, data).
+fn messages(path: &Path) -> (Vec<(String, u64, Vec<u8>)>, ultrapose::record::ReadReport) {
+    let mut all = Vec::new();
+    let report = ultrapose::record::mcap_io::for_each_message(
+        path,
+        |topic, _, t, data| {
+            all.push((topic.to_owned(), t, data.to_vec()));
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    (all, report)
+}
+
+#[test]
+fn a_damaged_chunk_loses_only_its_own_messages_and_says_which() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rec.mcap");
+    write_recording(&path, &sample_recording(3000)).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let (original, _) = messages(&path);
+    let all = common::mcap_chunks(&bytes);
+    let n = all.len();
+    assert!(n >= 10, "{n} chunks");
+    // the first chunk holds the channels' definitions: damage it apart (below)
+    for k in [1, 3, n.div_ceil(10)] {
+        let hit: Vec<usize> = (0..k).map(|i| 1 + i * (n - 2) / k).collect();
+        let mut damaged = bytes.clone();
+        for &c in &hit {
+            common::damage_chunk(&mut damaged, all[c]);
+        }
+        let bad = dir.path().join(format!("damaged-{k}.mcap"));
+        std::fs::write(&bad, &damaged).unwrap();
+        let (read, report) = messages(&bad);
+        // the lost ranges are exactly the damaged chunks'
+        let lost: Vec<(u64, u64)> = report.lost.iter().map(|l| (l.start_ns, l.end_ns)).collect();
+        let want: Vec<(u64, u64)> = hit.iter().map(|&c| (all[c].2, all[c].3)).collect();
+        assert_eq!(lost, want, "{k} damaged chunks");
+        assert_eq!(report.orphaned_messages, 0);
+        // what was read is the original, bit-exact, less one run of messages per damaged chunk,
+        // each inside its chunk's time range
+        let mut runs = Vec::new();
+        let mut i = 0;
+        for m in &read {
+            let start = i;
+            while original[i] != *m {
+                i += 1;
+            }
+            if i > start {
+                runs.push(&original[start..i]);
+            }
+            i += 1;
+        }
+        if i < original.len() {
+            runs.push(&original[i..]);
+        }
+        assert_eq!(runs.len(), k, "one run lost per damaged chunk");
+        for (run, (s, e)) in runs.iter().zip(&want) {
+            assert!(run.iter().all(|m| (*s..=*e).contains(&m.1)));
+        }
+        // and the recording reads, with the lost frames as gaps
+        let (rec, report) = read_recording(&bad).unwrap();
+        assert_eq!(rec.frames.len(), 3000);
+        assert!(
+            report
+                .damage()
+                .unwrap()
+                .contains(&format!("{k} damaged chunk"))
+        );
+    }
+    // a damaged first chunk takes the channel definitions with it: what follows is counted
+    let mut damaged = bytes.clone();
+    common::damage_chunk(&mut damaged, all[0]);
+    let bad = dir.path().join("first.mcap");
+    std::fs::write(&bad, &damaged).unwrap();
+    match ultrapose::record::mcap_io::for_each_message(&bad, |_, _, _, _| Ok(()), |_| {}) {
+        Ok(report) => assert!(report.orphaned_messages > 0 && report.lost.len() == 1),
+        Err(e) => assert!(!e.to_string().contains('\n')),
     }
 }

@@ -184,8 +184,10 @@ impl UltraposeApp {
     /// model). A file that cannot be read leaves everything as it was and shows why.
     pub fn open(&mut self, path: &Path) {
         match load_any(path, &self.files.noise) {
-            Ok(rec) => {
+            Ok((rec, damage)) => {
                 self.state.open(path, rec);
+                // a damaged file opens with what was intact, and says what was lost
+                self.state.error = damage;
                 if self.state.current.is_none() {
                     self.rerun(false);
                 }
@@ -329,22 +331,26 @@ impl UltraposeApp {
     }
 }
 
-/// Reads a recording or imports a motion file and synthesizes its sensors.
-pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<Recording> {
+/// Reads a recording or imports a motion file and synthesizes its sensors; with a line on what
+/// a damaged recording lost.
+pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<(Recording, Option<String>)> {
     let is_mcap = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     if is_mcap {
-        return Ok(crate::record::read_recording(path)?.0);
+        let (rec, report) = crate::record::read_recording(path)?;
+        let damage = report.damage().map(|d| format!("{}: {d}", path.display()));
+        return Ok((rec, damage));
     }
     let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
     let clip = crate::motion_io::import(path, &Default::default())?;
-    Ok(Recording::synthesized(
+    let rec = Recording::synthesized(
         &clip.motion,
         &noise,
         0,
         &[("source_file", path.display().to_string())],
-    ))
+    );
+    Ok((rec, None))
 }
 
 fn save_png(

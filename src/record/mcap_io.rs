@@ -514,8 +514,43 @@ pub struct ReadReport {
     /// The file ends without its footer: the writer stopped early (crash, kill, full disk).
     /// Everything before the last complete chunk was recovered.
     pub truncated: bool,
+    /// Damaged chunks skipped (they fail their CRC, do not decompress or do not parse): the log
+    /// time range of each (ns, first and last message), and why. Every intact chunk is read.
+    pub lost: Vec<LostChunk>,
+    /// Messages skipped because the damaged chunks held their channel's definition.
+    pub orphaned_messages: usize,
     pub first_log_ns: Option<u64>,
     pub last_log_ns: Option<u64>,
+}
+
+/// A damaged chunk the reader skipped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LostChunk {
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub why: String,
+}
+
+impl ReadReport {
+    /// One line for a warning: how much was lost and where, or `None` when nothing was.
+    pub fn damage(&self) -> Option<String> {
+        let (first, last) = (self.lost.first()?, self.lost.last()?);
+        let mut line = format!(
+            "{} damaged chunk{} skipped ({}), messages logged {:.3} s to {:.3} s lost",
+            self.lost.len(),
+            if self.lost.len() == 1 { "" } else { "s" },
+            first.why,
+            first.start_ns as f64 / 1e9,
+            last.end_ns as f64 / 1e9
+        );
+        if self.orphaned_messages > 0 {
+            line += &format!(
+                "; {} later messages lost with their channel's definition",
+                self.orphaned_messages
+            );
+        }
+        Some(line)
+    }
 }
 
 /// Our largest record (a chunk) is a few hundred kB; anything claiming more than this is damage.
@@ -731,12 +766,27 @@ pub fn for_each_message_in(
                     continue;
                 };
                 let records = match &record {
-                    mcap::records::Record::Chunk { header, data } => chunk_records(header, data)
-                        .map_err(corrupt)?
-                        .iter()
-                        .map(|(op, body)| parse(*op, body))
-                        .filter_map(Result::transpose)
-                        .collect::<Result<Vec<_>, _>>()?,
+                    // a damaged chunk loses its own messages only: MCAP chunks are independent
+                    mcap::records::Record::Chunk { header, data } => {
+                        let opened = chunk_records(header, data).and_then(|records| {
+                            records
+                                .iter()
+                                .map(|(op, body)| parse(*op, body).map_err(|e| e.to_string()))
+                                .filter_map(Result::transpose)
+                                .collect::<Result<Vec<_>, _>>()
+                        });
+                        match opened {
+                            Ok(records) => records,
+                            Err(why) => {
+                                report.lost.push(LostChunk {
+                                    start_ns: header.message_start_time,
+                                    end_ns: header.message_end_time,
+                                    why,
+                                });
+                                continue;
+                            }
+                        }
+                    }
                     _ => vec![record],
                 };
                 for record in records {
@@ -756,6 +806,10 @@ pub fn for_each_message_in(
                         }
                         mcap::records::Record::Message { header, data } => {
                             let Some(&ci) = channels.get(&header.channel_id) else {
+                                if !report.lost.is_empty() {
+                                    report.orphaned_messages += 1;
+                                    continue;
+                                }
                                 return Err(corrupt(format!(
                                     "message on unknown channel {}",
                                     header.channel_id
@@ -787,6 +841,9 @@ pub fn for_each_message_in(
     }
     if !seen_footer {
         report.truncated = true;
+    }
+    if let Some(line) = report.damage() {
+        tracing::warn!("{}: {line}", path.display());
     }
     if report.channels.is_empty() {
         return Err(corrupt("no channels (empty or not an MCAP file)".into()));
