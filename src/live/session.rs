@@ -399,18 +399,13 @@ impl Posing<'_> {
         self.report.posed_late += late.len() as u64;
         self.report.posed += held.len() as u64;
         for ((index, time, _), p) in late.into_iter().chain(held) {
-            if let Some(w) = self.writer.as_mut() {
-                w.write_prediction(
-                    index,
-                    time,
-                    done,
-                    &p.local_rot,
-                    p.root,
-                    p.contacts,
-                    &self.settings,
-                    p.inference_ms,
-                )?;
-            }
+            write_pose(
+                self.writer.as_mut(),
+                (index, time),
+                done,
+                &p,
+                &self.settings,
+            )?;
         }
         Ok(())
     }
@@ -479,21 +474,33 @@ impl Posing<'_> {
             report
                 .latency_ms
                 .push(done.saturating_sub(capture_ns) as f64 / 1e6);
-            if let Some(w) = w.as_deref_mut() {
-                w.write_prediction(
-                    index,
-                    time,
-                    done,
-                    &p.local_rot,
-                    p.root,
-                    p.contacts,
-                    settings,
-                    p.inference_ms,
-                )?;
-            }
+            write_pose(w.as_deref_mut(), (index, time), done, &p, settings)?;
         }
         Ok(Some(pose))
     }
+}
+
+/// Writes a frame's pose, ready at `ready_ns`, into the live recording where one is written.
+fn write_pose<W: std::io::Write + std::io::Seek>(
+    w: Option<&mut RecordingWriter<W>>,
+    (index, time): (u64, f64),
+    ready_ns: u64,
+    p: &PosedFrame,
+    settings: &crate::record::proto::PoseSettings,
+) -> anyhow::Result<()> {
+    if let Some(w) = w {
+        w.write_prediction(
+            index,
+            time,
+            ready_ns,
+            &p.local_rot,
+            p.root,
+            p.contacts,
+            settings,
+            p.inference_ms,
+        )?;
+    }
+    Ok(())
 }
 
 fn print_status(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) {

@@ -216,14 +216,14 @@ impl<'a> OnlinePoser<'a> {
             &mut self.tracker,
             predicted.as_ref(),
         );
-        if self
-            .window
-            .as_ref()
-            .is_none_or(|w| w.frames >= cfg.window.max(1))
-        {
-            self.window = Some(self.start_window()?);
-        }
-        let window = self.window.as_mut().expect("a window");
+        // a window ends after the model's window length; a new one starts after its rows
+        let window = match self.window.take() {
+            Some(w) if w.frames < cfg.window.max(1) => self.window.insert(w),
+            _ => {
+                let w = self.start_window()?;
+                self.window.insert(w)
+            }
+        };
         let cond = self
             .net
             .condition(&inp.x_imu, &inp.layout, window.estimator.as_mut());
