@@ -9,8 +9,8 @@
 //!   tile of results stays in registers (AVX-512). The gemm crate that candle uses has no
 //!   AVX-512 kernel on stable Rust; on other paths candle's GEMM runs instead.
 //!
-//! The instruction set is chosen once at run time: AVX-512F (intrinsics), else AVX2 + FMA (the
-//! portable code compiled for it), else the portable path (plain Rust in fixed-width lanes,
+//! The instruction set is chosen once at run time: AVX-512F (intrinsics), else AVX2 + FMA
+//! (intrinsics for the products, the portable gate math compiled for it), else the portable path (plain Rust in fixed-width lanes,
 //! which the compiler turns into SSE or NEON code). Set
 //! `ULTRAPOSE_KERNEL=portable` (or `avx2`) to force a lower path; the tests run every path the
 //! machine has against plain candle ops.
@@ -381,16 +381,52 @@ mod x86 {
         cell(gates, h, c, first);
     }
 
-    /// The portable product compiled for AVX2 + FMA.
+    /// `y += W·x` with AVX2 + FMA: four rows of W against the same loads of x, two accumulators
+    /// a row (even and odd blocks of eight columns), so that eight FMA chains hide the FMA's
+    /// latency; a tail of rows or columns goes through scalar code.
     #[target_feature(enable = "avx2,fma")]
     pub fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
-        super::matvec_portable(w, x, y)
+        let (k, rows) = (x.len(), y.len());
+        let body = k / 16 * 16;
+        let mut r = 0;
+        // SAFETY: every load reads 8 floats at offset < body ≤ k inside a row of `w` or `x`.
+        unsafe {
+            while r + 4 <= rows {
+                let row = |i: usize| w.as_ptr().add((r + i) * k);
+                let rows4 = [row(0), row(1), row(2), row(3)];
+                let mut a = [[_mm256_setzero_ps(); 2]; 4];
+                let mut c = 0;
+                while c < body {
+                    let x0 = _mm256_loadu_ps(x.as_ptr().add(c));
+                    let x1 = _mm256_loadu_ps(x.as_ptr().add(c + 8));
+                    for (acc, p) in a.iter_mut().zip(&rows4) {
+                        acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c)), x0, acc[0]);
+                        acc[1] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c + 8)), x1, acc[1]);
+                    }
+                    c += 16;
+                }
+                for (i, acc) in a.iter().enumerate() {
+                    let v = _mm256_add_ps(acc[0], acc[1]);
+                    let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+                    let pair = _mm_add_ps(half, _mm_movehl_ps(half, half));
+                    let sum = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+                    let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
+                    y[r + i] += sum + tail;
+                }
+                r += 4;
+            }
+        }
+        super::matvec_portable(&w[r * k..], x, &mut y[r..]);
     }
 
-    /// The portable step compiled for AVX2 + FMA: its fixed-width lanes become ymm code.
+    /// The AVX2 step: the product above, then the portable gate math compiled for AVX2 + FMA
+    /// (its fixed-width lanes become ymm code).
     #[target_feature(enable = "avx2,fma")]
     pub fn step_avx2(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
-        super::portable_step(w, gates, h, c, first)
+        if !first {
+            matvec_avx2(w, h, gates);
+        }
+        cell(gates, h, c, first);
     }
 }
 
