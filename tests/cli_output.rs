@@ -1,0 +1,80 @@
+//! What `info`, `metrics` and `eval` print on the bundled demo and a fixture clip: moving code
+//! behind the commands must not change what users read. `info` and `metrics` read stored values
+//! and must print the same bytes; `eval` runs the poser, whose kernels differ by CPU (summation
+//! order), so its figures may differ in their last digit, and its time per frame differs from run
+//! to run. After a deliberate change of the output, write the new files with the commands in
+//! `tests/data/cli/README.md`.
+
+use std::path::Path;
+use std::process::Command;
+
+fn stdout(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "ultrapose {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn expected(name: &str) -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/cli")
+        .join(name);
+    std::fs::read_to_string(&path).unwrap()
+}
+
+/// The measured time per frame, which differs from run to run, as `T`.
+fn without_timing(text: &str) -> String {
+    text.lines()
+        .map(|l| match l.find(" ms/frame") {
+            Some(end) => {
+                let start = l[..end].rfind(' ').map_or(0, |s| s + 1);
+                format!("{}T{}\n", &l[..start], &l[end..])
+            }
+            None => format!("{l}\n"),
+        })
+        .collect()
+}
+
+#[test]
+fn info_metrics_and_eval_print_what_they_printed() {
+    assert_eq!(
+        stdout(&["info", "recordings/demo.mcap"]),
+        expected("info.txt")
+    );
+    assert_eq!(
+        stdout(&["metrics", "recordings/demo.mcap"]),
+        expected("metrics.txt")
+    );
+    let eval = stdout(&[
+        "eval",
+        "--clips",
+        "tests/data/motion/cmu/bvh_iclone/06/06_01.bvh.gz",
+    ]);
+    let (got, want) = (without_timing(&eval), expected("eval.txt"));
+    assert_eq!(got.lines().count(), want.lines().count(), "{got}");
+    for (g, w) in got.lines().zip(want.lines()) {
+        let (gw, ww): (Vec<&str>, Vec<&str>) = (
+            g.split_whitespace().collect(),
+            w.split_whitespace().collect(),
+        );
+        assert_eq!(gw.len(), ww.len(), "{g}\nvs\n{w}");
+        for (a, b) in gw.iter().zip(&ww) {
+            match (a.parse::<f64>(), b.parse::<f64>()) {
+                // one unit of the last printed digit
+                (Ok(x), Ok(y)) => {
+                    let decimals = b.split_once('.').map_or(0, |(_, d)| d.len()) as i32;
+                    let unit = 10f64.powi(-decimals);
+                    assert!((x - y).abs() <= unit * 1.001, "{g}\nvs\n{w}");
+                }
+                _ => assert_eq!(a, b, "{g}\nvs\n{w}"),
+            }
+        }
+    }
+}
