@@ -273,8 +273,8 @@ struct LiveArgs {
     /// Calibrate on the first second of still data in this pose.
     #[arg(long, value_enum)]
     calibrate: Option<crate::live::calibration::CalibrationPose>,
-    /// Weight of each new pose against the previous one in the online smoother (1 = none; its
-    /// lag is (1 − w)/w frames).
+    /// Weight of each new pose in each of the online smoother's two stages (1 = none; its lag is
+    /// 2(1 − w)/w frames).
     #[arg(long, default_value_t = crate::poser::online::ONLINE_SMOOTHING)]
     smoothing: f32,
     /// Frames each pose waits for the frames after it (each adds 1/60 s of latency and smooths
