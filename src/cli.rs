@@ -27,15 +27,7 @@ enum Command {
     /// Open the desktop app (the default command).
     View(ViewArgs),
     /// Import a motion file (BVH, ASF/AMC, AMASS npz) and print what was read.
-    Import {
-        file: PathBuf,
-        /// Skeleton for an AMC file (default: <subject>.asf next to it or one folder up).
-        #[arg(long)]
-        asf: Option<PathBuf>,
-        /// Frame rate to use instead of the file's.
-        #[arg(long)]
-        fps: Option<f32>,
-    },
+    Import(ImportArgs),
     /// Import a research dataset file (real IMU + SMPL ground truth) as a recording; UWB
     /// distances are synthesized from the ground-truth body.
     ImportDataset {
@@ -60,27 +52,7 @@ enum Command {
     },
     /// Synthesize sensor data (IMU + UWB) for a motion file and write a recording with it and the
     /// motion as ground truth.
-    Synth {
-        file: PathBuf,
-        /// Noise model: clean, uip, nlos, dropout, or a '+' combination.
-        #[arg(long, default_value = "clean")]
-        noise: String,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(short, long)]
-        out: PathBuf,
-        #[arg(long)]
-        asf: Option<PathBuf>,
-        #[arg(long)]
-        fps: Option<f32>,
-        /// Keep only this many seconds from the start.
-        #[arg(long)]
-        seconds: Option<f32>,
-        /// Repeat the motion (each repeat continuing where the last one ended) to this length,
-        /// for long test recordings.
-        #[arg(long)]
-        loop_to_seconds: Option<f32>,
-    },
+    Synth(SynthArgs),
     /// Print what a recording holds: channels, frames, duration, metadata, gaps.
     Info { file: PathBuf },
     /// Write a clean, indexed copy of a damaged or cut-off recording from what is intact.
@@ -110,24 +82,7 @@ enum Command {
     /// Stream a recording's sensor data over UDP (for testing the live path without hardware).
     Replay(ReplayArgs),
     /// Time the kernels and drivers on this machine (table and JSON).
-    Bench {
-        #[arg(default_value = DEMO_RECORDING)]
-        recording: PathBuf,
-        #[arg(long, default_value = crate::poser::model::DEFAULT_MODEL)]
-        model: PathBuf,
-        /// Also replay the recording at 60 Hz over loopback into a live session and time it.
-        #[arg(long)]
-        live: bool,
-        /// Also time the Rerun export of a recording this many minutes long.
-        #[arg(long)]
-        export_minutes: Option<f64>,
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// The PyTorch twin's `--json` reports (`../shared/bench/torch_poser_bench.py`): the
-        /// one with this run's thread count gives a ratio column.
-        #[arg(long, num_args = 1..)]
-        torch: Vec<PathBuf>,
-    },
+    Bench(BenchArgs),
     /// Train a poser model (or continue training one).
     Train(TrainArgs),
     /// Evaluate the model, its samplers, λ and its ablations and write docs/results.md.
@@ -283,6 +238,60 @@ struct LiveArgs {
     lookahead: usize,
     #[command(flatten)]
     sampling: SamplingArgs,
+}
+
+#[derive(clap::Args)]
+struct ImportArgs {
+    file: PathBuf,
+    /// Skeleton for an AMC file (default: <subject>.asf next to it or one folder up).
+    #[arg(long)]
+    asf: Option<PathBuf>,
+    /// Frame rate to use instead of the file's.
+    #[arg(long)]
+    fps: Option<f32>,
+}
+
+#[derive(clap::Args)]
+struct SynthArgs {
+    file: PathBuf,
+    /// Noise model: clean, uip, nlos, dropout, or a '+' combination.
+    #[arg(long, default_value = "clean")]
+    noise: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(short, long)]
+    out: PathBuf,
+    #[arg(long)]
+    asf: Option<PathBuf>,
+    #[arg(long)]
+    fps: Option<f32>,
+    /// Keep only this many seconds from the start.
+    #[arg(long)]
+    seconds: Option<f32>,
+    /// Repeat the motion (each repeat continuing where the last one ended) to this length,
+    /// for long test recordings.
+    #[arg(long)]
+    loop_to_seconds: Option<f32>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(default_value = DEMO_RECORDING)]
+    recording: PathBuf,
+    #[arg(long, default_value = crate::poser::model::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Also replay the recording at 60 Hz over loopback into a live session and time it.
+    #[arg(long)]
+    live: bool,
+    /// Also time the Rerun export of a recording this many minutes long.
+    #[arg(long)]
+    export_minutes: Option<f64>,
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// The PyTorch twin's `--json` reports (`../shared/bench/torch_poser_bench.py`): the
+    /// one with this run's thread count gives a ratio column.
+    #[arg(long, num_args = 1..)]
+    torch: Vec<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -510,139 +519,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 None => import_dataset(&file, &opts, &out),
             }
         }
-        Command::Import { file, asf, fps } => {
-            let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
-            println!("file        {}", file.display());
-            println!(
-                "format      {} ({} joints, rig: {})",
-                clip.format, clip.source_joints, clip.rig
-            );
-            println!(
-                "source      {} frames at {:.2} fps ({:.2} s)",
-                clip.source_frames,
-                clip.source_fps,
-                clip.source_frames as f32 / clip.source_fps
-            );
-            println!(
-                "imported    {} frames at {} fps ({:.2} s)",
-                clip.motion.len(),
-                clip.motion.fps,
-                clip.motion.duration_s()
-            );
-            match &clip.quality {
-                Some(q) => println!(
-                    "retarget    mean bone-direction error {:.1}° (worst {} {:.1}°; clips above {:.0}° are rejected from corpora)",
-                    q.mean_deg,
-                    q.worst_bone,
-                    q.worst_deg,
-                    motion_io::corpus::MAX_RETARGET_ERROR_DEG
-                ),
-                None => println!("retarget    none needed (SMPL motion)"),
-            }
-            Ok(())
-        }
+        Command::Import(args) => import(args),
         Command::Train(args) => train(args),
-        Command::Synth {
-            file,
-            noise,
-            seed,
-            out,
-            asf,
-            fps,
-            seconds,
-            loop_to_seconds,
-        } => {
-            let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
-            let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
-            let mut motion = clip.motion;
-            if let Some(s) = seconds {
-                let n = ((s * motion.fps) as usize).clamp(1, motion.len());
-                motion = motion.slice(0..n);
-            }
-            if let Some(total) = loop_to_seconds {
-                motion = motion.looped((total * motion.fps) as usize);
-            }
-            let rec = crate::record::Recording::synthesized(
-                &motion,
-                &noise,
-                seed,
-                &[
-                    ("source_file", file.display().to_string()),
-                    ("source_format", clip.format.into()),
-                    ("rig", clip.rig.clone()),
-                ],
-            );
-            crate::record::mcap_io::write_recording(&out, &rec)?;
-            println!(
-                "{}: {} frames ({:.2} s), noise {noise}, seed {seed}",
-                out.display(),
-                rec.frames.len(),
-                rec.duration_s()
-            );
-            Ok(())
-        }
+        Command::Synth(args) => synth(args),
         Command::Info { file } => info(&file),
         Command::Recover { file, out } => recover(&file, &out),
         Command::Infer(args) => infer(args),
         Command::Metrics { files, json } => metrics(&files, json.as_deref()),
         Command::Export(args) => export(args),
         Command::Live(args) => live(args),
-        Command::Bench {
-            recording,
-            model,
-            live,
-            export_minutes,
-            json,
-            torch,
-        } => {
-            let twins = torch
-                .iter()
-                .map(|p| crate::bench::TorchTwin::read(p))
-                .collect::<anyhow::Result<Vec<_>>>()?;
-            let (rec, _) = crate::record::read_recording(&recording)?;
-            let m = crate::poser::model::LoadedModel::load(&model)?;
-            println!(
-                "ultrapose bench on {} ({} cores, {} threads), model {}",
-                recording.display(),
-                std::thread::available_parallelism().map_or(1, |n| n.get()),
-                rayon::current_num_threads(),
-                m.info.name
-            );
-            let mut report = crate::bench::run(
-                m,
-                &rec,
-                &recording.display().to_string(),
-                &crate::bench::BenchOptions {
-                    live,
-                    export_minutes,
-                },
-            )?;
-            report.compare(&twins);
-            if let Some(j) = json {
-                std::fs::write(&j, serde_json::to_string_pretty(&report)? + "\n")?;
-            }
-            Ok(())
-        }
+        Command::Bench(args) => bench(args),
         Command::Results(a) => results(a),
-        Command::Replay(a) => {
-            let imp = crate::live::replay::Impairments {
-                loss: a.loss,
-                jitter_ms: a.jitter_ms,
-                reorder: a.reorder,
-                seed: a.seed,
-            };
-            let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
-            // frames are sent as they are read: a recording of any length replays in bounded memory
-            let mut sender = crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp)
-                .map_err(sending)?;
-            crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
-            let stats = sender.finish().map_err(sending)?;
-            println!(
-                "sent {} datagrams to {} ({} dropped, {} reordered)",
-                stats.sent, a.to, stats.dropped, stats.reordered
-            );
-            Ok(())
-        }
+        Command::Replay(a) => replay(a),
         Command::Eval(args) => eval(args),
         Command::Corpus {
             command:
@@ -651,35 +539,171 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     split,
                     out,
                 },
-        } => {
-            let bar = indicatif::ProgressBar::new(0).with_style(
-                indicatif::ProgressStyle::with_template(
-                    "{msg} [{bar:40}] {pos}/{len} clips ({eta})",
-                )
-                .unwrap(),
-            );
-            bar.set_message(format!("importing {split}"));
-            let corpus = motion_io::corpus::build(&manifest, &split, &bar)?;
-            bar.finish_and_clear();
-            corpus
-                .save(&out)
-                .with_context(|| format!("writing {}", out.display()))?;
-            println!(
-                "{}: {} clips, {:.1} min at 60 fps, {} rejected",
-                out.display(),
-                corpus.info.clips.len(),
-                corpus.minutes(),
-                corpus.info.rejects.len()
-            );
-            for (lic, mins) in corpus.licences() {
-                println!("  {mins:7.1} min  {lic}");
-            }
-            for r in &corpus.info.rejects {
-                println!("  rejected {}: {}", r.file, r.reason);
-            }
-            Ok(())
-        }
+        } => corpus_build(&manifest, &split, &out),
     }
+}
+
+fn import(args: ImportArgs) -> anyhow::Result<()> {
+    let ImportArgs { file, asf, fps } = args;
+    let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
+    println!("file        {}", file.display());
+    println!(
+        "format      {} ({} joints, rig: {})",
+        clip.format, clip.source_joints, clip.rig
+    );
+    println!(
+        "source      {} frames at {:.2} fps ({:.2} s)",
+        clip.source_frames,
+        clip.source_fps,
+        clip.source_frames as f32 / clip.source_fps
+    );
+    println!(
+        "imported    {} frames at {} fps ({:.2} s)",
+        clip.motion.len(),
+        clip.motion.fps,
+        clip.motion.duration_s()
+    );
+    match &clip.quality {
+        Some(q) => println!(
+            "retarget    mean bone-direction error {:.1}° (worst {} {:.1}°; clips above {:.0}° are rejected from corpora)",
+            q.mean_deg,
+            q.worst_bone,
+            q.worst_deg,
+            motion_io::corpus::MAX_RETARGET_ERROR_DEG
+        ),
+        None => println!("retarget    none needed (SMPL motion)"),
+    }
+    Ok(())
+}
+
+fn synth(args: SynthArgs) -> anyhow::Result<()> {
+    let SynthArgs {
+        file,
+        noise,
+        seed,
+        out,
+        asf,
+        fps,
+        seconds,
+        loop_to_seconds,
+    } = args;
+    let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
+    let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
+    let mut motion = clip.motion;
+    if let Some(s) = seconds {
+        let n = ((s * motion.fps) as usize).clamp(1, motion.len());
+        motion = motion.slice(0..n);
+    }
+    if let Some(total) = loop_to_seconds {
+        motion = motion.looped((total * motion.fps) as usize);
+    }
+    let rec = crate::record::Recording::synthesized(
+        &motion,
+        &noise,
+        seed,
+        &[
+            ("source_file", file.display().to_string()),
+            ("source_format", clip.format.into()),
+            ("rig", clip.rig.clone()),
+        ],
+    );
+    crate::record::mcap_io::write_recording(&out, &rec)?;
+    println!(
+        "{}: {} frames ({:.2} s), noise {noise}, seed {seed}",
+        out.display(),
+        rec.frames.len(),
+        rec.duration_s()
+    );
+    Ok(())
+}
+
+fn bench(args: BenchArgs) -> anyhow::Result<()> {
+    let BenchArgs {
+        recording,
+        model,
+        live,
+        export_minutes,
+        json,
+        torch,
+    } = args;
+    let twins = torch
+        .iter()
+        .map(|p| crate::bench::TorchTwin::read(p))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (rec, _) = crate::record::read_recording(&recording)?;
+    let m = crate::poser::model::LoadedModel::load(&model)?;
+    println!(
+        "ultrapose bench on {} ({} cores, {} threads), model {}",
+        recording.display(),
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        rayon::current_num_threads(),
+        m.info.name
+    );
+    let mut report = crate::bench::run(
+        m,
+        &rec,
+        &recording.display().to_string(),
+        &crate::bench::BenchOptions {
+            live,
+            export_minutes,
+        },
+    )?;
+    report.compare(&twins);
+    if let Some(j) = json {
+        std::fs::write(&j, serde_json::to_string_pretty(&report)? + "\n")?;
+    }
+    Ok(())
+}
+
+fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+    let imp = crate::live::replay::Impairments {
+        loss: a.loss,
+        jitter_ms: a.jitter_ms,
+        reorder: a.reorder,
+        seed: a.seed,
+    };
+    let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
+    // frames are sent as they are read: a recording of any length replays in bounded memory
+    let mut sender =
+        crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp).map_err(sending)?;
+    crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
+    let stats = sender.finish().map_err(sending)?;
+    println!(
+        "sent {} datagrams to {} ({} dropped, {} reordered)",
+        stats.sent, a.to, stats.dropped, stats.reordered
+    );
+    Ok(())
+}
+
+fn corpus_build(
+    manifest: &std::path::Path,
+    split: &str,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} clips ({eta})")
+            .unwrap(),
+    );
+    bar.set_message(format!("importing {split}"));
+    let corpus = motion_io::corpus::build(&manifest, &split, &bar)?;
+    bar.finish_and_clear();
+    corpus
+        .save(&out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{}: {} clips, {:.1} min at 60 fps, {} rejected",
+        out.display(),
+        corpus.info.clips.len(),
+        corpus.minutes(),
+        corpus.info.rejects.len()
+    );
+    for (lic, mins) in corpus.licences() {
+        println!("  {mins:7.1} min  {lic}");
+    }
+    for r in &corpus.info.rejects {
+        println!("  rejected {}: {}", r.file, r.reason);
+    }
+    Ok(())
 }
 
 fn sha256_file(path: &std::path::Path) -> anyhow::Result<String> {
