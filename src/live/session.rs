@@ -180,41 +180,17 @@ pub fn run_with(
     let recv = spawn_receiver(opts.listen)
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
     let mut fuser = Fuser::new(opts.fuser);
-    let meta = |m: &mut Metadata, k: &str, v: String| {
-        m.entry("capture".into()).or_default().insert(k.into(), v);
-    };
-    meta(
-        &mut metadata,
-        "source",
-        format!("live, UDP {}", opts.listen),
-    );
-    meta(&mut metadata, "fuser", format!("{:?}", opts.fuser));
-    let mut calibration: Option<Calibration> = None;
-    if opts.calibrate.is_none() {
-        meta(&mut metadata, "calibration", "none".into());
-    }
-    let mut calibrating = opts.calibrate.map(Calibrating::new);
-    let mut posing = Posing {
-        online: OnlinePoser::new(poser, opts.online.clone())?,
-        // with calibration the metadata is complete only after it: open the file then
-        writer: match &opts.record {
-            Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, &metadata)?),
-            _ => None,
-        },
-        settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
-        settings_changed: None,
-        settings_applied: None,
-        report: LiveReport::default(),
-        taken: VecDeque::new(),
-        unposed: Vec::new(),
-        ready_ns: 0,
+    let mut posing = Posing::new(poser, opts, &mut metadata)?;
+    let mut cal = Calibrator {
+        calibrating: opts.calibrate.map(Calibrating::new),
+        in_use: None,
+        reset_heading: false,
     };
     let start = Instant::now();
     let cpu0 = cpu_seconds();
     let mut last_packet = Instant::now();
     let mut last_status = Instant::now();
     let mut started = false;
-    let mut reset_heading = false;
     let mut pending: Vec<FusedFrame> = Vec::new();
     if let Some(pose) = opts.calibrate {
         println!(
@@ -254,43 +230,23 @@ pub fn run_with(
             for c in control.into_iter().flat_map(|c| c.try_iter()) {
                 match c {
                     LiveControl::Settings(s) => posing.change_settings(s),
-                    LiveControl::Calibrate(pose) => calibrating = Some(Calibrating::new(pose)),
-                    LiveControl::ResetHeading => reset_heading = true,
+                    LiveControl::Calibrate(pose) => cal.calibrating = Some(Calibrating::new(pose)),
+                    LiveControl::ResetHeading => cal.reset_heading = true,
                 }
             }
-            let mut new_calibration = None;
-            if reset_heading && f.gap.is_none() {
-                reset_heading = false;
-                let c = calibration.unwrap_or_else(Calibration::identity);
-                new_calibration = Some(c.facing_forward(&f.frame));
-            }
-            let progress = calibrating
-                .as_mut()
-                .map(|c| c.take(f.gap.is_none().then_some(&f.frame)));
-            if let Some(CalibrationProgress::Done(c)) = &progress {
-                calibrating = None;
-                new_calibration = Some(*c);
-            }
+            let (progress, new_calibration) = cal.take(&f);
             if let Some(c) = &new_calibration {
-                meta(&mut metadata, "calibration", serde_json::to_string(c)?);
-                meta(&mut metadata, "calibration_frame", f.index.to_string());
-                match (&mut posing.writer, &opts.record) {
-                    (Some(w), _) => w.write_metadata("capture", &metadata["capture"])?,
-                    (None, Some(p)) => posing.writer = Some(RecordingWriter::create(p, &metadata)?),
-                    (None, None) => {}
-                }
-                calibration = Some(*c);
+                posing.calibrated(c, f.index, &mut metadata, opts.record.as_deref())?;
             }
             // a frame taken by a calibration (or before the first one asked for) is not posed
-            let pose = if progress.is_some() || (opts.calibrate.is_some() && calibration.is_none())
-            {
-                posing.record(&f, calibration.as_ref())?;
+            let pose = if progress.is_some() || (opts.calibrate.is_some() && cal.in_use.is_none()) {
+                posing.record(&f, cal.in_use.as_ref())?;
                 None
             } else {
                 // a frame is shown when it is the newest, or when the frames waiting would
                 // otherwise hold their poses back for longer than MAX_WAITING frames
                 let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
-                posing.process(&f, pose_it, calibration.as_ref())?
+                posing.process(&f, pose_it, cal.in_use.as_ref())?
             };
             let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
             on_frame(LiveFrame {
@@ -316,24 +272,58 @@ pub fn run_with(
     }
     recv.stop.store(true, Ordering::Relaxed);
     for f in fuser.finish() {
-        if calibration.is_some() || opts.calibrate.is_none() {
-            posing.process(&f, true, calibration.as_ref())?;
+        if cal.in_use.is_some() || opts.calibrate.is_none() {
+            posing.process(&f, true, cal.in_use.as_ref())?;
         }
     }
-    posing.finish()?;
-    let Posing {
-        writer, mut report, ..
-    } = posing;
-    if let Some(w) = writer {
-        w.finish()?;
-    }
+    let mut report = posing.close()?;
     report.malformed = recv.malformed.load(Ordering::Relaxed);
     report.queue_dropped = recv.dropped.load(Ordering::Relaxed);
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
-    report.calibration = calibration;
+    report.calibration = cal.in_use;
     Ok(report)
+}
+
+fn capture_meta(m: &mut Metadata, key: &str, value: String) {
+    m.entry("capture".into())
+        .or_default()
+        .insert(key.into(), value);
+}
+
+/// The calibration half of a session: a calibration under way, the one in use, a heading reset
+/// asked for.
+struct Calibrator {
+    calibrating: Option<Calibrating>,
+    in_use: Option<Calibration>,
+    reset_heading: bool,
+}
+
+impl Calibrator {
+    /// A frame through the calibration: its progress (while one is under way), and the
+    /// calibration in use from this frame on where it changed (a calibration ended, or the
+    /// heading was reset).
+    fn take(&mut self, f: &FusedFrame) -> (Option<CalibrationProgress>, Option<Calibration>) {
+        let mut changed = None;
+        if self.reset_heading && f.gap.is_none() {
+            self.reset_heading = false;
+            let c = self.in_use.unwrap_or_else(Calibration::identity);
+            changed = Some(c.facing_forward(&f.frame));
+        }
+        let progress = self
+            .calibrating
+            .as_mut()
+            .map(|c| c.take(f.gap.is_none().then_some(&f.frame)));
+        if let Some(CalibrationProgress::Done(c)) = &progress {
+            self.calibrating = None;
+            changed = Some(*c);
+        }
+        if changed.is_some() {
+            self.in_use = changed;
+        }
+        (progress, changed)
+    }
 }
 
 /// The posing half of a session: the online poser, the recording and the counts.
@@ -356,7 +346,50 @@ struct Posing<'p> {
     ready_ns: u64,
 }
 
-impl Posing<'_> {
+impl<'p> Posing<'p> {
+    /// The posing half of a session with `opts`; `metadata` gets the capture's description. With
+    /// calibration the metadata is complete only after it: the file is opened then.
+    fn new(poser: &'p Poser, opts: &LiveOptions, metadata: &mut Metadata) -> anyhow::Result<Self> {
+        capture_meta(metadata, "source", format!("live, UDP {}", opts.listen));
+        capture_meta(metadata, "fuser", format!("{:?}", opts.fuser));
+        if opts.calibrate.is_none() {
+            capture_meta(metadata, "calibration", "none".into());
+        }
+        Ok(Posing {
+            online: OnlinePoser::new(poser, opts.online.clone())?,
+            writer: match &opts.record {
+                Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, metadata)?),
+                _ => None,
+            },
+            settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
+            settings_changed: None,
+            settings_applied: None,
+            report: LiveReport::default(),
+            taken: VecDeque::new(),
+            unposed: Vec::new(),
+            ready_ns: 0,
+        })
+    }
+
+    /// A calibration in use from frame `index` on: into the capture metadata, and into the
+    /// recording (opened now if it waited for the calibration).
+    fn calibrated(
+        &mut self,
+        c: &Calibration,
+        index: u64,
+        metadata: &mut Metadata,
+        record: Option<&std::path::Path>,
+    ) -> anyhow::Result<()> {
+        capture_meta(metadata, "calibration", serde_json::to_string(c)?);
+        capture_meta(metadata, "calibration_frame", index.to_string());
+        match (&mut self.writer, record) {
+            (Some(w), _) => w.write_metadata("capture", &metadata["capture"])?,
+            (None, Some(p)) => self.writer = Some(RecordingWriter::create(p, metadata)?),
+            (None, None) => {}
+        }
+        Ok(())
+    }
+
     /// New sampling settings, for the next frame on.
     fn change_settings(&mut self, s: SampleSettings) {
         self.settings = pose_settings(&self.settings.model, "online", &s);
@@ -391,8 +424,9 @@ impl Posing<'_> {
         Ok(())
     }
 
-    /// Records the poses a lookahead still holds: the stream has ended.
-    fn finish(&mut self) -> anyhow::Result<()> {
+    /// Records the poses still held, finishes the recording and gives the counts: the stream
+    /// has ended.
+    fn close(mut self) -> anyhow::Result<LiveReport> {
         let done = unix_ns();
         let late = std::mem::take(&mut self.unposed);
         let held: Vec<_> = self.taken.drain(..).zip(self.online.finish()).collect();
@@ -407,7 +441,10 @@ impl Posing<'_> {
                 &self.settings,
             )?;
         }
-        Ok(())
+        if let Some(w) = self.writer {
+            w.finish()?;
+        }
+        Ok(self.report)
     }
 
     /// Poses (or marks as a gap) and records one frame; returns the pose to show, if any.
