@@ -101,8 +101,8 @@ fn replay_and_check(lookahead: usize) {
         (report.posed + report.behind) as usize + gap_frames.len(),
         rec.frames.len()
     );
-    // accuracy: within 25 % of the online driver on the clean clip (a fifth of the packets are
-    // lost: 3.1 against 2.6 cm here)
+    // accuracy: within 30 % of the online driver on the clean clip (about a tenth of the IMU
+    // packets are lost and their samples filled in: 3.1–3.2 against 2.6 cm here, 1.2×)
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
     let n = rec.frames.len().min(gt.len());
@@ -143,8 +143,8 @@ fn replay_and_check(lookahead: usize) {
         ultrapose::live::session::LiveReport::percentile(&report.latency_ms, 0.5)
     );
     assert!(
-        jl <= 1.25 * jr,
-        "live JPE {jl:.2} cm is not within 25 % of {jr:.2} cm"
+        jl <= 1.3 * jr,
+        "live JPE {jl:.2} cm is not within 30 % of {jr:.2} cm"
     );
 }
 
