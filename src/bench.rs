@@ -295,7 +295,7 @@ pub fn run(
             format!("{:.1}× real time", secs / el),
         );
     }
-    // the online policy, over more than a window so that window starts are timed too
+    // the online policy, over more than two windows so that window starts are timed too
     let online = OnlineSettings::for_model(&poser.model.info.sampling);
     let mut op = OnlinePoser::new(&poser, online.clone())?;
     let mut per: Vec<f64> = frames
@@ -317,7 +317,13 @@ pub fn run(
         "online driver, p99",
         per[(per.len() - 1) * 99 / 100],
         "ms/frame",
-        format!("{} frames, window starts included", per.len()),
+        format!("{} frames", per.len()),
+    );
+    push(
+        "online driver, worst",
+        per[per.len() - 1],
+        "ms/frame",
+        "a window's first frame: the history through every step's state".into(),
     );
 
     // training throughput on windows of this recording's motion

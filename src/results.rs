@@ -337,11 +337,8 @@ pub fn markdown(r: &Results, model: &LoadedModel, benches: &[crate::bench::Bench
     w(
         &mut s,
         format!(
-            "Same model and guidance, refined with {} steps; the online driver emits one pose per frame from the last 30 frames (no lookahead) and refines it with {}.\n",
+            "Same model and guidance, refined with {} steps; the online driver samples the same windows one frame at a time, emits each frame's pose at once (no lookahead) and refines it with as many.\n",
             model.info.sampling.refine_steps,
-            crate::poser::online::OnlineSettings::for_model(&model.info.sampling)
-                .sample
-                .refine_steps
         ),
     );
     s.push_str(HEADER);

@@ -5,21 +5,12 @@
 //! to run. After a deliberate change of the output, write the new files with the commands in
 //! `tests/data/cli/README.md`.
 
+mod common;
+
 use std::path::Path;
-use std::process::Command;
 
 fn stdout(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "ultrapose {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    common::ultrapose_in(None, args)
 }
 
 fn expected(name: &str) -> String {

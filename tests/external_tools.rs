@@ -6,18 +6,9 @@ mod common;
 
 use common::python;
 use std::path::Path;
-use std::process::Command;
 
 fn ultrapose(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "ultrapose {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::ultrapose_in(None, args);
 }
 
 #[test]

@@ -16,17 +16,7 @@ const MODEL: &str = "assets/models/udp-compact";
 
 /// Runs `ultrapose infer ARGS` in `dir`; it must succeed.
 fn infer_in(dir: &Path, args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .current_dir(dir)
-        .arg("infer")
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::ultrapose_in(Some(dir), &[&["infer"], args].concat());
 }
 
 #[test]

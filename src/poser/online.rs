@@ -138,6 +138,8 @@ pub struct OnlinePoser<'a> {
     correction: Smoother,
     /// What the emitted root is moved by since the last window started (fading out).
     root_offset: [f32; 3],
+    /// The lookahead's smoothing weights (the offline driver's final smoothing).
+    weights: Vec<f32>,
     /// With a lookahead k: the last 2k + 1 rows before smoothing, with their layouts.
     recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>, [Vec3; NUM_SENSORS])>,
 }
@@ -155,6 +157,7 @@ impl<'a> OnlinePoser<'a> {
             count: 0,
             correction: Smoother::new(CORRECTION_SMOOTHING, 0..MOTION_DIM),
             root_offset: [0.0; 3],
+            weights: gaussian_weights(SMOOTHING_SIGMA),
             recent: VecDeque::new(),
             settings,
         })
@@ -322,21 +325,16 @@ impl<'a> OnlinePoser<'a> {
     /// The pose of frame `centre` (one of `recent`), smoothed over the rows up to the lookahead
     /// on either side that exist.
     fn centred(&self, centre: usize, start: std::time::Instant) -> PosedFrame {
-        let weights = gaussian_weights(SMOOTHING_SIGMA);
-        let r = (weights.len() / 2).min(self.settings.lookahead) as isize;
+        let half = self.weights.len() / 2;
+        let r = half.min(self.settings.lookahead);
         let first = self.count - self.recent.len();
-        let mut row = self.recent[centre - first].0;
+        let rows = centre.saturating_sub(r).max(first)..(centre + r + 1).min(self.count);
+        let (mut row, layout, oriented) = self.recent[centre - first];
         let mut sum = [0.0f32; CONTACT];
         let mut total = 0.0;
-        for j in -r..=r {
-            let Some((other, ..)) = (centre as isize + j)
-                .checked_sub(first as isize)
-                .and_then(|i| self.recent.get(usize::try_from(i).ok()?))
-            else {
-                continue;
-            };
-            let w = weights[(weights.len() as isize / 2 + j) as usize];
-            for (s, v) in sum.iter_mut().zip(other) {
+        for f in rows {
+            let w = self.weights[half + f - centre];
+            for (s, v) in sum.iter_mut().zip(&self.recent[f - first].0) {
                 *s += w * v;
             }
             total += w;
@@ -344,7 +342,6 @@ impl<'a> OnlinePoser<'a> {
         for (x, s) in row.iter_mut().zip(sum) {
             *x = s / total;
         }
-        let (_, layout, oriented) = self.recent[centre - first];
         emit(centre, &row, (layout, oriented), start)
     }
 

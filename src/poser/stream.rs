@@ -51,12 +51,24 @@ struct LstmRows {
     hidden: usize,
 }
 
-/// The carried state of a [`LstmRows`] at batch 1: h and c of every layer.
+/// The carried state of a [`LstmRows`] at batch 1: h and c of every layer, and the buffers a
+/// step works in (a step allocates nothing).
 #[derive(Clone, Debug)]
 pub struct LstmState {
     h: Vec<f32>,
     c: Vec<f32>,
     started: bool,
+    /// The next token (the caller writes it, see [`LstmState::input`]), then each layer's input.
+    input: Vec<f32>,
+    gates: Vec<f32>,
+}
+
+impl LstmState {
+    /// The next token's buffer, `n` wide, for the caller to fill before a step.
+    fn input(&mut self, n: usize) -> &mut [f32] {
+        self.input.resize(n, 0.0);
+        &mut self.input
+    }
 }
 
 impl LstmRows {
@@ -82,21 +94,21 @@ impl LstmRows {
             h: vec![0.0; n],
             c: vec![0.0; n],
             started: false,
+            input: Vec::with_capacity(self.hidden),
+            gates: vec![0.0; 4 * self.hidden],
         }
     }
 
-    /// One token through every layer; returns the last layer's h.
-    fn step<'s>(&self, isa: Isa, x: &[f32], st: &'s mut LstmState) -> &'s [f32] {
+    /// The token in `st.input` through every layer; returns the last layer's h.
+    fn step<'s>(&self, isa: Isa, st: &'s mut LstmState) -> &'s [f32] {
         let hid = self.hidden;
-        let mut gates = vec![0.0f32; 4 * hid];
-        let mut input = x.to_vec();
         for (l, (w_ih, w_hh, b)) in self.layers.iter().enumerate() {
-            gates.copy_from_slice(b);
-            kernels::matvec(isa, w_ih, &input, &mut gates);
+            st.gates.copy_from_slice(b);
+            kernels::matvec(isa, w_ih, &st.input, &mut st.gates);
             let (h, c) = (&mut st.h[l * hid..][..hid], &mut st.c[l * hid..][..hid]);
-            kernels::lstm_step(isa, w_hh, &mut gates, h, c, !st.started);
-            input.clear();
-            input.extend_from_slice(h);
+            kernels::lstm_step(isa, w_hh, &mut st.gates, h, c, !st.started);
+            st.input.clear();
+            st.input.extend_from_slice(h);
         }
         st.started = true;
         &st.h[(self.layers.len() - 1) * hid..]
@@ -190,10 +202,10 @@ impl FrameNet {
             (Some(e), Some(st)) => {
                 let mut input = cond.clone();
                 input[IMU_DIM..IMU_DIM + LAYOUT_DIM].copy_from_slice(layout);
-                let mut hidden = vec![0.0f32; e.linear1.b.len()];
-                e.linear1.apply(self.isa, &input, &mut hidden);
+                let hidden = st.input(e.linear1.b.len());
+                e.linear1.apply(self.isa, &input, hidden);
                 hidden.iter_mut().for_each(|v| *v = v.max(0.0));
-                let h = e.rnn.step(self.isa, &hidden, st);
+                let h = e.rnn.step(self.isa, st);
                 let mut out = [0.0f32; ESTIMATOR_OUT];
                 e.linear2.apply(self.isa, h, &mut out);
                 orient(&out, layout, &mut cond[IMU_DIM..IMU_DIM + LAYOUT_DIM]);
@@ -213,14 +225,15 @@ impl FrameNet {
     pub fn start(&self, e_t: &[f32], history: &[f32]) -> LstmState {
         let d = &self.denoiser;
         let mut st = d.lstm.state();
-        d.lstm.step(self.isa, e_t, &mut st);
-        let mut token = vec![0.0f32; d.latent];
+        st.input(d.latent).copy_from_slice(e_t);
+        d.lstm.step(self.isa, &mut st);
         for row in history.chunks_exact(MOTION_DIM) {
-            d.history_embedding.apply(self.isa, row, &mut token);
+            let token = st.input(d.latent);
+            d.history_embedding.apply(self.isa, row, token);
             for ((t, h), e) in token.iter_mut().zip(&d.history_token).zip(e_t) {
                 *t += h + e;
             }
-            d.lstm.step(self.isa, &token, &mut st);
+            d.lstm.step(self.isa, &mut st);
         }
         st
     }
@@ -236,12 +249,12 @@ impl FrameNet {
         x0: &mut [f32],
     ) {
         let d = &self.denoiser;
-        let mut token = vec![0.0f32; d.latent];
-        d.pose_embedding.apply(self.isa, x_t, &mut token);
+        let token = state.input(d.latent);
+        d.pose_embedding.apply(self.isa, x_t, token);
         for ((t, c), e) in token.iter_mut().zip(&cond.embedded).zip(e_t) {
             *t += c + e;
         }
-        let h = d.lstm.step(self.isa, &token, state);
+        let h = d.lstm.step(self.isa, state);
         d.pose_final.apply(self.isa, h, x0);
     }
 }

@@ -5,6 +5,23 @@ pub mod smpl;
 
 use std::process::Command;
 
+/// Runs the ultrapose binary with `args` in `dir` (the repository root where `None`); it must
+/// succeed. Returns what it printed.
+pub fn ultrapose_in(dir: Option<&std::path::Path>, args: &[&str]) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(dir.unwrap_or(root))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "ultrapose {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
 /// Runs a Python check script; `Ok(false)` when Python or its modules are missing here.
 pub fn python(script: &str, args: &[&str], modules: &[&str]) -> bool {
     let probe = format!("import {}", modules.join(", "));
