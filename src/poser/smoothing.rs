@@ -49,6 +49,35 @@ pub fn smooth_rows(
     width: usize,
     cols: std::ops::Range<usize>,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::poser::kernels::Isa::best() != crate::poser::kernels::Isa::Portable {
+        // SAFETY: a path other than the portable one means the CPU has AVX2 and FMA.
+        return unsafe { smooth_rows_avx2(weights, src, dst, width, cols) };
+    }
+    smooth_rows_lanes(weights, src, dst, width, cols)
+}
+
+/// [`smooth_rows`] compiled for AVX2 (the guidance's preconditioner runs it every iteration).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn smooth_rows_avx2(
+    weights: &[f32],
+    src: &[f32],
+    dst: &mut [f32],
+    width: usize,
+    cols: std::ops::Range<usize>,
+) {
+    smooth_rows_lanes(weights, src, dst, width, cols)
+}
+
+#[inline(always)]
+fn smooth_rows_lanes(
+    weights: &[f32],
+    src: &[f32],
+    dst: &mut [f32],
+    width: usize,
+    cols: std::ops::Range<usize>,
+) {
     assert!(
         src.len() == dst.len() && cols.end <= width,
         "smooth rows: shapes"
@@ -106,5 +135,22 @@ mod tests {
         let mut step: Vec<f32> = (0..20).map(|v| if v < 10 { 0.0 } else { 1.0 }).collect();
         smooth_channels(&mut step, 1, 0..1, 2.0);
         assert!((step[9] - 0.400263).abs() < 1e-5 && (step[10] - 0.599737).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_avx2_build_smooths_exactly_as_the_portable_one() {
+        let (frames, width) = (40usize, 151usize);
+        let src: Vec<f32> = (0..frames * width).map(|i| (i as f32 * 0.61).sin()).collect();
+        let w = gaussian_weights(6.0);
+        let mut portable = src.clone();
+        smooth_rows_lanes(&w, &src, &mut portable, width, 6..144);
+        #[cfg(target_arch = "x86_64")]
+        if crate::poser::kernels::Isa::available().contains(&crate::poser::kernels::Isa::Avx2) {
+            let mut avx2 = src.clone();
+            // SAFETY: the CPU has AVX2 and FMA (checked above)
+            unsafe { smooth_rows_avx2(&w, &src, &mut avx2, width, 6..144) };
+            assert_eq!(avx2, portable, "same operations in the same order");
+        }
+        assert_eq!(portable[..6], src[..6], "columns outside the range stay");
     }
 }
