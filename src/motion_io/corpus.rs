@@ -98,6 +98,23 @@ impl Corpus {
     }
 
     /// Licences of the clips, each with its minutes.
+    /// Each clip's dataset family (`cmu`, `bandai`, …: the dataset name up to its first `_`,
+    /// without trailing digits), what the training windows are balanced over.
+    pub fn dataset_groups(&self) -> Vec<String> {
+        self.info
+            .clips
+            .iter()
+            .map(|c| {
+                c.dataset
+                    .split('_')
+                    .next()
+                    .unwrap_or("")
+                    .trim_end_matches(char::is_numeric)
+                    .to_owned()
+            })
+            .collect()
+    }
+
     pub fn licences(&self) -> Vec<(String, f32)> {
         let mut m: Vec<(String, f32)> = Vec::new();
         for c in &self.info.clips {

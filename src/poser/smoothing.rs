@@ -140,7 +140,9 @@ mod tests {
     #[test]
     fn the_avx2_build_smooths_exactly_as_the_portable_one() {
         let (frames, width) = (40usize, 151usize);
-        let src: Vec<f32> = (0..frames * width).map(|i| (i as f32 * 0.61).sin()).collect();
+        let src: Vec<f32> = (0..frames * width)
+            .map(|i| (i as f32 * 0.61).sin())
+            .collect();
         let w = gaussian_weights(6.0);
         let mut portable = src.clone();
         smooth_rows_lanes(&w, &src, &mut portable, width, 6..144);

@@ -595,6 +595,21 @@ pub struct EpochLog {
 
 pub const STATE_FILE: &str = "train_state.json";
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
+
+/// Makes `out` ready for a run: created, and unless the run resumes `out` itself, without a
+/// previous run's training state and optimiser (a new run has its own).
+pub fn prepare_run_dir(
+    out: &std::path::Path,
+    resume: Option<&std::path::Path>,
+) -> std::io::Result<()> {
+    if resume != Some(out) {
+        std::fs::create_dir_all(out)?;
+        for f in [STATE_FILE, OPTIMIZER_FILE] {
+            let _ = std::fs::remove_file(out.join(f));
+        }
+    }
+    Ok(())
+}
 pub const LOG_FILE: &str = "train_log.jsonl";
 
 /// Trains `model` on `train` for the epochs `settings` asks for (continuing from `out`'s saved

@@ -1,0 +1,253 @@
+//! Bringing data in: `import`, `synth`, `import-dataset` and `corpus build`.
+
+use crate::motion_io::{self, ImportOptions};
+use anyhow::Context;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub(super) struct ImportArgs {
+    pub(super) file: PathBuf,
+    /// Skeleton for an AMC file (default: <subject>.asf next to it or one folder up).
+    #[arg(long)]
+    pub(super) asf: Option<PathBuf>,
+    /// Frame rate to use instead of the file's.
+    #[arg(long)]
+    pub(super) fps: Option<f32>,
+}
+
+#[derive(clap::Args)]
+pub(super) struct SynthArgs {
+    pub(super) file: PathBuf,
+    /// Noise model: clean, uip, nlos, dropout, or a '+' combination.
+    #[arg(long, default_value = "clean")]
+    pub(super) noise: String,
+    #[arg(long, default_value_t = 0)]
+    pub(super) seed: u64,
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+    #[arg(long)]
+    pub(super) asf: Option<PathBuf>,
+    #[arg(long)]
+    pub(super) fps: Option<f32>,
+    /// Keep only this many seconds from the start.
+    #[arg(long)]
+    pub(super) seconds: Option<f32>,
+    /// Repeat the motion (each repeat continuing where the last one ended) to this length,
+    /// for long test recordings.
+    #[arg(long)]
+    pub(super) loop_to_seconds: Option<f32>,
+}
+
+#[derive(clap::Subcommand)]
+pub(super) enum CorpusCommand {
+    /// Import every clip of a manifest split into one corpus file.
+    Build {
+        #[arg(long, default_value = "../shared/motion/manifest.csv")]
+        manifest: PathBuf,
+        #[arg(long, default_value = "train")]
+        split: String,
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+}
+
+pub(super) fn import(args: ImportArgs) -> anyhow::Result<()> {
+    let ImportArgs { file, asf, fps } = args;
+    let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
+    println!("file        {}", file.display());
+    println!(
+        "format      {} ({} joints, rig: {})",
+        clip.format, clip.source_joints, clip.rig
+    );
+    println!(
+        "source      {} frames at {:.2} fps ({:.2} s)",
+        clip.source_frames,
+        clip.source_fps,
+        clip.source_frames as f32 / clip.source_fps
+    );
+    println!(
+        "imported    {} frames at {} fps ({:.2} s)",
+        clip.motion.len(),
+        clip.motion.fps,
+        clip.motion.duration_s()
+    );
+    match &clip.quality {
+        Some(q) => println!(
+            "retarget    mean bone-direction error {:.1}° (worst {} {:.1}°; clips above {:.0}° are rejected from corpora)",
+            q.mean_deg,
+            q.worst_bone,
+            q.worst_deg,
+            motion_io::corpus::MAX_RETARGET_ERROR_DEG
+        ),
+        None => println!("retarget    none needed (SMPL motion)"),
+    }
+    Ok(())
+}
+
+pub(super) fn synth(args: SynthArgs) -> anyhow::Result<()> {
+    let SynthArgs {
+        file,
+        noise,
+        seed,
+        out,
+        asf,
+        fps,
+        seconds,
+        loop_to_seconds,
+    } = args;
+    let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
+    let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
+    let mut motion = clip.motion;
+    if let Some(s) = seconds {
+        let n = ((s * motion.fps) as usize).clamp(1, motion.len());
+        motion = motion.slice(0..n);
+    }
+    if let Some(total) = loop_to_seconds {
+        motion = motion.looped((total * motion.fps) as usize);
+    }
+    let rec = crate::record::Recording::synthesized(
+        &motion,
+        &noise,
+        seed,
+        &[
+            ("source_file", file.display().to_string()),
+            ("source_format", clip.format.into()),
+            ("rig", clip.rig.clone()),
+        ],
+    );
+    crate::record::mcap_io::write_recording(&out, &rec)?;
+    println!(
+        "{}: {} frames ({:.2} s), noise {noise}, seed {seed}",
+        out.display(),
+        rec.frames.len(),
+        rec.duration_s()
+    );
+    Ok(())
+}
+
+pub(super) fn corpus_build(
+    manifest: &std::path::Path,
+    split: &str,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} clips ({eta})")
+            .unwrap(),
+    );
+    bar.set_message(format!("importing {split}"));
+    let corpus = motion_io::corpus::build(&manifest, &split, &bar)?;
+    bar.finish_and_clear();
+    corpus
+        .save(&out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{}: {} clips, {:.1} min at 60 fps, {} rejected",
+        out.display(),
+        corpus.info.clips.len(),
+        corpus.minutes(),
+        corpus.info.rejects.len()
+    );
+    for (lic, mins) in corpus.licences() {
+        println!("  {mins:7.1} min  {lic}");
+    }
+    for r in &corpus.info.rejects {
+        println!("  rejected {}: {}", r.file, r.reason);
+    }
+    Ok(())
+}
+
+/// A research dataset's takes as recordings: `out` is the recording, or for a processed split
+/// (many takes) the folder that receives `<take>.mcap` for each.
+pub(super) fn import_dataset(
+    file: &std::path::Path,
+    opts: &crate::record::research::ResearchOptions,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    let takes = crate::record::research::import_research(file, opts)?;
+    let split = opts.format == crate::record::research::ResearchFormat::ProcessedPt;
+    if split {
+        std::fs::create_dir_all(out)
+            .with_context(|| format!("{}: cannot create", out.display()))?;
+    }
+    for take in &takes {
+        let path = if split {
+            out.join(format!("{}.mcap", take.name))
+        } else {
+            out.to_owned()
+        };
+        write_take(&path, take, file)?;
+    }
+    Ok(())
+}
+
+/// Imports every file of a dataset's split into `out`. A file that cannot be imported is named
+/// and skipped; the others are written, and the command then fails saying how many were skipped.
+pub(super) fn import_dataset_split(
+    root: &std::path::Path,
+    opts: &crate::record::research::ResearchOptions,
+    split: crate::record::research_splits::Split,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use crate::record::research_splits::{split_files, take_name};
+    let files = split_files(opts.format, root, split).map_err(|e| anyhow::anyhow!(e))?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let (mut takes, mut skipped) = (0, 0);
+    for file in &files {
+        match crate::record::research::import_research(file, opts) {
+            Ok(imported) => {
+                for mut take in imported {
+                    let name = take_name(root, file, &take.name);
+                    take.recording.set_meta("provenance", "split", split.name());
+                    write_take(&out.join(format!("{name}.mcap")), &take, file)?;
+                    takes += 1;
+                }
+            }
+            Err(e) => {
+                eprintln!("skipped: {e}");
+                skipped += 1;
+            }
+        }
+    }
+    println!(
+        "{} split of {}: {takes} takes from {} files into {}",
+        split.name(),
+        root.display(),
+        files.len() - skipped,
+        out.display()
+    );
+    if skipped > 0 {
+        anyhow::bail!(
+            "{skipped} of {} files of the {} split could not be imported (named above); the others were",
+            files.len(),
+            split.name()
+        );
+    }
+    Ok(())
+}
+
+/// Writes one imported take and prints what its checks found.
+pub(super) fn write_take(
+    path: &std::path::Path,
+    take: &crate::record::research::ResearchImport,
+    source: &std::path::Path,
+) -> anyhow::Result<()> {
+    let r = &take.report;
+    crate::record::mcap_io::write_recording(path, &take.recording)?;
+    println!(
+        "{}: {} frames ({:.1} s) from {}",
+        path.display(),
+        r.frames,
+        r.frames as f32 / crate::body::motion::MODEL_FPS,
+        source.display()
+    );
+    println!(
+        "  sensors   stored {:?} as lw, rw, lk, rk, head, root; rotation speed follows the bones with correlation {}",
+        r.sensor_order,
+        r.order_correlation.map(|c| format!("{c:.2}")).join(" ")
+    );
+    println!(
+        "  checks    accelerations {:.2}× what the ground truth implies; {} missing IMU values filled, {} sensor frames left invalid, {} frames trimmed",
+        r.acc_ratio, r.filled_values, r.invalid_sensor_frames, r.trimmed_frames
+    );
+    Ok(())
+}

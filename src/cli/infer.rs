@@ -1,0 +1,239 @@
+//! Posing: `infer` (one recording, streamed) and `eval` (synthesized sensors for motion clips).
+
+use super::export::{ExportArgs, RerunViewer, export};
+use super::{SamplingArgs, load_poser};
+use crate::motion_io::{self, ImportOptions};
+use anyhow::Context;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub(super) struct InferArgs {
+    pub(super) file: PathBuf,
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+    #[command(flatten)]
+    pub(super) sampling: SamplingArgs,
+    /// Use the online driver (one pose per frame) instead of the offline one.
+    #[arg(long)]
+    pub(super) online: bool,
+    /// Frames the online driver's poses wait for the frames after them (each costs 1/60 s of
+    /// latency and smooths the pose over both sides).
+    #[arg(long, default_value_t = 0, requires = "online")]
+    pub(super) lookahead: usize,
+    /// Also log the result to Rerun: spawn a viewer, or connect to one already running.
+    #[arg(long, value_enum)]
+    pub(super) rerun: Option<RerunViewer>,
+    /// Also write the result as a Rerun recording.
+    #[arg(long)]
+    pub(super) rrd: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub(super) struct EvalArgs {
+    /// A corpus file (from `ultrapose corpus build`).
+    #[arg(long, conflicts_with = "clips")]
+    pub(super) corpus: Option<PathBuf>,
+    /// Motion files (BVH, AMC, npz).
+    #[arg(long, num_args = 1..)]
+    pub(super) clips: Vec<PathBuf>,
+    #[arg(long, default_value = "clean")]
+    pub(super) noise: String,
+    /// Seed of the noise model.
+    #[arg(long, default_value_t = 0)]
+    pub(super) noise_seed: u64,
+    #[command(flatten)]
+    pub(super) sampling: SamplingArgs,
+    /// Use the online driver.
+    #[arg(long)]
+    pub(super) online: bool,
+    /// Frames the online driver's poses wait for the frames after them (each costs 1/60 s of
+    /// latency and smooths the pose over both sides).
+    #[arg(long, default_value_t = 0, requires = "online")]
+    pub(super) lookahead: usize,
+    /// Evaluate at most this many clips (spread evenly over the list).
+    #[arg(long)]
+    pub(super) limit: Option<usize>,
+    /// Print every sequence, not just the mean.
+    #[arg(long)]
+    pub(super) rows: bool,
+    /// Write the report as JSON.
+    #[arg(long)]
+    pub(super) json: Option<PathBuf>,
+    /// Record the mean metrics in the model's config.json (its validation record).
+    #[arg(long)]
+    pub(super) record_in_model: bool,
+}
+
+/// Poses a recording as a stream: frames are read, posed and written as they come, so memory does
+/// not grow with the recording's length. The output goes to a temporary file moved over `-o` at
+/// the end, so `-o` may name the input and a failed run leaves no half-written recording.
+pub(super) fn infer(args: InferArgs) -> anyhow::Result<()> {
+    use crate::poser::driver::PosedFrame;
+    use crate::record::frame_stream::StreamedFrame;
+    use crate::record::mcap_io::{RecordError, ns, pose_settings};
+    // a first pass gathers what the output's header holds: the metadata and the gap marks
+    let scan = crate::record::scan_frames(&args.file)?;
+    if scan.frames == 0 {
+        anyhow::bail!("{}: holds no sensor frames", args.file.display());
+    }
+    let (poser, settings) = load_poser(&args.sampling, args.online)?;
+    let kind = crate::poser::frame_driver::Driver::pick(args.online, args.lookahead);
+    let mut driver = crate::poser::frame_driver::FrameDriver::new(&poser, &settings, kind)?;
+    let mut metadata = scan.metadata.clone();
+    let model_meta = metadata.entry("model".into()).or_default();
+    model_meta.insert("name".into(), poser.model.info.name.clone());
+    model_meta.insert("dir".into(), args.sampling.model.display().to_string());
+    model_meta.insert("settings".into(), serde_json::to_string(&settings)?);
+    let pose = pose_settings(&poser.model.info.name, kind.name(), &settings);
+    let start = std::time::Instant::now();
+    crate::poser::model::replace_file(&args.out, |tmp| {
+        let mut w = crate::record::RecordingWriter::create(tmp, &metadata)?;
+        let mut gaps = scan.gaps.iter().peekable();
+        let mut write = |w: &mut crate::record::RecordingWriter<_>,
+                         f: StreamedFrame,
+                         p: PosedFrame|
+         -> Result<(), RecordError> {
+            let (i, t, recv) = (f.index, f.sensor.time, f.receive_ns);
+            while let Some(g) = gaps.next_if(|g| g.frame <= i) {
+                w.write_gap(g, recv)?;
+            }
+            w.write_frame(i, &f.sensor, recv)?;
+            let gt = f.ground_truth.as_ref().map(|g| (&g.local_rot, g.root));
+            if let Some((rot, root)) = gt {
+                w.write_ground_truth(i, t, recv, rot, root)?;
+            }
+            w.write_prediction(
+                i,
+                t,
+                recv,
+                &p.local_rot,
+                p.root,
+                p.contacts,
+                &pose,
+                p.inference_ms,
+            )?;
+            let score = crate::eval::frame_score(
+                (&p.local_rot, p.root),
+                gt,
+                Some(&f.sensor),
+                &poser.skeleton,
+                &poser.sites,
+            );
+            w.write_score(i, t, recv, &score)
+        };
+        // frames wait here until the driver has posed them (at most a window and a little)
+        let mut waiting = std::collections::VecDeque::new();
+        crate::record::stream_frames(&args.file, |f| {
+            let posed = driver.push(&f.sensor)?;
+            waiting.push_back(f);
+            for p in posed {
+                write(&mut w, waiting.pop_front().expect("a frame per pose"), p)?;
+            }
+            anyhow::Ok(())
+        })?;
+        for p in driver.finish()? {
+            write(&mut w, waiting.pop_front().expect("a frame per pose"), p)?;
+        }
+        for g in gaps {
+            w.write_gap(g, ns(g.sensor_time))?;
+        }
+        w.finish()?;
+        Ok(())
+    })?;
+    let secs = start.elapsed().as_secs_f64();
+    let n = scan.frames as f64;
+    println!(
+        "{}: {} frames posed by {} ({} {} steps, λ {}) in {:.2} s ({:.2} ms/frame, {:.1}× real time)",
+        args.out.display(),
+        scan.frames,
+        poser.model.info.name,
+        settings.sampler,
+        settings.steps,
+        settings.lambda,
+        secs,
+        secs * 1000.0 / n,
+        n / crate::body::motion::MODEL_FPS as f64 / secs
+    );
+    if args.rrd.is_some() || args.rerun.is_some() {
+        // the Rerun log streams from the recording just written, as `export` does
+        export(ExportArgs {
+            file: args.out.clone(),
+            rrd: args.rrd,
+            rerun: args.rerun,
+            bvh: None,
+            npz: None,
+            y_up: false,
+            csv: None,
+            motion: None,
+        })?;
+    }
+    Ok(())
+}
+
+pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let noise: crate::signals::NoiseModel = args.noise.parse().map_err(anyhow::Error::msg)?;
+    let clips: Vec<(String, crate::body::Motion)> = match &args.corpus {
+        Some(c) => {
+            let corpus = crate::motion_io::corpus::Corpus::load(c)?;
+            corpus
+                .info
+                .clips
+                .iter()
+                .map(|c| c.name.clone())
+                .zip(corpus.motions)
+                .collect()
+        }
+        None => args
+            .clips
+            .iter()
+            .map(|p| {
+                Ok((
+                    p.display().to_string(),
+                    motion_io::import(p, &ImportOptions::default())?.motion,
+                ))
+            })
+            .collect::<anyhow::Result<_>>()?,
+    };
+    if clips.is_empty() {
+        anyhow::bail!("nothing to evaluate: give --corpus FILE or --clips FILES");
+    }
+    let clips = crate::eval::run::spread(&clips, args.limit);
+    let (poser, settings) = load_poser(&args.sampling, args.online)?;
+    let pass = crate::eval::EvalPass {
+        clips: &clips,
+        noise: &noise,
+        noise_seed: args.noise_seed,
+        driver: crate::poser::frame_driver::Driver::pick(args.online, args.lookahead),
+        progress: true,
+    };
+    let described = serde_json::json!({
+        "model": poser.model.info.name,
+        "model_dir": args.sampling.model.display().to_string(),
+        "settings": settings,
+        "driver": if args.online { "online" } else { "offline" },
+        "lookahead": args.lookahead,
+        "noise": noise.to_string(),
+        "noise_seed": args.noise_seed,
+        "clips": clips.len(),
+        "source": args.corpus.as_ref().map(|c| c.display().to_string()).unwrap_or_else(|| "clips".into()),
+        "threads": rayon::current_num_threads(),
+        "git_commit": crate::provenance::git_commit(),
+    });
+    let report = crate::eval::evaluate_clips(&poser, &settings, &pass, described)?;
+    if args.record_in_model {
+        let mut model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
+        model.info.training.validation = Some(serde_json::json!({
+            "settings": report.settings,
+            "units": report.units,
+            "mean": report.mean,
+            "ms_per_frame": report.ms_per_frame,
+        }));
+        model.save_config(&args.sampling.model)?;
+    }
+    print!("{}", report.table(args.rows));
+    if let Some(j) = &args.json {
+        std::fs::write(j, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", j.display()))?;
+    }
+    Ok(())
+}

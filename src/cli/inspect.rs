@@ -1,0 +1,161 @@
+//! Reading recordings back: `info`, `recover` and `metrics`.
+
+use anyhow::Context;
+use std::path::PathBuf;
+
+pub(super) fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    let (rec, report) = crate::record::read_recording(file)?;
+    crate::poser::model::replace_file(out, |tmp| {
+        Ok(crate::record::mcap_io::write_recording(tmp, &rec)?)
+    })?;
+    let what = match (report.damage(), report.truncated) {
+        (Some(d), _) => d,
+        (None, true) => "the file was cut off; every complete chunk was kept".into(),
+        (None, false) => "nothing was damaged".into(),
+    };
+    println!(
+        "{}: {} frames recovered into {} ({what})",
+        file.display(),
+        rec.frames.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
+    // one streaming pass: the recording is never held in memory
+    let (mut frames, mut first_time, mut last_time) = (0usize, None, 0.0);
+    let (mut gt, mut pred, mut scores, mut invalid_imu, mut no_uwb) = (false, false, false, 0, 0);
+    let summary = crate::record::stream_frames(file, |f| {
+        frames += 1;
+        first_time.get_or_insert(f.sensor.time);
+        last_time = f.sensor.time;
+        gt |= f.ground_truth.is_some();
+        pred |= f.prediction.is_some();
+        scores |= f.score.is_some();
+        invalid_imu += f.sensor.imu_valid.iter().any(|v| !v) as usize;
+        no_uwb += (f.sensor.valid_pairs() == 0) as usize;
+        Ok::<_, crate::record::mcap_io::RecordError>(())
+    })?;
+    let report = &summary.report;
+    if frames == 0 {
+        anyhow::bail!("{}: holds no sensor frames", file.display());
+    }
+    println!("file        {} ({} bytes)", file.display(), report.bytes);
+    if report.truncated {
+        println!(
+            "warning     the file ends without its footer (the writer was stopped early); every complete chunk was read"
+        );
+    }
+    if summary.late_messages > 0 {
+        println!(
+            "warning     {} messages arrived more than {} frames out of order and were skipped",
+            summary.late_messages,
+            crate::record::frame_stream::REORDER_FRAMES
+        );
+    }
+    let fps = crate::body::motion::MODEL_FPS;
+    println!(
+        "frames      {frames} ({:.2} s at {fps} fps)",
+        last_time - first_time.unwrap_or(0.0) + 1.0 / fps as f64
+    );
+    println!(
+        "content     sensors{}{}{}",
+        if gt { ", ground truth" } else { "" },
+        if pred { ", prediction" } else { "" },
+        if scores { ", per-frame scores" } else { "" }
+    );
+    if let Some(p) = &summary.prediction_settings {
+        println!(
+            "prediction  model {}, {} driver, {} {} steps, λ {}, seed {}",
+            p.model, p.driver, p.sampler, p.steps, p.lambda, p.seed
+        );
+    }
+    println!("channels");
+    for c in &report.channels {
+        println!(
+            "  {:<22} {:<34} {:>7} messages",
+            c.topic, c.schema, c.messages
+        );
+    }
+    println!("metadata");
+    for (name, map) in &summary.metadata {
+        for (k, v) in map {
+            let v: String = v.chars().take(100).collect();
+            println!("  {name}.{k} = {v}");
+        }
+    }
+    println!(
+        "gaps        {} marked; {} frames with a missing IMU, {} frames without UWB",
+        summary.gaps.len(),
+        invalid_imu,
+        no_uwb
+    );
+    for g in summary.gaps.iter().take(20) {
+        println!(
+            "  frame {} (t = {:.3} s): {} frames, {}",
+            g.frame, g.sensor_time, g.frames, g.what
+        );
+    }
+    if !summary.settings_changes.is_empty() {
+        println!(
+            "settings    changed {} times while posing",
+            summary.settings_changes.len()
+        );
+    }
+    for c in summary.settings_changes.iter().take(20) {
+        println!(
+            "  frame {} (t = {:.3} s): {}",
+            c.frame,
+            c.sensor_time,
+            c.settings.summary()
+        );
+    }
+    Ok(())
+}
+
+pub(super) fn metrics(files: &[PathBuf], json: Option<&std::path::Path>) -> anyhow::Result<()> {
+    let skel = crate::body::Skeleton::smpl_male();
+    let sites = crate::body::SensorSites::from_offsets(skel);
+    let (mut rows, mut ms, mut frames) = (Vec::new(), 0.0, 0usize);
+    let mut settings = Vec::new();
+    for file in files {
+        let (rec, _) = crate::record::read_recording(file)?;
+        let gt = rec
+            .ground_truth
+            .as_ref()
+            .with_context(|| format!("{}: no ground truth to score against", file.display()))?;
+        let pred = rec.prediction.as_ref().with_context(|| {
+            format!(
+                "{}: no prediction (run `ultrapose infer` first)",
+                file.display()
+            )
+        })?;
+        let name = file
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        rows.push(crate::eval::evaluate_sequence(
+            &name,
+            &pred.motion,
+            gt,
+            Some(&rec.frames),
+            skel,
+            &sites,
+        ));
+        ms += pred.inference_ms.iter().map(|&m| m as f64).sum::<f64>();
+        frames += pred.inference_ms.len();
+        settings.push(serde_json::json!({"file": file.display().to_string(), "model": pred.model, "settings": pred.settings, "driver": pred.driver}));
+    }
+    let settings = match settings.len() {
+        1 => settings.remove(0),
+        _ => serde_json::Value::Array(settings),
+    };
+    let report = crate::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
+    print!("{}", report.table(true));
+    if let Some(j) = json {
+        std::fs::write(j, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", j.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,141 @@
+//! The live path: `live` (receive, pose, record) and `replay` (a recording sent as sensor datagrams).
+
+use super::SamplingArgs;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub(super) struct LiveArgs {
+    /// Address to receive datagrams on (loopback unless given).
+    #[arg(long, default_value = "127.0.0.1:9870")]
+    pub(super) listen: std::net::SocketAddr,
+    /// Write the session as a recording, flushed every second.
+    #[arg(long)]
+    pub(super) record: Option<PathBuf>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub(super) duration: Option<f64>,
+    /// Stop when no packet arrived for this many seconds.
+    #[arg(long, default_value_t = 2.0)]
+    pub(super) idle_timeout: f64,
+    /// Calibrate on the first second of still data in this pose.
+    #[arg(long, value_enum)]
+    pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
+    /// Weight of each new pose in each of the online smoother's two stages (1 = none; its lag is
+    /// 2(1 − w)/w frames).
+    #[arg(long, default_value_t = crate::poser::online::ONLINE_SMOOTHING)]
+    pub(super) smoothing: f32,
+    /// Frames each pose waits for the frames after it (each adds 1/60 s of latency and smooths
+    /// the pose over both sides instead).
+    #[arg(long, default_value_t = 0)]
+    pub(super) lookahead: usize,
+    #[command(flatten)]
+    pub(super) sampling: SamplingArgs,
+}
+
+#[derive(clap::Args)]
+pub(super) struct ReplayArgs {
+    pub(super) file: PathBuf,
+    #[arg(long, default_value = "127.0.0.1:9870")]
+    pub(super) to: std::net::SocketAddr,
+    /// Playback speed (2 = twice real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub(super) rate: f64,
+    /// Share of datagrams dropped.
+    #[arg(long, default_value_t = 0.0)]
+    pub(super) loss: f64,
+    /// Random extra delay per datagram, σ in ms.
+    #[arg(long, default_value_t = 0.0)]
+    pub(super) jitter_ms: f64,
+    /// Share of datagrams delayed behind their successor.
+    #[arg(long, default_value_t = 0.0)]
+    pub(super) reorder: f64,
+    #[arg(long, default_value_t = 0)]
+    pub(super) seed: u64,
+    /// Send UWB every this many frames (3 = 20 Hz).
+    #[arg(long, default_value_t = 3)]
+    pub(super) uwb_every: usize,
+}
+
+pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
+    use crate::live::session::{LiveOptions, LiveReport, run};
+    let model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
+    let base = crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample;
+    let settings = args.sampling.settings(&base);
+    let poser = crate::poser::driver::Poser::new(model);
+    let opts = LiveOptions {
+        listen: args.listen,
+        record: args.record.clone(),
+        duration_s: args.duration,
+        idle_timeout_s: args.idle_timeout,
+        online: crate::poser::online::OnlineSettings {
+            sample: settings.clone(),
+            smoothing: args.smoothing,
+            lookahead: args.lookahead,
+        },
+        calibrate: args.calibrate,
+        fuser: Default::default(),
+        status_every_s: 1.0,
+    };
+    let mut meta = crate::record::recording::Metadata::new();
+    meta.entry("model".into())
+        .or_default()
+        .insert("name".into(), poser.model.info.name.clone());
+    meta.entry("model".into())
+        .or_default()
+        .insert("settings".into(), serde_json::to_string(&settings)?);
+    println!(
+        "listening on {} (online driver, {} {} steps, λ {}, lookahead {} frames: +{:.0} ms latency)",
+        args.listen,
+        settings.sampler,
+        settings.steps,
+        settings.lambda,
+        args.lookahead,
+        args.lookahead as f64 * 1000.0 / 60.0
+    );
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let r = run(&poser, &opts, meta, &stop)?;
+    println!(
+        "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
+        r.frames,
+        r.posed,
+        r.behind,
+        r.posed_late,
+        r.gaps,
+        r.lost_packets,
+        r.malformed,
+        r.queue_dropped
+    );
+    println!(
+        "end-to-end latency (capture → pose) median {:.1} ms, p99 {:.1} ms; inference median {:.1} ms, p99 {:.1} ms; CPU {:.0} % of one core over {:.1} s",
+        LiveReport::percentile(&r.latency_ms, 0.5),
+        LiveReport::percentile(&r.latency_ms, 0.99),
+        LiveReport::percentile(&r.inference_ms, 0.5),
+        LiveReport::percentile(&r.inference_ms, 0.99),
+        100.0 * r.cpu_seconds / r.wall_seconds.max(1e-9),
+        r.wall_seconds
+    );
+    if let Some(p) = &args.record {
+        println!("recorded {}", p.display());
+    }
+    Ok(())
+}
+
+pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+    let imp = crate::live::replay::Impairments {
+        loss: a.loss,
+        jitter_ms: a.jitter_ms,
+        reorder: a.reorder,
+        seed: a.seed,
+    };
+    let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
+    // frames are sent as they are read: a recording of any length replays in bounded memory
+    let mut sender =
+        crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp).map_err(sending)?;
+    crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
+    let stats = sender.finish().map_err(sending)?;
+    println!(
+        "sent {} datagrams to {} ({} dropped, {} reordered)",
+        stats.sent, a.to, stats.dropped, stats.reordered
+    );
+    Ok(())
+}

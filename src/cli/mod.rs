@@ -1,0 +1,255 @@
+//! The `ultrapose` command line: each subcommand wires the library stages together.
+
+mod bench;
+mod export;
+mod import;
+mod infer;
+mod inspect;
+mod live;
+mod train;
+mod view;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "ultrapose",
+    version,
+    about = "Full-body motion capture from six IMUs and UWB ranging"
+)]
+pub struct Cli {
+    /// Without a command: open the app on the bundled demo recording with the bundled model.
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// Where the shipped model and demo recording lie, when not in the working directory, beside
+    /// the executable or in the source tree it was built from (also ULTRAPOSE_DATA).
+    #[arg(long, global = true)]
+    data_dir: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Open the desktop app (the default command).
+    View(view::ViewArgs),
+    /// Import a motion file (BVH, ASF/AMC, AMASS npz) and print what was read.
+    Import(import::ImportArgs),
+    /// Import a research dataset file (real IMU + SMPL ground truth) as a recording; UWB
+    /// distances are synthesized from the ground-truth body.
+    ImportDataset {
+        file: PathBuf,
+        #[arg(long, value_enum)]
+        format: crate::record::research::ResearchFormat,
+        /// Stored index of each of lw, rw, lk, rk, head, root (default: the format's).
+        /// `-o` names the recording, or for `processed-pt` the folder for its takes.
+        #[arg(long, value_parser = crate::record::research::parse_order)]
+        sensor_order: Option<[usize; 6]>,
+        /// Unit of the stored accelerations.
+        #[arg(long, value_enum, default_value_t)]
+        acc_unit: crate::record::research::AccUnit,
+        /// Import a whole split as the reference splits the dataset: FILE is then the dataset's
+        /// folder (DIP_IMU/, TotalCapture_Real_60FPS/, UIP-DB's subjects, or the folder of a
+        /// processed split: `<split>.pt`, or GIP-DB's `<split>/person{1,2}/<split>.pt`) and `-o`
+        /// the folder for its takes.
+        #[arg(long, value_enum)]
+        split: Option<crate::record::research_splits::Split>,
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Synthesize sensor data (IMU + UWB) for a motion file and write a recording with it and the
+    /// motion as ground truth.
+    Synth(import::SynthArgs),
+    /// Print what a recording holds: channels, frames, duration, metadata, gaps.
+    Info { file: PathBuf },
+    /// Write a clean, indexed copy of a damaged or cut-off recording from what is intact.
+    Recover {
+        file: PathBuf,
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Run the poser on a recording's sensor data and write the recording with predictions.
+    Infer(infer::InferArgs),
+    /// Export a recording: to Rerun (.rrd or a viewer), BVH, AMASS-style npz, CSV.
+    Export(export::ExportArgs),
+    /// Score a recording's prediction against its ground truth.
+    Metrics {
+        /// One or more posed recordings: a row each, then the mean over them (e.g. a dataset's
+        /// test split imported with `import-dataset`).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Also write the report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Synthesize sensors for motion clips, run the poser and report the metrics.
+    Eval(infer::EvalArgs),
+    /// Receive live sensor streams, pose them online, and record.
+    Live(live::LiveArgs),
+    /// Stream a recording's sensor data over UDP (for testing the live path without hardware).
+    Replay(live::ReplayArgs),
+    /// Time the kernels and drivers on this machine (table and JSON).
+    Bench(bench::BenchArgs),
+    /// Train a poser model (or continue training one).
+    Train(train::TrainArgs),
+    /// Evaluate the model, its samplers, λ and its ablations and write docs/results.md.
+    Results(bench::ResultsArgs),
+    /// Build and inspect training corpora.
+    Corpus {
+        #[command(subcommand)]
+        command: import::CorpusCommand,
+    },
+}
+
+#[derive(clap::Args, Clone, Default)]
+pub struct SamplingArgs {
+    /// Model directory.
+    #[arg(long, default_value = crate::poser::model::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    #[arg(long, value_enum)]
+    pub sampler: Option<crate::poser::sampler::Sampler>,
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Guidance weight λ (0 turns UWB guidance off).
+    #[arg(long = "lambda")]
+    pub lambda: Option<f32>,
+    /// Guidance acts on schedule steps up to this one.
+    #[arg(long)]
+    pub guided_max_step: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Steps of guided refinement of the final sample.
+    #[arg(long)]
+    pub refine_steps: Option<usize>,
+    /// Temporal smoothing of the guidance gradient, frames.
+    #[arg(long)]
+    pub guidance_sigma: Option<f32>,
+    /// Weight of the IMU-orientation term of the guidance (0: UWB distances only).
+    #[arg(long)]
+    pub orientation_weight: Option<f32>,
+}
+
+impl SamplingArgs {
+    /// The model's validated defaults, overridden by what was given.
+    pub fn settings(
+        &self,
+        defaults: &crate::poser::sampler::SampleSettings,
+    ) -> crate::poser::sampler::SampleSettings {
+        let mut s = defaults.clone();
+        if let Some(v) = self.sampler {
+            s.sampler = v;
+        }
+        if let Some(v) = self.steps {
+            s.steps = v;
+        }
+        if let Some(v) = self.lambda {
+            s.lambda = v;
+        }
+        if let Some(v) = self.guided_max_step {
+            s.guided_max_step = v;
+        }
+        if let Some(v) = self.seed {
+            s.seed = v;
+        }
+        if let Some(v) = self.refine_steps {
+            s.refine_steps = v;
+        }
+        if let Some(v) = self.guidance_sigma {
+            s.guidance_sigma = v;
+        }
+        if let Some(v) = self.orientation_weight {
+            s.orientation_weight = v;
+        }
+        s
+    }
+}
+
+/// The demo recording the app opens by default.
+pub const DEMO_RECORDING: &str = "recordings/demo.mcap";
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Some(d) = cli.data_dir {
+        crate::assets::set_data_dir(d);
+    }
+    match cli
+        .command
+        .unwrap_or(Command::View(view::ViewArgs::default()))
+    {
+        Command::View(args) => view::view(args),
+        Command::ImportDataset {
+            file,
+            format,
+            sensor_order,
+            acc_unit,
+            split,
+            out,
+        } => {
+            let opts = crate::record::research::ResearchOptions {
+                format,
+                sensor_order,
+                acc_unit,
+            };
+            match split {
+                Some(split) => import::import_dataset_split(&file, &opts, split, &out),
+                None => import::import_dataset(&file, &opts, &out),
+            }
+        }
+        Command::Import(args) => import::import(args),
+        Command::Train(args) => train::train(args),
+        Command::Synth(args) => import::synth(args),
+        Command::Info { file } => inspect::info(&file),
+        Command::Recover { file, out } => inspect::recover(&file, &out),
+        Command::Infer(args) => infer::infer(args),
+        Command::Metrics { files, json } => inspect::metrics(&files, json.as_deref()),
+        Command::Export(args) => export::export(args),
+        Command::Live(args) => live::live(args),
+        Command::Bench(args) => bench::bench(args),
+        Command::Results(a) => bench::results(a),
+        Command::Replay(a) => live::replay(a),
+        Command::Eval(args) => infer::eval(args),
+        Command::Corpus {
+            command:
+                import::CorpusCommand::Build {
+                    manifest,
+                    split,
+                    out,
+                },
+        } => import::corpus_build(&manifest, &split, &out),
+    }
+}
+
+/// Loads the poser for the sampling arguments, over the model's defaults or, for the online
+/// driver, the online policy's.
+pub fn load_poser(
+    args: &SamplingArgs,
+    online: bool,
+) -> anyhow::Result<(
+    crate::poser::driver::Poser,
+    crate::poser::sampler::SampleSettings,
+)> {
+    let model = crate::poser::model::LoadedModel::load(&args.model)?;
+    let base = if online {
+        crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample
+    } else {
+        model.info.sampling.clone()
+    };
+    let settings = args.settings(&base);
+    Ok((crate::poser::driver::Poser::new(model), settings))
+}

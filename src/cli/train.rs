@@ -1,0 +1,261 @@
+//! `ultrapose train`: a new model, a resumed one, or a fine-tune on recordings.
+
+use super::{SamplingArgs, load_poser};
+use anyhow::Context;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub(super) struct TrainArgs {
+    /// Size preset (compact, paper, tiny) for a new model.
+    #[arg(long, default_value = "compact")]
+    pub(super) config: String,
+    /// Training corpus (from `ultrapose corpus build`).
+    #[arg(long, required_unless_present = "recordings")]
+    pub(super) corpus: Option<PathBuf>,
+    /// Fine-tune on recordings with measured sensors and ground truth (e.g. from
+    /// `import-dataset`) instead of a corpus; needs --resume. Uses the paper's settings for real
+    /// data: `uip` noise on the measured signals, weight decay 4e-5 (λ stays the base model's).
+    #[arg(long, num_args = 1.., conflicts_with = "corpus", requires = "resume")]
+    pub(super) recordings: Vec<PathBuf>,
+    /// Recordings for the validation loss when fine-tuning.
+    #[arg(long, num_args = 1..)]
+    pub(super) validation_recordings: Vec<PathBuf>,
+    /// Validation corpus: validation loss every epoch.
+    #[arg(long)]
+    pub(super) validation: Option<PathBuf>,
+    /// Model directory to write (checkpointed every epoch).
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+    /// Continue from this model directory (its weights; its optimizer state too when it is --out).
+    #[arg(long)]
+    pub(super) resume: Option<PathBuf>,
+    #[arg(long)]
+    pub(super) epochs: Option<usize>,
+    #[arg(long)]
+    pub(super) batch: Option<usize>,
+    #[arg(long)]
+    pub(super) lr: Option<f64>,
+    #[arg(long)]
+    pub(super) steps_per_epoch: Option<usize>,
+    /// Train an ablation of the paper's model: without the layouts (no-spl), without the
+    /// Rotation Estimator, or without UWB at all (imu-only).
+    #[arg(long, value_enum, default_value = "full")]
+    pub(super) ablation: crate::poser::Ablation,
+    #[arg(long)]
+    pub(super) seed: Option<u64>,
+}
+
+pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
+    use crate::motion_io::corpus::Corpus;
+    use crate::poser::model::LoadedModel;
+    use crate::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
+    if !args.recordings.is_empty() {
+        return fine_tune(args);
+    }
+    let corpus_path = args.corpus.clone().expect("clap requires --corpus");
+    let corpus = Corpus::load(&corpus_path)?;
+    let validation = match &args.validation {
+        Some(p) => Some(Corpus::load(p)?),
+        None => None,
+    };
+    let mut settings = TrainSettings::default();
+    apply_train_args(&args, &mut settings);
+    let name = args
+        .out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "model".into());
+    let mut model = match &args.resume {
+        Some(dir) => LoadedModel::load(dir)?,
+        None => {
+            let cfg = crate::poser::PoserConfig::preset(&args.config)
+                .with_context(|| {
+                    format!(
+                        "unknown --config '{}' (expected compact, paper or tiny)",
+                        args.config
+                    )
+                })?
+                .with_ablation(args.ablation);
+            LoadedModel::init(&name, cfg, crate::poser::sampler::SampleSettings::default())?
+        }
+    };
+    prepare_run_dir(&args.out, args.resume.as_deref())?;
+    model.info.name = name;
+    model
+        .info
+        .training
+        .record_corpus(&corpus_path, &corpus, &settings)?;
+    println!(
+        "training {} ({} preset, {} parameters) on {} clips ({:.1} min) for {} epochs",
+        model.info.name,
+        model.info.config.preset,
+        crate::poser::networks::parameter_count(&model.info.config)?,
+        corpus.info.clips.len(),
+        corpus.minutes(),
+        settings.epochs
+    );
+    let val_motions = validation
+        .as_ref()
+        .map(|v| v.motions.clone())
+        .unwrap_or_default();
+    let frames: Vec<usize> = corpus.motions.iter().map(|m| m.len()).collect();
+    let weights = crate::poser::train::dataset_weights(&corpus.dataset_groups(), &frames);
+    // each epoch: the checkpoint samples a spread of validation clips, as `ultrapose eval` would
+    let all: Vec<usize> = (0..val_motions.len()).collect();
+    let clips: Vec<(String, crate::body::Motion)> = crate::eval::run::spread(&all, Some(16))
+        .into_iter()
+        .map(|i| (i.to_string(), val_motions[i].clone()))
+        .collect();
+    let on_epoch = |dir: &std::path::Path,
+                    _: &crate::poser::train::EpochLog|
+     -> anyhow::Result<Option<serde_json::Value>> {
+        if clips.is_empty() {
+            return Ok(None);
+        }
+        let (poser, settings) = load_poser(
+            &SamplingArgs {
+                model: dir.to_owned(),
+                ..Default::default()
+            },
+            false,
+        )?;
+        let pass = crate::eval::EvalPass {
+            clips: &clips,
+            noise: &crate::signals::NoiseModel::clean(),
+            noise_seed: 0,
+            driver: crate::poser::frame_driver::Driver::Offline,
+            progress: false,
+        };
+        let r = crate::eval::evaluate_clips(&poser, &settings, &pass, serde_json::Value::Null)?;
+        println!(
+            "          validation sample: JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm",
+            r.mean.jpe_cm,
+            r.mean.sip_deg,
+            r.mean.uwb_violation_mean_cm.unwrap_or(0.0)
+        );
+        Ok(Some(serde_json::to_value(&r.mean)?))
+    };
+    let source = WindowSource::new(&corpus.motions, Some(&weights), &model, &settings)?;
+    let val_source = (!val_motions.is_empty())
+        .then(|| WindowSource::new(&val_motions, None, &model, &settings).ok())
+        .flatten();
+    let state = train(
+        &mut model, source, val_source, &settings, &args.out, on_epoch,
+    )?;
+    print_done(&args.out, &state);
+    Ok(())
+}
+
+/// Training settings from the command line over `settings`.
+pub(super) fn apply_train_args(
+    args: &TrainArgs,
+    settings: &mut crate::poser::train::TrainSettings,
+) {
+    if let Some(e) = args.epochs {
+        settings.epochs = e;
+        // keep the decay points at the same share of the run
+        settings.lr_decay_epochs = vec![e * 6 / 10, e * 87 / 100];
+    }
+    if let Some(b) = args.batch {
+        settings.batch = b;
+    }
+    if let Some(lr) = args.lr {
+        settings.learning_rate = lr;
+    }
+    if let Some(s) = args.steps_per_epoch {
+        settings.steps_per_epoch = s;
+    }
+    if let Some(s) = args.seed {
+        settings.seed = s;
+    }
+}
+
+/// Fine-tuning a trained model on recordings with measured sensors (the paper's step for UIP-DB
+/// and GIP-DB): a new model directory whose record names the recordings it learned from.
+pub(super) fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
+    use crate::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
+    use sha2::Digest;
+    let load = |files: &[PathBuf]| -> anyhow::Result<Vec<(crate::body::Motion, Vec<crate::signals::SensorFrame>)>> {
+        files
+            .iter()
+            .map(|f| {
+                let (rec, _) = crate::record::read_recording(f)?;
+                let gt = rec
+                    .ground_truth
+                    .with_context(|| format!("{}: no ground truth to fine-tune on", f.display()))?;
+                Ok((gt, rec.frames))
+            })
+            .collect()
+    };
+    let train_recs = load(&args.recordings)?;
+    let val_recs = load(&args.validation_recordings)?;
+    let resume = args.resume.clone().expect("clap requires --resume");
+    let mut model = crate::poser::model::LoadedModel::load(&resume)?;
+    let mut settings = TrainSettings {
+        // the paper's noisy real-data configuration
+        weight_decay: 4e-5,
+        epochs: 10,
+        ..Default::default()
+    };
+    apply_train_args(&args, &mut settings);
+    prepare_run_dir(&args.out, Some(&resume))?;
+    let source = WindowSource::from_recordings(&train_recs, &model, &settings)?;
+    let val_source = (!val_recs.is_empty())
+        .then(|| WindowSource::from_recordings(&val_recs, &model, &settings))
+        .transpose()?;
+    let mut hash = sha2::Sha256::new();
+    for f in &args.recordings {
+        let digest = crate::provenance::sha256_file(f)
+            .with_context(|| format!("reading {}", f.display()))?;
+        hash.update(digest.as_bytes());
+    }
+    let frames: usize = train_recs.iter().map(|(m, _)| m.len()).sum();
+    model.info.name = args
+        .out
+        .file_name()
+        .map_or("fine-tuned".into(), |n| n.to_string_lossy().to_string());
+    // λ stays the base model's: the paper's 50 for noisy data is on the reference's scale; on
+    // ours the `uip` sweep in docs/results.md is best near 5 and diverges at 50
+    let rec = &mut model.info.training;
+    rec.corpus = format!(
+        "fine-tuned from {} on {} recordings: {}",
+        resume.display(),
+        args.recordings.len(),
+        args.recordings
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    rec.corpus_sha256 = format!("{:x}", hash.finalize());
+    rec.corpus_minutes = frames as f32 / 3600.0;
+    rec.noise = "measured sensors with uip noise on top (the paper's real-data configuration), rotated about the vertical".into();
+    rec.git_commit = crate::provenance::git_commit();
+    println!(
+        "fine-tuning {} on {} recordings ({:.1} min) for {} epochs",
+        resume.display(),
+        args.recordings.len(),
+        rec.corpus_minutes,
+        settings.epochs
+    );
+    let state = train(
+        &mut model,
+        source,
+        val_source,
+        &settings,
+        &args.out,
+        |_, _| Ok(None),
+    )?;
+    print_done(&args.out, &state);
+    Ok(())
+}
+
+fn print_done(out: &std::path::Path, state: &crate::poser::train::TrainState) {
+    println!(
+        "{}: {} epochs, {} steps, {:.0} s",
+        out.display(),
+        state.epoch,
+        state.step,
+        state.seconds
+    );
+}

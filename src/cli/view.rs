@@ -1,0 +1,77 @@
+//! `ultrapose view` (and no command): the desktop app.
+
+use super::{DEMO_RECORDING, SamplingArgs};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Default)]
+pub(super) struct ViewArgs {
+    /// Recording (.mcap) or motion file (.bvh, .amc, .npz) to open.
+    pub(super) file: Option<PathBuf>,
+    #[command(flatten)]
+    pub(super) sampling: SamplingArgs,
+    /// Save a PNG of the window once the poser has run, then quit.
+    #[arg(long)]
+    pub(super) screenshot: Option<PathBuf>,
+    /// Start on this frame.
+    #[arg(long)]
+    pub(super) frame: Option<usize>,
+    /// Show the spatial layout panel.
+    #[arg(long)]
+    pub(super) layout: bool,
+    /// Measure the redraw rate for this many seconds while the poser re-runs, then quit.
+    #[arg(long)]
+    pub(super) measure_fps: Option<f32>,
+    /// Start a live session listening on this address (the app's "Live" source).
+    #[arg(long)]
+    pub(super) live: Option<std::net::SocketAddr>,
+    /// Record that live session to this file (.mcap).
+    #[arg(long, requires = "live")]
+    pub(super) live_record: Option<PathBuf>,
+    /// SMPL model file (.npz, converted once from the official .pkl) to draw the skinned body.
+    #[arg(long)]
+    pub(super) smpl_model: Option<PathBuf>,
+}
+
+#[cfg(not(feature = "app"))]
+pub(super) fn view(_: ViewArgs) -> anyhow::Result<()> {
+    anyhow::bail!(
+        "this build has no app (built without the `app` feature); use the headless commands"
+    )
+}
+
+#[cfg(feature = "app")]
+pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
+    let model = if args.sampling.model.as_os_str().is_empty() {
+        PathBuf::from(crate::poser::model::DEFAULT_MODEL)
+    } else {
+        args.sampling.model.clone()
+    };
+    let s = &args.sampling;
+    let overridden = s.sampler.is_some()
+        || s.steps.is_some()
+        || s.lambda.is_some()
+        || s.seed.is_some()
+        || s.guided_max_step.is_some()
+        || s.refine_steps.is_some()
+        || s.guidance_sigma.is_some()
+        || s.orientation_weight.is_some();
+    let settings = overridden
+        .then(|| {
+            crate::poser::model::LoadedModel::load(&model)
+                .ok()
+                .map(|m| args.sampling.settings(&m.info.sampling))
+        })
+        .flatten();
+    crate::app::run(crate::app::AppOptions {
+        recording: Some(args.file.unwrap_or_else(|| PathBuf::from(DEMO_RECORDING))),
+        model,
+        settings,
+        screenshot: args.screenshot,
+        frame: args.frame,
+        layout_panel: args.layout,
+        measure_fps: args.measure_fps,
+        smpl_model: args.smpl_model,
+        live: args.live,
+        live_record: args.live_record,
+    })
+}
