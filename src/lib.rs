@@ -4,6 +4,7 @@
 //! `record` → `eval` → `live` → `app`, each using only those before it (docs/architecture.md;
 //! `tests/architecture.rs` checks it).
 
+pub mod allocator;
 #[cfg(feature = "app")]
 pub mod app;
 pub mod assets;

@@ -1,9 +1,10 @@
 // Large tensors are allocated and freed every training step; mimalloc keeps those pages instead
-// of returning them to the kernel and faulting them in again.
+// of returning them to the kernel and faulting them in again (for how long: `allocator`).
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> std::process::ExitCode {
+    ultrapose::allocator::keep_freed_pages();
     // `ultrapose info x.mcap | head` should end quietly when `head` closes the pipe, as other
     // Unix tools do, instead of failing on the next write
     // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.

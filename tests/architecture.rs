@@ -6,6 +6,7 @@ use std::path::Path;
 
 /// Each top-level module of `src/` and its level, from the ground up.
 const LEVELS: &[(&str, usize)] = &[
+    ("allocator", 0),
     ("assets", 0),
     ("provenance", 0),
     ("body", 0),

@@ -121,13 +121,20 @@ impl LstmLayer {
             .reshape((t, b, 4 * self.hidden))
     }
 
-    /// The training path: the fused recurrence with its backward pass.
+    /// The training path: `x·W_ihᵀ` as one GEMM, then the fused recurrence, which adds the
+    /// biases itself and takes `W_hh` and their sum as one `[W_hh | b]` matrix: the (T·B, 4H)
+    /// pre-activations then pass no bias or reshape nodes of the graph, each of which would cost
+    /// the backward pass a zeroed gradient of that size and an add.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let xp = self.input_projection(x)?;
+        let (t, b, inp) = x.dims3()?;
+        let xp = x.reshape((t * b, inp))?.matmul(&self.w_ih.t()?)?;
+        let bias = (&self.b_ih + &self.b_hh)?.unsqueeze(1)?;
+        let w_and_bias = Tensor::cat(&[&self.w_hh, &bias], 1)?;
         xp.apply_op2(
-            &self.w_hh,
+            &w_and_bias,
             Recurrence {
                 hidden: self.hidden,
+                batch: b,
                 saved: Default::default(),
             },
         )
@@ -244,9 +251,11 @@ struct Saved {
     gates: Vec<f32>,
 }
 
-/// The fused recurrence: input `xp` (T, B, 4H) contiguous, `w_hh` (4H, H); output h (T, B, H).
+/// The fused recurrence: input `x·W_ihᵀ` (T·B, 4H) contiguous, `[W_hh | b]` (4H, H + 1) with
+/// `b = b_ih + b_hh`; output h (T, B, H).
 struct Recurrence {
     hidden: usize,
+    batch: usize,
     saved: std::sync::Mutex<Saved>,
 }
 
@@ -298,20 +307,33 @@ impl CustomOp2 for Recurrence {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (t_len, b, g4) = l1.shape().dims3()?;
-        let hid = self.hidden;
-        if g4 != 4 * hid || l2.shape().dims2()? != (4 * hid, hid) {
+        let (rows, g4) = l1.shape().dims2()?;
+        let (hid, b) = (self.hidden, self.batch);
+        if g4 != 4 * hid || l2.shape().dims2()? != (4 * hid, hid + 1) || rows % b != 0 {
             candle_core::bail!(
-                "lstm recurrence: shapes {:?} and {:?} for hidden {hid}",
+                "lstm recurrence: shapes {:?} and {:?} for hidden {hid}, batch {b}",
                 l1.shape(),
                 l2.shape()
             );
         }
+        let t_len = rows / b;
         let xp = contiguous(s1, l1, "input projection")?;
-        let w_hh = contiguous(s2, l2, "w_hh")?;
+        let wb = contiguous(s2, l2, "[w_hh | b]")?;
+        // W_hh as the first H columns of each row of [W_hh | b]
+        let w_hh = Mat {
+            data: wb,
+            rs: hid as isize + 1,
+            cs: 1,
+        };
         let mut h = vec![0.0f32; t_len * b * hid];
         let mut c = vec![0.0f32; t_len * b * hid];
-        let mut gates = xp.to_vec(); // pre-activations, turned into activations in place
+        // pre-activations x·W_ihᵀ + b, turned into activations in place
+        let mut gates = xp.to_vec();
+        for row in gates.chunks_exact_mut(g4) {
+            for (g, w) in row.iter_mut().zip(wb.chunks_exact(hid + 1)) {
+                *g += w[hid];
+            }
+        }
         for t in 0..t_len {
             let (h_done, h_rest) = h.split_at_mut(t * b * hid);
             let g = &mut gates[t * b * g4..][..b * g4];
@@ -320,7 +342,7 @@ impl CustomOp2 for Recurrence {
                 gemm_into(
                     g,
                     Mat::rows(h_prev, hid),
-                    Mat::rows(w_hh, hid).t(),
+                    w_hh.t(),
                     b,
                     g4,
                     hid,
@@ -378,7 +400,7 @@ impl CustomOp2 for Recurrence {
     fn bwd(
         &self,
         _xp: &Tensor,
-        w_hh: &Tensor,
+        w_and_bias: &Tensor,
         res: &Tensor,
         grad_res: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
@@ -391,7 +413,12 @@ impl CustomOp2 for Recurrence {
         }
         let mut dgates = vec![0.0f32; t_len * b * g4];
         let mut dw = vec![0.0f32; g4 * hid];
-        with_data(w_hh, |w| {
+        with_data(w_and_bias, |wb| {
+            let w = Mat {
+                data: wb,
+                rs: hid as isize + 1,
+                cs: 1,
+            };
             with_data(grad_res, |grad| {
                 let mut dh_next = vec![0.0f32; b * hid];
                 let mut dc_next = vec![0.0f32; b * hid];
@@ -431,15 +458,7 @@ impl CustomOp2 for Recurrence {
                         }
                     });
                     // ∂h_{t−1} = ∂gates_t · W_hh   (B×4H)·(4H×H)
-                    gemm_into(
-                        &mut dh_next,
-                        Mat::rows(dg, g4),
-                        Mat::rows(w, hid),
-                        b,
-                        hid,
-                        g4,
-                        false,
-                    );
+                    gemm_into(&mut dh_next, Mat::rows(dg, g4), w, b, hid, g4, false);
                 }
                 Ok(())
             })
@@ -460,10 +479,20 @@ impl CustomOp2 for Recurrence {
                 Ok(())
             })?;
         }
+        // [∂W_hh | ∂b], ∂b = Σ over every row of ∂gates
+        let mut db = vec![0.0f32; g4];
+        for row in dgates.chunks_exact(g4) {
+            db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
+        }
+        let mut dwb = vec![0.0f32; g4 * (hid + 1)];
+        for ((out, dw_row), d) in dwb.chunks_exact_mut(hid + 1).zip(dw.chunks_exact(hid)).zip(db) {
+            out[..hid].copy_from_slice(dw_row);
+            out[hid] = d;
+        }
         let dev = Device::Cpu;
         Ok((
-            Some(Tensor::from_vec(dgates, (t_len, b, g4), &dev)?),
-            Some(Tensor::from_vec(dw, (g4, hid), &dev)?),
+            Some(Tensor::from_vec(dgates, (t_len * b, g4), &dev)?),
+            Some(Tensor::from_vec(dwb, (g4, hid + 1), &dev)?),
         ))
     }
 }
@@ -539,6 +568,7 @@ mod tests {
                 ("x", x.as_tensor()),
                 ("w_ih", &layer.w_ih),
                 ("w_hh", &layer.w_hh),
+                ("b_ih", &layer.b_ih),
                 ("b_hh", &layer.b_hh),
             ] {
                 let (a, r) = (g1.get(t).unwrap(), g2.get(t).unwrap());
