@@ -139,12 +139,19 @@ pub fn peak_rss_mb() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
+/// Seconds per call of `f`: one call to warm up (weights packed, pages touched), then the median
+/// of `n`, as the PyTorch twin times its figures.
 fn time<R>(n: usize, mut f: impl FnMut() -> R) -> f64 {
-    let start = Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(f());
-    }
-    start.elapsed().as_secs_f64() / n as f64
+    std::hint::black_box(f());
+    let mut times: Vec<f64> = (0..n)
+        .map(|_| {
+            let start = Instant::now();
+            std::hint::black_box(f());
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
 }
 
 pub struct BenchOptions {
@@ -337,13 +344,20 @@ pub fn run(
         let sched = crate::poser::schedule::Schedule::sqrt(cfg.diffusion_steps);
         let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
         let batch = src.batch(ts.batch, &mut rng, true);
-        let steps = 3;
-        let start = Instant::now();
-        for _ in 0..steps {
+        let mut step = || -> anyhow::Result<()> {
             let (loss, _) = batch_loss(&train_model, &sched, &batch, true, true)?;
             adam.update(&loss.backward()?, 5.0)?;
+            Ok(())
+        };
+        let mut failed = None;
+        let el = time(5, || {
+            if let Err(e) = step() {
+                failed.get_or_insert(e);
+            }
+        });
+        if let Some(e) = failed {
+            return Err(e.context("timing a training step"));
         }
-        let el = start.elapsed().as_secs_f64() / steps as f64;
         let tokens = ts.batch * (1 + cfg.history + cfg.window);
         push(
             ROW_TRAIN_STEP,
