@@ -339,15 +339,7 @@ impl CustomOp2 for Recurrence {
             let g = &mut gates[t * b * g4..][..b * g4];
             if t > 0 {
                 let h_prev = &h_done[(t - 1) * b * hid..];
-                gemm_into(
-                    g,
-                    Mat::rows(h_prev, hid),
-                    w_hh.t(),
-                    b,
-                    g4,
-                    hid,
-                    true,
-                );
+                gemm_into(g, Mat::rows(h_prev, hid), w_hh.t(), b, g4, hid, true);
             }
             let (c_done, c_rest) = c.split_at_mut(t * b * hid);
             let c_prev: Option<&[f32]> = (t > 0).then(|| &c_done[(t - 1) * b * hid..]);
@@ -485,7 +477,11 @@ impl CustomOp2 for Recurrence {
             db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
         }
         let mut dwb = vec![0.0f32; g4 * (hid + 1)];
-        for ((out, dw_row), d) in dwb.chunks_exact_mut(hid + 1).zip(dw.chunks_exact(hid)).zip(db) {
+        for ((out, dw_row), d) in dwb
+            .chunks_exact_mut(hid + 1)
+            .zip(dw.chunks_exact(hid))
+            .zip(db)
+        {
             out[..hid].copy_from_slice(dw_row);
             out[hid] = d;
         }

@@ -1,0 +1,289 @@
+//! Training windows: random 200-frame windows of the corpus (or of recordings), augmented,
+//! their sensors synthesized with the noise mix, as plain arrays a batch at a time.
+
+use crate::body::motion::Motion;
+use crate::body::sensors::SensorSites;
+use crate::body::skeleton::Skeleton;
+use crate::layout::LayoutTracker;
+use crate::poser::config::{IMU_DIM, MOTION_DIM};
+use crate::poser::features::{self, encode_frame};
+use crate::poser::model::LoadedModel;
+use crate::poser::networks::LAYOUT_DIM;
+use crate::signals::noise::{NoiseKind, NoiseModel};
+use crate::signals::{SensorFrame, synthesize};
+use glam::{Quat, Vec3};
+use rand::{Rng, rngs::StdRng};
+use rand_distr::{Distribution, StandardNormal};
+
+use super::TrainSettings;
+
+/// Frames of context on each side of a window so accelerations use the smoothed stencil.
+const ACC_MARGIN: usize = 4;
+
+/// One batch, time-major, as plain arrays.
+pub struct Batch {
+    pub b: usize,
+    pub x0: Vec<f32>,
+    pub history: Vec<f32>,
+    pub x_imu: Vec<f32>,
+    pub layout: Vec<f32>,
+    pub steps: Vec<u32>,
+    pub noise: Vec<f32>,
+}
+
+/// Draws training windows from clips.
+pub struct WindowSource {
+    clips: Vec<Motion>,
+    /// Measured sensor frames per clip (fine-tuning on real recordings); `None`: synthesized.
+    measured: Vec<Option<Vec<SensorFrame>>>,
+    /// Cumulative sampling weight of each clip's window starts.
+    cumulative: Vec<f64>,
+    skel: Skeleton,
+    sites: SensorSites,
+    window: usize,
+    history: usize,
+    diffusion_steps: usize,
+    use_uwb: bool,
+    clean_fraction: f64,
+    uwb_outage_fraction: f64,
+}
+
+/// Square-root balancing of datasets: each dataset's share of the windows is proportional to the
+/// square root of its size, so a large homogeneous dataset (Bandai-Namco's 3.6 h of walks and waves)
+/// does not drown a small varied one (CMU's 22 min of bends, dances, jumps and fights).
+pub fn dataset_weights(groups: &[String], frames: &[usize]) -> Vec<f64> {
+    let mut total: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
+    for (g, f) in groups.iter().zip(frames) {
+        *total.entry(g.as_str()).or_default() += f;
+    }
+    groups
+        .iter()
+        .map(|g| 1.0 / (total[g.as_str()] as f64).sqrt())
+        .collect()
+}
+
+impl WindowSource {
+    /// `weights`: relative sampling weight of each window start, per clip (`None`: uniform).
+    pub fn new(
+        clips: &[Motion],
+        weights: Option<&[f64]>,
+        model: &LoadedModel,
+        settings: &TrainSettings,
+    ) -> anyhow::Result<Self> {
+        Self::build(clips, vec![None; clips.len()], weights, model, settings)
+    }
+
+    /// Windows of recordings with measured sensors (real IMU and UWB) and their ground truth,
+    /// for fine-tuning: the condition is what the sensors measured, with the paper's real-data
+    /// noise on top; the motion is only rotated about the vertical (mirroring would swap
+    /// sensors the hardware did not swap).
+    pub fn from_recordings(
+        recordings: &[(Motion, Vec<SensorFrame>)],
+        model: &LoadedModel,
+        settings: &TrainSettings,
+    ) -> anyhow::Result<Self> {
+        let n = |m: &Motion, f: &[SensorFrame]| m.len().min(f.len());
+        let clips: Vec<Motion> = recordings
+            .iter()
+            .map(|(m, f)| m.slice(0..n(m, f)))
+            .collect();
+        let measured = recordings
+            .iter()
+            .map(|(m, f)| Some(f[..n(m, f)].to_vec()))
+            .collect();
+        Self::build(&clips, measured, None, model, settings)
+    }
+
+    fn build(
+        clips: &[Motion],
+        measured: Vec<Option<Vec<SensorFrame>>>,
+        weights: Option<&[f64]>,
+        model: &LoadedModel,
+        settings: &TrainSettings,
+    ) -> anyhow::Result<Self> {
+        let cfg = &model.info.config;
+        let need = cfg.history + cfg.window + 2 * ACC_MARGIN;
+        let keep: Vec<usize> = (0..clips.len())
+            .filter(|&i| clips[i].len() >= need)
+            .collect();
+        if keep.is_empty() {
+            anyhow::bail!("no clip has the {need} frames a training window needs");
+        }
+        let mut cumulative = Vec::with_capacity(keep.len());
+        let mut total = 0.0;
+        for &i in &keep {
+            total += (clips[i].len() - need + 1) as f64 * weights.map_or(1.0, |w| w[i]);
+            cumulative.push(total);
+        }
+        let clips: Vec<Motion> = keep.iter().map(|&i| clips[i].clone()).collect();
+        let measured = keep.iter().map(|&i| measured[i].clone()).collect();
+        let skel = Skeleton::smpl_male().clone();
+        let sites = SensorSites::from_offsets(&skel);
+        Ok(WindowSource {
+            clips,
+            measured,
+            cumulative,
+            skel,
+            sites,
+            window: cfg.window,
+            history: cfg.history,
+            diffusion_steps: cfg.diffusion_steps,
+            use_uwb: cfg.use_uwb,
+            clean_fraction: settings.clean_fraction,
+            uwb_outage_fraction: settings.uwb_outage_fraction,
+        })
+    }
+
+    pub fn frames(&self) -> usize {
+        self.clips.iter().map(|c| c.len()).sum()
+    }
+
+    pub fn clips(&self) -> usize {
+        self.clips.len()
+    }
+
+    fn pick(&self, rng: &mut StdRng) -> (usize, usize) {
+        let k = rng.random_range(0.0..*self.cumulative.last().unwrap());
+        let c = self
+            .cumulative
+            .partition_point(|&e| e <= k)
+            .min(self.clips.len() - 1);
+        let need = self.history + self.window + 2 * ACC_MARGIN;
+        (c, rng.random_range(0..=self.clips[c].len() - need))
+    }
+
+    /// Builds a batch of `b` windows; `augment = false` gives clean, unaugmented windows (for
+    /// validation).
+    pub fn batch(&self, b: usize, rng: &mut StdRng, augment: bool) -> Batch {
+        let (h, w) = (self.history, self.window);
+        let mut batch = Batch {
+            b,
+            x0: vec![0.0; w * b * MOTION_DIM],
+            history: vec![0.0; h * b * MOTION_DIM],
+            x_imu: vec![0.0; w * b * IMU_DIM],
+            layout: vec![0.0; w * b * LAYOUT_DIM],
+            steps: Vec::with_capacity(b),
+            noise: (0..w * b * MOTION_DIM)
+                .map(|_| StandardNormal.sample(rng))
+                .collect(),
+        };
+        for item in 0..b {
+            let (c, start) = self.pick(rng);
+            self.fill_item(&mut batch, item, c, start, rng, augment);
+            batch
+                .steps
+                .push(rng.random_range(0..self.diffusion_steps) as u32);
+        }
+        batch
+    }
+
+    fn fill_item(
+        &self,
+        batch: &mut Batch,
+        item: usize,
+        clip: usize,
+        start: usize,
+        rng: &mut StdRng,
+        augment: bool,
+    ) {
+        let (h, w, b) = (self.history, self.window, batch.b);
+        let total = h + w;
+        let span = start..start + total + 2 * ACC_MARGIN;
+        let mut m = self.clips[clip].slice(span.clone());
+        let mut measured = self.measured[clip].as_ref().map(|f| f[span].to_vec());
+        if augment {
+            if measured.is_none() && rng.random_bool(0.5) {
+                m = m.mirrored();
+            }
+            let yaw = Quat::from_rotation_y(rng.random_range(0.0..std::f32::consts::TAU));
+            m = m.rotated(yaw);
+            for f in measured.iter_mut().flatten() {
+                for s in 0..f.ori.len() {
+                    f.ori[s] = yaw * f.ori[s];
+                    f.acc[s] = yaw * f.acc[s];
+                }
+            }
+        }
+        let poses = m.poses(&self.skel);
+        let real = measured.is_some();
+        let mut frames = measured.unwrap_or_else(|| synthesize(&m, &self.skel, &self.sites));
+        if augment && real {
+            // the paper's configuration for real data: noise on top of what was measured
+            let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
+            NoiseModel {
+                kinds: vec![NoiseKind::Uip],
+            }
+            .apply(&mut frames, &poses, &sites, rng.random());
+        } else if augment {
+            let noise = if rng.random_bool(self.clean_fraction) {
+                NoiseModel::clean()
+            } else {
+                let mut kinds = vec![NoiseKind::Uip];
+                if rng.random_bool(0.5) {
+                    kinds.push(NoiseKind::Nlos);
+                }
+                if rng.random_bool(0.5) {
+                    kinds.push(NoiseKind::Dropout);
+                }
+                NoiseModel { kinds }
+            };
+            if !noise.is_clean() {
+                let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
+                noise.apply(&mut frames, &poses, &sites, rng.random());
+            }
+            // the reference adds U(−0.1, 0.1) m/s² to every synthesized acceleration
+            for f in frames.iter_mut() {
+                for a in f.acc.iter_mut() {
+                    *a += Vec3::new(
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                    );
+                }
+            }
+            if rng.random_bool(self.uwb_outage_fraction) {
+                for f in frames.iter_mut() {
+                    f.uwb_valid = [false; 15];
+                    f.dist = [0.0; 15];
+                }
+            }
+        }
+        let frames = &frames[ACC_MARGIN..ACC_MARGIN + total];
+        let poses = &poses[ACC_MARGIN..ACC_MARGIN + total];
+        let contacts = features::contact_labels(poses);
+        let mut tracker = LayoutTracker::default();
+        for (n, f) in frames.iter().enumerate() {
+            let pair = if self.use_uwb {
+                tracker.push(&f.dist, &f.uwb_valid, None).layouts
+            } else {
+                None
+            };
+            if n < h {
+                continue;
+            }
+            let t = n - h;
+            let xi = features::imu_features(f, self.use_uwb);
+            batch.x_imu[(t * b + item) * IMU_DIM..][..IMU_DIM].copy_from_slice(&xi);
+            let la = features::layout_features(pair.as_ref());
+            batch.layout[(t * b + item) * LAYOUT_DIM..][..LAYOUT_DIM].copy_from_slice(&la);
+        }
+        let autoregressive = rng.random_bool(0.5);
+        let m = m.slice(ACC_MARGIN..ACC_MARGIN + total);
+        let anchor = if autoregressive {
+            m.root[h - 1]
+        } else {
+            m.root[h]
+        };
+        for n in 0..total {
+            let row = encode_frame(&m.local_rot[n], m.root[n], anchor, contacts[n]);
+            if n < h {
+                if autoregressive {
+                    batch.history[(n * b + item) * MOTION_DIM..][..MOTION_DIM]
+                        .copy_from_slice(&row);
+                }
+            } else {
+                batch.x0[((n - h) * b + item) * MOTION_DIM..][..MOTION_DIM].copy_from_slice(&row);
+            }
+        }
+    }
+}

@@ -1,0 +1,155 @@
+//! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity) and
+//! the validation loss.
+
+use crate::poser::config::{IMU_DIM, MOTION_DIM};
+use crate::poser::features::{CONTACT, TRANSLATION};
+use crate::poser::model::LoadedModel;
+use crate::poser::networks::{BETA_DIM, LAYOUT_DIM};
+use crate::poser::schedule::Schedule;
+use candle_core::{D, DType, Device, Result, Tensor};
+use rand::{SeedableRng, rngs::StdRng};
+use serde::{Deserialize, Serialize};
+
+use super::{Batch, WindowSource};
+
+/// Loss weights of the paper (and the reference configs).
+pub const W_DIFFUSION: f64 = 5.0;
+pub const W_TRANSLATION: f64 = 5.0;
+pub const W_ROT6D: f64 = 1.0;
+pub const W_CONTACT: f64 = 0.1;
+pub const W_VELOCITY: f64 = 0.3;
+
+/// Loss terms of one batch.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
+pub struct Losses {
+    pub total: f32,
+    pub diffusion: f32,
+    pub translation: f32,
+    pub rot6d: f32,
+    pub contact: f32,
+    pub velocity: f32,
+}
+
+impl std::ops::AddAssign for Losses {
+    fn add_assign(&mut self, o: Losses) {
+        self.total += o.total;
+        self.diffusion += o.diffusion;
+        self.translation += o.translation;
+        self.rot6d += o.rot6d;
+        self.contact += o.contact;
+        self.velocity += o.velocity;
+    }
+}
+
+impl std::ops::Div<f32> for Losses {
+    type Output = Losses;
+    fn div(self, n: f32) -> Losses {
+        Losses {
+            total: self.total / n,
+            diffusion: self.diffusion / n,
+            translation: self.translation / n,
+            rot6d: self.rot6d / n,
+            contact: self.contact / n,
+            velocity: self.velocity / n,
+        }
+    }
+}
+
+/// Forward pass and losses of one batch.
+pub fn batch_loss(
+    model: &LoadedModel,
+    schedule: &Schedule,
+    batch: &Batch,
+    train: bool,
+    with_velocity: bool,
+) -> Result<(Tensor, Losses)> {
+    let cfg = &model.info.config;
+    let dev = Device::Cpu;
+    let (w, h, b) = (cfg.window, cfg.history, batch.b);
+    let x0 = Tensor::from_slice(&batch.x0, (w, b, MOTION_DIM), &dev)?;
+    let eps = Tensor::from_slice(&batch.noise, (w, b, MOTION_DIM), &dev)?;
+    let hist = Tensor::from_slice(&batch.history, (h, b, MOTION_DIM), &dev)?;
+    let x_imu = Tensor::from_slice(&batch.x_imu, (w, b, IMU_DIM), &dev)?;
+    let layout = Tensor::from_slice(&batch.layout, (w, b, LAYOUT_DIM), &dev)?;
+    let betas = Tensor::zeros((w, b, BETA_DIM), DType::F32, &dev)?;
+    let steps = Tensor::from_slice(&batch.steps, b, &dev)?;
+    let sa: Vec<f32> = batch
+        .steps
+        .iter()
+        .map(|&t| schedule.alpha_bar[t as usize].sqrt() as f32)
+        .collect();
+    let sb: Vec<f32> = batch
+        .steps
+        .iter()
+        .map(|&t| (1.0 - schedule.alpha_bar[t as usize]).sqrt() as f32)
+        .collect();
+    let sa = Tensor::from_vec(sa, (1, b, 1), &dev)?;
+    let sb = Tensor::from_vec(sb, (1, b, 1), &dev)?;
+    // q(x_t | x₀) = N(√ᾱ_t x₀, (1 − ᾱ_t) I)
+    let x_t = (x0.broadcast_mul(&sa)? + eps.broadcast_mul(&sb)?)?;
+    let cond = model.net.condition(&x_imu, &layout, &betas, train)?;
+    let pred = model
+        .net
+        .denoiser
+        .forward(&x_t, &cond, &hist, &steps, train)?;
+
+    let diffusion = (&pred - &x0)?.sqr()?.mean_all()?;
+    let tr_p = pred.narrow(D::Minus1, TRANSLATION, 3)?;
+    let tr_g = x0.narrow(D::Minus1, TRANSLATION, 3)?;
+    let translation = (&tr_p - &tr_g)?.sqr()?.mean_all()?;
+    let rot6d = (pred.narrow(D::Minus1, 0, TRANSLATION)?
+        - x0.narrow(D::Minus1, 0, TRANSLATION)?)?
+    .abs()?
+    .mean_all()?;
+    let contact = candle_nn::loss::binary_cross_entropy_with_logit(
+        &pred.narrow(D::Minus1, CONTACT, 4)?,
+        &x0.narrow(D::Minus1, CONTACT, 4)?,
+    )?;
+    let speed = |t: &Tensor| -> Result<Tensor> {
+        ((t.narrow(0, 1, w - 1)? - t.narrow(0, 0, w - 1)?)?
+            .sqr()?
+            .sum(D::Minus1)?
+            + 1e-10)?
+            .sqrt()?
+            * 60.0
+    };
+    let velocity = (speed(&tr_p)? - speed(&tr_g)?)?.sqr()?.mean_all()?;
+    let mut total = ((&diffusion * W_DIFFUSION)?
+        + (&translation * W_TRANSLATION)?
+        + (&rot6d * W_ROT6D)?
+        + (&contact * W_CONTACT)?)?;
+    if with_velocity {
+        total = (total + (&velocity * W_VELOCITY)?)?;
+    }
+    let s = |t: &Tensor| t.to_scalar::<f32>();
+    let losses = Losses {
+        total: s(&total)?,
+        diffusion: s(&diffusion)?,
+        translation: s(&translation)?,
+        rot6d: s(&rot6d)?,
+        contact: s(&contact)?,
+        velocity: s(&velocity)?,
+    };
+    Ok((total, losses))
+}
+
+/// Deterministic validation batches (clean, unaugmented, fixed noise and steps).
+pub fn validation_batches(source: &WindowSource, count: usize, batch: usize) -> Vec<Batch> {
+    let mut rng = StdRng::seed_from_u64(1234);
+    (0..count)
+        .map(|_| source.batch(batch, &mut rng, false))
+        .collect()
+}
+
+pub fn validation_loss(
+    model: &LoadedModel,
+    schedule: &Schedule,
+    batches: &[Batch],
+    with_velocity: bool,
+) -> Result<Losses> {
+    let mut sum = Losses::default();
+    for b in batches {
+        sum += batch_loss(model, schedule, b, false, with_velocity)?.1;
+    }
+    Ok(sum / batches.len().max(1) as f32)
+}
