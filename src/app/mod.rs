@@ -3,26 +3,25 @@
 //! save what you see. The poser runs on a worker thread; everything the app computes is also
 //! reachable from the CLI (`infer`, `metrics`, `export`).
 
+mod automation;
 pub mod camera;
 pub mod live;
 pub mod panels;
 pub mod render;
 pub mod scene;
 pub mod state;
+mod viewport;
 pub mod worker;
 
-use crate::body::sensors::{NUM_PAIRS, SensorSites};
-use crate::body::skeleton::{NUM_JOINTS, Skeleton};
+use crate::body::sensors::SensorSites;
+use crate::body::skeleton::Skeleton;
 use crate::poser::model::LoadedModel;
 use crate::record::Recording;
-use crate::signals::synth::site_distances;
 use camera::OrbitCamera;
-use glam::Vec3;
 use panels::files::{FileDialog, Purpose};
-use render::{BackdropCallback, Geometry, SceneCallback, SceneRenderer};
-use state::{AppState, Arrangement, Run};
+use render::{BackdropCallback, SceneRenderer};
+use state::{AppState, Run};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use worker::{RunRequest, Worker, WorkerEvent};
 
 /// How the app was started.
@@ -318,17 +317,6 @@ impl UltraposeApp {
             Err(e) => self.state.error = Some(format!("{e:#}")),
         }
     }
-
-    fn request_screenshot(&mut self, ctx: &egui::Context, path: PathBuf, crop: Option<egui::Rect>) {
-        self.screenshot_pending = None;
-        let ppp = ctx.pixels_per_point();
-        let (tx, rx) = std::sync::mpsc::channel::<Result<String, String>>();
-        ctx.request_screenshot(move |img| {
-            let _ = tx.send(save_png(&path, &img, crop.map(|r| r * ppp)));
-        });
-        // the callback runs after this frame is rendered; collect its answer on a later frame
-        self.pending_png = Some(rx);
-    }
 }
 
 /// Reads a recording or imports a motion file and synthesizes its sensors; with a line on what
@@ -351,40 +339,6 @@ pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<(Recording, Option<S
         &[("source_file", path.display().to_string())],
     );
     Ok((rec, None))
-}
-
-fn save_png(
-    path: &Path,
-    img: &egui::ColorImage,
-    crop: Option<egui::Rect>,
-) -> Result<String, String> {
-    let [w, h] = img.size;
-    let (x0, y0, x1, y1) = match crop {
-        Some(r) => (
-            r.min.x.max(0.0) as usize,
-            r.min.y.max(0.0) as usize,
-            (r.max.x as usize).min(w),
-            (r.max.y as usize).min(h),
-        ),
-        None => (0, 0, w, h),
-    };
-    let mut out = image::RgbaImage::new((x1 - x0) as u32, (y1 - y0) as u32);
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let c = img.pixels[y * w + x];
-            out.put_pixel(
-                (x - x0) as u32,
-                (y - y0) as u32,
-                image::Rgba([c.r(), c.g(), c.b(), 255]),
-            );
-        }
-    }
-    if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d).ok();
-    }
-    out.save(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(format!("saved {}", path.display()))
 }
 
 impl UltraposeApp {
@@ -449,296 +403,6 @@ impl UltraposeApp {
             }
         } else if !open {
             self.live_dialog = None;
-        }
-    }
-
-    /// The viewport while live: the newest predicted pose with its sensors and UWB pairs.
-    fn live_geometry(&mut self, g: &mut Geometry, labels: &mut Vec<(Vec3, String)>) {
-        let Some((_, view)) = self.live.as_mut() else {
-            return;
-        };
-        view.drawing();
-        let v = &self.state.view;
-        if let Some(p) = &view.pose {
-            if v.follow_root {
-                self.camera.target = Vec3::new(p.joints[0].x, 0.9, p.joints[0].z);
-            }
-            g.grid(self.camera.target, 12, 0.5);
-            g.skeleton(p, Vec3::ZERO, scene::PRED_COLOR, None);
-            if let Some(frame) = &view.frame {
-                let sites = self.sites.positions(p);
-                if v.show_sensors {
-                    g.sensors(&sites, frame, Vec3::ZERO, v.show_accel);
-                }
-                if v.show_uwb {
-                    let d = site_distances(&sites);
-                    let viol: [Option<f32>; NUM_PAIRS] = std::array::from_fn(|k| {
-                        frame.uwb_valid[k].then(|| (d[k] - frame.dist[k]).abs())
-                    });
-                    g.uwb_pairs(&sites, &viol, v.uwb_threshold_cm / 100.0, Vec3::ZERO);
-                    for (k, &(i, j)) in crate::body::PAIRS.iter().enumerate() {
-                        if let Some(x) = viol[k].filter(|x| *x * 100.0 >= v.uwb_threshold_cm) {
-                            labels.push((
-                                0.5 * (sites[i] + sites[j]),
-                                format!("{:.1} cm", x * 100.0),
-                            ));
-                        }
-                    }
-                }
-            }
-        } else {
-            g.grid(Vec3::ZERO, 12, 0.5);
-        }
-    }
-
-    /// The 3D viewport: camera interaction, scene geometry, the wgpu paint callback, and the
-    /// labels of violated UWB pairs.
-    fn viewport(&mut self, ui: &mut egui::Ui, reset_camera: bool) {
-        let rect = ui.available_rect_before_wrap();
-        self.viewport_rect = Some(rect);
-        let resp = ui.allocate_rect(rect, egui::Sense::click_and_drag());
-        if reset_camera || resp.double_clicked() {
-            self.camera = OrbitCamera::default();
-        }
-        let d = resp.drag_delta();
-        if resp.dragged_by(egui::PointerButton::Primary) {
-            self.camera.orbit(d.x, d.y);
-        } else if resp.dragged_by(egui::PointerButton::Secondary)
-            || resp.dragged_by(egui::PointerButton::Middle)
-        {
-            self.camera.pan(d.x, d.y);
-        }
-        if resp.hovered() {
-            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-            if scroll != 0.0 {
-                self.camera.zoom(scroll);
-            }
-        }
-        let f = self.state.timeline.frame;
-        let v = self.state.view.clone();
-        let mut g = Geometry::default();
-        let mut labels: Vec<(Vec3, String)> = Vec::new();
-        if self.live.is_some() {
-            self.live_geometry(&mut g, &mut labels);
-        } else if let Some(l) = &self.state.loaded {
-            let gt = l.gt_pose(f);
-            let gt = gt.as_ref();
-            let run = self
-                .state
-                .current
-                .as_ref()
-                .filter(|r| r.posed.get(f).copied().unwrap_or(false));
-            // the prediction starts at the origin; put its first frame where the truth starts
-            let align = match (l.ground_truth.as_ref(), run) {
-                (Some(t), Some(r)) => (t.root[0] - r.motion.root[0]) * Vec3::new(1.0, 0.0, 1.0),
-                _ => Vec3::ZERO,
-            };
-            let right = {
-                let fwd = (self.camera.target - self.camera.eye()) * Vec3::new(1.0, 0.0, 1.0);
-                fwd.normalize_or(Vec3::Z).cross(Vec3::Y)
-            };
-            let pred_offset = align
-                + if v.arrangement == Arrangement::SideBySide && v.show_gt && gt.is_some() {
-                    right * 1.0
-                } else {
-                    Vec3::ZERO
-                };
-            let focus = gt
-                .map(|p| p.joints[0])
-                .or(run.map(|r| r.pose(f).joints[0] + pred_offset));
-            if v.follow_root
-                && let Some(c) = focus
-            {
-                self.camera.target = Vec3::new(c.x, 0.9, c.z)
-                    + if v.arrangement == Arrangement::SideBySide && run.is_some() && gt.is_some() {
-                        right * 0.5
-                    } else {
-                        Vec3::ZERO
-                    };
-            }
-            g.grid(self.camera.target, 12, 0.5);
-            let frame = &l.frames[f];
-            // with an SMPL model file the bodies are drawn skinned instead of as bones
-            let mesh = self.state.body_mesh.as_ref().filter(|_| v.show_mesh);
-            let gt_mesh = mesh
-                .filter(|_| v.show_gt || (v.show_pred && v.color_by_error))
-                .zip(l.ground_truth.as_deref().filter(|_| gt.is_some()))
-                .map(|(m, t)| m.vertices(t, f));
-            if v.show_gt
-                && let Some(p) = gt
-            {
-                match (mesh, &gt_mesh) {
-                    (Some(m), Some((verts, _))) => {
-                        g.mesh(verts, m.faces(), |_| scene::GT_COLOR, Vec3::ZERO)
-                    }
-                    _ => g.skeleton(p, Vec3::ZERO, scene::GT_COLOR, None),
-                }
-                if v.show_sensors && run.is_none() {
-                    g.sensors(&self.sites.positions(p), frame, Vec3::ZERO, v.show_accel);
-                }
-            }
-            if v.show_pred
-                && let Some(r) = run
-            {
-                let p = &r.pose(f);
-                // errors with both bodies root-aligned
-                match mesh {
-                    Some(m) => {
-                        let (verts, root) = m.vertices(&r.motion, f);
-                        let truth = gt_mesh.as_ref().filter(|_| v.color_by_error);
-                        let color = |i: usize| match truth {
-                            Some((t, t_root)) => {
-                                scene::error_color(((verts[i] - root) - (t[i] - *t_root)).length())
-                            }
-                            None => scene::PRED_COLOR,
-                        };
-                        g.mesh(&verts, m.faces(), color, pred_offset);
-                    }
-                    None => {
-                        let colors: Option<[[f32; 4]; NUM_JOINTS]> =
-                            gt.filter(|_| v.color_by_error).map(|t| {
-                                let align = t.joints[0] - p.joints[0];
-                                std::array::from_fn(|j| {
-                                    scene::error_color((p.joints[j] + align - t.joints[j]).length())
-                                })
-                            });
-                        g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref());
-                    }
-                }
-                let sites = self.sites.positions(p);
-                if v.show_sensors {
-                    g.sensors(&sites, frame, pred_offset, v.show_accel);
-                }
-                if v.show_uwb {
-                    let d = site_distances(&sites);
-                    let viol: [Option<f32>; NUM_PAIRS] = std::array::from_fn(|k| {
-                        frame.uwb_valid[k].then(|| (d[k] - frame.dist[k]).abs())
-                    });
-                    g.uwb_pairs(&sites, &viol, v.uwb_threshold_cm / 100.0, pred_offset);
-                    for (k, &(i, j)) in crate::body::PAIRS.iter().enumerate() {
-                        if let Some(x) = viol[k].filter(|x| *x * 100.0 >= v.uwb_threshold_cm) {
-                            labels.push((
-                                0.5 * (sites[i] + sites[j]) + pred_offset,
-                                format!("{:.1} cm", x * 100.0),
-                            ));
-                        }
-                    }
-                }
-            }
-        } else {
-            g.grid(Vec3::ZERO, 12, 0.5);
-        }
-        self.drawn_triangles = g.triangles.len() / 3;
-        let ppp = ui.ctx().pixels_per_point();
-        let aspect = rect.width() / rect.height().max(1.0);
-        let cb = SceneCallback {
-            geometry: Arc::new(g),
-            view_proj: self.camera.view_proj(aspect),
-            background: [0.09, 0.10, 0.12, 1.0],
-            size_px: [(rect.width() * ppp) as u32, (rect.height() * ppp) as u32],
-        };
-        ui.painter()
-            .add(eframe::egui_wgpu::Callback::new_paint_callback(rect, cb));
-        let painter = ui.painter_at(rect);
-        for (p, text) in labels {
-            if let Some((x, y)) = self.camera.project(aspect, p) {
-                let pos = egui::pos2(
-                    rect.left() + x * rect.width(),
-                    rect.top() + y * rect.height(),
-                );
-                painter.text(
-                    pos,
-                    egui::Align2::CENTER_CENTER,
-                    text,
-                    egui::FontId::proportional(12.0),
-                    egui::Color32::from_rgb(255, 120, 100),
-                );
-            }
-        }
-        if self.state.loaded.is_none() {
-            painter.text(
-                rect.center(),
-                egui::Align2::CENTER_CENTER,
-                "Open a recording (File → Open, or drop a file here)",
-                egui::FontId::proportional(16.0),
-                egui::Color32::GRAY,
-            );
-        }
-    }
-
-    fn automation(&mut self, ctx: &egui::Context) {
-        if self.pending_png.is_some() {
-            // the PNG is written after a frame is rendered: keep frames coming until it is
-            ctx.request_repaint();
-        }
-        if let Some(rx) = &self.pending_png
-            && let Ok(r) = rx.try_recv()
-        {
-            self.pending_png = None;
-            match r {
-                Ok(msg) => {
-                    println!("{msg}");
-                    self.state.status = msg;
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    self.state.error = Some(e);
-                }
-            }
-            if self.options.screenshot.is_some() {
-                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-            }
-        }
-        let ready = match &self.live {
-            // live: once two seconds of frames have been posed
-            Some((_, view)) => view.frames >= 120,
-            None => {
-                self.state
-                    .current
-                    .as_ref()
-                    .is_some_and(|r| r.posed.iter().all(|p| *p))
-                    || self.worker.is_none()
-                    || self.state.loaded.is_none()
-            }
-        };
-        if let Some(path) = self.options.screenshot.clone()
-            && self.pending_png.is_none()
-            && ready
-            && self.state.model.running.is_none()
-        {
-            self.frames_after_result += 1;
-            ctx.request_repaint();
-            if self.frames_after_result == 3 {
-                self.request_screenshot(ctx, path, None);
-            }
-        }
-        if let Some(secs) = self.options.measure_fps {
-            ctx.request_repaint();
-            if self.state.model.running.is_none() && ready {
-                // keep the poser busy: the measurement is of redraws while inference runs
-                self.state.model.settings.seed += 1;
-                self.rerun(false);
-                if let Some(m) = &mut self.fps {
-                    m.2 += 1;
-                }
-            }
-            match &mut self.fps {
-                None if self.state.model.running.is_some() => {
-                    self.fps = Some((std::time::Instant::now(), 0, 0))
-                }
-                Some((start, frames, runs)) => {
-                    *frames += 1;
-                    let el = start.elapsed().as_secs_f32();
-                    if el >= secs {
-                        println!(
-                            "viewport redraw: {:.1} fps over {el:.1} s while the poser ran ({runs} runs finished)",
-                            *frames as f32 / el
-                        );
-                        ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-                    }
-                }
-                None => {}
-            }
         }
     }
 }

@@ -15,11 +15,10 @@
 use crate::body::fk::{Pose, forward_kinematics};
 use crate::body::motion::Motion;
 use crate::body::rotation::angle_between;
-use crate::body::sensors::{NUM_PAIRS, SensorSites};
+use crate::body::sensors::SensorSites;
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 pub use crate::record::recording::FrameMetrics;
 use crate::signals::SensorFrame;
-use crate::signals::synth::site_distances;
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -138,14 +137,10 @@ pub fn translation_error(gt: &[Vec3], pred: &[Vec3], w: f64) -> Option<f64> {
     Some(sum / pairs.len() as f64)
 }
 
-/// |d̂ − d| of each valid pair of each frame (cm), with d̂ from the predicted pose's sensor sites.
 /// |d̂ − d| (cm) of a pose's sensor distances for each valid pair of a frame.
 fn pair_violations(pose: &Pose, sites: &SensorSites, frame: &SensorFrame) -> Vec<f32> {
-    let d = site_distances(&sites.positions(pose));
-    (0..NUM_PAIRS)
-        .filter(|&k| frame.uwb_valid[k])
-        .map(|k| 100.0 * (d[k] - frame.dist[k]).abs())
-        .collect()
+    let viol = frame.uwb_violations(&sites.positions(pose));
+    viol.into_iter().flatten().map(|v| 100.0 * v).collect()
 }
 
 fn violations(

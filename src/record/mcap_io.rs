@@ -10,11 +10,10 @@ use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, Recording};
 use super::topics;
 use crate::body::fk::forward_kinematics;
-use crate::body::sensors::{NUM_PAIRS, SensorSites};
+use crate::body::sensors::SensorSites;
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::poser::sampler::SampleSettings;
 use crate::signals::SensorFrame;
-use crate::signals::synth::site_distances;
 use foxglove::Encode;
 use glam::{Quat, Vec3};
 use prost::Message;
@@ -315,9 +314,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         )?;
         if let Some(f) = self.last_frame {
             let sites = self.sites.positions(&p);
-            let d = site_distances(&sites);
-            let viol: [Option<f32>; NUM_PAIRS] =
-                std::array::from_fn(|k| f.uwb_valid[k].then(|| (d[k] - f.dist[k]).abs()));
+            let viol = f.uwb_violations(&sites);
             self.put_fox(
                 self.ch.uwb_pairs,
                 receive_ns,
