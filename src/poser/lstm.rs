@@ -126,6 +126,11 @@ impl LstmLayer {
     /// pre-activations then pass no bias or reshape nodes of the graph, each of which would cost
     /// the backward pass a zeroed gradient of that size and an add.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.train_forward(x, Isa::best())
+    }
+
+    /// [`Self::forward`] with the gate math on `isa`.
+    fn train_forward(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
         let (t, b, inp) = x.dims3()?;
         let xp = x.reshape((t * b, inp))?.matmul(&self.w_ih.t()?)?;
         let bias = (&self.b_ih + &self.b_hh)?.unsqueeze(1)?;
@@ -135,6 +140,7 @@ impl LstmLayer {
             Recurrence {
                 hidden: self.hidden,
                 batch: b,
+                isa,
                 saved: Default::default(),
             },
         )
@@ -256,7 +262,136 @@ struct Saved {
 struct Recurrence {
     hidden: usize,
     batch: usize,
+    /// The instruction set the gate math is compiled for.
+    isa: Isa,
     saved: std::sync::Mutex<Saved>,
+}
+
+/// One row's gate activations (i, f, g, o: 4H), its cell state and the previous one, at a step.
+struct CellState<'a> {
+    gates: &'a [f32],
+    c: &'a [f32],
+    c_prev: Option<&'a [f32]>,
+}
+
+/// The forward gate math of one row at one step, in place: `g` (4H) from pre-activations to
+/// activations, then `c = f·c_prev + i·g` and `h = o·tanh(c)`.
+#[inline(always)]
+fn cell_forward_lanes(g: &mut [f32], c_prev: Option<&[f32]>, c: &mut [f32], h: &mut [f32]) {
+    let hid = h.len();
+    let (gi, rest) = g.split_at_mut(hid);
+    let (gf, rest) = rest.split_at_mut(hid);
+    let (gg, go) = rest.split_at_mut(hid);
+    for j in 0..hid {
+        gi[j] = sigmoid(gi[j]);
+        gf[j] = sigmoid(gf[j]);
+        gg[j] = tanh(gg[j]);
+        go[j] = sigmoid(go[j]);
+    }
+    match c_prev {
+        Some(p) => {
+            for j in 0..hid {
+                c[j] = gf[j] * p[j] + gi[j] * gg[j];
+            }
+        }
+        None => {
+            for j in 0..hid {
+                c[j] = gi[j] * gg[j];
+            }
+        }
+    }
+    for j in 0..hid {
+        h[j] = go[j] * tanh(c[j]);
+    }
+}
+
+/// The backward gate math of one row at one step: from `∂h` (the output's and the next step's
+/// `dh_next`) and the next step's `dc_next`, the gates' gradient `dg` (4H); `dc_next` becomes
+/// this step's.
+#[inline(always)]
+fn cell_backward_lanes(
+    cell: &CellState,
+    dh_out: &[f32],
+    dh_next: &[f32],
+    dc_next: &mut [f32],
+    dg: &mut [f32],
+) {
+    let hid = cell.c.len();
+    // four gate slices and no branch in the loop, so that it vectorises
+    let (gi, rest) = cell.gates.split_at(hid);
+    let (gf, rest) = rest.split_at(hid);
+    let (gg, go) = rest.split_at(hid);
+    let (dgi, rest) = dg.split_at_mut(hid);
+    let (dgf, rest) = rest.split_at_mut(hid);
+    let (dgg, dgo) = rest.split_at_mut(hid);
+    // the first step has no previous cell: its forget gate's gradient is zero
+    let (c_prev, has_prev) = match cell.c_prev {
+        Some(p) => (p, 1.0),
+        None => (cell.c, 0.0),
+    };
+    let (c, c_prev) = (&cell.c[..hid], &c_prev[..hid]);
+    let (dh_out, dh_next, dc_next) = (&dh_out[..hid], &dh_next[..hid], &mut dc_next[..hid]);
+    for j in 0..hid {
+        let (ig, fg, g, og) = (gi[j], gf[j], gg[j], go[j]);
+        let dh = dh_out[j] + dh_next[j];
+        let tc = tanh(c[j]);
+        let dc = dh * og * (1.0 - tc * tc) + dc_next[j];
+        dgi[j] = dc * g * ig * (1.0 - ig);
+        dgf[j] = dc * c_prev[j] * has_prev * fg * (1.0 - fg);
+        dgg[j] = dc * ig * (1.0 - g * g);
+        dgo[j] = dh * tc * og * (1.0 - og);
+        dc_next[j] = dc * fg;
+    }
+}
+
+/// [`cell_forward_lanes`] on `isa`: compiled for AVX2 + FMA where the CPU has it.
+fn cell_forward(isa: Isa, g: &mut [f32], c_prev: Option<&[f32]>, c: &mut [f32], h: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable {
+        // SAFETY: a path other than the portable one means the CPU has AVX2 and FMA.
+        return unsafe { x86::cell_forward(g, c_prev, c, h) };
+    }
+    let _ = isa;
+    cell_forward_lanes(g, c_prev, c, h)
+}
+
+/// [`cell_backward_lanes`] on `isa`.
+fn cell_backward(
+    isa: Isa,
+    cell: &CellState,
+    dh_out: &[f32],
+    dh_next: &[f32],
+    dc_next: &mut [f32],
+    dg: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable {
+        // SAFETY: as above.
+        return unsafe { x86::cell_backward(cell, dh_out, dh_next, dc_next, dg) };
+    }
+    let _ = isa;
+    cell_backward_lanes(cell, dh_out, dh_next, dc_next, dg)
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::CellState;
+
+    #[target_feature(enable = "avx2,fma")]
+    pub fn cell_forward(g: &mut [f32], c_prev: Option<&[f32]>, c: &mut [f32], h: &mut [f32]) {
+        super::cell_forward_lanes(g, c_prev, c, h)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub fn cell_backward(
+        cell: &CellState,
+        dh_out: &[f32],
+        dh_next: &[f32],
+        dc_next: &mut [f32],
+        dg: &mut [f32],
+    ) {
+        super::cell_backward_lanes(cell, dh_out, dh_next, dc_next, dg)
+    }
 }
 
 fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
@@ -358,31 +493,8 @@ impl CustomOp2 for Recurrence {
                         std::slice::from_raw_parts_mut(gp.0.add(i * g4), g4),
                     )
                 };
-                let (gi, rest) = gr.split_at_mut(hid);
-                let (gf, rest) = rest.split_at_mut(hid);
-                let (gg, go) = rest.split_at_mut(hid);
-                for j in 0..hid {
-                    gi[j] = sigmoid(gi[j]);
-                    gf[j] = sigmoid(gf[j]);
-                    gg[j] = tanh(gg[j]);
-                    go[j] = sigmoid(go[j]);
-                }
-                match c_prev {
-                    Some(p) => {
-                        let p = &p[i * hid..][..hid];
-                        for j in 0..hid {
-                            cr[j] = gf[j] * p[j] + gi[j] * gg[j];
-                        }
-                    }
-                    None => {
-                        for j in 0..hid {
-                            cr[j] = gi[j] * gg[j];
-                        }
-                    }
-                }
-                for j in 0..hid {
-                    hr[j] = go[j] * tanh(cr[j]);
-                }
+                let c_prev = c_prev.map(|p| &p[i * hid..][..hid]);
+                cell_forward(self.isa, gr, c_prev, cr, hr);
             });
         }
         *self.saved.lock().expect("lstm state") = Saved { c, gates };
@@ -432,22 +544,12 @@ impl CustomOp2 for Recurrence {
                             )
                         };
                         let base = (t * b + i) * hid;
-                        let gr = &gates[(t * b + i) * g4..][..g4];
-                        let cr = &c[base..][..hid];
-                        let gh = &grad[base..][..hid];
-                        for j in 0..hid {
-                            let (ig, fg, gg, og) =
-                                (gr[j], gr[hid + j], gr[2 * hid + j], gr[3 * hid + j]);
-                            let cp = if t > 0 { c[base - b * hid + j] } else { 0.0 };
-                            let dh = gh[j] + dh_n[j];
-                            let tc = tanh(cr[j]);
-                            let dc = dh * og * (1.0 - tc * tc) + dc_n[j];
-                            dgi[j] = dc * gg * ig * (1.0 - ig);
-                            dgi[hid + j] = dc * cp * fg * (1.0 - fg);
-                            dgi[2 * hid + j] = dc * ig * (1.0 - gg * gg);
-                            dgi[3 * hid + j] = dh * tc * og * (1.0 - og);
-                            dc_n[j] = dc * fg;
-                        }
+                        let cell = CellState {
+                            gates: &gates[(t * b + i) * g4..][..g4],
+                            c: &c[base..][..hid],
+                            c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
+                        };
+                        cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
                     });
                     // ∂h_{t−1} = ∂gates_t · W_hh   (B×4H)·(4H×H)
                     gemm_into(&mut dh_next, Mat::rows(dg, g4), w, b, hid, g4, false);
@@ -547,16 +649,19 @@ mod tests {
     #[test]
     fn fused_forward_and_backward_match_plain_ops() -> Result<()> {
         let dev = Device::Cpu;
-        for b in [3usize, 9] {
+        for (b, isa) in [3usize, 9]
+            .into_iter()
+            .flat_map(|b| Isa::available().into_iter().map(move |isa| (b, isa)))
+        {
             let vm = VarMap::new();
             let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
             let lstm = Lstm::new(vb, 5, 7, 1, 0.0)?;
             let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (6, b, 5), &dev)?)?;
             let probe = Tensor::randn(0f32, 1.0, (6, b, 7), &dev)?;
-            let fused = lstm.forward(x.as_tensor(), true)?;
+            let fused = lstm.layers[0].train_forward(x.as_tensor(), isa)?;
             let plain = reference(&lstm.layers[0], x.as_tensor())?;
             let diff = (&fused - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
-            assert!(diff < 1e-5, "forward differs by {diff}");
+            assert!(diff < 1e-5, "{isa:?}: forward differs by {diff}");
             let g1 = (fused * &probe)?.sum_all()?.backward()?;
             let g2 = (plain * &probe)?.sum_all()?.backward()?;
             let layer = &lstm.layers[0];
@@ -570,7 +675,10 @@ mod tests {
                 let (a, r) = (g1.get(t).unwrap(), g2.get(t).unwrap());
                 let d = (a - r)?.abs()?.max_all()?.to_scalar::<f32>()?;
                 let scale = r.abs()?.max_all()?.to_scalar::<f32>()?;
-                assert!(d < 1e-4 * scale.max(1.0), "grad {name} differs by {d}");
+                assert!(
+                    d < 1e-4 * scale.max(1.0),
+                    "{isa:?}: grad {name} differs by {d}"
+                );
             }
         }
         Ok(())
