@@ -1,6 +1,6 @@
 //! `ultrapose view` (and no command): the desktop app.
 
-use super::{DEMO_RECORDING, SamplingArgs};
+use super::SamplingArgs;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Default)]
@@ -63,7 +63,10 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         })
         .flatten();
     crate::app::run(crate::app::AppOptions {
-        recording: Some(args.file.unwrap_or_else(|| PathBuf::from(DEMO_RECORDING))),
+        recording: Some(
+            args.file
+                .unwrap_or_else(|| PathBuf::from(super::DEMO_RECORDING)),
+        ),
         model,
         settings,
         screenshot: args.screenshot,

@@ -30,5 +30,6 @@ pub mod topics {
     pub const UWB_PAIRS: &str = "/world/uwb/pairs";
 }
 pub mod export;
+pub mod export_stream;
 #[cfg(feature = "rerun")]
 pub mod rerun_log;
