@@ -89,3 +89,103 @@ fn no_module_imports_one_above_it() {
         upward.join("\n")
     );
 }
+
+/// Files of `src/` may have up to this many lines.
+const MAX_FILE_LINES: usize = 600;
+/// Functions may have up to this many lines.
+const MAX_FN_LINES: usize = 120;
+
+/// What is still longer than the limits, with the length it may not grow past: the list only
+/// shrinks (docs/architecture.md).
+const LONG_FILES: &[(&str, usize)] = &[
+    ("record/mcap_io.rs", 849),
+    ("record/research.rs", 748),
+    ("motion_io/pickle.rs", 681),
+    ("record/rerun_log.rs", 666),
+];
+const LONG_FNS: &[(&str, &str, usize)] = &[
+    ("motion_io/pickle.rs", "parse", 286),
+    ("record/research.rs", "take_recording", 241),
+    ("bench.rs", "run", 232),
+    ("motion_io/asf_amc.rs", "parse", 228),
+    ("record/rerun_log.rs", "log_columns", 222),
+    ("motion_io/retarget.rs", "retarget", 221),
+    ("results.rs", "markdown", 201),
+    ("record/frame_stream.rs", "stream_frames_from", 170),
+    ("app/mod.rs", "ui", 164),
+    ("app/panels/timeline.rs", "ui", 156),
+    ("record/mcap_io.rs", "for_each_message_in", 153),
+    ("app/render.rs", "new", 146),
+    ("motion_io/bvh.rs", "parse", 140),
+    ("motion_io/asf_amc.rs", "read_amc", 129),
+];
+
+/// Each function of a source text: its name and its length in lines, from the `fn` line to the
+/// `}` at the same indentation.
+fn function_lengths(text: &str) -> Vec<(String, usize)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let trimmed = line.trim_start();
+        let indent = line.len() - trimmed.len();
+        let after = [
+            "pub(crate) ",
+            "pub(super) ",
+            "pub ",
+            "unsafe ",
+            "const ",
+            "async ",
+        ]
+        .iter()
+        .fold(trimmed, |t, p| t.strip_prefix(p).unwrap_or(t));
+        let Some(rest) = after.strip_prefix("fn ") else {
+            continue;
+        };
+        if line.trim_end().ends_with(';') {
+            continue; // a declaration
+        }
+        let name: String = rest
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        let close = " ".repeat(indent) + "}";
+        if let Some(end) = lines[i + 1..].iter().position(|l| *l == close) {
+            out.push((name, end + 2));
+        }
+    }
+    out
+}
+
+#[test]
+fn files_and_functions_stay_short() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut over = Vec::new();
+    for file in &files {
+        let rel = file
+            .strip_prefix(&src)
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
+        let text = std::fs::read_to_string(file).unwrap();
+        let lines = text.lines().count();
+        let file_limit = LONG_FILES
+            .iter()
+            .find(|(f, _)| *f == rel)
+            .map_or(MAX_FILE_LINES, |(_, n)| *n);
+        if lines > file_limit {
+            over.push(format!("{rel}: {lines} lines (at most {file_limit})"));
+        }
+        for (name, n) in function_lengths(&text) {
+            let limit = LONG_FNS
+                .iter()
+                .find(|(f, g, _)| *f == rel && *g == name)
+                .map_or(MAX_FN_LINES, |(_, _, n)| *n);
+            if n > limit {
+                over.push(format!("{rel}: fn {name}, {n} lines (at most {limit})"));
+            }
+        }
+    }
+    assert!(over.is_empty(), "too long:\n{}", over.join("\n"));
+}

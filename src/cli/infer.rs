@@ -3,14 +3,13 @@
 use super::export::{ExportArgs, RerunViewer, export};
 use super::{SamplingArgs, load_poser};
 use crate::motion_io::{self, ImportOptions};
+use crate::poser::frame_driver::Driver;
 use anyhow::Context;
 use std::path::PathBuf;
 
+/// The sampling settings and which driver poses.
 #[derive(clap::Args)]
-pub(super) struct InferArgs {
-    pub(super) file: PathBuf,
-    #[arg(short, long)]
-    pub(super) out: PathBuf,
+pub(super) struct DriverArgs {
     #[command(flatten)]
     pub(super) sampling: SamplingArgs,
     /// Use the online driver (one pose per frame) instead of the offline one.
@@ -20,6 +19,29 @@ pub(super) struct InferArgs {
     /// latency and smooths the pose over both sides).
     #[arg(long, default_value_t = 0, requires = "online")]
     pub(super) lookahead: usize,
+}
+
+impl DriverArgs {
+    /// The poser, its settings and the driver these arguments ask for.
+    fn load(
+        &self,
+    ) -> anyhow::Result<(
+        crate::poser::driver::Poser,
+        crate::poser::sampler::SampleSettings,
+        Driver,
+    )> {
+        let (poser, settings) = load_poser(&self.sampling, self.online)?;
+        Ok((poser, settings, Driver::pick(self.online, self.lookahead)))
+    }
+}
+
+#[derive(clap::Args)]
+pub(super) struct InferArgs {
+    pub(super) file: PathBuf,
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+    #[command(flatten)]
+    pub(super) driver: DriverArgs,
     /// Also log the result to Rerun: spawn a viewer, or connect to one already running.
     #[arg(long, value_enum)]
     pub(super) rerun: Option<RerunViewer>,
@@ -42,14 +64,7 @@ pub(super) struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub(super) noise_seed: u64,
     #[command(flatten)]
-    pub(super) sampling: SamplingArgs,
-    /// Use the online driver.
-    #[arg(long)]
-    pub(super) online: bool,
-    /// Frames the online driver's poses wait for the frames after them (each costs 1/60 s of
-    /// latency and smooths the pose over both sides).
-    #[arg(long, default_value_t = 0, requires = "online")]
-    pub(super) lookahead: usize,
+    pub(super) driver: DriverArgs,
     /// Evaluate at most this many clips (spread evenly over the list).
     #[arg(long)]
     pub(super) limit: Option<usize>,
@@ -76,13 +91,15 @@ pub(super) fn infer(args: InferArgs) -> anyhow::Result<()> {
     if scan.frames == 0 {
         anyhow::bail!("{}: holds no sensor frames", args.file.display());
     }
-    let (poser, settings) = load_poser(&args.sampling, args.online)?;
-    let kind = crate::poser::frame_driver::Driver::pick(args.online, args.lookahead);
+    let (poser, settings, kind) = args.driver.load()?;
     let mut driver = crate::poser::frame_driver::FrameDriver::new(&poser, &settings, kind)?;
     let mut metadata = scan.metadata.clone();
     let model_meta = metadata.entry("model".into()).or_default();
     model_meta.insert("name".into(), poser.model.info.name.clone());
-    model_meta.insert("dir".into(), args.sampling.model.display().to_string());
+    model_meta.insert(
+        "dir".into(),
+        args.driver.sampling.model.display().to_string(),
+    );
     model_meta.insert("settings".into(), serde_json::to_string(&settings)?);
     let pose = pose_settings(&poser.model.info.name, kind.name(), &settings);
     let start = std::time::Instant::now();
@@ -198,20 +215,20 @@ pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
         anyhow::bail!("nothing to evaluate: give --corpus FILE or --clips FILES");
     }
     let clips = crate::eval::run::spread(&clips, args.limit);
-    let (poser, settings) = load_poser(&args.sampling, args.online)?;
+    let (poser, settings, driver) = args.driver.load()?;
     let pass = crate::eval::EvalPass {
         clips: &clips,
         noise: &noise,
         noise_seed: args.noise_seed,
-        driver: crate::poser::frame_driver::Driver::pick(args.online, args.lookahead),
+        driver,
         progress: true,
     };
     let described = serde_json::json!({
         "model": poser.model.info.name,
-        "model_dir": args.sampling.model.display().to_string(),
+        "model_dir": args.driver.sampling.model.display().to_string(),
         "settings": settings,
-        "driver": if args.online { "online" } else { "offline" },
-        "lookahead": args.lookahead,
+        "driver": if args.driver.online { "online" } else { "offline" },
+        "lookahead": args.driver.lookahead,
         "noise": noise.to_string(),
         "noise_seed": args.noise_seed,
         "clips": clips.len(),
@@ -221,14 +238,14 @@ pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
     });
     let report = crate::eval::evaluate_clips(&poser, &settings, &pass, described)?;
     if args.record_in_model {
-        let mut model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
+        let mut model = crate::poser::model::LoadedModel::load(&args.driver.sampling.model)?;
         model.info.training.validation = Some(serde_json::json!({
             "settings": report.settings,
             "units": report.units,
             "mean": report.mean,
             "ms_per_frame": report.ms_per_frame,
         }));
-        model.save_config(&args.sampling.model)?;
+        model.save_config(&args.driver.sampling.model)?;
     }
     print!("{}", report.table(args.rows));
     if let Some(j) = &args.json {
