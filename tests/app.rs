@@ -366,7 +366,7 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         .expect("the change event");
     assert_eq!(change.frame, seen);
     let mut lambdas = Vec::new();
-    ultrapose::record::mcap_io::for_each_message(
+    ultrapose::record::mcap_read::for_each_message(
         &out,
         |topic, _, _, data| {
             if topic == "/pred/pose" {

@@ -98,7 +98,6 @@ const MAX_FN_LINES: usize = 120;
 /// What is still longer than the limits, with the length it may not grow past: the list only
 /// shrinks (docs/architecture.md).
 const LONG_FILES: &[(&str, usize)] = &[
-    ("record/mcap_io.rs", 849),
     ("record/research.rs", 748),
     ("motion_io/pickle.rs", 681),
     ("record/rerun_log.rs", 666),
@@ -114,7 +113,7 @@ const LONG_FNS: &[(&str, &str, usize)] = &[
     ("record/frame_stream.rs", "stream_frames_from", 170),
     ("app/mod.rs", "ui", 164),
     ("app/panels/timeline.rs", "ui", 156),
-    ("record/mcap_io.rs", "for_each_message_in", 153),
+    ("record/mcap_read.rs", "for_each_message_in", 153),
     ("app/render.rs", "new", 146),
     ("motion_io/bvh.rs", "parse", 140),
     ("motion_io/asf_amc.rs", "read_amc", 129),

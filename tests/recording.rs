@@ -256,7 +256,7 @@ fn a_killed_writer_leaves_a_readable_file() {
 /// Every message of a file in order: (topic, log time, data).
 fn messages(path: &Path) -> (Vec<(String, u64, Vec<u8>)>, ultrapose::record::ReadReport) {
     let mut all = Vec::new();
-    let report = ultrapose::record::mcap_io::for_each_message(
+    let report = ultrapose::record::mcap_read::for_each_message(
         path,
         |topic, _, t, data| {
             all.push((topic.to_owned(), t, data.to_vec()));
@@ -329,7 +329,7 @@ fn a_damaged_chunk_loses_only_its_own_messages_and_says_which() {
     common::damage_chunk(&mut damaged, all[0]);
     let bad = dir.path().join("first.mcap");
     std::fs::write(&bad, &damaged).unwrap();
-    match ultrapose::record::mcap_io::for_each_message(&bad, |_, _, _, _| Ok(()), |_| {}) {
+    match ultrapose::record::mcap_read::for_each_message(&bad, |_, _, _, _| Ok(()), |_| {}) {
         Ok(report) => assert!(report.orphaned_messages > 0 && report.lost.len() == 1),
         Err(e) => assert!(!e.to_string().contains('\n')),
     }

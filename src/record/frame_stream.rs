@@ -2,7 +2,8 @@
 //! frame order, so memory is bounded by a reorder window, not by the recording's length. Frame
 //! numbers that never arrived become empty (invalid) frames with a gap mark.
 
-use super::mcap_io::{ReadReport, RecordError, for_each_message_in, ns, open, wxyz_quat};
+use super::mcap_io::{RecordError, ns, wxyz_quat};
+use super::mcap_read::{ReadReport, for_each_message_in, open};
 use super::proto;
 use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, Prediction, Recording, SettingsChange};

@@ -5,13 +5,15 @@
 pub mod foxglove_geometry;
 pub mod frame_stream;
 pub mod mcap_io;
+pub mod mcap_read;
 pub mod proto;
 pub mod recording;
 pub mod research;
 pub mod research_splits;
 
 pub use frame_stream::{StreamedFrame, read_recording, scan_frames, stream_frames};
-pub use mcap_io::{ReadReport, RecordingWriter};
+pub use mcap_io::RecordingWriter;
+pub use mcap_read::ReadReport;
 pub use recording::{Prediction, Recording};
 
 /// Channel topics; they mirror the Rerun entity tree.
