@@ -5,7 +5,7 @@
 use crate::body::fk::Pose;
 use crate::live::calibration::{Calibration, CalibrationPose, CalibrationProgress};
 use crate::live::fuser::StreamStats;
-use crate::live::session::{LiveControl, LiveFrame, LiveOptions, LiveReport};
+use crate::live::session::{LiveControl, LiveFrame, LiveOptions, LiveReport, SessionEvent};
 use crate::poser::driver::Poser;
 use crate::poser::model::LoadedModel;
 use crate::poser::online::OnlineSettings;
@@ -68,9 +68,12 @@ impl LiveClient {
                     Default::default(),
                     &s,
                     Some(&control_rx),
-                    &mut |f| {
-                        let _ = tx.try_send(LiveEvent::Frame(Box::new(f)));
-                        notify();
+                    &mut |event| {
+                        // the status line is the CLI's; the panel shows the frames' own figures
+                        if let SessionEvent::Frame(f) = event {
+                            let _ = tx.try_send(LiveEvent::Frame(f));
+                            notify();
+                        }
                     },
                 );
                 let summary = result

@@ -57,7 +57,7 @@ pub(super) struct ReplayArgs {
 }
 
 pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
-    use crate::live::session::{LiveOptions, LiveReport, run};
+    use crate::live::session::{LiveOptions, LiveReport, run_with};
     let model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
     let base = crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample;
     let settings = args.sampling.settings(&base);
@@ -92,8 +92,14 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         args.lookahead,
         args.lookahead as f64 * 1000.0 / 60.0
     );
+    if let Some(pose) = args.calibrate {
+        println!(
+            "calibration: get into a {pose:?}; the countdown starts when the sensors are streaming"
+        );
+    }
     let stop = std::sync::atomic::AtomicBool::new(false);
-    let r = run(&poser, &opts, meta, &stop)?;
+    let mut print = EventPrinter::default();
+    let r = run_with(&poser, &opts, meta, &stop, None, &mut |e| print.event(e))?;
     println!(
         "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
         r.frames,
@@ -138,4 +144,38 @@ pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         stats.sent, a.to, stats.dropped, stats.reordered
     );
     Ok(())
+}
+
+/// Prints a session's status lines and its calibration's steps as they happen.
+#[derive(Default)]
+struct EventPrinter {
+    counting_down: bool,
+}
+
+impl EventPrinter {
+    fn event(&mut self, event: crate::live::session::SessionEvent) {
+        use crate::live::calibration::CalibrationProgress;
+        use crate::live::session::SessionEvent;
+        match event {
+            SessionEvent::Status(line) => println!("{line}"),
+            SessionEvent::Frame(f) => match &f.calibration {
+                Some(CalibrationProgress::Countdown { pose, .. }) if !self.counting_down => {
+                    self.counting_down = true;
+                    println!("calibration: hold the {pose:?} still in 3…");
+                }
+                Some(CalibrationProgress::Done(c)) => {
+                    println!(
+                        "calibrated ({:?}, stillness {:.2} m/s²)",
+                        c.pose,
+                        c.stillness()
+                    );
+                }
+                Some(CalibrationProgress::Failed(e)) => {
+                    self.counting_down = false;
+                    println!("calibration: {e}");
+                }
+                _ => {}
+            },
+        }
+    }
 }

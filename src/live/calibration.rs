@@ -174,10 +174,7 @@ impl Calibrating {
     /// Takes the next raw frame (`None` for a gap).
     pub fn take(&mut self, frame: Option<&SensorFrame>) -> CalibrationProgress {
         let pose = self.pose;
-        let started = *self.started.get_or_insert_with(|| {
-            println!("calibration: hold the {pose:?} still in 3…");
-            Instant::now()
-        });
+        let started = *self.started.get_or_insert_with(Instant::now);
         let t = started.elapsed().as_secs_f64();
         if t < CALIBRATION_COUNTDOWN_S {
             return CalibrationProgress::Countdown {
@@ -193,12 +190,8 @@ impl Calibrating {
             };
         }
         match Calibration::from_still(&self.frames, pose) {
-            Ok(c) => {
-                println!("calibrated ({pose:?}, stillness {:.2} m/s²)", c.stillness());
-                CalibrationProgress::Done(c)
-            }
+            Ok(c) => CalibrationProgress::Done(c),
             Err(e) => {
-                println!("calibration: {e}");
                 *self = Calibrating::new(pose);
                 CalibrationProgress::Failed(e)
             }

@@ -157,6 +157,15 @@ pub struct LiveFrame {
     pub calibrated: Option<Calibration>,
 }
 
+/// What a running session tells its caller as it goes.
+#[derive(Clone, Debug)]
+pub enum SessionEvent {
+    /// A finished frame.
+    Frame(Box<LiveFrame>),
+    /// The status every `status_every_s`: frames, gaps, latency, each device, drops.
+    Status(String),
+}
+
 /// Runs until the duration is up, the stream goes idle, or `stop` is set.
 pub fn run(
     poser: &Poser,
@@ -167,15 +176,15 @@ pub fn run(
     run_with(poser, opts, metadata, stop, None, &mut |_| {})
 }
 
-/// As [`run`], taking `control` messages between frames and calling `on_frame` for every
-/// finished frame.
+/// As [`run`], taking `control` messages between frames and telling `on_event` of every
+/// finished frame and status.
 pub fn run_with(
     poser: &Poser,
     opts: &LiveOptions,
     mut metadata: Metadata,
     stop: &AtomicBool,
     control: Option<&Receiver<LiveControl>>,
-    on_frame: &mut dyn FnMut(LiveFrame),
+    on_event: &mut dyn FnMut(SessionEvent),
 ) -> anyhow::Result<LiveReport> {
     let recv = spawn_receiver(opts.listen)
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
@@ -192,11 +201,6 @@ pub fn run_with(
     let mut last_status = Instant::now();
     let mut started = false;
     let mut pending: Vec<FusedFrame> = Vec::new();
-    if let Some(pose) = opts.calibrate {
-        println!(
-            "calibration: get into a {pose:?}; the countdown starts when the sensors are streaming"
-        );
-    }
     loop {
         if stop.load(Ordering::Relaxed)
             || opts
@@ -249,7 +253,7 @@ pub fn run_with(
                 posing.process(&f, pose_it, cal.in_use.as_ref())?
             };
             let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
-            on_frame(LiveFrame {
+            on_event(SessionEvent::Frame(Box::new(LiveFrame {
                 index: f.index,
                 frame: f.frame,
                 pose,
@@ -260,14 +264,18 @@ pub fn run_with(
                 settings: posing.settings_applied.take(),
                 calibration: progress,
                 calibrated: new_calibration,
-            });
+            })));
         }
         if last_status.elapsed().as_secs_f64() >= opts.status_every_s {
             last_status = Instant::now();
             if let Some(w) = posing.writer.as_mut() {
                 w.flush()?;
             }
-            print_status(&fuser, &posing.report, &recv);
+            on_event(SessionEvent::Status(status_line(
+                &fuser,
+                &posing.report,
+                &recv,
+            )));
         }
     }
     recv.stop.store(true, Ordering::Relaxed);
@@ -540,7 +548,8 @@ fn write_pose<W: std::io::Write + std::io::Seek>(
     Ok(())
 }
 
-fn print_status(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) {
+/// The one-line status of a running session.
+fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
     let devices: Vec<String> = fuser
         .devices
         .iter()
@@ -554,7 +563,7 @@ fn print_status(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) {
             )
         })
         .collect();
-    println!(
+    format!(
         "live: {} frames ({} gaps, {} posed, {} behind of which {} posed late), latency p50 {:.1} ms p99 {:.1} ms, inference {:.1} ms; {}; {} malformed, {} dropped from the queue",
         report.frames,
         report.gaps,
@@ -567,5 +576,5 @@ fn print_status(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) {
         devices.join("; "),
         recv.malformed.load(Ordering::Relaxed),
         recv.dropped.load(Ordering::Relaxed)
-    );
+    )
 }
