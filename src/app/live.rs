@@ -198,7 +198,7 @@ impl LiveView {
     /// The viewport is drawing the newest pose: how long it waited since it was ready.
     pub fn drawing(&mut self) {
         if let Some(ready) = self.undrawn.take() {
-            let now = crate::live::replay::unix_ns();
+            let now = crate::live::clock::unix_ns();
             self.drawn_ms
                 .push_back(now.saturating_sub(ready) as f64 / 1e6);
         }
@@ -297,7 +297,7 @@ impl LiveView {
                 ui.label(h);
             }
             ui.end_row();
-            let now = crate::live::replay::unix_ns();
+            let now = crate::live::clock::unix_ns();
             for (id, s) in &self.devices {
                 ui.label(id.to_string());
                 ui.label(s.packets.to_string());

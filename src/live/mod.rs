@@ -1,9 +1,10 @@
-//! Live capture: the wire format, adapters for existing hardware streams, aligning packets onto
+//! Live capture: the wire format, adapters for existing hardware streams, the clocks, aligning packets onto
 //! the model clock, calibration, the receiver, the online session that poses and records, and the
 //! replay sender that makes the whole path testable without hardware.
 
 pub mod adapters;
 pub mod calibration;
+pub mod clock;
 pub mod fuser;
 pub mod protocol;
 pub mod replay;

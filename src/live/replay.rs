@@ -3,6 +3,7 @@
 //! path can be exercised without hardware. Capture times are the sender's wall clock (Unix ns).
 //! The first frame is always delivered, so the receiver's clock starts on frame 0.
 
+use super::clock::unix_ns;
 use super::protocol::{ImuSample, Packet, Payload, UwbSample, encode};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS};
 use crate::record::Recording;
@@ -10,7 +11,7 @@ use crate::signals::SensorFrame;
 use rand::{Rng, SeedableRng, rngs::StdRng};
 use rand_distr::{Distribution, Normal};
 use std::net::{SocketAddr, UdpSocket};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 pub const IMU_DEVICE: u16 = 1;
 pub const UWB_DEVICE: u16 = 2;
@@ -28,12 +29,6 @@ pub struct ReplayStats {
     pub sent: u64,
     pub dropped: u64,
     pub reordered: u64,
-}
-
-pub fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// The datagrams of frame `k`, stamped with its capture time offset from the first frame (ns).

@@ -4,9 +4,9 @@
 //! and kept in the report.
 
 use super::calibration::{Calibrating, Calibration, CalibrationPose, CalibrationProgress};
+use super::clock::{cpu_seconds, unix_ns};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
-use super::replay::unix_ns;
 use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
@@ -112,18 +112,6 @@ fn spawn_receiver(listen: SocketAddr) -> std::io::Result<Receiver_> {
         dropped,
         stop,
     })
-}
-
-fn cpu_seconds() -> f64 {
-    // utime + stime of this process, from /proc (Linux); 0 elsewhere
-    std::fs::read_to_string("/proc/self/stat")
-        .ok()
-        .and_then(|s| {
-            let f: Vec<&str> = s.rsplit(')').next()?.split_whitespace().collect();
-            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-            Some(ticks / 100.0)
-        })
-        .unwrap_or(0.0)
 }
 
 /// What a caller tells a running session (the app's live panel).
