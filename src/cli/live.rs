@@ -58,10 +58,8 @@ pub(super) struct ReplayArgs {
 
 pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     use crate::live::session::{LiveOptions, LiveReport, run_with};
-    let model = crate::poser::model::LoadedModel::load(&args.sampling.model)?;
-    let base = crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample;
-    let settings = args.sampling.settings(&base);
-    let poser = crate::poser::driver::Poser::new(model);
+    // the online policy's settings, as `infer --online` poses
+    let (poser, settings) = super::load_poser(&args.sampling, true)?;
     let opts = LiveOptions {
         listen: args.listen,
         record: args.record.clone(),
