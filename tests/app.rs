@@ -389,7 +389,7 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
             .filter(|&f| back.frames[f].valid_pairs() == 15)
             .map(|f| {
                 let pose = pred.motion.pose(ultrapose::body::Skeleton::smpl_male(), f);
-                let d = ultrapose::signals::synth::site_distances(&sites.positions(&pose));
+                let d = ultrapose::body::sensors::site_distances(&sites.positions(&pose));
                 (0..15)
                     .map(|k| (d[k] - back.frames[f].dist[k]).abs())
                     .sum::<f32>()

@@ -54,6 +54,14 @@ pub const PAIRS: [(usize, usize); NUM_PAIRS] = {
     out
 };
 
+/// The distance of every pair of sensors at site positions `p` (the order of [`PAIRS`]).
+pub fn site_distances(p: &[Vec3; NUM_SENSORS]) -> [f32; NUM_PAIRS] {
+    std::array::from_fn(|k| {
+        let (i, j) = PAIRS[k];
+        p[i].distance(p[j])
+    })
+}
+
 /// Index into [`PAIRS`] of the unordered pair {i, j}, i ≠ j.
 pub fn pair_index(i: usize, j: usize) -> usize {
     let (a, b) = if i < j { (i, j) } else { (j, i) };

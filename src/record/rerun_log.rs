@@ -8,11 +8,11 @@
 use super::recording::FrameMetrics;
 use super::recording::{GapMark, Recording, SettingsChange};
 use crate::body::fk::Pose;
+use crate::body::sensors::site_distances;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES, SensorSites};
 use crate::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
-use crate::signals::synth::site_distances;
 use glam::Vec3;
 use rerun::{Arrows3D, LineStrips3D, Points3D, Rgba32, Scalars, TextLog, TimeColumn};
 use std::path::PathBuf;

@@ -44,7 +44,7 @@ impl SensorFrame {
     /// How far the distances between sensor sites at `sites` are from the measured ones,
     /// |d̂ − d| (m), for each valid pair: what the guidance minimises and the views colour.
     pub fn uwb_violations(&self, sites: &[Vec3; NUM_SENSORS]) -> [Option<f32>; NUM_PAIRS] {
-        let d = super::synth::site_distances(sites);
+        let d = crate::body::sensors::site_distances(sites);
         std::array::from_fn(|k| self.uwb_valid[k].then(|| (d[k] - self.dist[k]).abs()))
     }
 

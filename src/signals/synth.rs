@@ -4,7 +4,7 @@
 
 use super::frame::SensorFrame;
 use crate::body::motion::Motion;
-use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SensorSites, orientations};
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, SensorSites, orientations, site_distances};
 use crate::body::skeleton::Skeleton;
 use glam::Vec3;
 
@@ -49,13 +49,6 @@ pub fn synthesize(motion: &Motion, skel: &Skeleton, sites: &SensorSites) -> Vec<
             }
         })
         .collect()
-}
-
-pub fn site_distances(p: &[Vec3; NUM_SENSORS]) -> [f32; NUM_PAIRS] {
-    std::array::from_fn(|k| {
-        let (i, j) = PAIRS[k];
-        p[i].distance(p[j])
-    })
 }
 
 #[cfg(test)]

@@ -18,7 +18,7 @@ pub use loss::{
 };
 pub use optim::Adam;
 
-use super::model::LoadedModel;
+use super::model::{LoadedModel, TrainingRecord};
 use super::schedule::Schedule;
 use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -50,6 +50,39 @@ impl TrainSettings {
     pub fn learning_rate_at(&self, epoch: usize) -> f64 {
         let decays = self.lr_decay_epochs.iter().filter(|&&e| epoch >= e).count();
         self.learning_rate * self.lr_decay.powi(decays as i32)
+    }
+}
+
+impl TrainingRecord {
+    /// Records the corpus at `path` that the model is about to train on: the file and its
+    /// digest, its minutes and licences, the licence that follows for the weights, how windows are
+    /// drawn and made noisy under `settings`, and the commit. The rest (epochs, validation) stays.
+    pub fn record_corpus(
+        &mut self,
+        path: &std::path::Path,
+        corpus: &crate::motion_io::corpus::Corpus,
+        settings: &TrainSettings,
+    ) -> anyhow::Result<()> {
+        self.corpus = path.display().to_string();
+        self.corpus_sha256 = crate::provenance::sha256_file(path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+        self.corpus_minutes = corpus.minutes();
+        self.licences = corpus.licences();
+        self.weights_licence = if self.licences.iter().any(|(l, _)| l.contains("NC")) {
+            "CC BY-NC 4.0: trained on Bandai-Namco Research Motion data (CC BY-NC 4.0), so these weights are for non-commercial use only".into()
+        } else {
+            "same terms as the training data".into()
+        };
+        self.sampling =
+            "windows drawn with square-root balancing of the datasets (cmu, bandai)".into();
+        self.noise = format!(
+            "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB",
+            settings.clean_fraction * 100.0,
+            (1.0 - settings.clean_fraction) * 100.0,
+            settings.uwb_outage_fraction * 100.0
+        );
+        self.git_commit = crate::provenance::git_commit();
+        Ok(())
     }
 }
 
