@@ -11,5 +11,11 @@ fn main() -> std::process::ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // a recording that outgrows the process's file-size limit fails its write (and says so)
+    // instead of the kernel killing the process
+    // SAFETY: as above.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     ultrapose::cli::main()
 }

@@ -232,3 +232,71 @@ fn a_live_process_killed_mid_recording_leaves_a_readable_file() {
     // at most the last second (plus the posing backlog of a busy machine) is missing
     assert!(got_s >= 1.0, "{got_s:.2} s recovered");
 }
+
+#[test]
+fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("full.mcap");
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    // RLIMIT_FSIZE at 300 KiB stands in for a full disk: the write past it fails with EFBIG
+    let live = std::process::Command::new("sh")
+        .args(["-c", "ulimit -f 300; exec \"$0\" \"$@\""])
+        .arg(env!("CARGO_BIN_EXE_ultrapose"))
+        .args(["live", "--listen", &addr, "--record", out.to_str().unwrap()])
+        .args([
+            "--steps",
+            "1",
+            "--refine-steps",
+            "0",
+            "--idle-timeout",
+            "1.5",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
+    replay(
+        &demo,
+        addr.parse().unwrap(),
+        1.0,
+        3,
+        &Impairments::default(),
+    )
+    .unwrap();
+    let done = live.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&done.stdout),
+        String::from_utf8_lossy(&done.stderr),
+    );
+    assert!(
+        !done.status.success(),
+        "the command says the recording failed"
+    );
+    let path = out.display().to_string();
+    let said = stderr
+        .lines()
+        .filter(|l| l.contains("recording stopped") && l.contains(&path))
+        .count();
+    assert_eq!(said, 1, "the error, with the path, once:\n{stderr}");
+    // every frame of the stream was still taken
+    let total = stdout
+        .lines()
+        .find_map(|l| l.split_once(" frames: ")?.0.parse::<usize>().ok())
+        .unwrap_or_else(|| panic!("the session's summary line:\n{stdout}\n{stderr}"));
+    assert_eq!(total, demo.frames.len(), "{stdout}");
+    // what was written before the limit opens
+    let (rec, report) = read_recording(&out).unwrap();
+    assert!(report.truncated, "no footer: the writer stopped");
+    assert!(
+        !rec.frames.is_empty() && rec.frames.len() < demo.frames.len(),
+        "{} frames kept",
+        rec.frames.len()
+    );
+}

@@ -20,6 +20,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 pub enum LiveEvent {
     Frame(Box<LiveFrame>),
+    /// The recording stopped on a write error; the session goes on.
+    RecordingStopped(String),
     Ended(Result<String, String>),
 }
 
@@ -70,10 +72,13 @@ impl LiveClient {
                     Some(&control_rx),
                     &mut |event| {
                         // the status line is the CLI's; the panel shows the frames' own figures
-                        if let SessionEvent::Frame(f) = event {
-                            let _ = tx.try_send(LiveEvent::Frame(f));
-                            notify();
-                        }
+                        let event = match event {
+                            SessionEvent::Frame(f) => LiveEvent::Frame(f),
+                            SessionEvent::RecordingStopped(why) => LiveEvent::RecordingStopped(why),
+                            SessionEvent::Status(_) => return,
+                        };
+                        let _ = tx.try_send(event);
+                        notify();
                     },
                 );
                 let summary = result

@@ -350,6 +350,7 @@ impl UltraposeApp {
         for ev in client.rx.try_iter() {
             match ev {
                 live::LiveEvent::Frame(f) => view.take(*f),
+                live::LiveEvent::RecordingStopped(why) => self.state.error = Some(why),
                 live::LiveEvent::Ended(r) => ended = Some(r),
             }
         }

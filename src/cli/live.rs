@@ -118,6 +118,10 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         100.0 * r.cpu_seconds / r.wall_seconds.max(1e-9),
         r.wall_seconds
     );
+    if r.record_error.is_some() {
+        // the error itself, with the path, was said when it happened
+        anyhow::bail!("the recording stopped early; posing went on to the end of the stream");
+    }
     if let Some(p) = &args.record {
         println!("recorded {}", p.display());
     }
@@ -156,6 +160,7 @@ impl EventPrinter {
         use crate::live::session::SessionEvent;
         match event {
             SessionEvent::Status(line) => println!("{line}"),
+            SessionEvent::RecordingStopped(why) => eprintln!("error: {why}"),
             SessionEvent::Frame(f) => match &f.calibration {
                 Some(CalibrationProgress::Countdown { pose, .. }) if !self.counting_down => {
                     self.counting_down = true;

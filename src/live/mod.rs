@@ -7,5 +7,6 @@ pub mod calibration;
 pub mod clock;
 pub mod fuser;
 pub mod protocol;
+pub mod recorder;
 pub mod replay;
 pub mod session;

@@ -7,10 +7,11 @@ use super::calibration::{Calibrating, Calibration, CalibrationPose, CalibrationP
 use super::clock::{cpu_seconds, unix_ns};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
+use super::recorder::Recorder;
 use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
-use crate::record::mcap_io::{RecordingWriter, pose_settings};
+use crate::record::mcap_io::pose_settings;
 use crate::record::recording::{GapMark, Metadata};
 use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
 use std::collections::VecDeque;
@@ -57,6 +58,8 @@ pub struct LiveReport {
     pub wall_seconds: f64,
     pub calibration: Option<Calibration>,
     pub lost_packets: u64,
+    /// Why the recording stopped early, if it did.
+    pub record_error: Option<String>,
 }
 
 impl LiveReport {
@@ -152,7 +155,13 @@ pub enum SessionEvent {
     Frame(Box<LiveFrame>),
     /// The status every `status_every_s`: frames, gaps, latency, each device, drops.
     Status(String),
+    /// The recording stopped on a write error (the path and why); posing goes on.
+    RecordingStopped(String),
 }
+
+/// The live recording is flushed this often, s: a process killed at any moment loses at most
+/// this much of it.
+pub const FLUSH_EVERY_S: f64 = 1.0;
 
 /// Runs until the duration is up, the stream goes idle, or `stop` is set.
 pub fn run(
@@ -187,6 +196,7 @@ pub fn run_with(
     let cpu0 = cpu_seconds();
     let mut last_packet = Instant::now();
     let mut last_status = Instant::now();
+    let mut last_flush = Instant::now();
     let mut started = false;
     let mut pending: Vec<FusedFrame> = Vec::new();
     loop {
@@ -254,11 +264,17 @@ pub fn run_with(
                 calibrated: new_calibration,
             })));
         }
-        if last_status.elapsed().as_secs_f64() >= opts.status_every_s {
+        // a status line always follows a flush: what it counts is on disk
+        let status_due = last_status.elapsed().as_secs_f64() >= opts.status_every_s;
+        if status_due || last_flush.elapsed().as_secs_f64() >= FLUSH_EVERY_S {
+            last_flush = Instant::now();
+            posing.recorder.write(|w| w.flush());
+        }
+        if let Some(why) = posing.recorder.take_unreported() {
+            on_event(SessionEvent::RecordingStopped(why));
+        }
+        if status_due {
             last_status = Instant::now();
-            if let Some(w) = posing.writer.as_mut() {
-                w.flush()?;
-            }
             on_event(SessionEvent::Status(status_line(
                 &fuser,
                 &posing.report,
@@ -325,7 +341,7 @@ impl Calibrator {
 /// The posing half of a session: the online poser, the recording and the counts.
 struct Posing<'p> {
     online: OnlinePoser<'p>,
-    writer: Option<RecordingWriter<std::io::BufWriter<std::fs::File>>>,
+    recorder: Recorder,
     /// What the predictions are written with (model, driver, sampling).
     settings: crate::record::proto::PoseSettings,
     /// New sampling settings not yet applied to a frame: the next frame carries the change.
@@ -353,9 +369,9 @@ impl<'p> Posing<'p> {
         }
         Ok(Posing {
             online: OnlinePoser::new(poser, opts.online.clone())?,
-            writer: match &opts.record {
-                Some(p) if opts.calibrate.is_none() => Some(RecordingWriter::create(p, metadata)?),
-                _ => None,
+            recorder: match &opts.record {
+                Some(p) if opts.calibrate.is_none() => Recorder::create(p, metadata)?,
+                _ => Recorder::default(),
             },
             settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
             settings_changed: None,
@@ -378,10 +394,11 @@ impl<'p> Posing<'p> {
     ) -> anyhow::Result<()> {
         capture_meta(metadata, "calibration", serde_json::to_string(c)?);
         capture_meta(metadata, "calibration_frame", index.to_string());
-        match (&mut self.writer, record) {
-            (Some(w), _) => w.write_metadata("capture", &metadata["capture"])?,
-            (None, Some(p)) => self.writer = Some(RecordingWriter::create(p, metadata)?),
-            (None, None) => {}
+        if self.recorder.is_asked() {
+            self.recorder
+                .write(|w| w.write_metadata("capture", &metadata["capture"]));
+        } else if let Some(p) = record {
+            self.recorder = Recorder::create(p, metadata)?;
         }
         Ok(())
     }
@@ -399,9 +416,9 @@ impl<'p> Posing<'p> {
             return Ok(());
         };
         let (frame, time) = (f.index, f.frame.time);
-        if let Some(w) = self.writer.as_mut() {
-            w.write_settings_change(frame, time, f.receive_ns, &self.settings)?;
-        }
+        let settings = &self.settings;
+        self.recorder
+            .write(|w| w.write_settings_change(frame, time, f.receive_ns, settings));
         self.settings_applied = Some((frame, s));
         Ok(())
     }
@@ -410,13 +427,9 @@ impl<'p> Posing<'p> {
     fn record(&mut self, f: &FusedFrame, cal: Option<&Calibration>) -> anyhow::Result<()> {
         self.write_change(f)?;
         self.report.frames += 1;
-        if let Some(w) = self.writer.as_mut() {
-            w.write_frame(
-                f.index,
-                &cal.map_or(f.frame, |c| c.apply(&f.frame)),
-                f.receive_ns,
-            )?;
-        }
+        let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
+        self.recorder
+            .write(|w| w.write_frame(f.index, &frame, f.receive_ns));
         Ok(())
     }
 
@@ -429,17 +442,10 @@ impl<'p> Posing<'p> {
         self.report.posed_late += late.len() as u64;
         self.report.posed += held.len() as u64;
         for ((index, time, _), p) in late.into_iter().chain(held) {
-            write_pose(
-                self.writer.as_mut(),
-                (index, time),
-                done,
-                &p,
-                &self.settings,
-            )?;
+            write_pose(&mut self.recorder, (index, time), done, &p, &self.settings);
         }
-        if let Some(w) = self.writer {
-            w.finish()?;
-        }
+        self.recorder.finish();
+        self.report.record_error = self.recorder.failed().map(str::to_owned);
         Ok(self.report)
     }
 
@@ -453,7 +459,7 @@ impl<'p> Posing<'p> {
         self.write_change(f)?;
         let Posing {
             online,
-            writer,
+            recorder,
             settings,
             report,
             taken,
@@ -463,29 +469,24 @@ impl<'p> Posing<'p> {
         } = self;
         report.frames += 1;
         let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
-        let mut w = writer.as_mut();
         if let Some(reason) = &f.gap {
             report.gaps += 1;
-            if let Some(w) = w.as_deref_mut() {
-                w.write_gap(
-                    &GapMark {
-                        frame: f.index,
-                        sensor_time: frame.time,
-                        frames: 1,
-                        what: reason.clone(),
-                    },
-                    f.receive_ns,
-                )?;
-                w.write_frame(f.index, &frame, f.receive_ns)?;
-            }
+            let gap = GapMark {
+                frame: f.index,
+                sensor_time: frame.time,
+                frames: 1,
+                what: reason.clone(),
+            };
+            recorder.write(|w| {
+                w.write_gap(&gap, f.receive_ns)?;
+                w.write_frame(f.index, &frame, f.receive_ns)
+            });
             return Ok(None);
         }
         // with a lookahead k the pose that comes out is that of the frame taken k frames ago
         taken.push_back((f.index, frame.time, f.capture_ns));
         let posed = online.push(&frame)?;
-        if let Some(w) = w.as_deref_mut() {
-            w.write_frame(f.index, &frame, f.receive_ns)?;
-        }
+        recorder.write(|w| w.write_frame(f.index, &frame, f.receive_ns));
         let Some(pose) = posed else {
             return Ok(None);
         };
@@ -507,21 +508,21 @@ impl<'p> Posing<'p> {
             report
                 .latency_ms
                 .push(done.saturating_sub(capture_ns) as f64 / 1e6);
-            write_pose(w.as_deref_mut(), (index, time), done, &p, settings)?;
+            write_pose(recorder, (index, time), done, &p, settings);
         }
         Ok(Some(pose))
     }
 }
 
 /// Writes a frame's pose, ready at `ready_ns`, into the live recording where one is written.
-fn write_pose<W: std::io::Write + std::io::Seek>(
-    w: Option<&mut RecordingWriter<W>>,
+fn write_pose(
+    recorder: &mut Recorder,
     (index, time): (u64, f64),
     ready_ns: u64,
     p: &PosedFrame,
     settings: &crate::record::proto::PoseSettings,
-) -> anyhow::Result<()> {
-    if let Some(w) = w {
+) {
+    recorder.write(|w| {
         w.write_prediction(
             index,
             time,
@@ -531,9 +532,8 @@ fn write_pose<W: std::io::Write + std::io::Seek>(
             p.contacts,
             settings,
             p.inference_ms,
-        )?;
-    }
-    Ok(())
+        )
+    });
 }
 
 /// The one-line status of a running session.

@@ -91,10 +91,17 @@ impl RecordingWriter<BufWriter<std::fs::File>> {
     }
 }
 
-fn io_err(e: impl std::fmt::Display) -> RecordError {
+/// A write error, with its causes (a full disk shows as the OS error under the writer's own).
+fn io_err(e: impl std::error::Error) -> RecordError {
+    let mut msg = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        msg = format!("{msg}: {c}");
+        cause = c.source();
+    }
     RecordError::Io {
         file: PathBuf::new(),
-        msg: e.to_string(),
+        msg,
     }
 }
 

@@ -54,8 +54,8 @@ pub fn synthesize(motion: &Motion, skel: &Skeleton, sites: &SensorSites) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::body::{NUM_JOINTS, PAIRS};
     use crate::body::rotation::axis_angle_to_quat;
+    use crate::body::{NUM_JOINTS, PAIRS};
     use glam::Quat;
 
     #[test]
