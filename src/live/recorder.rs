@@ -19,6 +19,8 @@ pub struct Recorder {
     failed: Option<String>,
     /// `failed`, until the session has reported it.
     unreported: Option<String>,
+    /// When the recording was last flushed.
+    flushed: Option<std::time::Instant>,
 }
 
 impl Recorder {
@@ -27,6 +29,7 @@ impl Recorder {
         Ok(Recorder {
             writer: Some(RecordingWriter::create(path, metadata)?),
             path: Some(path.to_owned()),
+            flushed: Some(std::time::Instant::now()),
             ..Default::default()
         })
     }
@@ -43,6 +46,17 @@ impl Recorder {
         };
         if let Err(e) = write(w) {
             self.stop(e);
+        }
+    }
+
+    /// Flushes the recording if `every_s` has passed since the last flush, or if `now` says so.
+    pub fn flush_every(&mut self, every_s: f64, now: bool) {
+        let due = self
+            .flushed
+            .is_none_or(|t| t.elapsed().as_secs_f64() >= every_s);
+        if now || due {
+            self.flushed = Some(std::time::Instant::now());
+            self.write(|w| w.flush());
         }
     }
 

@@ -196,7 +196,6 @@ pub fn run_with(
     let cpu0 = cpu_seconds();
     let mut last_packet = Instant::now();
     let mut last_status = Instant::now();
-    let mut last_flush = Instant::now();
     let mut started = false;
     let mut pending: Vec<FusedFrame> = Vec::new();
     loop {
@@ -266,10 +265,7 @@ pub fn run_with(
         }
         // a status line always follows a flush: what it counts is on disk
         let status_due = last_status.elapsed().as_secs_f64() >= opts.status_every_s;
-        if status_due || last_flush.elapsed().as_secs_f64() >= FLUSH_EVERY_S {
-            last_flush = Instant::now();
-            posing.recorder.write(|w| w.flush());
-        }
+        posing.recorder.flush_every(FLUSH_EVERY_S, status_due);
         if let Some(why) = posing.recorder.take_unreported() {
             on_event(SessionEvent::RecordingStopped(why));
         }
