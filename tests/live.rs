@@ -152,12 +152,7 @@ fn replay_and_check(lookahead: usize) {
 fn a_live_process_killed_mid_recording_leaves_a_readable_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("killed.mcap");
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
+    let addr = free_loopback_addr();
     let mut live = std::process::Command::new(env!("CARGO_BIN_EXE_ultrapose"))
         .args([
             "live",
@@ -237,12 +232,7 @@ fn a_live_process_killed_mid_recording_leaves_a_readable_file() {
 fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("full.mcap");
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
+    let addr = free_loopback_addr();
     // RLIMIT_FSIZE at 300 KiB stands in for a full disk: the write past it fails with EFBIG
     let live = std::process::Command::new("sh")
         .args(["-c", "ulimit -f 300; exec \"$0\" \"$@\""])
@@ -299,4 +289,10 @@ fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
         "{} frames kept",
         rec.frames.len()
     );
+}
+
+/// A loopback address with a port no one listens on now.
+fn free_loopback_addr() -> String {
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    format!("127.0.0.1:{}", socket.local_addr().unwrap().port())
 }
