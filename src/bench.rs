@@ -177,8 +177,6 @@ pub fn run(
         });
     };
     let name = model.info.name.clone();
-    let skel = Skeleton::smpl_male().clone();
-    let sites = SensorSites::from_offsets(&skel);
     let frames = &rec.frames;
     let n = frames.len();
     let gt = rec.ground_truth.clone().unwrap_or_else(|| {
@@ -188,8 +186,48 @@ pub fn run(
             vec![glam::Vec3::ZERO; n],
         )
     });
+    let cfg = model.info.config.clone();
+    kernels(&model, frames, &gt, &mut push)?;
+    let poser = Poser::new(model);
+    offline_drivers(&poser, frames, &mut push)?;
+    let online = online_driver(&poser, frames, &mut push)?;
+    if gt.len() >= cfg.history + cfg.window + 8 {
+        training_step(&cfg, &gt, &mut push)?;
+    }
+    if opts.live {
+        live_latency(&poser, rec, &online, &mut push)?;
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(minutes) = opts.export_minutes {
+        rerun_export(rec, minutes, &mut push)?;
+    }
+    let peak = peak_rss_mb();
+    push("peak resident memory", peak, "MB", String::new());
+    Ok(BenchReport {
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        threads: rayon::current_num_threads(),
+        model: name,
+        recording: recording.into(),
+        git_commit: crate::provenance::git_commit(),
+        rows,
+        peak_rss_mb: peak,
+    })
+}
 
-    // kernels
+/// Push a row: what, value, unit, note.
+type Push<'a> = dyn FnMut(&str, f64, &str, String) + 'a;
+
+/// The kernels: MDS, FK, the denoiser over a window and an online window, the Rotation
+/// Estimator, the guidance gradient.
+fn kernels(
+    model: &LoadedModel,
+    frames: &[crate::signals::SensorFrame],
+    gt: &crate::body::Motion,
+    push: &mut Push,
+) -> anyhow::Result<()> {
+    let n = frames.len();
+    let skel = Skeleton::smpl_male().clone();
+    let sites = SensorSites::from_offsets(&skel);
     let mats: Vec<_> = frames.iter().map(|f| f.distance_matrix()).collect();
     let t = time(5, || {
         mats.iter().map(|m| canonicalize(&mds(m))[0].x).sum::<f32>()
@@ -265,7 +303,16 @@ pub fn run(
             format!("{w} frames"),
         );
     }
-    let poser = Poser::new(model);
+    Ok(())
+}
+
+/// The offline driver over the whole recording, for each sampler, step count and λ.
+fn offline_drivers(
+    poser: &Poser,
+    frames: &[crate::signals::SensorFrame],
+    push: &mut Push,
+) -> anyhow::Result<()> {
+    let n = frames.len();
     let secs = n as f64 / 60.0;
     let mut configs: Vec<(Sampler, usize, f32)> = Vec::new();
     for steps in [5, 10, 25] {
@@ -302,6 +349,16 @@ pub fn run(
             format!("{:.1}× real time", secs / el),
         );
     }
+    Ok(())
+}
+
+/// The online driver frame by frame: median, p99 and worst frame. Returns its settings.
+fn online_driver(
+    poser: &Poser,
+    frames: &[crate::signals::SensorFrame],
+    push: &mut Push,
+) -> anyhow::Result<OnlineSettings> {
+    let cfg = &poser.model.info.config;
     // the online policy, over more than two windows so that window starts are timed too
     let online = OnlineSettings::for_model(&poser.model.info.sampling);
     let mut op = OnlinePoser::new(&poser, online.clone())?;
@@ -333,63 +390,52 @@ pub fn run(
         "a window's first frame: the history through every step's state".into(),
     );
 
-    // training throughput on windows of this recording's motion
-    if gt.len() >= cfg.history + cfg.window + 8 {
-        use crate::poser::train::{Adam, TrainSettings, WindowSource, batch_loss};
-        use rand::SeedableRng;
-        let ts = TrainSettings::default();
-        let train_model = LoadedModel::init("bench", cfg.clone(), Default::default())?;
-        let src = WindowSource::new(std::slice::from_ref(&gt), None, &train_model, &ts)?;
-        let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-        let sched = crate::poser::schedule::Schedule::sqrt(cfg.diffusion_steps);
-        let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
-        let batch = src.batch(ts.batch, &mut rng, true);
-        let mut step = || -> anyhow::Result<()> {
-            let (loss, _) = batch_loss(&train_model, &sched, &batch, true, true)?;
-            adam.update(&loss.backward()?, 5.0)?;
-            Ok(())
-        };
-        let mut failed = None;
-        let el = time(5, || {
-            if let Err(e) = step() {
-                failed.get_or_insert(e);
-            }
-        });
-        if let Some(e) = failed {
-            return Err(e.context("timing a training step"));
+    Ok(online)
+}
+
+/// One training step at the default batch on windows of the recording's motion.
+fn training_step(
+    cfg: &crate::poser::PoserConfig,
+    gt: &crate::body::Motion,
+    push: &mut Push,
+) -> anyhow::Result<()> {
+    use crate::poser::train::{Adam, TrainSettings, WindowSource, batch_loss};
+    use rand::SeedableRng;
+    let ts = TrainSettings::default();
+    let train_model = LoadedModel::init("bench", cfg.clone(), Default::default())?;
+    let src = WindowSource::new(std::slice::from_ref(&gt), None, &train_model, &ts)?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let sched = crate::poser::schedule::Schedule::sqrt(cfg.diffusion_steps);
+    let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
+    let batch = src.batch(ts.batch, &mut rng, true);
+    let mut step = || -> anyhow::Result<()> {
+        let (loss, _) = batch_loss(&train_model, &sched, &batch, true, true)?;
+        adam.update(&loss.backward()?, 5.0)?;
+        Ok(())
+    };
+    let mut failed = None;
+    let el = time(5, || {
+        if let Err(e) = step() {
+            failed.get_or_insert(e);
         }
-        let tokens = ts.batch * (1 + cfg.history + cfg.window);
-        push(
-            ROW_TRAIN_STEP,
-            el,
-            "s",
-            format!("batch {}, {} tokens", ts.batch, tokens),
-        );
-        push(
-            ROW_TRAIN_THROUGHPUT,
-            tokens as f64 / el,
-            "tokens/s",
-            String::new(),
-        );
+    });
+    if let Some(e) = failed {
+        return Err(e.context("timing a training step"));
     }
-    if opts.live {
-        live_latency(&poser, rec, &online, &mut push)?;
-    }
-    #[cfg(feature = "rerun")]
-    if let Some(minutes) = opts.export_minutes {
-        rerun_export(rec, minutes, &mut push)?;
-    }
-    let peak = peak_rss_mb();
-    push("peak resident memory", peak, "MB", String::new());
-    Ok(BenchReport {
-        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
-        threads: rayon::current_num_threads(),
-        model: name,
-        recording: recording.into(),
-        git_commit: crate::provenance::git_commit(),
-        rows,
-        peak_rss_mb: peak,
-    })
+    let tokens = ts.batch * (1 + cfg.history + cfg.window);
+    push(
+        ROW_TRAIN_STEP,
+        el,
+        "s",
+        format!("batch {}, {} tokens", ts.batch, tokens),
+    );
+    push(
+        ROW_TRAIN_THROUGHPUT,
+        tokens as f64 / el,
+        "tokens/s",
+        String::new(),
+    );
+    Ok(())
 }
 
 /// The demo replayed at 60 Hz over loopback into an in-process live session.
