@@ -101,7 +101,7 @@ enum Command {
     },
 }
 
-#[derive(clap::Args, Clone, Default)]
+#[derive(clap::Args, Clone, Default, PartialEq)]
 pub struct SamplingArgs {
     /// Model directory.
     #[arg(long, default_value = crate::poser::model::DEFAULT_MODEL)]
@@ -130,6 +130,15 @@ pub struct SamplingArgs {
 }
 
 impl SamplingArgs {
+    /// Whether any sampling setting was given (the model directory aside).
+    pub fn overrides_any(&self) -> bool {
+        let given = SamplingArgs {
+            model: PathBuf::new(),
+            ..self.clone()
+        };
+        given != SamplingArgs::default()
+    }
+
     /// The model's validated defaults, overridden by what was given.
     pub fn settings(
         &self,

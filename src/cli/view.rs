@@ -46,16 +46,9 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
     } else {
         args.sampling.model.clone()
     };
-    let s = &args.sampling;
-    let overridden = s.sampler.is_some()
-        || s.steps.is_some()
-        || s.lambda.is_some()
-        || s.seed.is_some()
-        || s.guided_max_step.is_some()
-        || s.refine_steps.is_some()
-        || s.guidance_sigma.is_some()
-        || s.orientation_weight.is_some();
-    let settings = overridden
+    let settings = args
+        .sampling
+        .overrides_any()
         .then(|| {
             crate::poser::model::LoadedModel::load(&model)
                 .ok()
