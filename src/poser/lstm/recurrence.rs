@@ -231,23 +231,8 @@ mod x86 {
     }
 }
 
-/// Splits a mutable slice into `n` equal chunks, in parallel when it pays.
-fn for_rows<F>(rows: usize, f: F)
-where
-    F: Fn(usize) + Sync + Send,
-{
-    if rows >= 8 {
-        (0..rows).into_par_iter().for_each(f);
-    } else {
-        (0..rows).for_each(f);
-    }
-}
-
-/// A raw pointer that may cross threads; each row of work writes a disjoint range.
-#[derive(Clone, Copy)]
-struct SyncPtr(*mut f32);
-unsafe impl Send for SyncPtr {}
-unsafe impl Sync for SyncPtr {}
+/// Batch rows per parallel job of the gate math: fewer are not worth a hand-off.
+const ROWS_PER_JOB: usize = 8;
 
 impl CustomOp2 for Recurrence {
     fn name(&self) -> &'static str {
@@ -297,24 +282,16 @@ impl CustomOp2 for Recurrence {
             }
             let (c_done, c_rest) = c.split_at_mut(t * b * hid);
             let c_prev: Option<&[f32]> = (t > 0).then(|| &c_done[(t - 1) * b * hid..]);
-            let (hp, cp, gp) = (
-                SyncPtr(h_rest.as_mut_ptr()),
-                SyncPtr(c_rest.as_mut_ptr()),
-                SyncPtr(g.as_mut_ptr()),
-            );
-            for_rows(b, |i| {
-                // SAFETY: row i owns elements [i·H, (i+1)·H) of h and c and [i·4H, (i+1)·4H) of g.
-                let (hr, cr, gr) = unsafe {
-                    let (hp, cp, gp) = (hp, cp, gp);
-                    (
-                        std::slice::from_raw_parts_mut(hp.0.add(i * hid), hid),
-                        std::slice::from_raw_parts_mut(cp.0.add(i * hid), hid),
-                        std::slice::from_raw_parts_mut(gp.0.add(i * g4), g4),
-                    )
-                };
-                let c_prev = c_prev.map(|p| &p[i * hid..][..hid]);
-                cell_forward(self.isa, gr, c_prev, cr, hr);
-            });
+            h_rest[..b * hid]
+                .par_chunks_mut(hid)
+                .zip(c_rest[..b * hid].par_chunks_mut(hid))
+                .zip(g.par_chunks_mut(g4))
+                .enumerate()
+                .with_min_len(ROWS_PER_JOB)
+                .for_each(|(i, ((hr, cr), gr))| {
+                    let c_prev = c_prev.map(|p| &p[i * hid..][..hid]);
+                    cell_forward(self.isa, gr, c_prev, cr, hr);
+                });
         }
         *self.saved.lock().expect("lstm state") = Saved { c, gates };
         Ok((CpuStorage::F32(h), Shape::from((t_len, b, hid))))
@@ -347,29 +324,20 @@ impl CustomOp2 for Recurrence {
                 let mut dc_next = vec![0.0f32; b * hid];
                 for t in (0..t_len).rev() {
                     let dg = &mut dgates[t * b * g4..][..b * g4];
-                    let (dgp, dhp, dcp) = (
-                        SyncPtr(dg.as_mut_ptr()),
-                        SyncPtr(dh_next.as_mut_ptr()),
-                        SyncPtr(dc_next.as_mut_ptr()),
-                    );
-                    for_rows(b, |i| {
-                        // SAFETY: row i owns its H-wide slices of dh/dc and its 4H-wide slice of dg.
-                        let (dgi, dh_n, dc_n) = unsafe {
-                            let (dgp, dhp, dcp) = (dgp, dhp, dcp);
-                            (
-                                std::slice::from_raw_parts_mut(dgp.0.add(i * g4), g4),
-                                std::slice::from_raw_parts_mut(dhp.0.add(i * hid), hid),
-                                std::slice::from_raw_parts_mut(dcp.0.add(i * hid), hid),
-                            )
-                        };
-                        let base = (t * b + i) * hid;
-                        let cell = CellState {
-                            gates: &gates[(t * b + i) * g4..][..g4],
-                            c: &c[base..][..hid],
-                            c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
-                        };
-                        cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
-                    });
+                    dg.par_chunks_mut(g4)
+                        .zip(dh_next.par_chunks_mut(hid))
+                        .zip(dc_next.par_chunks_mut(hid))
+                        .enumerate()
+                        .with_min_len(ROWS_PER_JOB)
+                        .for_each(|(i, ((dgi, dh_n), dc_n))| {
+                            let base = (t * b + i) * hid;
+                            let cell = CellState {
+                                gates: &gates[(t * b + i) * g4..][..g4],
+                                c: &c[base..][..hid],
+                                c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
+                            };
+                            cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
+                        });
                     // ∂h_{t−1} = ∂gates_t · W_hh   (B×4H)·(4H×H)
                     gemm_into(&mut dh_next, Mat::rows(dg, g4), w, b, hid, g4, false);
                 }
