@@ -186,7 +186,8 @@ impl Guidance {
                 .collect(),
             orientations,
             orientation_mask,
-            smoothing: if settings.guidance_sigma > 0.0 {
+            // over one frame (the online driver's row) smoothing in time is the identity
+            smoothing: if settings.guidance_sigma > 0.0 && frames.len() > 1 {
                 gaussian_weights(settings.guidance_sigma)
             } else {
                 Vec::new()
