@@ -27,6 +27,21 @@ fn harness(options: AppOptions) -> Harness<'static, UltraposeApp> {
         .build_eframe(move |cc| UltraposeApp::new(cc, options))
 }
 
+/// Steps the app until its file jobs (opening, saving, exporting) are done.
+fn wait_for_files(h: &mut Harness<'_, UltraposeApp>) {
+    let start = Instant::now();
+    h.step();
+    while !h.state().jobs.idle() {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "a file job did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+        h.step();
+    }
+    h.run_steps(2);
+}
+
 /// Steps the app until the worker has delivered a complete run (or fails the test).
 fn wait_for_run(h: &mut Harness<'_, UltraposeApp>) {
     let start = Instant::now();
@@ -52,7 +67,7 @@ fn wait_for_run(h: &mut Harness<'_, UltraposeApp>) {
 #[test]
 fn play_scrub_and_rerun_with_a_new_lambda() {
     let mut h = harness(options());
-    h.run_steps(2);
+    wait_for_files(&mut h);
     let n = h.state().state.frames();
     assert!(n > 300, "demo recording opened ({n} frames)");
     assert!(
@@ -115,13 +130,13 @@ fn play_scrub_and_rerun_with_a_new_lambda() {
 #[test]
 fn a_corrupt_file_shows_an_error_and_changes_nothing() {
     let mut h = harness(options());
-    h.run_steps(2);
+    wait_for_files(&mut h);
     let before = h.state().state.frames();
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("broken.mcap");
     std::fs::write(&bad, b"\x89MCAP0\r\n garbage").unwrap();
     h.state_mut().open(&bad);
-    h.run_steps(2);
+    wait_for_files(&mut h);
     let s = &h.state().state;
     assert_eq!(s.frames(), before);
     assert!(
@@ -137,7 +152,7 @@ fn a_corrupt_file_shows_an_error_and_changes_nothing() {
     let foreign = dir.path().join("photo.png");
     std::fs::write(&foreign, b"png").unwrap();
     h.state_mut().open(&foreign);
-    h.run_steps(1);
+    wait_for_files(&mut h);
     assert!(
         h.state()
             .state
@@ -159,7 +174,7 @@ fn an_smpl_model_file_draws_the_skinned_bodies() {
         smpl_model: Some(model),
         ..options()
     });
-    h.run_steps(3);
+    wait_for_files(&mut h);
     assert!(h.state().state.error.is_none());
     // ground truth and prediction, each the whole mesh
     assert!(h.state().drawn_triangles >= 2 * faces);
@@ -173,7 +188,7 @@ fn an_smpl_model_file_draws_the_skinned_bodies() {
     let bare = dir.path().join("no_faces.npz");
     common::smpl::write_model(&bare, false);
     h.state_mut().open_smpl_model(&bare);
-    h.run_steps(1);
+    wait_for_files(&mut h);
     let err = h.state().state.error.clone().unwrap();
     assert!(
         err.contains("no_faces.npz") && err.contains("faces"),
@@ -189,7 +204,7 @@ fn the_annotated_recording_exports_to_rerun() {
     let dir = tempfile::tempdir().unwrap();
     let rrd = dir.path().join("from-app.rrd");
     h.state_mut().export_rerun(&rrd);
-    h.run_steps(1);
+    wait_for_files(&mut h);
     assert!(
         h.state().state.error.is_none(),
         "{:?}",
@@ -199,12 +214,64 @@ fn the_annotated_recording_exports_to_rerun() {
 }
 
 #[test]
+fn the_window_keeps_drawing_while_a_ten_minute_recording_opens() {
+    let (demo, _) =
+        ultrapose::record::read_recording(std::path::Path::new("recordings/demo.mcap")).unwrap();
+    let motion = demo.ground_truth.unwrap().looped(36_000);
+    let rec = ultrapose::record::Recording::synthesized(
+        &motion,
+        &ultrapose::signals::NoiseModel::clean(),
+        0,
+        &[],
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let long = dir.path().join("ten-minutes.mcap");
+    ultrapose::record::mcap_io::write_recording(&long, &rec).unwrap();
+
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.state_mut().open(&long);
+    let start = Instant::now();
+    h.step();
+    h.get_by_label_contains("opening ten-minutes.mcap");
+    let (mut drawn, mut slowest) = (0, Duration::ZERO);
+    while !h.state().jobs.idle() {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the open did not finish"
+        );
+        let t = Instant::now();
+        h.step();
+        slowest = slowest.max(t.elapsed());
+        drawn += 1;
+    }
+    let took = start.elapsed();
+    h.run_steps(1);
+    println!(
+        "opening took {took:.2?}: {drawn} frames drawn meanwhile, the slowest in {slowest:.2?}"
+    );
+    // the poser's run on the new recording is not this test's
+    h.state_mut().worker.as_mut().unwrap().cancel();
+    assert_eq!(h.state().state.frames(), 36_000);
+    assert!(
+        h.state().state.error.is_none(),
+        "{:?}",
+        h.state().state.error
+    );
+    assert!(
+        drawn >= 3,
+        "the window drew {drawn} frames in the {took:.2?} the open took"
+    );
+}
+
+#[test]
 fn main_view_snapshot() {
     let mut o = options();
     o.frame = Some(240);
     o.layout_panel = true;
     let mut h = harness(o);
-    h.run_steps(3);
+    wait_for_files(&mut h);
+    h.run_steps(1);
     h.snapshot("main_view");
 }
 

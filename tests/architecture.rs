@@ -105,7 +105,6 @@ const LONG_FNS: &[(&str, &str, usize)] = &[
     ("motion_io/retarget.rs", "retarget", 221),
     ("results.rs", "markdown", 201),
     ("record/frame_stream.rs", "stream_frames_from", 170),
-    ("app/mod.rs", "ui", 164),
     ("app/panels/timeline.rs", "ui", 156),
     ("record/mcap_read.rs", "for_each_message_in", 153),
     ("app/render.rs", "new", 146),
@@ -154,7 +153,7 @@ fn files_and_functions_stay_short() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = Vec::new();
     rust_files(&src, &mut files);
-    let mut over = Vec::new();
+    let (mut over, mut seen) = (Vec::new(), Vec::new());
     for file in &files {
         let rel = file
             .strip_prefix(&src)
@@ -163,22 +162,37 @@ fn files_and_functions_stay_short() {
             .into_owned();
         let text = std::fs::read_to_string(file).unwrap();
         let lines = text.lines().count();
+        // a listed file or function that got shorter lowers its entry, so the list only shrinks
         let file_limit = LONG_FILES
             .iter()
             .find(|(f, _)| *f == rel)
             .map_or(MAX_FILE_LINES, |(_, n)| *n);
-        if lines > file_limit {
-            over.push(format!("{rel}: {lines} lines (at most {file_limit})"));
+        if lines > file_limit || (file_limit > MAX_FILE_LINES && lines < file_limit) {
+            over.push(format!(
+                "{rel}: {lines} lines (listed at {file_limit}, at most {MAX_FILE_LINES})"
+            ));
         }
         for (name, n) in function_lengths(&text) {
             let limit = LONG_FNS
                 .iter()
                 .find(|(f, g, _)| *f == rel && *g == name)
                 .map_or(MAX_FN_LINES, |(_, _, n)| *n);
-            if n > limit {
-                over.push(format!("{rel}: fn {name}, {n} lines (at most {limit})"));
+            seen.push((rel.clone(), name.clone()));
+            if n > limit || (limit > MAX_FN_LINES && n < limit) {
+                over.push(format!(
+                    "{rel}: fn {name}, {n} lines (listed at {limit}, at most {MAX_FN_LINES})"
+                ));
             }
         }
     }
-    assert!(over.is_empty(), "too long:\n{}", over.join("\n"));
+    for (f, g, _) in LONG_FNS {
+        if !seen.iter().any(|(sf, sg)| sf == f && sg == g) {
+            over.push(format!("{f}: fn {g} is listed but gone"));
+        }
+    }
+    assert!(
+        over.is_empty(),
+        "too long, or shorter than listed:\n{}",
+        over.join("\n")
+    );
 }

@@ -30,18 +30,19 @@ impl UltraposeApp {
                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
             }
         }
-        let ready = match &self.live {
-            // live: once two seconds of frames have been posed
-            Some((_, view)) => view.frames >= 120,
-            None => {
-                self.state
-                    .current
-                    .as_ref()
-                    .is_some_and(|r| r.posed.iter().all(|p| *p))
-                    || self.worker.is_none()
-                    || self.state.loaded.is_none()
-            }
-        };
+        let ready = self.jobs.idle()
+            && match &self.live {
+                // live: once two seconds of frames have been posed
+                Some((_, view)) => view.frames >= 120,
+                None => {
+                    self.state
+                        .current
+                        .as_ref()
+                        .is_some_and(|r| r.posed.iter().all(|p| *p))
+                        || self.worker.is_none()
+                        || self.state.loaded.is_none()
+                }
+            };
         if let Some(path) = self.options.screenshot.clone()
             && self.pending_png.is_none()
             && ready

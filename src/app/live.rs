@@ -35,7 +35,8 @@ pub struct LiveClient {
 }
 
 impl LiveClient {
-    /// Starts a session posing with `online`'s window and sampling settings.
+    /// Starts a session posing with `online`'s window and sampling settings. The model loads on
+    /// the session's thread; a model that does not load ends the session with why.
     pub fn start(
         model_dir: PathBuf,
         listen: SocketAddr,
@@ -43,7 +44,6 @@ impl LiveClient {
         online: OnlineSettings,
         notify: impl Fn() + Send + 'static,
     ) -> anyhow::Result<Self> {
-        let model = LoadedModel::load(&model_dir)?;
         // frames the UI has not taken yet are dropped rather than piling up
         let (tx, rx) = bounded(256);
         let (control, control_rx) = unbounded();
@@ -53,7 +53,14 @@ impl LiveClient {
         std::thread::Builder::new()
             .name("live".into())
             .spawn(move || {
-                let poser = Poser::new(model);
+                let poser = match LoadedModel::load(&model_dir) {
+                    Ok(model) => Poser::new(model),
+                    Err(e) => {
+                        let _ = tx.send(LiveEvent::Ended(Err(format!("{e:#}"))));
+                        notify();
+                        return;
+                    }
+                };
                 let opts = LiveOptions {
                     listen,
                     record: rec,

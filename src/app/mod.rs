@@ -5,7 +5,9 @@
 
 mod automation;
 pub mod camera;
+pub mod jobs;
 pub mod live;
+mod menu;
 pub mod panels;
 pub mod render;
 pub mod scene;
@@ -18,6 +20,7 @@ use crate::body::skeleton::Skeleton;
 use crate::poser::model::LoadedModel;
 use crate::record::Recording;
 use camera::OrbitCamera;
+use jobs::{FileJobs, Outcome};
 use panels::files::{FileDialog, Purpose};
 use render::{BackdropCallback, SceneRenderer};
 use state::{AppState, Run};
@@ -50,6 +53,8 @@ pub struct AppOptions {
 pub struct UltraposeApp {
     pub state: AppState,
     pub worker: Option<Worker>,
+    /// Opening, saving and exporting files, off the UI thread.
+    pub jobs: FileJobs,
     camera: OrbitCamera,
     files: FileDialog,
     timeline: panels::timeline::TimelinePanel,
@@ -73,6 +78,9 @@ pub struct UltraposeApp {
     live_dialog: Option<(String, String)>,
     /// Triangles the viewport drew in the last frame.
     pub drawn_triangles: usize,
+    /// Set until the recording given at start has opened; then the start frame is sought and,
+    /// with settings of their own, a run started.
+    startup_open: bool,
 }
 
 impl UltraposeApp {
@@ -80,6 +88,8 @@ impl UltraposeApp {
         if let Some(rs) = cc.wgpu_render_state.as_ref() {
             SceneRenderer::install(rs);
         }
+        let ctx = cc.egui_ctx.clone();
+        let jobs = FileJobs::new(move || ctx.request_repaint());
         let ctx = cc.egui_ctx.clone();
         let (worker, error) = match LoadedModel::load(&options.model) {
             Ok(m) => (Some(Worker::spawn(m, move || ctx.request_repaint())), None),
@@ -93,6 +103,7 @@ impl UltraposeApp {
         let mut app = UltraposeApp {
             state: AppState::new(settings),
             worker,
+            jobs,
             camera: OrbitCamera::default(),
             files: FileDialog::default(),
             timeline: Default::default(),
@@ -110,6 +121,7 @@ impl UltraposeApp {
             settings_before_live: None,
             live_dialog: None,
             drawn_triangles: 0,
+            startup_open: false,
             options,
         };
         app.state.error = error;
@@ -117,15 +129,8 @@ impl UltraposeApp {
             app.open_smpl_model(&p);
         }
         if let Some(p) = app.options.recording.clone() {
+            app.startup_open = true;
             app.open(&p);
-            // settings given on the command line are for a run of their own, not the stored one
-            if app.options.settings.is_some() && app.state.loaded.is_some() {
-                app.rerun(false);
-            }
-        }
-        if let Some(f) = app.options.frame {
-            let n = app.state.frames();
-            app.state.timeline.seek(f, n);
         }
         if let Some(addr) = app.options.live {
             let record = app.options.live_record.clone();
@@ -167,31 +172,74 @@ impl UltraposeApp {
         Ok(())
     }
 
-    /// Loads an SMPL model file for the body mesh; a bad file shows why and changes nothing.
+    /// Loads an SMPL model file for the body mesh, off the UI thread; a bad file shows why and
+    /// changes nothing.
     pub fn open_smpl_model(&mut self, path: &Path) {
-        match state::BodyMesh::load(path) {
-            Ok(m) => {
-                self.state.status = format!("SMPL model {}", path.display());
-                self.state.body_mesh = Some(m);
-                self.state.view.show_mesh = true;
-            }
-            Err(e) => self.state.error = Some(e),
-        }
+        let path = path.to_owned();
+        self.jobs.start(jobs::label("loading", &path), move || {
+            let result = state::BodyMesh::load(&path);
+            Outcome::SmplModel { path, result }
+        });
     }
 
     /// Opens a recording (`.mcap`) or a motion file (sensors synthesized with the dialog's noise
-    /// model). A file that cannot be read leaves everything as it was and shows why.
+    /// model), off the UI thread. A file that cannot be read leaves everything as it was and
+    /// shows why.
     pub fn open(&mut self, path: &Path) {
-        match load_any(path, &self.files.noise) {
-            Ok((rec, damage)) => {
-                self.state.open(path, rec);
+        let (path, noise) = (path.to_owned(), self.files.noise.clone());
+        self.jobs.start(jobs::label("opening", &path), move || {
+            let result = load_any(&path, &noise)
+                .map(|(rec, damage)| (Box::new(state::Opened::prepare(&path, rec)), damage))
+                .map_err(|e| format!("{e:#}"));
+            Outcome::Opened { result }
+        });
+    }
+
+    /// Takes what the file jobs finished.
+    fn poll_jobs(&mut self) {
+        for outcome in self.jobs.poll() {
+            match outcome {
+                Outcome::Opened { result } => {
+                    let startup = std::mem::take(&mut self.startup_open);
+                    self.opened(result, startup);
+                }
+                Outcome::SmplModel { path, result } => match result {
+                    Ok(m) => {
+                        self.state.status = format!("SMPL model {}", path.display());
+                        self.state.body_mesh = Some(m);
+                        self.state.view.show_mesh = true;
+                    }
+                    Err(e) => self.state.error = Some(e),
+                },
+                Outcome::Written { path, result } => match result {
+                    Ok(()) => self.state.status = format!("saved {}", path.display()),
+                    Err(e) => self.state.error = Some(e),
+                },
+            }
+        }
+    }
+
+    /// Shows a recording that finished opening (or why it did not open).
+    fn opened(
+        &mut self,
+        result: Result<(Box<state::Opened>, Option<String>), String>,
+        startup: bool,
+    ) {
+        match result {
+            Ok((opened, damage)) => {
+                self.state.open(*opened);
                 // a damaged file opens with what was intact, and says what was lost
                 self.state.error = damage;
-                if self.state.current.is_none() {
+                if let Some(f) = self.options.frame.filter(|_| startup) {
+                    let n = self.state.frames();
+                    self.state.timeline.seek(f, n);
+                }
+                // settings given on the command line are for a run of their own
+                if self.state.current.is_none() || (startup && self.options.settings.is_some()) {
                     self.rerun(false);
                 }
             }
-            Err(e) => self.state.error = Some(format!("{e:#}")),
+            Err(e) => self.state.error = Some(e),
         }
     }
 
@@ -290,32 +338,37 @@ impl UltraposeApp {
         Some(rec)
     }
 
+    /// Saves the annotated recording, off the UI thread.
     fn save_recording(&mut self, path: &Path) {
         let Some(rec) = self.annotated_recording() else {
             return;
         };
-        match crate::record::mcap_io::write_recording(path, &rec) {
-            Ok(()) => self.state.status = format!("saved {}", path.display()),
-            Err(e) => self.state.error = Some(e.to_string()),
-        }
+        let path = path.to_owned();
+        self.jobs.start(jobs::label("saving", &path), move || {
+            let result =
+                crate::record::mcap_io::write_recording(&path, &rec).map_err(|e| e.to_string());
+            Outcome::Written { path, result }
+        });
     }
 
-    /// Writes what the app shows to a Rerun `.rrd` file (as `ultrapose export --rrd` does).
+    /// Writes what the app shows to a Rerun `.rrd` file (as `ultrapose export --rrd` does), off
+    /// the UI thread.
     pub fn export_rerun(&mut self, path: &Path) {
         let Some(rec) = self.annotated_recording() else {
             return;
         };
-        let logged = crate::record::rerun_log::RerunLogger::new(
-            crate::record::rerun_log::Target::File(path.to_owned()),
-        )
-        .and_then(|r| {
-            r.log_recording(&rec)?;
-            r.flush()
+        let path = path.to_owned();
+        self.jobs.start(jobs::label("exporting", &path), move || {
+            let result = crate::record::rerun_log::RerunLogger::new(
+                crate::record::rerun_log::Target::File(path.clone()),
+            )
+            .and_then(|r| {
+                r.log_recording(&rec)?;
+                r.flush()
+            })
+            .map_err(|e| format!("{e:#}"));
+            Outcome::Written { path, result }
         });
-        match logged {
-            Ok(()) => self.state.status = format!("saved {}", path.display()),
-            Err(e) => self.state.error = Some(format!("{e:#}")),
-        }
     }
 }
 
@@ -411,6 +464,7 @@ impl UltraposeApp {
 impl eframe::App for UltraposeApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
+        self.poll_jobs();
         self.poll_worker();
         self.poll_live();
         let dropped: Vec<PathBuf> = ctx.input(|i| {
@@ -428,7 +482,7 @@ impl eframe::App for UltraposeApp {
         let fps = self.state.loaded.as_ref().map_or(60.0, |l| l.fps());
         let n = self.state.frames();
         self.state.timeline.advance(dt.min(0.1), fps, n);
-        if self.state.timeline.playing || self.state.model.running.is_some() {
+        if self.state.timeline.playing || self.state.model.running.is_some() || !self.jobs.idle() {
             ctx.request_repaint();
         }
 
@@ -444,45 +498,7 @@ impl eframe::App for UltraposeApp {
         );
         let panel_frame = egui::Frame::side_top_panel(&style).fill(egui::Color32::TRANSPARENT);
         let mut view_actions = panels::view::ViewActions::default();
-        egui::Panel::top("menu").frame(panel_frame).show(ui, |ui| {
-            ui.horizontal(|ui| {
-                if ui.button("Open…").clicked() {
-                    self.files.show(Purpose::OpenRecording, "");
-                }
-                let has = self.state.loaded.is_some();
-                if ui
-                    .add_enabled(has, egui::Button::new("Save recording…"))
-                    .clicked()
-                {
-                    self.files.show(Purpose::SaveRecording, "annotated.mcap");
-                }
-                if ui
-                    .add_enabled(has, egui::Button::new("Export to Rerun…"))
-                    .on_hover_text(
-                        "a .rrd file with the skeletons, sensors, UWB pairs, layout and plots",
-                    )
-                    .clicked()
-                {
-                    self.files.show(Purpose::ExportRerun, "annotated.rrd");
-                }
-                if ui
-                    .add_enabled(has, egui::Button::new("Screenshot…"))
-                    .clicked()
-                {
-                    self.files.show(Purpose::SaveScreenshot, "viewport.png");
-                }
-                ui.toggle_value(&mut self.show_layout, "Spatial layout");
-                if let Some((client, _)) = &self.live {
-                    if ui.button("Stop live").clicked() {
-                        client.stop();
-                    }
-                } else if ui.button("Live…").clicked() {
-                    self.live_dialog = Some(("127.0.0.1:9870".into(), String::new()));
-                }
-                ui.separator();
-                ui.label(&self.state.status);
-            });
-        });
+        self.menu_bar(ui, panel_frame);
         egui::Panel::bottom("timeline")
             .frame(panel_frame)
             .show(ui, |ui| self.timeline.ui(ui, &mut self.state));
@@ -539,18 +555,7 @@ impl eframe::App for UltraposeApp {
             self.files.show(Purpose::OpenSmplModel, "");
         }
 
-        if let Some((purpose, path)) = self.files.ui(&ctx) {
-            match purpose {
-                Purpose::OpenRecording => self.open(&path),
-                Purpose::OpenSmplModel => self.open_smpl_model(&path),
-                Purpose::SaveRecording => self.save_recording(&path),
-                Purpose::ExportRerun => self.export_rerun(&path),
-                Purpose::SaveScreenshot => {
-                    let crop = self.viewport_rect;
-                    self.screenshot_pending = Some((path, crop));
-                }
-            }
-        }
+        self.file_dialog(&ctx);
         // a screenshot is taken one frame after the dialog closed, so the dialog is not in it
         if let Some((path, crop)) = self.screenshot_pending.take() {
             self.request_screenshot(&ctx, path, crop);
@@ -559,18 +564,7 @@ impl eframe::App for UltraposeApp {
         if self.live.is_some() {
             ctx.request_repaint();
         }
-        if let Some(err) = self.state.error.clone() {
-            let mut open = true;
-            egui::Window::new("Error")
-                .open(&mut open)
-                .collapsible(false)
-                .show(&ctx, |ui| {
-                    ui.colored_label(egui::Color32::from_rgb(255, 110, 100), err);
-                });
-            if !open {
-                self.state.error = None;
-            }
-        }
+        self.error_window(&ctx);
         self.automation(&ctx);
     }
 }

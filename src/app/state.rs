@@ -282,10 +282,30 @@ impl AppState {
         self.loaded.as_ref().map_or(0, |l| l.len())
     }
 
-    /// Replaces the open recording; a recording that already holds a prediction shows it.
-    pub fn open(&mut self, path: &Path, recording: Recording) {
+    /// Replaces the open recording with one made ready by [`Opened::prepare`]; a recording that
+    /// already holds a prediction shows it.
+    pub fn open(&mut self, opened: Opened) {
+        let Opened { loaded, run } = opened;
+        self.current = run;
+        self.previous = None;
+        self.timeline = Timeline::default();
+        self.status = format!("opened {} ({} frames)", loaded.path.display(), loaded.len());
+        self.loaded = Some(loaded);
+        self.error = None;
+    }
+}
+
+/// A recording made ready to show: its layouts computed and, where it holds a prediction, that
+/// prediction scored. The work is a file job's (seconds for a long recording), not the UI's.
+pub struct Opened {
+    loaded: Loaded,
+    run: Option<Run>,
+}
+
+impl Opened {
+    pub fn prepare(path: &Path, recording: Recording) -> Self {
         let loaded = Loaded::new(path, recording);
-        self.current = loaded.recording.prediction.as_ref().map(|p| {
+        let run = loaded.recording.prediction.as_ref().map(|p| {
             let skel = crate::body::Skeleton::smpl_male();
             let sites = crate::body::SensorSites::from_offsets(skel);
             let per_frame = crate::eval::per_frame(
@@ -316,11 +336,7 @@ impl AppState {
                 imu_only_frames: 0,
             }
         });
-        self.previous = None;
-        self.timeline = Timeline::default();
-        self.status = format!("opened {} ({} frames)", path.display(), loaded.len());
-        self.loaded = Some(loaded);
-        self.error = None;
+        Opened { loaded, run }
     }
 }
 

@@ -208,7 +208,7 @@ impl UltraposeApp {
             painter.text(
                 rect.center(),
                 egui::Align2::CENTER_CENTER,
-                "Open a recording (File → Open, or drop a file here)",
+                "Open a recording (the Open… button, or drop a file here)",
                 egui::FontId::proportional(16.0),
                 egui::Color32::GRAY,
             );

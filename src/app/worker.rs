@@ -123,6 +123,13 @@ impl Worker {
     }
 }
 
+/// A closed app does not go on posing: the run in flight stops at its next check.
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.cancel();
+    }
+}
+
 fn run(
     poser: &Poser,
     skel: &Skeleton,
