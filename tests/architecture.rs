@@ -97,10 +97,9 @@ const MAX_FN_LINES: usize = 120;
 
 /// What is still longer than the limits, with the length it may not grow past: the list only
 /// shrinks (docs/architecture.md).
-const LONG_FILES: &[(&str, usize)] = &[("record/rerun_log.rs", 666)];
+const LONG_FILES: &[(&str, usize)] = &[];
 const LONG_FNS: &[(&str, &str, usize)] = &[
     ("motion_io/asf_amc.rs", "parse", 228),
-    ("record/rerun_log.rs", "log_columns", 222),
     ("motion_io/retarget.rs", "retarget", 221),
     ("results.rs", "markdown", 201),
     ("record/frame_stream.rs", "stream_frames_from", 170),

@@ -8,13 +8,15 @@
 use super::recording::FrameMetrics;
 use super::recording::{GapMark, Recording, SettingsChange};
 use crate::body::fk::Pose;
-use crate::body::sensors::site_distances;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES, SensorSites};
 use crate::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
+mod columns;
+
+use columns::content;
 use glam::Vec3;
-use rerun::{Arrows3D, LineStrips3D, Points3D, Rgba32, Scalars, TextLog, TimeColumn};
+use rerun::{Arrows3D, LineStrips3D, Points3D, Rgba32, Scalars, TextLog};
 use std::path::PathBuf;
 
 pub mod entity {
@@ -77,67 +79,6 @@ fn heat(v: f32, scale: f32) -> Rgba32 {
         (1.0, 0.85 * (2.0 - 2.0 * t))
     };
     Rgba32::from_rgb((r * 255.0) as u8, (g * 255.0) as u8, 50)
-}
-
-/// What one frame contributes to each entity.
-struct FrameContent {
-    gt: Option<[Vec3; NUM_JOINTS]>,
-    pred: Option<[Vec3; NUM_JOINTS]>,
-    sensors: Option<[Vec3; NUM_SENSORS]>,
-    axes: Vec<(Vec3, Vec3, Rgba32)>,
-    pairs: Vec<([Vec3; 2], Rgba32)>,
-    layout: Option<LayoutPair>,
-    metrics: Option<FrameMetrics>,
-    measured: [Option<f32>; NUM_PAIRS],
-    predicted: [Option<f32>; NUM_PAIRS],
-}
-
-fn content(
-    frame: &SensorFrame,
-    gt: Option<&Pose>,
-    pred: Option<&Pose>,
-    layout: Option<LayoutPair>,
-    metrics: Option<FrameMetrics>,
-    sites: &SensorSites,
-) -> FrameContent {
-    let body = pred.or(gt);
-    let s = body.map(|p| sites.positions(p));
-    let mut axes = Vec::new();
-    if let Some(s) = &s {
-        for k in 0..NUM_SENSORS {
-            if frame.imu_valid[k] {
-                let q = frame.ori[k];
-                axes.push((s[k], q * Vec3::X * 0.1, Rgba32::from_rgb(240, 60, 60)));
-                axes.push((s[k], q * Vec3::Y * 0.1, Rgba32::from_rgb(60, 240, 60)));
-                axes.push((s[k], q * Vec3::Z * 0.1, Rgba32::from_rgb(70, 110, 255)));
-            }
-        }
-    }
-    let predicted_d = pred.map(|p| site_distances(&sites.positions(p)));
-    let mut pairs = Vec::new();
-    if let Some(s) = &s {
-        for (k, &(i, j)) in PAIRS.iter().enumerate() {
-            if !frame.uwb_valid[k] {
-                continue;
-            }
-            let color = match &predicted_d {
-                Some(d) => heat((d[k] - frame.dist[k]).abs(), 0.10),
-                None => Rgba32::from_rgb(150, 150, 150),
-            };
-            pairs.push(([s[i], s[j]], color));
-        }
-    }
-    FrameContent {
-        gt: gt.map(|p| p.joints),
-        pred: pred.map(|p| p.joints),
-        sensors: s,
-        axes,
-        pairs,
-        layout,
-        metrics,
-        measured: std::array::from_fn(|k| frame.uwb_valid[k].then_some(frame.dist[k])),
-        predicted: std::array::from_fn(|k| predicted_d.map(|d| d[k])),
-    }
 }
 
 pub struct RerunLogger {
@@ -414,7 +355,7 @@ impl RerunLogger {
         Ok(())
     }
 
-    /// Frames `range` of `rec`, numbered from `base` on the frame timeline.
+    /// Frames `range` of `rec`, numbered from `base` on the frame timeline, as whole columns.
     fn log_columns(
         &self,
         rec: &Recording,
@@ -422,11 +363,10 @@ impl RerunLogger {
         base: usize,
         tracker: &mut LayoutTracker,
     ) -> anyhow::Result<()> {
-        let start = range.start;
         let pose = |m: Option<&crate::body::Motion>, f: usize| -> Option<Pose> {
             m.filter(|m| f < m.len()).map(|m| m.pose(&self.skel, f))
         };
-        let contents: Vec<FrameContent> = range
+        let contents = range
             .clone()
             .map(|f| {
                 let frame = &rec.frames[f];
@@ -441,201 +381,14 @@ impl RerunLogger {
                 )
             })
             .collect();
-        let times = |rows: &[usize]| -> [TimeColumn; 2] {
-            [
-                TimeColumn::new_sequence(
-                    FRAME_TIMELINE,
-                    rows.iter().map(|&f| (base + f - start) as i64),
-                ),
-                TimeColumn::new_duration_secs(
-                    SENSOR_TIMELINE,
-                    rows.iter().map(|&f| rec.frames[f].time),
-                ),
-            ]
-        };
-        let all: Vec<usize> = range.clone().collect();
-        let r = &self.rec;
-        for (path, class, pick) in [
-            (entity::GT_SKELETON, GT_CLASS, 0),
-            (entity::PRED_SKELETON, PRED_CLASS, 1),
-        ] {
-            let rows: Vec<usize> = all
-                .iter()
-                .copied()
-                .filter(|&f| {
-                    if pick == 0 {
-                        contents[f - start].gt.is_some()
-                    } else {
-                        contents[f - start].pred.is_some()
-                    }
-                })
-                .collect();
-            if rows.is_empty() {
-                continue;
-            }
-            let pts: Vec<[f32; 3]> = rows
-                .iter()
-                .flat_map(|&f| {
-                    if pick == 0 {
-                        contents[f - start].gt.unwrap()
-                    } else {
-                        contents[f - start].pred.unwrap()
-                    }
-                })
-                .map(|v| v.to_array())
-                .collect();
-            let cols = Points3D::update_fields()
-                .with_positions(pts)
-                .with_class_ids(std::iter::repeat_n(class, rows.len() * NUM_JOINTS))
-                .with_keypoint_ids((0..rows.len() * NUM_JOINTS).map(|k| (k % NUM_JOINTS) as u16))
-                .with_radii(std::iter::repeat_n(0.025f32, rows.len() * NUM_JOINTS))
-                .columns(std::iter::repeat_n(NUM_JOINTS, rows.len()))?;
-            r.send_columns(path, times(&rows), cols)?;
+        columns::Block {
+            stream: &self.rec,
+            rec,
+            range,
+            base,
+            contents,
         }
-        let rows: Vec<usize> = all
-            .iter()
-            .copied()
-            .filter(|&f| contents[f - start].sensors.is_some())
-            .collect();
-        if !rows.is_empty() {
-            let pts: Vec<[f32; 3]> = rows
-                .iter()
-                .flat_map(|&f| contents[f - start].sensors.unwrap())
-                .map(|v| v.to_array())
-                .collect();
-            let cols = Points3D::update_fields()
-                .with_positions(pts)
-                .with_radii(std::iter::repeat_n(0.03f32, rows.len() * NUM_SENSORS))
-                .with_colors(std::iter::repeat_n(
-                    Rgba32::from_rgb(90, 150, 255),
-                    rows.len() * NUM_SENSORS,
-                ))
-                .with_labels((0..rows.len() * NUM_SENSORS).map(|k| SENSOR_NAMES[k % NUM_SENSORS]))
-                .columns(std::iter::repeat_n(NUM_SENSORS, rows.len()))?;
-            r.send_columns(entity::SENSORS, times(&rows), cols)?;
-        }
-        let cols = Arrows3D::update_fields()
-            .with_origins(
-                contents
-                    .iter()
-                    .flat_map(|c| c.axes.iter().map(|a| a.0.to_array())),
-            )
-            .with_vectors(
-                contents
-                    .iter()
-                    .flat_map(|c| c.axes.iter().map(|a| a.1.to_array())),
-            )
-            .with_colors(contents.iter().flat_map(|c| c.axes.iter().map(|a| a.2)))
-            .columns(contents.iter().map(|c| c.axes.len()))?;
-        r.send_columns(entity::SENSOR_AXES, times(&all), cols)?;
-        let cols = LineStrips3D::update_fields()
-            .with_strips(
-                contents
-                    .iter()
-                    .flat_map(|c| c.pairs.iter().map(|p| p.0.map(|v| v.to_array()))),
-            )
-            .with_colors(contents.iter().flat_map(|c| c.pairs.iter().map(|p| p.1)))
-            .columns(contents.iter().map(|c| c.pairs.len()))?;
-        r.send_columns(entity::UWB_PAIRS, times(&all), cols)?;
-        let rows: Vec<usize> = all
-            .iter()
-            .copied()
-            .filter(|&f| contents[f - start].layout.is_some())
-            .collect();
-        if !rows.is_empty() {
-            for (path, pick, color) in [
-                (entity::MDS_LAYOUT, 0, Rgba32::from_rgb(90, 150, 255)),
-                (entity::MDS_MIRRORED, 1, Rgba32::from_rgb(150, 150, 150)),
-            ] {
-                let pts: Vec<[f32; 3]> = rows
-                    .iter()
-                    .flat_map(|&f| {
-                        let l = contents[f - start].layout.unwrap();
-                        if pick == 0 { l.resolved } else { l.mirrored }
-                    })
-                    .map(|v| (v + MDS_OFFSET).to_array())
-                    .collect();
-                let cols = Points3D::update_fields()
-                    .with_positions(pts)
-                    .with_colors(std::iter::repeat_n(color, rows.len() * NUM_SENSORS))
-                    .with_radii(std::iter::repeat_n(0.03f32, rows.len() * NUM_SENSORS))
-                    .columns(std::iter::repeat_n(NUM_SENSORS, rows.len()))?;
-                r.send_columns(path, times(&rows), cols)?;
-            }
-        }
-        let scalar = |path: String, rows: &[usize], values: Vec<f64>| -> anyhow::Result<()> {
-            if !rows.is_empty() {
-                r.send_columns(
-                    path,
-                    times(rows),
-                    Scalars::new(values).columns_of_unit_batches()?,
-                )?;
-            }
-            Ok(())
-        };
-        if !rec.scores.is_empty() {
-            let rows: Vec<usize> = range.clone().filter(|&f| f < rec.scores.len()).collect();
-            scalar(
-                format!("{}/jpe_cm", entity::METRICS),
-                &rows,
-                rows.iter().map(|&f| rec.scores[f].jpe_cm as f64).collect(),
-            )?;
-            scalar(
-                format!("{}/sip_deg", entity::METRICS),
-                &rows,
-                rows.iter().map(|&f| rec.scores[f].sip_deg as f64).collect(),
-            )?;
-            scalar(
-                format!("{}/uwb_violation_cm", entity::METRICS),
-                &rows,
-                rows.iter()
-                    .map(|&f| rec.scores[f].uwb_violation_cm as f64)
-                    .collect(),
-            )?;
-        }
-        for k in 0..NUM_PAIRS {
-            let rows: Vec<usize> = all
-                .iter()
-                .copied()
-                .filter(|&f| contents[f - start].measured[k].is_some())
-                .collect();
-            scalar(
-                format!("{}/{}/measured", entity::DISTANCE, pair_name(k)),
-                &rows,
-                rows.iter()
-                    .map(|&f| contents[f - start].measured[k].unwrap() as f64)
-                    .collect(),
-            )?;
-            let rows: Vec<usize> = all
-                .iter()
-                .copied()
-                .filter(|&f| contents[f - start].predicted[k].is_some())
-                .collect();
-            scalar(
-                format!("{}/{}/predicted", entity::DISTANCE, pair_name(k)),
-                &rows,
-                rows.iter()
-                    .map(|&f| contents[f - start].predicted[k].unwrap() as f64)
-                    .collect(),
-            )?;
-        }
-        if let Some(p) = &rec.prediction {
-            let rows: Vec<usize> = range
-                .clone()
-                .filter(|&f| f < p.inference_ms.len())
-                .collect();
-            scalar(
-                entity::INFERENCE_MS.into(),
-                &rows,
-                rows.iter().map(|&f| p.inference_ms[f] as f64).collect(),
-            )?;
-            scalar(
-                entity::LAMBDA.into(),
-                &rows,
-                vec![p.settings.lambda as f64; rows.len()],
-            )?;
-        }
-        Ok(())
+        .send()
     }
 
     pub fn flush(&self) -> anyhow::Result<()> {
