@@ -99,15 +99,12 @@ const MAX_FN_LINES: usize = 120;
 /// shrinks (docs/architecture.md).
 const LONG_FILES: &[(&str, usize)] = &[];
 const LONG_FNS: &[(&str, &str, usize)] = &[
-    ("motion_io/asf_amc.rs", "parse", 228),
     ("motion_io/retarget.rs", "retarget", 221),
     ("results.rs", "markdown", 201),
     ("record/frame_stream.rs", "stream_frames_from", 170),
     ("app/panels/timeline.rs", "ui", 156),
     ("record/mcap_read.rs", "for_each_message_in", 153),
     ("app/render.rs", "new", 146),
-    ("motion_io/bvh.rs", "parse", 140),
-    ("motion_io/asf_amc.rs", "read_amc", 129),
 ];
 
 /// Each function of a source text: its name and its length in lines, from the `fn` line to the

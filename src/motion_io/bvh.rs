@@ -90,73 +90,77 @@ impl<'a> Tokens<'a> {
     }
 }
 
-impl Bvh {
-    pub fn parse(file: &Path, text: &str) -> Result<Bvh, ImportError> {
-        let mut t = Tokens::new(file, text);
-        t.expect("HIERARCHY")?;
+impl Tokens<'_> {
+    /// `OFFSET x y z`.
+    fn offset(&mut self) -> Result<Vec3, ImportError> {
+        self.expect("OFFSET")?;
+        Ok(Vec3::new(
+            self.float("OFFSET x")?,
+            self.float("OFFSET y")?,
+            self.float("OFFSET z")?,
+        ))
+    }
+
+    /// `CHANNELS n name…` of joint `joint`.
+    fn channels(&mut self, joint: &str) -> Result<Vec<Channel>, ImportError> {
+        self.expect("CHANNELS")?;
+        let n = self.float("channel count")?;
+        if !(0.0..=6.0).contains(&n) || n.fract() != 0.0 {
+            return Err(self.err(format!(
+                "joint '{joint}' declares {n} channels (0–6 allowed)"
+            )));
+        }
+        (0..n as usize)
+            .map(|_| {
+                let c = self.expect_any("channel name")?;
+                let axis = c.chars().next().unwrap_or(' ');
+                let lower = c.to_ascii_lowercase();
+                if lower.ends_with("position") {
+                    match axis.to_ascii_uppercase() {
+                        'X' => Ok(Channel::Pos(0)),
+                        'Y' => Ok(Channel::Pos(1)),
+                        'Z' => Ok(Channel::Pos(2)),
+                        _ => Err(self.err(format!("unknown channel '{c}'"))),
+                    }
+                } else if lower.ends_with("rotation") && axis_rotation(axis, 0.0).is_some() {
+                    Ok(Channel::Rot(axis.to_ascii_uppercase()))
+                } else {
+                    Err(self.err(format!("unknown channel '{c}'")))
+                }
+            })
+            .collect()
+    }
+
+    /// The `HIERARCHY` section: every joint (end sites as `<parent>_end`), parents first.
+    fn hierarchy(&mut self) -> Result<Vec<Joint>, ImportError> {
+        self.expect("HIERARCHY")?;
         let mut joints: Vec<Joint> = Vec::new();
         let mut stack: Vec<Option<usize>> = Vec::new(); // None = end site
-        let first = t.expect_any("ROOT")?;
+        let first = self.expect_any("ROOT")?;
         if !first.eq_ignore_ascii_case("ROOT") {
-            return Err(t.err(format!("expected 'ROOT', found '{first}'")));
+            return Err(self.err(format!("expected 'ROOT', found '{first}'")));
         }
         let mut pending_kind = Some("ROOT");
         loop {
             if let Some(kind) = pending_kind.take() {
                 let parent = stack.last().copied().flatten();
                 if kind == "End" {
-                    t.expect("Site")?;
-                    t.expect("{")?;
-                    t.expect("OFFSET")?;
-                    let o = Vec3::new(
-                        t.float("OFFSET x")?,
-                        t.float("OFFSET y")?,
-                        t.float("OFFSET z")?,
-                    );
-                    let parent = parent.ok_or_else(|| t.err("End Site outside a joint"))?;
+                    self.expect("Site")?;
+                    self.expect("{")?;
+                    let offset = self.offset()?;
+                    let parent = parent.ok_or_else(|| self.err("End Site outside a joint"))?;
                     joints.push(Joint {
                         name: format!("{}_end", joints[parent].name),
                         parent: Some(parent),
-                        offset: o,
+                        offset,
                         channels: Vec::new(),
                     });
                     stack.push(None);
                 } else {
-                    let name = t.expect_any("joint name")?.to_owned();
-                    t.expect("{")?;
-                    t.expect("OFFSET")?;
-                    let offset = Vec3::new(
-                        t.float("OFFSET x")?,
-                        t.float("OFFSET y")?,
-                        t.float("OFFSET z")?,
-                    );
-                    t.expect("CHANNELS")?;
-                    let n = t.float("channel count")?;
-                    if !(0.0..=6.0).contains(&n) || n.fract() != 0.0 {
-                        return Err(t.err(format!(
-                            "joint '{name}' declares {n} channels (0–6 allowed)"
-                        )));
-                    }
-                    let mut channels = Vec::new();
-                    for _ in 0..n as usize {
-                        let c = t.expect_any("channel name")?;
-                        let axis = c.chars().next().unwrap_or(' ');
-                        let lower = c.to_ascii_lowercase();
-                        let ch = if lower.ends_with("position") {
-                            Channel::Pos(match axis.to_ascii_uppercase() {
-                                'X' => 0,
-                                'Y' => 1,
-                                'Z' => 2,
-                                _ => return Err(t.err(format!("unknown channel '{c}'"))),
-                            })
-                        } else if lower.ends_with("rotation") && axis_rotation(axis, 0.0).is_some()
-                        {
-                            Channel::Rot(axis.to_ascii_uppercase())
-                        } else {
-                            return Err(t.err(format!("unknown channel '{c}'")));
-                        };
-                        channels.push(ch);
-                    }
+                    let name = self.expect_any("joint name")?.to_owned();
+                    self.expect("{")?;
+                    let offset = self.offset()?;
+                    let channels = self.channels(&name)?;
                     joints.push(Joint {
                         name,
                         parent,
@@ -166,21 +170,29 @@ impl Bvh {
                     stack.push(Some(joints.len() - 1));
                 }
             }
-            let tok = t.expect_any("'}', JOINT, End Site or MOTION")?;
-            match tok {
+            match self.expect_any("'}', JOINT, End Site or MOTION")? {
                 "}" => {
-                    stack.pop().ok_or_else(|| t.err("unbalanced '}'"))?;
+                    stack.pop().ok_or_else(|| self.err("unbalanced '}'"))?;
                     if stack.is_empty() {
-                        break;
+                        return Ok(joints);
                     }
                 }
                 "JOINT" => pending_kind = Some("JOINT"),
                 "End" => pending_kind = Some("End"),
                 other => {
-                    return Err(t.err(format!("expected '}}', JOINT or End Site, found '{other}'")));
+                    return Err(
+                        self.err(format!("expected '}}', JOINT or End Site, found '{other}'"))
+                    );
                 }
             }
         }
+    }
+}
+
+impl Bvh {
+    pub fn parse(file: &Path, text: &str) -> Result<Bvh, ImportError> {
+        let mut t = Tokens::new(file, text);
+        let joints = t.hierarchy()?;
         t.expect("MOTION")?;
         t.expect("Frames:")?;
         let frames = t.float("frame count")?;
