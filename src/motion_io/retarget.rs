@@ -246,19 +246,39 @@ fn snap_to_axis(v: Vec3) -> (Vec3, String) {
     (axis, format!("{sign}{name}"))
 }
 
-pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retargeted, String> {
-    let nf = clip.num_frames();
-    if nf == 0 {
-        return Err("no frames".into());
-    }
-    let mut src: [Option<usize>; NUM_JOINTS] = [None; NUM_JOINTS];
-    for &(j, name) in rig.joints {
-        src[j] = clip.skeleton.index(name);
-    }
-    let s = |j: usize| src[j].expect("required joint present");
-    let rest = skel.rest_joints();
+/// The source clip seen in SMPL's frame: its joints for each SMPL joint, turned so its up axis
+/// is +y and scaled to SMPL's leg length.
+struct Source<'a> {
+    clip: &'a SourceClip,
+    /// The source joint of each SMPL joint the rig names.
+    joint: [Option<usize>; NUM_JOINTS],
+    scale: f32,
+    to_y: Quat,
+    up_axis: String,
+}
 
-    // world frame and scale of the source, from geometry
+impl Source<'_> {
+    fn pos(&self, f: usize, k: usize) -> Vec3 {
+        self.scale * (self.to_y * self.clip.position(f, k))
+    }
+
+    fn rot(&self, f: usize, k: usize) -> Quat {
+        (self.to_y * self.clip.rotation(f, k)).normalize()
+    }
+
+    fn required(&self, j: usize) -> usize {
+        self.joint[j].expect("required joint present")
+    }
+}
+
+/// The source's up axis (neck above the ankles) and its scale (mean leg length), from geometry.
+fn source<'a>(clip: &'a SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Source<'a>, String> {
+    let nf = clip.num_frames();
+    let mut joint: [Option<usize>; NUM_JOINTS] = [None; NUM_JOINTS];
+    for &(j, name) in rig.joints {
+        joint[j] = clip.skeleton.index(name);
+    }
+    let s = |j: usize| joint[j].expect("required joint present");
     let mut up_sum = Vec3::ZERO;
     let mut leg = 0.0;
     for f in 0..nf {
@@ -274,22 +294,30 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
     if !(leg.is_finite() && leg > 0.0) {
         return Err("legs have zero length".into());
     }
-    let scale = skel.leg_length() / leg;
     let (up, up_axis) = snap_to_axis(up_sum);
-    let to_y = Quat::from_rotation_arc(up, Vec3::Y);
-    let pos = |f: usize, k: usize| scale * (to_y * clip.position(f, k));
-    let rot = |f: usize, k: usize| (to_y * clip.rotation(f, k)).normalize();
+    Ok(Source {
+        clip,
+        joint,
+        scale: skel.leg_length() / leg,
+        to_y: Quat::from_rotation_arc(up, Vec3::Y),
+        up_axis,
+    })
+}
 
-    // spine chain from the pelvis up to the neck in the source
-    let mut chain = vec![s(joint::NECK)];
+/// Where every SMPL joint should be, per frame, and which joints that says anything about:
+/// the rig's joints from the source, SMPL's three spine joints spaced along the source's
+/// pelvis-to-neck chain as SMPL's spine bones are.
+fn targets(src: &Source, skel: &Skeleton) -> (Vec<[Vec3; NUM_JOINTS]>, [bool; NUM_JOINTS]) {
+    let clip = src.clip;
+    let mut chain = vec![src.required(joint::NECK)];
     while let Some(p) = clip.skeleton.parents[*chain.last().unwrap()] {
         chain.push(p);
-        if p == s(joint::PELVIS) {
+        if p == src.required(joint::PELVIS) {
             break;
         }
     }
-    if *chain.last().unwrap() != s(joint::PELVIS) {
-        chain.push(s(joint::PELVIS));
+    if *chain.last().unwrap() != src.required(joint::PELVIS) {
+        chain.push(src.required(joint::PELVIS));
     }
     chain.reverse();
     let spine_len: Vec<f32> = [joint::SPINE1, joint::SPINE2, joint::SPINE3, joint::NECK]
@@ -302,23 +330,18 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
         (spine_len[0] + spine_len[1]) / total,
         (spine_len[0] + spine_len[1] + spine_len[2]) / total,
     ];
-
-    // target positions of every SMPL joint, per frame
-    let mut targets = vec![[Vec3::ZERO; NUM_JOINTS]; nf];
-    let mut available = [false; NUM_JOINTS];
-    for j in 0..NUM_JOINTS {
-        available[j] = src[j].is_some();
-    }
+    let mut available = src.joint.map(|k| k.is_some());
     for j in [joint::SPINE1, joint::SPINE2, joint::SPINE3] {
         available[j] = true;
     }
+    let mut targets = vec![[Vec3::ZERO; NUM_JOINTS]; clip.num_frames()];
     for (f, t) in targets.iter_mut().enumerate() {
         for j in 0..NUM_JOINTS {
-            if let Some(k) = src[j] {
-                t[j] = pos(f, k);
+            if let Some(k) = src.joint[j] {
+                t[j] = src.pos(f, k);
             }
         }
-        let pts: Vec<Vec3> = chain.iter().map(|&k| pos(f, k)).collect();
+        let pts: Vec<Vec3> = chain.iter().map(|&k| src.pos(f, k)).collect();
         let seg: Vec<f32> = pts.windows(2).map(|w| (w[1] - w[0]).length()).collect();
         let len: f32 = seg.iter().sum();
         for (i, &j) in [joint::SPINE1, joint::SPINE2, joint::SPINE3]
@@ -337,6 +360,20 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
             t[j] = p;
         }
     }
+    (targets, available)
+}
+
+/// Each SMPL joint's global rotation per frame. The torso is fitted to two directions; every
+/// other joint takes the source rotation after a constant alignment, swung onto its child's
+/// target direction; the head goes before the neck, whose twist is halfway between chest and
+/// head.
+fn global_rotations(
+    src: &Source,
+    targets: &[[Vec3; NUM_JOINTS]],
+    available: &[bool; NUM_JOINTS],
+    rest: &[Vec3; NUM_JOINTS],
+) -> Vec<[Quat; NUM_JOINTS]> {
+    let nf = targets.len();
     // a child at (almost) the same place as its joint gives no direction
     let mut has_dir = [false; NUM_JOINTS];
     for j in 0..NUM_JOINTS {
@@ -346,9 +383,11 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
         }
     }
     let rest_dir = |j: usize| rest[PRIMARY_CHILD[j].unwrap()] - rest[j];
-
+    let toward_child = |j: usize, f: usize, g: Quat| {
+        let c = PRIMARY_CHILD[j].unwrap();
+        align(g, rest_dir(j), targets[f][c] - targets[f][j])
+    };
     let mut global = vec![[Quat::IDENTITY; NUM_JOINTS]; nf];
-    // torso: two directions each
     for (f, t) in targets.iter().enumerate() {
         let g = &mut global[f];
         g[0] = fit_two(
@@ -364,12 +403,9 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
             t[joint::NECK] - t[joint::SPINE3],
         );
         for (j, a) in [(joint::SPINE1, 1.0 / 3.0), (joint::SPINE2, 2.0 / 3.0)] {
-            let c = PRIMARY_CHILD[j].unwrap();
-            g[j] = align(g[0].slerp(g[joint::SPINE3], a), rest_dir(j), t[c] - t[j]);
+            g[j] = toward_child(j, f, g[0].slerp(g[joint::SPINE3], a));
         }
     }
-    // every other joint: the source rotation after a constant alignment; the head goes before
-    // the neck, whose twist is halfway between chest and head
     let mut order: Vec<usize> = vec![joint::HEAD];
     order.extend((0..NUM_JOINTS).filter(|&j| ![0, 3, 6, 9, joint::HEAD].contains(&j)));
     for j in order {
@@ -380,58 +416,55 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
         };
         let swing_only = |f: usize, g: &[Quat; NUM_JOINTS]| {
             if has_dir[j] {
-                let c = PRIMARY_CHILD[j].unwrap();
-                align(g[parent], rest_dir(j), targets[f][c] - targets[f][j])
+                toward_child(j, f, g[parent])
             } else {
                 g[parent]
             }
         };
         if j == joint::NECK {
-            for f in 0..nf {
-                let g = global[f];
-                let c = PRIMARY_CHILD[j].unwrap();
-                global[f][j] = align(
-                    g[joint::SPINE3].slerp(g[joint::HEAD], 0.5),
-                    rest_dir(j),
-                    targets[f][c] - targets[f][j],
-                );
+            for (f, g) in global.iter_mut().enumerate() {
+                g[j] = toward_child(j, f, g[joint::SPINE3].slerp(g[joint::HEAD], 0.5));
             }
             continue;
         }
-        let Some(k) = src[j] else {
-            for f in 0..nf {
-                global[f][j] = swing_only(f, &global[f]);
+        let Some(k) = src.joint[j] else {
+            for (f, g) in global.iter_mut().enumerate() {
+                g[j] = swing_only(f, g);
             }
             continue;
         };
         let alignment =
-            mean_rotation((0..nf).map(|f| rot(f, k).inverse() * swing_only(f, &global[f])));
-        for f in 0..nf {
-            let g = rot(f, k) * alignment;
-            global[f][j] = if has_dir[j] {
-                let c = PRIMARY_CHILD[j].unwrap();
-                align(g, rest_dir(j), targets[f][c] - targets[f][j])
+            mean_rotation((0..nf).map(|f| src.rot(f, k).inverse() * swing_only(f, &global[f])));
+        for (f, g) in global.iter_mut().enumerate() {
+            let r = src.rot(f, k) * alignment;
+            g[j] = if has_dir[j] {
+                toward_child(j, f, r)
             } else {
-                g.normalize()
+                r.normalize()
             };
         }
     }
+    global
+}
 
-    let local: Vec<[Quat; NUM_JOINTS]> = global.iter().map(global_to_local).collect();
-    let root: Vec<Vec3> = targets.iter().map(|t| t[0]).collect();
-    let mut motion = Motion::new(clip.fps, local, root);
-
-    // quality: source vs SMPL bone directions
+/// How far the SMPL bones' directions are from the source's, mean and worst bone.
+fn quality(
+    motion: &Motion,
+    targets: &[[Vec3; NUM_JOINTS]],
+    available: &[bool; NUM_JOINTS],
+    skel: &Skeleton,
+) -> RetargetQuality {
+    let nf = targets.len();
     let mut sum_bone = [0.0f64; NUM_JOINTS];
     let mut counted = [false; NUM_JOINTS];
-    for f in 0..nf {
+    for (f, target) in targets.iter().enumerate() {
         let pose = motion.pose(skel, f);
         for j in 1..NUM_JOINTS {
             let p = PARENTS[j].unwrap();
             if !(available[j] && available[p]) {
                 continue;
             }
-            let a = (targets[f][j] - targets[f][p]).normalize_or_zero();
+            let a = (target[j] - target[p]).normalize_or_zero();
             let b = (pose.joints[j] - pose.joints[p]).normalize_or_zero();
             if a == Vec3::ZERO || b == Vec3::ZERO {
                 continue;
@@ -449,22 +482,34 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
         .iter()
         .copied()
         .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-    let worst_bone = format!(
-        "{}→{}",
-        JOINT_NAMES[PARENTS[wj].unwrap_or(0)],
-        JOINT_NAMES[wj]
-    );
+    RetargetQuality {
+        mean_deg,
+        worst_bone: format!(
+            "{}→{}",
+            JOINT_NAMES[PARENTS[wj].unwrap_or(0)],
+            JOINT_NAMES[wj]
+        ),
+        worst_deg,
+    }
+}
 
+pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retargeted, String> {
+    if clip.num_frames() == 0 {
+        return Err("no frames".into());
+    }
+    let src = source(clip, rig, skel)?;
+    let (targets, available) = targets(&src, skel);
+    let global = global_rotations(&src, &targets, &available, &skel.rest_joints());
+    let local: Vec<[Quat; NUM_JOINTS]> = global.iter().map(global_to_local).collect();
+    let root: Vec<Vec3> = targets.iter().map(|t| t[0]).collect();
+    let mut motion = Motion::new(clip.fps, local, root);
+    let quality = quality(&motion, &targets, &available, skel);
     put_on_floor(&mut motion, skel);
     Ok(Retargeted {
         motion,
-        quality: RetargetQuality {
-            mean_deg,
-            worst_bone,
-            worst_deg,
-        },
-        scale,
-        up_axis,
+        quality,
+        scale: src.scale,
+        up_axis: src.up_axis,
     })
 }
 
