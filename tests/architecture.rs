@@ -99,7 +99,6 @@ const MAX_FN_LINES: usize = 120;
 /// shrinks (docs/architecture.md).
 const LONG_FILES: &[(&str, usize)] = &[];
 const LONG_FNS: &[(&str, &str, usize)] = &[
-    ("record/frame_stream.rs", "stream_frames_from", 170),
     ("app/panels/timeline.rs", "ui", 156),
     ("record/mcap_read.rs", "for_each_message_in", 153),
     ("app/render.rs", "new", 146),

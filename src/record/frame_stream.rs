@@ -116,6 +116,9 @@ struct Sequencer<F> {
     settings_sent: bool,
     has_ground_truth: bool,
     has_prediction: bool,
+    /// The file's own gap marks and settings changes, as read.
+    file_gaps: Vec<GapMark>,
+    settings_changes: Vec<SettingsChange>,
     on_frame: F,
 }
 
@@ -201,6 +204,148 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
     }
 }
 
+impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
+    /// Takes one message: a frame's part into the buffer, or a gap mark or settings change; `bad`
+    /// makes the error for a message that does not decode.
+    fn take(
+        &mut self,
+        topic: &str,
+        data: &[u8],
+        log: u64,
+        bad: &dyn Fn(String) -> RecordError,
+    ) -> Result<(), RecordError> {
+        let decode_error = |e: prost::DecodeError| bad(e.to_string());
+        match topic {
+            topics::IMU | topics::UWB => self.take_sensors(topic, data, log, bad)?,
+            topics::GT_POSE | topics::PRED_POSE => {
+                let m = proto::BodyPose::decode(data).map_err(decode_error)?;
+                if m.local_rotation_wxyz.len() != 4 * NUM_JOINTS || m.root_position.len() != 3 {
+                    return Err(bad("wrong number of values in the pose".into()));
+                }
+                let mut contact = [0.0; 4];
+                for (d, s) in contact.iter_mut().zip(&m.contact) {
+                    *d = *s;
+                }
+                let pose = FramePose {
+                    local_rot: std::array::from_fn(|j| wxyz_quat(&m.local_rotation_wxyz[4 * j..])),
+                    root: Vec3::from_slice(&m.root_position),
+                    contact,
+                    inference_ms: m.inference_ms,
+                };
+                let gt = topic == topics::GT_POSE;
+                if !gt && self.settings.is_none() {
+                    self.settings = m.settings;
+                }
+                if let Some(p) = self.parts(m.frame, false)? {
+                    if gt {
+                        p.ground_truth = Some(pose);
+                    } else {
+                        p.prediction = Some(pose);
+                    }
+                }
+            }
+            topics::PRED_SCORE => {
+                let m = proto::FrameScore::decode(data).map_err(decode_error)?;
+                if let Some(p) = self.parts(m.frame, false)? {
+                    p.score = Some(FrameMetrics {
+                        jpe_cm: m.jpe_cm,
+                        sip_deg: m.sip_deg,
+                        uwb_violation_cm: m.uwb_violation_cm,
+                    });
+                }
+            }
+            topics::GAPS => {
+                let m = proto::Gap::decode(data).map_err(decode_error)?;
+                self.file_gaps.push(GapMark {
+                    frame: m.frame,
+                    sensor_time: m.sensor_time,
+                    frames: m.frames,
+                    what: m.what,
+                });
+            }
+            topics::SETTINGS => {
+                let m = proto::SettingsChange::decode(data).map_err(decode_error)?;
+                let s = m.settings.ok_or_else(|| bad("no settings".into()))?;
+                self.settings_changes.push(SettingsChange {
+                    frame: m.frame,
+                    sensor_time: m.sensor_time,
+                    settings: sample_settings(&s),
+                });
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// An IMU block or a UWB matrix into its frame's parts.
+    fn take_sensors(
+        &mut self,
+        topic: &str,
+        data: &[u8],
+        log: u64,
+        bad: &dyn Fn(String) -> RecordError,
+    ) -> Result<(), RecordError> {
+        let decode_error = |e: prost::DecodeError| bad(e.to_string());
+        let shape = |what: &str| bad(format!("wrong number of values in {what}"));
+        if topic == topics::IMU {
+            let m = proto::ImuFrame::decode(data).map_err(decode_error)?;
+            if m.orientation_wxyz.len() != 4 * NUM_SENSORS
+                || m.acceleration.len() != 3 * NUM_SENSORS
+                || m.valid.len() != NUM_SENSORS
+            {
+                return Err(shape("the IMU block"));
+            }
+            if let Some(p) = self.parts(m.frame, true)? {
+                p.imu = Some((
+                    m.sensor_time,
+                    std::array::from_fn(|s| wxyz_quat(&m.orientation_wxyz[4 * s..])),
+                    std::array::from_fn(|s| Vec3::from_slice(&m.acceleration[3 * s..])),
+                    std::array::from_fn(|s| m.valid[s]),
+                    log,
+                ));
+            }
+        } else {
+            let m = proto::UwbMatrix::decode(data).map_err(decode_error)?;
+            if m.distance.len() != NUM_PAIRS || m.valid.len() != NUM_PAIRS {
+                return Err(shape("the UWB matrix"));
+            }
+            if let Some(p) = self.parts(m.frame, true)? {
+                p.uwb = Some((
+                    m.sensor_time,
+                    std::array::from_fn(|k| m.distance[k]),
+                    std::array::from_fn(|k| m.valid[k]),
+                    log,
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// What the pass found, once every frame is handed on.
+    fn summary(self, report: ReadReport, metadata: Metadata) -> StreamSummary {
+        let mut gaps = self.file_gaps;
+        for g in self.missing_gaps {
+            if !gaps.iter().any(|f| f.frame == g.frame) {
+                gaps.push(g);
+            }
+        }
+        gaps.sort_by_key(|g| g.frame);
+        let mut settings_changes = self.settings_changes;
+        settings_changes.sort_by_key(|c| c.frame);
+        StreamSummary {
+            report,
+            metadata,
+            gaps,
+            settings_changes,
+            prediction_settings: self.settings,
+            frames: self.next,
+            has_ground_truth: self.has_ground_truth,
+            has_prediction: self.has_prediction,
+            late_messages: self.late,
+        }
+    }
+}
+
 /// Reads `source` and calls `on_frame` for every frame in frame order; `path` names it in errors.
 pub fn stream_frames_from(
     source: impl Read,
@@ -220,11 +365,10 @@ pub fn stream_frames_from(
         settings_sent: false,
         has_ground_truth: false,
         has_prediction: false,
+        file_gaps: Vec::new(),
+        settings_changes: Vec::new(),
         on_frame,
     };
-    let mut summary = StreamSummary::default();
-    let mut file_gaps: Vec<GapMark> = Vec::new();
-    let mut settings_changes: Vec<SettingsChange> = Vec::new();
     let mut counts: HashMap<String, usize> = HashMap::new();
     let mut metadata: Metadata = BTreeMap::new();
     let report = for_each_message_in(
@@ -243,100 +387,7 @@ pub fn stream_frames_from(
                 schema: schema.to_owned(),
                 msg,
             };
-            let shape = |what: &str| bad(format!("wrong number of values in {what}"));
-            let decode_error = |e: prost::DecodeError| bad(e.to_string());
-            match topic {
-                topics::IMU => {
-                    let m = proto::ImuFrame::decode(data).map_err(decode_error)?;
-                    if m.orientation_wxyz.len() != 4 * NUM_SENSORS
-                        || m.acceleration.len() != 3 * NUM_SENSORS
-                        || m.valid.len() != NUM_SENSORS
-                    {
-                        return Err(shape("the IMU block"));
-                    }
-                    if let Some(p) = seq.parts(m.frame, true)? {
-                        p.imu = Some((
-                            m.sensor_time,
-                            std::array::from_fn(|s| wxyz_quat(&m.orientation_wxyz[4 * s..])),
-                            std::array::from_fn(|s| Vec3::from_slice(&m.acceleration[3 * s..])),
-                            std::array::from_fn(|s| m.valid[s]),
-                            log,
-                        ));
-                    }
-                }
-                topics::UWB => {
-                    let m = proto::UwbMatrix::decode(data).map_err(decode_error)?;
-                    if m.distance.len() != NUM_PAIRS || m.valid.len() != NUM_PAIRS {
-                        return Err(shape("the UWB matrix"));
-                    }
-                    if let Some(p) = seq.parts(m.frame, true)? {
-                        p.uwb = Some((
-                            m.sensor_time,
-                            std::array::from_fn(|k| m.distance[k]),
-                            std::array::from_fn(|k| m.valid[k]),
-                            log,
-                        ));
-                    }
-                }
-                topics::GT_POSE | topics::PRED_POSE => {
-                    let m = proto::BodyPose::decode(data).map_err(decode_error)?;
-                    if m.local_rotation_wxyz.len() != 4 * NUM_JOINTS || m.root_position.len() != 3 {
-                        return Err(shape("the pose"));
-                    }
-                    let mut contact = [0.0; 4];
-                    for (d, s) in contact.iter_mut().zip(&m.contact) {
-                        *d = *s;
-                    }
-                    let pose = FramePose {
-                        local_rot: std::array::from_fn(|j| {
-                            wxyz_quat(&m.local_rotation_wxyz[4 * j..])
-                        }),
-                        root: Vec3::from_slice(&m.root_position),
-                        contact,
-                        inference_ms: m.inference_ms,
-                    };
-                    let gt = topic == topics::GT_POSE;
-                    if !gt && seq.settings.is_none() {
-                        seq.settings = m.settings;
-                    }
-                    if let Some(p) = seq.parts(m.frame, false)? {
-                        if gt {
-                            p.ground_truth = Some(pose);
-                        } else {
-                            p.prediction = Some(pose);
-                        }
-                    }
-                }
-                topics::PRED_SCORE => {
-                    let m = proto::FrameScore::decode(data).map_err(decode_error)?;
-                    if let Some(p) = seq.parts(m.frame, false)? {
-                        p.score = Some(FrameMetrics {
-                            jpe_cm: m.jpe_cm,
-                            sip_deg: m.sip_deg,
-                            uwb_violation_cm: m.uwb_violation_cm,
-                        });
-                    }
-                }
-                topics::GAPS => {
-                    let m = proto::Gap::decode(data).map_err(decode_error)?;
-                    file_gaps.push(GapMark {
-                        frame: m.frame,
-                        sensor_time: m.sensor_time,
-                        frames: m.frames,
-                        what: m.what,
-                    });
-                }
-                topics::SETTINGS => {
-                    let m = proto::SettingsChange::decode(data).map_err(decode_error)?;
-                    let s = m.settings.ok_or_else(|| bad("no settings".into()))?;
-                    settings_changes.push(SettingsChange {
-                        frame: m.frame,
-                        sensor_time: m.sensor_time,
-                        settings: sample_settings(&s),
-                    });
-                }
-                _ => {}
-            }
+            seq.take(topic, data, log, &bad)?;
             if let Some(upto) = seq
                 .newest_sensor
                 .and_then(|n| n.checked_sub(REORDER_FRAMES))
@@ -353,24 +404,7 @@ pub fn stream_frames_from(
     if let Some(last) = seq.newest_sensor {
         seq.release(last)?;
     }
-    let mut gaps = file_gaps;
-    for g in seq.missing_gaps {
-        if !gaps.iter().any(|f| f.frame == g.frame) {
-            gaps.push(g);
-        }
-    }
-    gaps.sort_by_key(|g| g.frame);
-    summary.report = report;
-    summary.metadata = metadata;
-    summary.gaps = gaps;
-    settings_changes.sort_by_key(|c| c.frame);
-    summary.settings_changes = settings_changes;
-    summary.prediction_settings = seq.settings;
-    summary.frames = seq.next;
-    summary.has_ground_truth = seq.has_ground_truth;
-    summary.has_prediction = seq.has_prediction;
-    summary.late_messages = seq.late;
-    Ok(summary)
+    Ok(seq.summary(report, metadata))
 }
 
 /// As [`stream_frames_from`], from a file; an error of `on_frame` stops the pass and is returned
