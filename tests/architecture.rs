@@ -100,7 +100,6 @@ const MAX_FN_LINES: usize = 120;
 const LONG_FILES: &[(&str, usize)] = &[];
 const LONG_FNS: &[(&str, &str, usize)] = &[
     ("app/panels/timeline.rs", "ui", 156),
-    ("record/mcap_read.rs", "for_each_message_in", 153),
     ("app/render.rs", "new", 146),
 ];
 

@@ -214,150 +214,193 @@ pub fn for_each_message_in(
     mut visit: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), RecordError>,
     mut on_metadata: impl FnMut(mcap::records::Metadata),
 ) -> Result<ReadReport, RecordError> {
-    let corrupt = |msg: String| RecordError::Corrupt {
-        file: path.to_owned(),
-        msg,
-    };
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
     // chunks come out compressed and are opened here (see `chunk_records`)
-    let mut reader = mcap::sans_io::linear_reader::LinearReader::new_with_options(
-        mcap::sans_io::linear_reader::LinearReaderOptions::default()
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
             .with_emit_chunks(true)
             .with_record_length_limit(RECORD_LIMIT),
     );
-    let mut report = ReadReport::default();
-    let mut schemas: HashMap<u16, String> = HashMap::new();
-    let mut channels: HashMap<u16, usize> = HashMap::new();
-    let mut seen_footer = false;
+    let mut pass = Pass {
+        path,
+        report: ReadReport::default(),
+        schemas: HashMap::new(),
+        channels: HashMap::new(),
+        seen_footer: false,
+    };
     while let Some(event) = reader.next_event() {
-        let event = match event {
-            Ok(e) => e,
-            Err(mcap::McapError::UnexpectedEof) => {
-                report.truncated = true;
-                break;
-            }
-            // a writer killed inside a chunk leaves that chunk's length as its placeholder
-            // (all ones): the data before it is complete
-            Err(mcap::McapError::RecordTooLarge { len: u64::MAX, .. }) if report.messages > 0 => {
-                report.truncated = true;
-                break;
-            }
-            Err(e) => {
-                if report.messages == 0 {
-                    return Err(corrupt(format!("{e}")));
-                }
-                return Err(corrupt(format!(
-                    "{e} after {} readable messages",
-                    report.messages
-                )));
-            }
+        let Some(event) = pass.readable(event)? else {
+            break;
         };
         match event {
-            mcap::sans_io::linear_reader::LinearReadEvent::ReadRequest(need) => {
+            LinearReadEvent::ReadRequest(need) => {
                 let n =
                     file.read(reader.insert(need.max(64 * 1024)))
                         .map_err(|e| RecordError::Io {
                             file: path.to_owned(),
                             msg: e.to_string(),
                         })?;
-                report.bytes += n as u64;
+                pass.report.bytes += n as u64;
                 reader.notify_read(n);
             }
-            mcap::sans_io::linear_reader::LinearReadEvent::Record { opcode, data } => {
-                let parse = |opcode: u8, data: &[u8]| -> Result<Option<mcap::records::Record<'static>>, RecordError> {
-                    if !WANTED.contains(&opcode) {
-                        return Ok(None);
-                    }
-                    if !lengths_fit(opcode, data) {
-                        return Err(corrupt(format!("record 0x{opcode:02x} has a length field larger than the record")));
-                    }
-                    let r = mcap::parse_record(opcode, data).map_err(|e| corrupt(e.to_string()))?;
-                    Ok(Some(r.into_owned()))
-                };
-                let Some(record) = parse(opcode, data)? else {
-                    continue;
-                };
-                let records = match &record {
-                    // a damaged chunk loses its own messages only: MCAP chunks are independent
-                    mcap::records::Record::Chunk { header, data } => {
-                        let opened = chunk_records(header, data).and_then(|records| {
-                            records
-                                .iter()
-                                .map(|(op, body)| parse(*op, body).map_err(|e| e.to_string()))
-                                .filter_map(Result::transpose)
-                                .collect::<Result<Vec<_>, _>>()
-                        });
-                        match opened {
-                            Ok(records) => records,
-                            Err(why) => {
-                                report.lost.push(LostChunk {
-                                    start_ns: header.message_start_time,
-                                    end_ns: header.message_end_time,
-                                    why,
-                                });
-                                continue;
-                            }
-                        }
-                    }
-                    _ => vec![record],
-                };
-                for record in records {
-                    match record {
-                        mcap::records::Record::Schema { header, .. } => {
-                            schemas.insert(header.id, header.name);
-                        }
-                        // the summary section repeats the data section's channels
-                        mcap::records::Record::Channel(c) if !channels.contains_key(&c.id) => {
-                            channels.insert(c.id, report.channels.len());
-                            report.channels.push(ChannelInfo {
-                                topic: c.topic,
-                                schema: schemas.get(&c.schema_id).cloned().unwrap_or_default(),
-                                encoding: c.message_encoding,
-                                messages: 0,
-                            });
-                        }
-                        mcap::records::Record::Message { header, data } => {
-                            let Some(&ci) = channels.get(&header.channel_id) else {
-                                if !report.lost.is_empty() {
-                                    report.orphaned_messages += 1;
-                                    continue;
-                                }
-                                return Err(corrupt(format!(
-                                    "message on unknown channel {}",
-                                    header.channel_id
-                                )));
-                            };
-                            report.channels[ci].messages += 1;
-                            report.messages += 1;
-                            report.first_log_ns = Some(
-                                report
-                                    .first_log_ns
-                                    .map_or(header.log_time, |t| t.min(header.log_time)),
-                            );
-                            report.last_log_ns = Some(
-                                report
-                                    .last_log_ns
-                                    .map_or(header.log_time, |t| t.max(header.log_time)),
-                            );
-                            let c = &report.channels[ci];
-                            let (topic, schema) = (c.topic.clone(), c.schema.clone());
-                            visit(&topic, &schema, header.log_time, &data)?;
-                        }
-                        mcap::records::Record::Metadata(m) => on_metadata(m),
-                        mcap::records::Record::Footer(_) => seen_footer = true,
-                        _ => {}
-                    }
+            LinearReadEvent::Record { opcode, data } => {
+                for record in pass.records(opcode, data)? {
+                    pass.take(record, &mut visit, &mut on_metadata)?;
                 }
             }
         }
     }
-    if !seen_footer {
+    let mut report = pass.report;
+    if !pass.seen_footer {
         report.truncated = true;
     }
     if let Some(line) = report.damage() {
         tracing::warn!("{}: {line}", path.display());
     }
     if report.channels.is_empty() {
-        return Err(corrupt("no channels (empty or not an MCAP file)".into()));
+        return Err(RecordError::Corrupt {
+            file: path.to_owned(),
+            msg: "no channels (empty or not an MCAP file)".into(),
+        });
     }
     Ok(report)
+}
+
+/// One reading pass: what it has found so far, and the schema and channel tables the messages
+/// refer to.
+struct Pass<'a> {
+    path: &'a Path,
+    report: ReadReport,
+    schemas: HashMap<u16, String>,
+    /// Channel id → index in `report.channels`.
+    channels: HashMap<u16, usize>,
+    seen_footer: bool,
+}
+
+impl Pass<'_> {
+    fn corrupt(&self, msg: String) -> RecordError {
+        RecordError::Corrupt {
+            file: self.path.to_owned(),
+            msg,
+        }
+    }
+
+    /// The reader's next event, `None` where the file ends early (cut off, or a writer killed
+    /// inside a chunk), or why it cannot be read on.
+    fn readable<T>(&mut self, event: Result<T, mcap::McapError>) -> Result<Option<T>, RecordError> {
+        match event {
+            Ok(e) => Ok(Some(e)),
+            Err(mcap::McapError::UnexpectedEof) => {
+                self.report.truncated = true;
+                Ok(None)
+            }
+            // a writer killed inside a chunk leaves that chunk's length as its placeholder
+            // (all ones): the data before it is complete
+            Err(mcap::McapError::RecordTooLarge { len: u64::MAX, .. })
+                if self.report.messages > 0 =>
+            {
+                self.report.truncated = true;
+                Ok(None)
+            }
+            Err(e) if self.report.messages == 0 => Err(self.corrupt(format!("{e}"))),
+            Err(e) => Err(self.corrupt(format!(
+                "{e} after {} readable messages",
+                self.report.messages
+            ))),
+        }
+    }
+
+    /// One record parsed, where it is one we read.
+    fn parse(
+        &self,
+        opcode: u8,
+        data: &[u8],
+    ) -> Result<Option<mcap::records::Record<'static>>, RecordError> {
+        if !WANTED.contains(&opcode) {
+            return Ok(None);
+        }
+        if !lengths_fit(opcode, data) {
+            return Err(self.corrupt(format!(
+                "record 0x{opcode:02x} has a length field larger than the record"
+            )));
+        }
+        let r = mcap::parse_record(opcode, data).map_err(|e| self.corrupt(e.to_string()))?;
+        Ok(Some(r.into_owned()))
+    }
+
+    /// The records one top-level record holds: itself, or a chunk's records. A damaged chunk
+    /// loses its own messages only (MCAP chunks are independent): it is noted and skipped.
+    fn records(
+        &mut self,
+        opcode: u8,
+        data: &[u8],
+    ) -> Result<Vec<mcap::records::Record<'static>>, RecordError> {
+        let Some(record) = self.parse(opcode, data)? else {
+            return Ok(Vec::new());
+        };
+        let mcap::records::Record::Chunk { header, data } = &record else {
+            return Ok(vec![record]);
+        };
+        let opened = chunk_records(header, data).and_then(|records| {
+            records
+                .iter()
+                .map(|(op, body)| self.parse(*op, body).map_err(|e| e.to_string()))
+                .filter_map(Result::transpose)
+                .collect::<Result<Vec<_>, _>>()
+        });
+        opened.or_else(|why| {
+            self.report.lost.push(LostChunk {
+                start_ns: header.message_start_time,
+                end_ns: header.message_end_time,
+                why,
+            });
+            Ok(Vec::new())
+        })
+    }
+
+    /// A schema or channel into the tables, a message to `visit`, metadata to `on_metadata`.
+    fn take(
+        &mut self,
+        record: mcap::records::Record<'static>,
+        visit: &mut impl FnMut(&str, &str, u64, &[u8]) -> Result<(), RecordError>,
+        on_metadata: &mut impl FnMut(mcap::records::Metadata),
+    ) -> Result<(), RecordError> {
+        let report = &mut self.report;
+        match record {
+            mcap::records::Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, header.name);
+            }
+            // the summary section repeats the data section's channels
+            mcap::records::Record::Channel(c) if !self.channels.contains_key(&c.id) => {
+                self.channels.insert(c.id, report.channels.len());
+                report.channels.push(ChannelInfo {
+                    topic: c.topic,
+                    schema: self.schemas.get(&c.schema_id).cloned().unwrap_or_default(),
+                    encoding: c.message_encoding,
+                    messages: 0,
+                });
+            }
+            mcap::records::Record::Message { header, data } => {
+                let Some(&ci) = self.channels.get(&header.channel_id) else {
+                    if !report.lost.is_empty() {
+                        report.orphaned_messages += 1;
+                        return Ok(());
+                    }
+                    let msg = format!("message on unknown channel {}", header.channel_id);
+                    return Err(self.corrupt(msg));
+                };
+                report.channels[ci].messages += 1;
+                report.messages += 1;
+                let t = header.log_time;
+                report.first_log_ns = Some(report.first_log_ns.map_or(t, |f| f.min(t)));
+                report.last_log_ns = Some(report.last_log_ns.map_or(t, |l| l.max(t)));
+                let c = &report.channels[ci];
+                visit(&c.topic, &c.schema, t, &data)?;
+            }
+            mcap::records::Record::Metadata(m) => on_metadata(m),
+            mcap::records::Record::Footer(_) => self.seen_footer = true,
+            _ => {}
+        }
+        Ok(())
+    }
 }
