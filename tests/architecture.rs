@@ -99,7 +99,6 @@ const MAX_FN_LINES: usize = 120;
 /// shrinks (docs/architecture.md).
 const LONG_FILES: &[(&str, usize)] = &[];
 const LONG_FNS: &[(&str, &str, usize)] = &[
-    ("app/panels/timeline.rs", "ui", 156),
     ("app/render.rs", "new", 146),
 ];
 

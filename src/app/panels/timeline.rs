@@ -42,155 +42,168 @@ impl TimelinePanel {
             ui.label("No recording open.");
             return;
         }
-        let fps = state.loaded.as_ref().map_or(60.0, |l| l.fps());
-        ui.horizontal(|ui| {
-            let t = &mut state.timeline;
-            if ui
-                .button("|<")
-                .on_hover_text("first frame (Home)")
-                .clicked()
-            {
-                t.seek(0, n);
-            }
-            if ui.button("<").on_hover_text("previous frame (,)").clicked() {
-                t.playing = false;
-                t.seek(t.frame.saturating_sub(1), n);
-            }
-            if ui
-                .button(if t.playing { "pause" } else { "play" })
-                .on_hover_text("play / pause (space)")
-                .clicked()
-            {
-                t.playing = !t.playing;
-            }
-            if ui.button(">").on_hover_text("next frame (.)").clicked() {
-                t.playing = false;
-                t.seek(t.frame + 1, n);
-            }
-            if ui.button(">|").on_hover_text("last frame (End)").clicked() {
-                t.seek(n - 1, n);
-            }
-            egui::ComboBox::from_label("speed")
-                .width(60.0)
-                .selected_text(format!("{}×", t.speed))
-                .show_ui(ui, |ui| {
-                    for s in [0.1, 0.25, 0.5, 1.0, 2.0] {
-                        ui.selectable_value(&mut t.speed, s, format!("{s}×"));
-                    }
-                });
-            let mut f = t.frame;
-            ui.add(
-                egui::DragValue::new(&mut f)
-                    .range(0..=n - 1)
-                    .prefix("frame "),
-            );
-            if f != t.frame {
-                t.seek(f, n);
-            }
-            ui.label(format!(
-                "{:.2} s / {:.2} s",
-                t.frame as f32 / fps,
-                n as f32 / fps
-            ));
-        });
-        // scrub bar with gap markers
-        let gaps: Vec<(usize, usize)> = state.loaded.as_ref().map_or(Vec::new(), |l| {
-            l.recording
-                .gaps
-                .iter()
-                .map(|g| (g.frame as usize, g.frames.max(1) as usize))
-                .collect()
-        });
-        let (rect, resp) = ui.allocate_exact_size(
-            egui::vec2(ui.available_width(), 18.0),
-            egui::Sense::click_and_drag(),
-        );
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 3.0, ui.visuals().extreme_bg_color);
-        let x_of = |f: usize| rect.left() + rect.width() * f as f32 / n.max(1) as f32;
-        // runs less than a pixel apart are drawn as one rectangle
-        let mut spans: Vec<(f32, f32)> = Vec::new();
-        for r in state.loaded.iter().flat_map(|l| &l.no_uwb) {
-            let (a, b) = (x_of(r.start), x_of(r.end));
-            match spans.last_mut() {
-                Some(last) if a - last.1 < 1.0 => last.1 = b,
-                _ => spans.push((a, b)),
-            }
-        }
-        for (a, b) in spans {
-            painter.rect_filled(
-                egui::Rect::from_x_y_ranges(a..=b, rect.y_range()),
-                0.0,
-                egui::Color32::from_rgb(120, 90, 40),
-            );
-        }
-        for (g, len) in &gaps {
-            painter.rect_filled(
-                egui::Rect::from_x_y_ranges(
-                    x_of(*g)..=x_of(g + len).max(x_of(*g) + 2.0),
-                    rect.y_range(),
-                ),
-                0.0,
-                egui::Color32::from_rgb(200, 60, 60),
-            );
-        }
-        let cx = x_of(state.timeline.frame);
-        painter.line_segment(
-            [egui::pos2(cx, rect.top()), egui::pos2(cx, rect.bottom())],
-            egui::Stroke::new(2.0, ui.visuals().strong_text_color()),
-        );
-        if let Some(p) = resp
-            .interact_pointer_pos()
-            .filter(|_| resp.dragged() || resp.clicked())
+        transport(ui, state, n);
+        scrub_bar(ui, state, n);
+        metrics_plot(ui, state, n);
+    }
+}
+
+/// The transport row: first, previous, play, next, last, speed, frame and time.
+fn transport(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
+    let fps = state.loaded.as_ref().map_or(60.0, |l| l.fps());
+    ui.horizontal(|ui| {
+        let t = &mut state.timeline;
+        if ui
+            .button("|<")
+            .on_hover_text("first frame (Home)")
+            .clicked()
         {
-            let f = (((p.x - rect.left()) / rect.width()) * n as f32) as usize;
-            state.timeline.seek(f, n);
+            t.seek(0, n);
         }
-        resp.on_hover_text("scrub; red = gaps in the data, brown = frames without UWB");
-        // plot strip
-        let Some(run) = &state.current else { return };
-        let buckets = (ui.available_width() / 8.0).max(1.0) as usize;
-        let series = |f: fn(&crate::eval::FrameMetrics) -> f32| -> Vec<[f64; 2]> {
-            let points = run
-                .per_frame
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| run.posed.get(*k).copied().unwrap_or(false))
-                .map(|(k, m)| [k as f64, f(m) as f64])
-                .collect();
-            decimate(points, buckets)
-        };
-        let has_gt = state
-            .loaded
-            .as_ref()
-            .is_some_and(|l| l.ground_truth.is_some());
-        let cursor = state.timeline.frame as f64;
-        let mut seek = None;
-        let plot = Plot::new("per-frame metrics")
-            .height(110.0)
-            .legend(Legend::default())
-            .allow_scroll(false)
-            .allow_zoom(false)
-            .allow_drag(false)
-            // grid lines closer than 24 px are left out: each is a long thin quad, costly to rasterize
-            .grid_spacing(24.0..=300.0);
-        super::show_plot(ui, plot, |p| {
-            if has_gt {
-                p.line(Line::new("JPE (cm)", series(|m| m.jpe_cm)));
-                p.line(Line::new("SIP (°)", series(|m| m.sip_deg)));
-            }
-            p.line(Line::new(
-                "UWB violation (cm)",
-                series(|m| m.uwb_violation_cm),
-            ));
-            p.vline(VLine::new("frame", cursor).color(egui::Color32::WHITE));
-            if p.response().clicked() {
-                seek = p.pointer_coordinate().map(|c| c.x.max(0.0) as usize);
-            }
-        });
-        if let Some(f) = seek {
-            state.timeline.seek(f, n);
+        if ui.button("<").on_hover_text("previous frame (,)").clicked() {
+            t.playing = false;
+            t.seek(t.frame.saturating_sub(1), n);
         }
+        if ui
+            .button(if t.playing { "pause" } else { "play" })
+            .on_hover_text("play / pause (space)")
+            .clicked()
+        {
+            t.playing = !t.playing;
+        }
+        if ui.button(">").on_hover_text("next frame (.)").clicked() {
+            t.playing = false;
+            t.seek(t.frame + 1, n);
+        }
+        if ui.button(">|").on_hover_text("last frame (End)").clicked() {
+            t.seek(n - 1, n);
+        }
+        egui::ComboBox::from_label("speed")
+            .width(60.0)
+            .selected_text(format!("{}×", t.speed))
+            .show_ui(ui, |ui| {
+                for s in [0.1, 0.25, 0.5, 1.0, 2.0] {
+                    ui.selectable_value(&mut t.speed, s, format!("{s}×"));
+                }
+            });
+        let mut f = t.frame;
+        ui.add(
+            egui::DragValue::new(&mut f)
+                .range(0..=n - 1)
+                .prefix("frame "),
+        );
+        if f != t.frame {
+            t.seek(f, n);
+        }
+        ui.label(format!(
+            "{:.2} s / {:.2} s",
+            t.frame as f32 / fps,
+            n as f32 / fps
+        ));
+    });
+}
+
+/// The scrub bar, with the gaps in the data and the frames without UWB marked.
+fn scrub_bar(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
+    let gaps: Vec<(usize, usize)> = state.loaded.as_ref().map_or(Vec::new(), |l| {
+        l.recording
+            .gaps
+            .iter()
+            .map(|g| (g.frame as usize, g.frames.max(1) as usize))
+            .collect()
+    });
+    let (rect, resp) = ui.allocate_exact_size(
+        egui::vec2(ui.available_width(), 18.0),
+        egui::Sense::click_and_drag(),
+    );
+    let painter = ui.painter_at(rect);
+    painter.rect_filled(rect, 3.0, ui.visuals().extreme_bg_color);
+    let x_of = |f: usize| rect.left() + rect.width() * f as f32 / n.max(1) as f32;
+    // runs less than a pixel apart are drawn as one rectangle
+    let mut spans: Vec<(f32, f32)> = Vec::new();
+    for r in state.loaded.iter().flat_map(|l| &l.no_uwb) {
+        let (a, b) = (x_of(r.start), x_of(r.end));
+        match spans.last_mut() {
+            Some(last) if a - last.1 < 1.0 => last.1 = b,
+            _ => spans.push((a, b)),
+        }
+    }
+    for (a, b) in spans {
+        painter.rect_filled(
+            egui::Rect::from_x_y_ranges(a..=b, rect.y_range()),
+            0.0,
+            egui::Color32::from_rgb(120, 90, 40),
+        );
+    }
+    for (g, len) in &gaps {
+        painter.rect_filled(
+            egui::Rect::from_x_y_ranges(
+                x_of(*g)..=x_of(g + len).max(x_of(*g) + 2.0),
+                rect.y_range(),
+            ),
+            0.0,
+            egui::Color32::from_rgb(200, 60, 60),
+        );
+    }
+    let cx = x_of(state.timeline.frame);
+    painter.line_segment(
+        [egui::pos2(cx, rect.top()), egui::pos2(cx, rect.bottom())],
+        egui::Stroke::new(2.0, ui.visuals().strong_text_color()),
+    );
+    if let Some(p) = resp
+        .interact_pointer_pos()
+        .filter(|_| resp.dragged() || resp.clicked())
+    {
+        let f = (((p.x - rect.left()) / rect.width()) * n as f32) as usize;
+        state.timeline.seek(f, n);
+    }
+    resp.on_hover_text("scrub; red = gaps in the data, brown = frames without UWB");
+}
+
+/// The current run's per-frame metrics; a click seeks.
+fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
+    let Some(run) = &state.current else { return };
+    let buckets = (ui.available_width() / 8.0).max(1.0) as usize;
+    let series = |f: fn(&crate::eval::FrameMetrics) -> f32| -> Vec<[f64; 2]> {
+        let points = run
+            .per_frame
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| run.posed.get(*k).copied().unwrap_or(false))
+            .map(|(k, m)| [k as f64, f(m) as f64])
+            .collect();
+        decimate(points, buckets)
+    };
+    let has_gt = state
+        .loaded
+        .as_ref()
+        .is_some_and(|l| l.ground_truth.is_some());
+    let cursor = state.timeline.frame as f64;
+    let mut seek = None;
+    let plot = Plot::new("per-frame metrics")
+        .height(110.0)
+        .legend(Legend::default())
+        .allow_scroll(false)
+        .allow_zoom(false)
+        .allow_drag(false)
+        // grid lines closer than 24 px are left out: each is a long thin quad, costly to rasterize
+        .grid_spacing(24.0..=300.0);
+    super::show_plot(ui, plot, |p| {
+        if has_gt {
+            p.line(Line::new("JPE (cm)", series(|m| m.jpe_cm)));
+            p.line(Line::new("SIP (°)", series(|m| m.sip_deg)));
+        }
+        p.line(Line::new(
+            "UWB violation (cm)",
+            series(|m| m.uwb_violation_cm),
+        ));
+        p.vline(VLine::new("frame", cursor).color(egui::Color32::WHITE));
+        if p.response().clicked() {
+            seek = p.pointer_coordinate().map(|c| c.x.max(0.0) as usize);
+        }
+    });
+    if let Some(f) = seek {
+        state.timeline.seek(f, n);
     }
 }
 
