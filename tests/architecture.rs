@@ -95,13 +95,6 @@ const MAX_FILE_LINES: usize = 600;
 /// Functions may have up to this many lines.
 const MAX_FN_LINES: usize = 120;
 
-/// What is still longer than the limits, with the length it may not grow past: the list only
-/// shrinks (docs/architecture.md).
-const LONG_FILES: &[(&str, usize)] = &[];
-const LONG_FNS: &[(&str, &str, usize)] = &[
-    ("app/render.rs", "new", 146),
-];
-
 /// Each function of a source text: its name and its length in lines, from the `fn` line to the
 /// `}` at the same indentation.
 fn function_lengths(text: &str) -> Vec<(String, usize)> {
@@ -143,7 +136,7 @@ fn files_and_functions_stay_short() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = Vec::new();
     rust_files(&src, &mut files);
-    let (mut over, mut seen) = (Vec::new(), Vec::new());
+    let mut over = Vec::new();
     for file in &files {
         let rel = file
             .strip_prefix(&src)
@@ -152,37 +145,16 @@ fn files_and_functions_stay_short() {
             .into_owned();
         let text = std::fs::read_to_string(file).unwrap();
         let lines = text.lines().count();
-        // a listed file or function that got shorter lowers its entry, so the list only shrinks
-        let file_limit = LONG_FILES
-            .iter()
-            .find(|(f, _)| *f == rel)
-            .map_or(MAX_FILE_LINES, |(_, n)| *n);
-        if lines > file_limit || (file_limit > MAX_FILE_LINES && lines < file_limit) {
-            over.push(format!(
-                "{rel}: {lines} lines (listed at {file_limit}, at most {MAX_FILE_LINES})"
-            ));
+        if lines > MAX_FILE_LINES {
+            over.push(format!("{rel}: {lines} lines (at most {MAX_FILE_LINES})"));
         }
         for (name, n) in function_lengths(&text) {
-            let limit = LONG_FNS
-                .iter()
-                .find(|(f, g, _)| *f == rel && *g == name)
-                .map_or(MAX_FN_LINES, |(_, _, n)| *n);
-            seen.push((rel.clone(), name.clone()));
-            if n > limit || (limit > MAX_FN_LINES && n < limit) {
+            if n > MAX_FN_LINES {
                 over.push(format!(
-                    "{rel}: fn {name}, {n} lines (listed at {limit}, at most {MAX_FN_LINES})"
+                    "{rel}: fn {name}, {n} lines (at most {MAX_FN_LINES})"
                 ));
             }
         }
     }
-    for (f, g, _) in LONG_FNS {
-        if !seen.iter().any(|(sf, sg)| sf == f && sg == g) {
-            over.push(format!("{f}: fn {g} is listed but gone"));
-        }
-    }
-    assert!(
-        over.is_empty(),
-        "too long, or shorter than listed:\n{}",
-        over.join("\n")
-    );
+    assert!(over.is_empty(), "too long:\n{}", over.join("\n"));
 }
