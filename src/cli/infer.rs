@@ -79,90 +79,22 @@ pub(super) struct EvalArgs {
     pub(super) record_in_model: bool,
 }
 
-/// Poses a recording as a stream: frames are read, posed and written as they come, so memory does
-/// not grow with the recording's length. The output goes to a temporary file moved over `-o` at
-/// the end, so `-o` may name the input and a failed run leaves no half-written recording.
+/// Poses a recording as a stream (`eval::infer_recording`) and says how fast.
 pub(super) fn infer(args: InferArgs) -> anyhow::Result<()> {
-    use crate::poser::driver::PosedFrame;
-    use crate::record::frame_stream::StreamedFrame;
-    use crate::record::mcap_io::{RecordError, ns, pose_settings};
-    // a first pass gathers what the output's header holds: the metadata and the gap marks
-    let scan = crate::record::scan_frames(&args.file)?;
-    if scan.frames == 0 {
-        anyhow::bail!("{}: holds no sensor frames", args.file.display());
-    }
     let (poser, settings, kind) = args.driver.load()?;
-    let mut driver = crate::poser::frame_driver::FrameDriver::new(&poser, &settings, kind)?;
-    let mut metadata = scan.metadata.clone();
-    let model_meta = metadata.entry("model".into()).or_default();
-    model_meta.insert("name".into(), poser.model.info.name.clone());
-    model_meta.insert(
-        "dir".into(),
-        args.driver.sampling.model.display().to_string(),
-    );
-    model_meta.insert("settings".into(), serde_json::to_string(&settings)?);
-    let pose = pose_settings(&poser.model.info.name, kind.name(), &settings);
-    let start = std::time::Instant::now();
-    crate::poser::model::replace_file(&args.out, |tmp| {
-        let mut w = crate::record::RecordingWriter::create(tmp, &metadata)?;
-        let mut gaps = scan.gaps.iter().peekable();
-        let mut write = |w: &mut crate::record::RecordingWriter<_>,
-                         f: StreamedFrame,
-                         p: PosedFrame|
-         -> Result<(), RecordError> {
-            let (i, t, recv) = (f.index, f.sensor.time, f.receive_ns);
-            while let Some(g) = gaps.next_if(|g| g.frame <= i) {
-                w.write_gap(g, recv)?;
-            }
-            w.write_frame(i, &f.sensor, recv)?;
-            let gt = f.ground_truth.as_ref().map(|g| (&g.local_rot, g.root));
-            if let Some((rot, root)) = gt {
-                w.write_ground_truth(i, t, recv, rot, root)?;
-            }
-            w.write_prediction(
-                i,
-                t,
-                recv,
-                &p.local_rot,
-                p.root,
-                p.contacts,
-                &pose,
-                p.inference_ms,
-            )?;
-            let score = crate::eval::frame_score(
-                (&p.local_rot, p.root),
-                gt,
-                Some(&f.sensor),
-                &poser.skeleton,
-                &poser.sites,
-            );
-            w.write_score(i, t, recv, &score)
-        };
-        // frames wait here until the driver has posed them (at most a window and a little)
-        let mut waiting = std::collections::VecDeque::new();
-        crate::record::stream_frames(&args.file, |f| {
-            let posed = driver.push(&f.sensor)?;
-            waiting.push_back(f);
-            for p in posed {
-                write(&mut w, waiting.pop_front().expect("a frame per pose"), p)?;
-            }
-            anyhow::Ok(())
-        })?;
-        for p in driver.finish()? {
-            write(&mut w, waiting.pop_front().expect("a frame per pose"), p)?;
-        }
-        for g in gaps {
-            w.write_gap(g, ns(g.sensor_time))?;
-        }
-        w.finish()?;
-        Ok(())
-    })?;
-    let secs = start.elapsed().as_secs_f64();
-    let n = scan.frames as f64;
+    let done = crate::eval::infer_recording(
+        &args.file,
+        &args.out,
+        &poser,
+        &settings,
+        kind,
+        &args.driver.sampling.model,
+    )?;
+    let (secs, n) = (done.seconds, done.frames as f64);
     println!(
         "{}: {} frames posed by {} ({} {} steps, λ {}) in {:.2} s ({:.2} ms/frame, {:.1}× real time)",
         args.out.display(),
-        scan.frames,
+        done.frames,
         poser.model.info.name,
         settings.sampler,
         settings.steps,

@@ -2,10 +2,12 @@
 //! cumulative translation error) and our UWB distance violation, per sequence and as a report,
 //! and the runs that produce them.
 
+pub mod infer;
 pub mod metrics;
 pub mod report;
 pub mod run;
 
+pub use infer::infer_recording;
 pub use metrics::{FrameMetrics, SequenceMetrics, evaluate_sequence, frame_score, per_frame};
 pub use report::EvalReport;
 pub use run::{EvalPass, evaluate_clips, predict};
