@@ -1,6 +1,5 @@
 //! `ultrapose train`: a new model, a resumed one, or a fine-tune on recordings.
 
-use super::{SamplingArgs, load_poser};
 use anyhow::Context;
 use std::path::PathBuf;
 
@@ -101,32 +100,14 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
     let frames: Vec<usize> = corpus.motions.iter().map(|m| m.len()).collect();
     let weights = crate::poser::train::dataset_weights(&corpus.dataset_groups(), &frames);
     // each epoch: the checkpoint samples a spread of validation clips, as `ultrapose eval` would
-    let all: Vec<usize> = (0..val_motions.len()).collect();
-    let clips: Vec<(String, crate::body::Motion)> = crate::eval::run::spread(&all, Some(16))
-        .into_iter()
-        .map(|i| (i.to_string(), val_motions[i].clone()))
-        .collect();
+    let clips = crate::eval::run::checkpoint_clips(&val_motions);
     let on_epoch = |dir: &std::path::Path,
                     _: &crate::poser::train::EpochLog|
      -> anyhow::Result<Option<serde_json::Value>> {
         if clips.is_empty() {
             return Ok(None);
         }
-        let (poser, settings) = load_poser(
-            &SamplingArgs {
-                model: dir.to_owned(),
-                ..Default::default()
-            },
-            false,
-        )?;
-        let pass = crate::eval::EvalPass {
-            clips: &clips,
-            noise: &crate::signals::NoiseModel::clean(),
-            noise_seed: 0,
-            driver: crate::poser::frame_driver::Driver::Offline,
-            progress: false,
-        };
-        let r = crate::eval::evaluate_clips(&poser, &settings, &pass, serde_json::Value::Null)?;
+        let r = crate::eval::run::score_checkpoint(dir, &clips)?;
         println!(
             "          validation sample: JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm",
             r.mean.jpe_cm,
@@ -174,21 +155,8 @@ pub(super) fn apply_train_args(
 /// and GIP-DB): a new model directory whose record names the recordings it learned from.
 pub(super) fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
     use crate::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
-    use sha2::Digest;
-    let load = |files: &[PathBuf]| -> anyhow::Result<Vec<(crate::body::Motion, Vec<crate::signals::SensorFrame>)>> {
-        files
-            .iter()
-            .map(|f| {
-                let (rec, _) = crate::record::read_recording(f)?;
-                let gt = rec
-                    .ground_truth
-                    .with_context(|| format!("{}: no ground truth to fine-tune on", f.display()))?;
-                Ok((gt, rec.frames))
-            })
-            .collect()
-    };
-    let train_recs = load(&args.recordings)?;
-    let val_recs = load(&args.validation_recordings)?;
+    let train_recs = crate::record::read_training_pairs(&args.recordings)?;
+    let val_recs = crate::record::read_training_pairs(&args.validation_recordings)?;
     let resume = args.resume.clone().expect("clap requires --resume");
     let mut model = crate::poser::model::LoadedModel::load(&resume)?;
     let mut settings = TrainSettings {
@@ -203,34 +171,15 @@ pub(super) fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
     let val_source = (!val_recs.is_empty())
         .then(|| WindowSource::from_recordings(&val_recs, &model, &settings))
         .transpose()?;
-    let mut hash = sha2::Sha256::new();
-    for f in &args.recordings {
-        let digest = crate::provenance::sha256_file(f)
-            .with_context(|| format!("reading {}", f.display()))?;
-        hash.update(digest.as_bytes());
-    }
-    let frames: usize = train_recs.iter().map(|(m, _)| m.len()).sum();
     model.info.name = args
         .out
         .file_name()
         .map_or("fine-tuned".into(), |n| n.to_string_lossy().to_string());
     // λ stays the base model's: the paper's 50 for noisy data is on the reference's scale; on
     // ours the `uip` sweep in docs/results.md is best near 5 and diverges at 50
+    let frames: usize = train_recs.iter().map(|(m, _)| m.len()).sum();
     let rec = &mut model.info.training;
-    rec.corpus = format!(
-        "fine-tuned from {} on {} recordings: {}",
-        resume.display(),
-        args.recordings.len(),
-        args.recordings
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    rec.corpus_sha256 = format!("{:x}", hash.finalize());
-    rec.corpus_minutes = frames as f32 / 3600.0;
-    rec.noise = "measured sensors with uip noise on top (the paper's real-data configuration), rotated about the vertical".into();
-    rec.git_commit = crate::provenance::git_commit();
+    rec.record_recordings(&resume, &args.recordings, frames)?;
     println!(
         "fine-tuning {} on {} recordings ({:.1} min) for {} epochs",
         resume.display(),

@@ -101,3 +101,31 @@ pub fn spread<T: Clone>(items: &[T], limit: Option<usize>) -> Vec<T> {
         None => items.to_vec(),
     }
 }
+
+/// The clips a training run scores each checkpoint on: a spread of 16 of the validation motions.
+pub fn checkpoint_clips(motions: &[crate::body::Motion]) -> Vec<(String, crate::body::Motion)> {
+    let all: Vec<usize> = (0..motions.len()).collect();
+    spread(&all, Some(16))
+        .into_iter()
+        .map(|i| (i.to_string(), motions[i].clone()))
+        .collect()
+}
+
+/// Scores the checkpoint in `dir` on `clips` as `ultrapose eval` would: clean synthesized
+/// sensors, the offline driver, the model's own sampling settings.
+pub fn score_checkpoint(
+    dir: &std::path::Path,
+    clips: &[(String, crate::body::Motion)],
+) -> anyhow::Result<EvalReport> {
+    let model = crate::poser::model::LoadedModel::load(dir)?;
+    let settings = model.info.sampling.clone();
+    let poser = Poser::new(model);
+    let pass = EvalPass {
+        clips,
+        noise: &crate::signals::NoiseModel::clean(),
+        noise_seed: 0,
+        driver: crate::poser::frame_driver::Driver::Offline,
+        progress: false,
+    };
+    evaluate_clips(&poser, &settings, &pass, serde_json::Value::Null)
+}

@@ -548,6 +548,24 @@ impl Collector {
     }
 }
 
+/// Each recording's ground truth and sensor frames, what fine-tuning learns from; a recording
+/// without ground truth is an error naming it.
+pub fn read_training_pairs(
+    files: &[PathBuf],
+) -> Result<Vec<(crate::body::Motion, Vec<SensorFrame>)>, RecordError> {
+    files
+        .iter()
+        .map(|f| {
+            let (rec, _) = read_recording(f)?;
+            let gt = rec.ground_truth.ok_or_else(|| RecordError::Lacks {
+                file: f.clone(),
+                msg: "no ground truth to fine-tune on".into(),
+            })?;
+            Ok((gt, rec.frames))
+        })
+        .collect()
+}
+
 /// Reads a whole recording into memory. Frames are indexed densely by their frame number; frame
 /// numbers that never arrived become empty (invalid) frames with a gap mark.
 pub fn read_recording(path: &Path) -> Result<(Recording, ReadReport), RecordError> {

@@ -26,6 +26,9 @@ pub enum RecordError {
     Io { file: PathBuf, msg: String },
     #[error("{file}: not a readable recording: {msg}")]
     Corrupt { file: PathBuf, msg: String },
+    /// Readable, but without what the caller needs of it.
+    #[error("{file}: {msg}")]
+    Lacks { file: PathBuf, msg: String },
     #[error("{file}: channel {topic}: message {index} does not decode as {schema}: {msg}")]
     Message {
         file: PathBuf,

@@ -11,7 +11,9 @@ pub mod recording;
 pub mod research;
 pub mod research_splits;
 
-pub use frame_stream::{StreamedFrame, read_recording, scan_frames, stream_frames};
+pub use frame_stream::{
+    StreamedFrame, read_recording, read_training_pairs, scan_frames, stream_frames,
+};
 pub use mcap_io::RecordingWriter;
 pub use mcap_read::ReadReport;
 pub use recording::{Prediction, Recording};

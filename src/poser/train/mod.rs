@@ -84,6 +84,35 @@ impl TrainingRecord {
         self.git_commit = crate::provenance::git_commit();
         Ok(())
     }
+
+    /// Records the fine-tune of the model in `base` on `files` (`frames` frames in all): the
+    /// files and one digest over theirs, the minutes, the paper's real-data noise, the commit.
+    pub fn record_recordings(
+        &mut self,
+        base: &std::path::Path,
+        files: &[std::path::PathBuf],
+        frames: usize,
+    ) -> anyhow::Result<()> {
+        use sha2::Digest;
+        let mut hash = sha2::Sha256::new();
+        for f in files {
+            let digest = crate::provenance::sha256_file(f)
+                .map_err(|e| anyhow::anyhow!("reading {}: {e}", f.display()))?;
+            hash.update(digest.as_bytes());
+        }
+        let names: Vec<String> = files.iter().map(|p| p.display().to_string()).collect();
+        self.corpus = format!(
+            "fine-tuned from {} on {} recordings: {}",
+            base.display(),
+            files.len(),
+            names.join(", ")
+        );
+        self.corpus_sha256 = format!("{:x}", hash.finalize());
+        self.corpus_minutes = frames as f32 / 3600.0;
+        self.noise = "measured sensors with uip noise on top (the paper's real-data configuration), rotated about the vertical".into();
+        self.git_commit = crate::provenance::git_commit();
+        Ok(())
+    }
 }
 
 impl Default for TrainSettings {
