@@ -199,6 +199,67 @@ impl Calibrating {
     }
 }
 
+/// The calibration half of a live session, a small state machine: a calibration under way (its
+/// own countdown → holding → done or failed), the one in use, a heading reset asked for.
+pub struct Calibrator {
+    calibrating: Option<Calibrating>,
+    in_use: Option<Calibration>,
+    reset_heading: bool,
+}
+
+impl Calibrator {
+    /// Starting with a calibration in `pose` under way, or none.
+    pub fn new(pose: Option<CalibrationPose>) -> Self {
+        Calibrator {
+            calibrating: pose.map(Calibrating::new),
+            in_use: None,
+            reset_heading: false,
+        }
+    }
+
+    /// A new calibration in `pose`, from its countdown (one under way starts over).
+    pub fn start(&mut self, pose: CalibrationPose) {
+        self.calibrating = Some(Calibrating::new(pose));
+    }
+
+    /// The heading is reset on the next frame without a gap.
+    pub fn reset_heading(&mut self) {
+        self.reset_heading = true;
+    }
+
+    /// The calibration the frames are corrected with.
+    pub fn in_use(&self) -> Option<&Calibration> {
+        self.in_use.as_ref()
+    }
+
+    /// A frame through the calibration: its progress (while one is under way), and the
+    /// calibration in use from this frame on where it changed (a calibration ended, or the
+    /// heading was reset).
+    pub fn take(
+        &mut self,
+        f: &super::fuser::FusedFrame,
+    ) -> (Option<CalibrationProgress>, Option<Calibration>) {
+        let mut changed = None;
+        if self.reset_heading && f.gap.is_none() {
+            self.reset_heading = false;
+            let c = self.in_use.unwrap_or_else(Calibration::identity);
+            changed = Some(c.facing_forward(&f.frame));
+        }
+        let progress = self
+            .calibrating
+            .as_mut()
+            .map(|c| c.take(f.gap.is_none().then_some(&f.frame)));
+        if let Some(CalibrationProgress::Done(c)) = &progress {
+            self.calibrating = None;
+            changed = Some(*c);
+        }
+        if changed.is_some() {
+            self.in_use = changed;
+        }
+        (progress, changed)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

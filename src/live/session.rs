@@ -3,7 +3,7 @@
 //! second (a killed process loses at most that second). Status (rates, loss, latency) is printed
 //! and kept in the report.
 
-use super::calibration::{Calibrating, Calibration, CalibrationPose, CalibrationProgress};
+use super::calibration::{Calibration, CalibrationPose, CalibrationProgress, Calibrator};
 use super::clock::{cpu_seconds, unix_ns};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
 use super::protocol::{Packet, decode};
@@ -187,11 +187,7 @@ pub fn run_with(
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
     let mut fuser = Fuser::new(opts.fuser);
     let mut posing = Posing::new(poser, opts, &mut metadata)?;
-    let mut cal = Calibrator {
-        calibrating: opts.calibrate.map(Calibrating::new),
-        in_use: None,
-        reset_heading: false,
-    };
+    let mut cal = Calibrator::new(opts.calibrate);
     let start = Instant::now();
     let cpu0 = cpu_seconds();
     let mut last_packet = Instant::now();
@@ -231,8 +227,8 @@ pub fn run_with(
             for c in control.into_iter().flat_map(|c| c.try_iter()) {
                 match c {
                     LiveControl::Settings(s) => posing.change_settings(s),
-                    LiveControl::Calibrate(pose) => cal.calibrating = Some(Calibrating::new(pose)),
-                    LiveControl::ResetHeading => cal.reset_heading = true,
+                    LiveControl::Calibrate(pose) => cal.start(pose),
+                    LiveControl::ResetHeading => cal.reset_heading(),
                 }
             }
             let (progress, new_calibration) = cal.take(&f);
@@ -240,14 +236,15 @@ pub fn run_with(
                 posing.calibrated(c, f.index, &mut metadata, opts.record.as_deref())?;
             }
             // a frame taken by a calibration (or before the first one asked for) is not posed
-            let pose = if progress.is_some() || (opts.calibrate.is_some() && cal.in_use.is_none()) {
-                posing.record(&f, cal.in_use.as_ref())?;
+            let pose = if progress.is_some() || (opts.calibrate.is_some() && cal.in_use().is_none())
+            {
+                posing.record(&f, cal.in_use())?;
                 None
             } else {
                 // a frame is shown when it is the newest, or when the frames waiting would
                 // otherwise hold their poses back for longer than MAX_WAITING frames
                 let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
-                posing.process(&f, pose_it, cal.in_use.as_ref())?
+                posing.process(&f, pose_it, cal.in_use())?
             };
             let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
             on_event(SessionEvent::Frame(Box::new(LiveFrame {
@@ -280,8 +277,8 @@ pub fn run_with(
     }
     recv.stop.store(true, Ordering::Relaxed);
     for f in fuser.finish() {
-        if cal.in_use.is_some() || opts.calibrate.is_none() {
-            posing.process(&f, true, cal.in_use.as_ref())?;
+        if cal.in_use().is_some() || opts.calibrate.is_none() {
+            posing.process(&f, true, cal.in_use())?;
         }
     }
     let mut report = posing.close()?;
@@ -290,7 +287,7 @@ pub fn run_with(
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
-    report.calibration = cal.in_use;
+    report.calibration = cal.in_use().copied();
     Ok(report)
 }
 
@@ -298,40 +295,6 @@ fn capture_meta(m: &mut Metadata, key: &str, value: String) {
     m.entry("capture".into())
         .or_default()
         .insert(key.into(), value);
-}
-
-/// The calibration half of a session: a calibration under way, the one in use, a heading reset
-/// asked for.
-struct Calibrator {
-    calibrating: Option<Calibrating>,
-    in_use: Option<Calibration>,
-    reset_heading: bool,
-}
-
-impl Calibrator {
-    /// A frame through the calibration: its progress (while one is under way), and the
-    /// calibration in use from this frame on where it changed (a calibration ended, or the
-    /// heading was reset).
-    fn take(&mut self, f: &FusedFrame) -> (Option<CalibrationProgress>, Option<Calibration>) {
-        let mut changed = None;
-        if self.reset_heading && f.gap.is_none() {
-            self.reset_heading = false;
-            let c = self.in_use.unwrap_or_else(Calibration::identity);
-            changed = Some(c.facing_forward(&f.frame));
-        }
-        let progress = self
-            .calibrating
-            .as_mut()
-            .map(|c| c.take(f.gap.is_none().then_some(&f.frame)));
-        if let Some(CalibrationProgress::Done(c)) = &progress {
-            self.calibrating = None;
-            changed = Some(*c);
-        }
-        if changed.is_some() {
-            self.in_use = changed;
-        }
-        (progress, changed)
-    }
 }
 
 /// The posing half of a session: the online poser, the recording and the counts.
