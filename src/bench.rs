@@ -459,6 +459,7 @@ fn live_latency(
         calibrate: None,
         fuser: Default::default(),
         status_every_s: 1e9,
+        admission: Default::default(),
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
     let report = std::thread::scope(|s| -> anyhow::Result<LiveReport> {

@@ -51,6 +51,7 @@ fn replay_and_check(lookahead: usize) {
         calibrate: None,
         fuser: Default::default(),
         status_every_s: 1.0,
+        admission: Default::default(),
     };
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let stop = AtomicBool::new(false);
@@ -295,4 +296,95 @@ fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
 fn free_loopback_addr() -> String {
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     format!("127.0.0.1:{}", socket.local_addr().unwrap().port())
+}
+
+/// Sends `clip` to `listen` from a socket of its own, signed with `key` where given.
+fn send(
+    clip: &ultrapose::record::Recording,
+    listen: std::net::SocketAddr,
+    key: Option<ultrapose::live::protocol::SessionKey>,
+) -> ultrapose::live::replay::ReplayStats {
+    let mut r = ultrapose::live::replay::Replayer::new(listen, 1.0, 3, &Impairments::default())
+        .unwrap()
+        .signed(key);
+    for f in &clip.frames {
+        r.push(f).unwrap();
+    }
+    r.finish().unwrap()
+}
+
+/// A second sensor set on the same port (its own device ids 1 and 2, from another address) is
+/// refused: by the session key, or, without one, because each device is bound to the address it
+/// was first heard from. The recording holds the first set's frames only; the report counts
+/// every datagram of the second.
+#[test]
+fn a_session_takes_only_its_own_sensors() {
+    use ultrapose::live::protocol::SessionKey;
+    use ultrapose::live::session::AdmissionSettings;
+    let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
+    let mut own = demo.clone();
+    own.frames.truncate(150);
+    let mut other = demo.clone();
+    other.frames = demo.frames[300..450].to_vec();
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("session.key");
+    std::fs::write(&key_file, "a lab's shared secret, 32 bytes!\n").unwrap();
+    let key = SessionKey::from_file(&key_file).unwrap();
+    let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
+    for signed in [true, false] {
+        let listen: std::net::SocketAddr = free_loopback_addr().parse().unwrap();
+        let out = dir.path().join(format!("signed-{signed}.mcap"));
+        let opts = LiveOptions {
+            listen,
+            record: Some(out.clone()),
+            duration_s: Some(60.0),
+            idle_timeout_s: 1.0,
+            online: OnlineSettings::default(),
+            calibrate: None,
+            fuser: Default::default(),
+            status_every_s: 1.0,
+            admission: AdmissionSettings {
+                key: signed.then(|| key.clone()),
+                allow: Vec::new(),
+            },
+        };
+        let stop = AtomicBool::new(false);
+        let (report, foreign) = std::thread::scope(|s| {
+            let session = s.spawn(|| run(&poser, &opts, Default::default(), &stop).unwrap());
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            let mine = s.spawn(|| send(&own, listen, signed.then(|| key.clone())));
+            // unkeyed, the first address heard binds the devices: the other set starts later
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            let foreign = send(&other, listen, None);
+            mine.join().unwrap();
+            (session.join().unwrap(), foreign)
+        });
+        assert_eq!(
+            report.refused, foreign.sent,
+            "signed {signed}: every foreign datagram"
+        );
+        let why = if signed { "not signed" } else { "not allowed" };
+        assert!(
+            report.refused_by_source.len() == 1 && report.refused_by_source[0].contains(why),
+            "{:?}",
+            report.refused_by_source
+        );
+        let (rec, _) = read_recording(&out).unwrap();
+        assert!(rec.frames.len() >= 145, "{} frames", rec.frames.len());
+        // the slots' resampling moves an orientation by a few mrad; the other set is far off
+        let off = |a: &ultrapose::signals::SensorFrame, b: &ultrapose::signals::SensorFrame| {
+            (0..6)
+                .filter(|&s| a.imu_valid[s])
+                .map(|s| a.ori[s].angle_between(b.ori[s]))
+                .fold(0.0f32, f32::max)
+        };
+        for (k, f) in rec.frames.iter().enumerate().take(own.frames.len()) {
+            let d = off(f, &own.frames[k]);
+            assert!(d < 0.01, "signed {signed}: frame {k} is {d} rad off");
+            assert!(
+                off(f, &other.frames[k]) > 0.05,
+                "frame {k}: the sets differ"
+            );
+        }
+    }
 }

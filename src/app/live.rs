@@ -70,6 +70,7 @@ impl LiveClient {
                     calibrate: None,
                     fuser: Default::default(),
                     status_every_s: f64::INFINITY,
+                    admission: Default::default(),
                 };
                 let result = crate::live::session::run_with(
                     &poser,

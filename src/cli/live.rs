@@ -28,6 +28,14 @@ pub(super) struct LiveArgs {
     /// the pose over both sides instead).
     #[arg(long, default_value_t = 0)]
     pub(super) lookahead: usize,
+    /// Take only datagrams signed with the key in this file (at least 16 bytes; the senders'
+    /// `replay --key` or bridge uses the same file).
+    #[arg(long)]
+    pub(super) key: Option<PathBuf>,
+    /// Take only this device from this address (DEVICE@IP or DEVICE@IP:PORT; repeat for each).
+    /// Without it, each device is bound to the address its first datagram comes from.
+    #[arg(long)]
+    pub(super) allow: Vec<crate::live::admission::AllowedSource>,
     #[command(flatten)]
     pub(super) sampling: SamplingArgs,
 }
@@ -54,6 +62,16 @@ pub(super) struct ReplayArgs {
     /// Send UWB every this many frames (3 = 20 Hz).
     #[arg(long, default_value_t = 3)]
     pub(super) uwb_every: usize,
+    /// Sign every datagram with the session key in this file.
+    #[arg(long)]
+    pub(super) key: Option<PathBuf>,
+}
+
+fn session_key(
+    file: Option<&PathBuf>,
+) -> anyhow::Result<Option<crate::live::protocol::SessionKey>> {
+    file.map(|f| crate::live::protocol::SessionKey::from_file(f).map_err(anyhow::Error::msg))
+        .transpose()
 }
 
 pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
@@ -73,6 +91,10 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         calibrate: args.calibrate,
         fuser: Default::default(),
         status_every_s: 1.0,
+        admission: crate::live::session::AdmissionSettings {
+            key: session_key(args.key.as_ref())?,
+            allow: args.allow.clone(),
+        },
     };
     let mut meta = crate::record::recording::Metadata::new();
     meta.entry("model".into())
@@ -118,6 +140,14 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         100.0 * r.cpu_seconds / r.wall_seconds.max(1e-9),
         r.wall_seconds
     );
+    println!("sources taken: {}", r.sources.join(", "));
+    if r.refused > 0 {
+        println!(
+            "refused {} datagrams: {}",
+            r.refused,
+            r.refused_by_source.join("; ")
+        );
+    }
     if r.record_error.is_some() {
         // the error itself, with the path, was said when it happened
         anyhow::bail!("the recording stopped early; posing went on to the end of the stream");
@@ -137,8 +167,9 @@ pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     };
     let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
     // frames are sent as they are read: a recording of any length replays in bounded memory
-    let mut sender =
-        crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp).map_err(sending)?;
+    let mut sender = crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp)
+        .map_err(sending)?
+        .signed(session_key(a.key.as_ref())?);
     crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
     let stats = sender.finish().map_err(sending)?;
     println!(

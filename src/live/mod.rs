@@ -1,8 +1,9 @@
-//! Live capture: the wire format, adapters for existing hardware streams, the clocks, aligning packets onto
-//! the model clock, calibration, the receiver, the online session that poses and records, and the
+//! Live capture: the wire format, adapters for existing hardware streams, who may feed a session,
+//! the clocks, aligning packets onto the model clock, calibration, the receiver, the online session that poses and records, and the
 //! replay sender that makes the whole path testable without hardware.
 
 pub mod adapters;
+pub mod admission;
 pub mod calibration;
 pub mod clock;
 pub mod fuser;

@@ -10,6 +10,9 @@ pub const KIND_IMU: u8 = 1;
 pub const KIND_UWB: u8 = 2;
 pub const HEADER_LEN: usize = 24;
 pub const MAX_DATAGRAM: usize = 512;
+/// Header flags (offset 22): the datagram ends in an HMAC-SHA256 tag ([`SessionKey`]).
+pub const SIGNED: u16 = 1;
+pub const TAG_LEN: usize = 32;
 
 /// How a device states its accelerations (converted to m/s², world frame, gravity removed here).
 pub mod acc_flags {
@@ -152,6 +155,69 @@ pub fn encode(p: &Packet) -> Vec<u8> {
     out
 }
 
+/// A session's shared secret: senders sign each datagram with it ([`SessionKey::encode`]) and a
+/// session given it takes only datagrams whose tag it verifies. The tag is HMAC-SHA256 over the
+/// header (with [`SIGNED`] set) and the entries, appended after them.
+#[derive(Clone)]
+pub struct SessionKey(Vec<u8>);
+
+/// Keys shorter than this are refused: a short secret is guessed.
+pub const MIN_KEY_LEN: usize = 16;
+
+impl SessionKey {
+    pub fn new(secret: &[u8]) -> Result<Self, String> {
+        if secret.len() < MIN_KEY_LEN {
+            return Err(format!(
+                "the key is {} bytes; at least {MIN_KEY_LEN} are needed",
+                secret.len()
+            ));
+        }
+        Ok(SessionKey(secret.to_vec()))
+    }
+
+    /// The key in a file (its bytes, a trailing newline dropped).
+    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
+        let bytes =
+            std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        let secret = bytes.strip_suffix(b"\n").unwrap_or(&bytes);
+        let secret = secret.strip_suffix(b"\r").unwrap_or(secret);
+        SessionKey::new(secret).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    fn mac(&self) -> hmac::Hmac<sha2::Sha256> {
+        use hmac::Mac;
+        hmac::Hmac::new_from_slice(&self.0).expect("HMAC takes keys of any length")
+    }
+
+    /// The datagram of `p`, signed.
+    pub fn encode(&self, p: &Packet) -> Vec<u8> {
+        use hmac::Mac;
+        let mut out = encode(p);
+        out[22..24].copy_from_slice(&SIGNED.to_le_bytes());
+        let mut mac = self.mac();
+        mac.update(&out);
+        out.extend_from_slice(&mac.finalize().into_bytes());
+        out
+    }
+
+    /// Whether `datagram` is signed with this key (the tag compared in constant time).
+    pub fn verify(&self, datagram: &[u8]) -> bool {
+        use hmac::Mac;
+        if !is_signed(datagram) || datagram.len() < HEADER_LEN + TAG_LEN {
+            return false;
+        }
+        let (body, tag) = datagram.split_at(datagram.len() - TAG_LEN);
+        let mut mac = self.mac();
+        mac.update(body);
+        mac.verify_slice(tag).is_ok()
+    }
+}
+
+/// Whether the header says a tag follows (it is checked only by [`SessionKey::verify`]).
+pub fn is_signed(datagram: &[u8]) -> bool {
+    datagram.len() >= HEADER_LEN && u16::from_le_bytes([datagram[22], datagram[23]]) & SIGNED != 0
+}
+
 fn f32_at(b: &[u8], at: usize) -> f32 {
     f32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
 }
@@ -168,6 +234,15 @@ pub fn decode(b: &[u8]) -> Result<Packet, DecodeError> {
     if b[4] != VERSION {
         return Err(DecodeError::Version(b[4]));
     }
+    // a signed datagram's tag follows its entries
+    let b = if is_signed(b) {
+        if b.len() < HEADER_LEN + TAG_LEN {
+            return Err(DecodeError::Short(b.len()));
+        }
+        &b[..b.len() - TAG_LEN]
+    } else {
+        b
+    };
     let kind = b[5];
     let device = u16::from_le_bytes([b[6], b[7]]);
     let sequence = u32::from_le_bytes(b[8..12].try_into().unwrap());

@@ -4,7 +4,7 @@
 //! The first frame is always delivered, so the receiver's clock starts on frame 0.
 
 use super::clock::unix_ns;
-use super::protocol::{ImuSample, Packet, Payload, UwbSample, encode};
+use super::protocol::{ImuSample, Packet, Payload, SessionKey, UwbSample, encode};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS};
 use crate::record::Recording;
 use crate::signals::SensorFrame;
@@ -114,6 +114,7 @@ pub struct Replayer {
     t0: Option<f64>,
     start: Instant,
     base: u64,
+    key: Option<SessionKey>,
 }
 
 impl Replayer {
@@ -138,7 +139,14 @@ impl Replayer {
             t0: None,
             start: Instant::now(),
             base: unix_ns(),
+            key: None,
         })
+    }
+
+    /// Signs every datagram with `key` (none: unsigned).
+    pub fn signed(mut self, key: Option<SessionKey>) -> Self {
+        self.key = key;
+        self
     }
 
     /// Schedules the next frame's datagrams and sends every datagram due before it.
@@ -180,7 +188,11 @@ impl Replayer {
             }
             // capture time on the sender's clock: when the sample was taken, i.e. its nominal time
             p.capture_ns = self.base + (p.capture_ns as f64 / self.rate) as u64;
-            self.sock.send_to(&encode(&p), self.to)?;
+            let datagram = match &self.key {
+                Some(k) => k.encode(&p),
+                None => encode(&p),
+            };
+            self.sock.send_to(&datagram, self.to)?;
             self.stats.sent += 1;
         }
         Ok(())

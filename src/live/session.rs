@@ -3,6 +3,7 @@
 //! second (a killed process loses at most that second). Status (rates, loss, latency) is printed
 //! and kept in the report.
 
+use super::admission::{Admission, AllowedSource};
 use super::calibration::{Calibration, CalibrationPose, CalibrationProgress, Calibrator};
 use super::clock::{cpu_seconds, unix_ns};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
@@ -17,8 +18,8 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Packets waiting for the poser; beyond this the receiver drops (and counts) them.
@@ -37,6 +38,16 @@ pub struct LiveOptions {
     pub calibrate: Option<CalibrationPose>,
     pub fuser: FuserConfig,
     pub status_every_s: f64,
+    /// Who may feed the session: the session key and the allowed sources.
+    pub admission: AdmissionSettings,
+}
+
+/// The session key (only datagrams signed with it are taken) and the allowed sources (none
+/// given: each device is bound to the address of its first datagram).
+#[derive(Clone, Default)]
+pub struct AdmissionSettings {
+    pub key: Option<super::protocol::SessionKey>,
+    pub allow: Vec<AllowedSource>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -51,6 +62,11 @@ pub struct LiveReport {
     pub posed_late: u64,
     pub malformed: u64,
     pub queue_dropped: u64,
+    /// Datagrams from sources the session does not take, in all and per source.
+    pub refused: u64,
+    pub refused_by_source: Vec<String>,
+    /// The sources taken, `device@address`.
+    pub sources: Vec<String>,
     /// Capture time → pose ready, per posed frame, ms.
     pub latency_ms: Vec<f64>,
     pub inference_ms: Vec<f64>,
@@ -76,12 +92,15 @@ impl LiveReport {
 struct Receiver_ {
     rx: Receiver<(Packet, u64)>,
     malformed: Arc<AtomicU64>,
+    admission: Arc<Mutex<Admission>>,
     dropped: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
 }
 
-fn spawn_receiver(listen: SocketAddr) -> std::io::Result<Receiver_> {
+fn spawn_receiver(listen: SocketAddr, admission: Admission) -> std::io::Result<Receiver_> {
     let sock = UdpSocket::bind(listen)?;
+    let admission = Arc::new(Mutex::new(admission));
+    let adm = admission.clone();
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;
     let (tx, rx) = bounded(QUEUE_CAPACITY);
     let malformed = Arc::new(AtomicU64::new(0));
@@ -93,12 +112,20 @@ fn spawn_receiver(listen: SocketAddr) -> std::io::Result<Receiver_> {
         .spawn(move || {
             let mut buf = [0u8; super::protocol::MAX_DATAGRAM + 1];
             while !s.load(Ordering::Relaxed) {
-                let Ok((n, _)) = sock.recv_from(&mut buf) else {
+                let Ok((n, from)) = sock.recv_from(&mut buf) else {
                     continue;
                 };
                 let now = unix_ns();
                 match decode(&buf[..n]) {
                     Ok(p) => {
+                        let admitted = adm.lock().unwrap_or_else(|e| e.into_inner()).admit(
+                            &buf[..n],
+                            p.device,
+                            from,
+                        );
+                        if !admitted {
+                            continue;
+                        }
                         if tx.try_send((p, now)).is_err() {
                             d.fetch_add(1, Ordering::Relaxed);
                         }
@@ -112,6 +139,7 @@ fn spawn_receiver(listen: SocketAddr) -> std::io::Result<Receiver_> {
     Ok(Receiver_ {
         rx,
         malformed,
+        admission,
         dropped,
         stop,
     })
@@ -183,7 +211,8 @@ pub fn run_with(
     control: Option<&Receiver<LiveControl>>,
     on_event: &mut dyn FnMut(SessionEvent),
 ) -> anyhow::Result<LiveReport> {
-    let recv = spawn_receiver(opts.listen)
+    let admission = Admission::new(opts.admission.key.clone(), opts.admission.allow.clone());
+    let recv = spawn_receiver(opts.listen, admission)
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
     let mut fuser = Fuser::new(opts.fuser);
     let mut posing = Posing::new(poser, opts, &mut metadata)?;
@@ -284,6 +313,12 @@ pub fn run_with(
     let mut report = posing.close()?;
     report.malformed = recv.malformed.load(Ordering::Relaxed);
     report.queue_dropped = recv.dropped.load(Ordering::Relaxed);
+    {
+        let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
+        report.refused = adm.refused_total();
+        report.refused_by_source = adm.refused_summary();
+        report.sources = adm.sources();
+    }
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
@@ -497,6 +532,13 @@ fn write_pose(
 
 /// The one-line status of a running session.
 fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
+    let refused = {
+        let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
+        match adm.refused_summary() {
+            r if r.is_empty() => String::new(),
+            r => format!("; refused {}", r.join(", ")),
+        }
+    };
     let devices: Vec<String> = fuser
         .devices
         .iter()
@@ -511,7 +553,7 @@ fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
         })
         .collect();
     format!(
-        "live: {} frames ({} gaps, {} posed, {} behind of which {} posed late), latency p50 {:.1} ms p99 {:.1} ms, inference {:.1} ms; {}; {} malformed, {} dropped from the queue",
+        "live: {} frames ({} gaps, {} posed, {} behind of which {} posed late), latency p50 {:.1} ms p99 {:.1} ms, inference {:.1} ms; {}; {} malformed, {} dropped from the queue{}",
         report.frames,
         report.gaps,
         report.posed,
@@ -522,6 +564,7 @@ fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
         LiveReport::percentile(&report.inference_ms, 0.5),
         devices.join("; "),
         recv.malformed.load(Ordering::Relaxed),
-        recv.dropped.load(Ordering::Relaxed)
+        recv.dropped.load(Ordering::Relaxed),
+        refused
     )
 }
