@@ -150,6 +150,58 @@ fn replay_and_check(lookahead: usize) {
 }
 
 #[test]
+fn sigterm_and_sigint_end_a_live_recording_cleanly() {
+    let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
+    let mut clip = demo.clone();
+    clip.frames.truncate(240);
+    let dir = tempfile::tempdir().unwrap();
+    for signal in [libc::SIGTERM, libc::SIGINT] {
+        let out = dir.path().join(format!("signal-{signal}.mcap"));
+        let addr = free_loopback_addr();
+        let live = std::process::Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+            .args(["live", "--listen", &addr, "--record", out.to_str().unwrap()])
+            .args([
+                "--steps",
+                "1",
+                "--refine-steps",
+                "0",
+                "--idle-timeout",
+                "60",
+            ])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        replay(
+            &clip,
+            addr.parse().unwrap(),
+            1.0,
+            3,
+            &Impairments::default(),
+        )
+        .unwrap();
+        // the stream has ended, the session still waits for more: the signal ends it
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        // SAFETY: signalling the child this test started
+        unsafe {
+            libc::kill(live.id() as libc::pid_t, signal);
+        }
+        let status = live.wait_with_output().unwrap().status;
+        assert!(status.success(), "signal {signal}: {status}");
+        let (rec, report) = read_recording(&out).unwrap();
+        assert!(
+            !report.truncated,
+            "signal {signal}: the file has its footer"
+        );
+        assert!(
+            rec.frames.len() >= 235,
+            "signal {signal}: {} frames",
+            rec.frames.len()
+        );
+    }
+}
+
+#[test]
 fn a_live_process_killed_mid_recording_leaves_a_readable_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("killed.mcap");

@@ -117,9 +117,9 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
             "calibration: get into a {pose:?}; the countdown starts when the sensors are streaming"
         );
     }
-    let stop = std::sync::atomic::AtomicBool::new(false);
+    stop_on_interrupt();
     let mut print = EventPrinter::default();
-    let r = run_with(&poser, &opts, meta, &stop, None, &mut |e| print.event(e))?;
+    let r = run_with(&poser, &opts, meta, &STOP, None, &mut |e| print.event(e))?;
     println!(
         "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
         r.frames,
@@ -156,6 +156,24 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         println!("recorded {}", p.display());
     }
     Ok(())
+}
+
+/// Set by SIGINT or SIGTERM: the session ends as at the end of the stream, and its recording is
+/// finished (summary and footer) before the command exits.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn on_interrupt(_: libc::c_int) {
+    // an atomic store is async-signal-safe
+    STOP.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+fn stop_on_interrupt() {
+    let handler = on_interrupt as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores into an atomic
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
 }
 
 pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
