@@ -1,7 +1,7 @@
 //! The AMC motion file: per frame the root's channels and each bone's dof values, evaluated
 //! through the ASF skeleton into joint positions and rotations.
 
-use super::{AmcFrame, Asf, parse_err};
+use super::{AmcFrame, Asf, content_lines, number, parse_err};
 use crate::motion_io::ImportError;
 use crate::motion_io::source::{SourceClip, SourceSkeleton, axis_rotation};
 use glam::{Quat, Vec3};
@@ -34,12 +34,7 @@ impl Asf {
         let mut degrees = self.degrees;
         let mut frames: Vec<AmcFrame> = Vec::new();
         let mut expect_frame = 1usize;
-        for (i, raw) in text.lines().enumerate() {
-            let ln = i + 1;
-            let line = raw.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
+        for (ln, line) in content_lines(text) {
             if let Some(rest) = line.strip_prefix(':') {
                 if rest.eq_ignore_ascii_case("RADIANS") {
                     degrees = false;
@@ -174,19 +169,5 @@ fn parse_values(
             ),
         ));
     }
-    let mut out = Vec::with_capacity(n);
-    for t in toks {
-        let v: f32 = t
-            .parse()
-            .map_err(|_| parse_err(file, line, format!("{what}: '{t}' is not a number")))?;
-        if !v.is_finite() {
-            return Err(parse_err(
-                file,
-                line,
-                format!("{what}: '{t}' is not a finite number"),
-            ));
-        }
-        out.push(v);
-    }
-    Ok(out)
+    toks.iter().map(|t| number(file, line, t, what)).collect()
 }

@@ -1,7 +1,7 @@
 //! The ASF skeleton file: units, the root's channel order and axis, each bone's direction,
 //! length, axis and dofs, and the hierarchy that orders them parents first.
 
-use super::{Asf, Bone, euler, floats, parse_err};
+use super::{Asf, Bone, content_lines, euler, floats, parse_err};
 use crate::motion_io::ImportError;
 use glam::{Quat, Vec3};
 use std::collections::HashMap;
@@ -199,12 +199,7 @@ impl Asf {
             hierarchy: Vec::new(),
         };
         let mut section = String::new();
-        for (i, raw) in text.lines().enumerate() {
-            let ln = i + 1;
-            let line = raw.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
+        for (ln, line) in content_lines(text) {
             if let Some(rest) = line.strip_prefix(':') {
                 // `:units` may carry values on following lines only
                 section = rest

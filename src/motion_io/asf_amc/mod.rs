@@ -72,6 +72,27 @@ fn parse_err(file: &Path, line: usize, msg: String) -> ImportError {
     }
 }
 
+/// One finite number of `what` on `line`.
+fn number(file: &Path, line: usize, t: &str, what: &str) -> Result<f32, ImportError> {
+    let v: f32 = t
+        .parse()
+        .map_err(|_| parse_err(file, line, format!("{what}: '{t}' is not a number")))?;
+    if !v.is_finite() {
+        let msg = format!("{what}: '{t}' is not a finite number");
+        return Err(parse_err(file, line, msg));
+    }
+    Ok(v)
+}
+
+/// The lines that say something: (line number, trimmed text), blank lines and `#` comments left
+/// out.
+fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
+        .enumerate()
+        .map(|(i, raw)| (i + 1, raw.trim()))
+        .filter(|(_, line)| !line.is_empty() && !line.starts_with('#'))
+}
+
 fn floats<const N: usize>(
     file: &Path,
     line: usize,
@@ -87,18 +108,12 @@ fn floats<const N: usize>(
     }
     let mut out = [0.0; N];
     for (o, t) in out.iter_mut().zip(toks) {
-        let v: f32 = t
-            .trim_matches(|c| c == '(' || c == ')' || c == ',')
-            .parse()
-            .map_err(|_| parse_err(file, line, format!("{what}: '{t}' is not a number")))?;
-        if !v.is_finite() {
-            return Err(parse_err(
-                file,
-                line,
-                format!("{what}: '{t}' is not a finite number"),
-            ));
-        }
-        *o = v;
+        *o = number(
+            file,
+            line,
+            t.trim_matches(|c| c == '(' || c == ')' || c == ','),
+            what,
+        )?;
     }
     Ok(out)
 }
