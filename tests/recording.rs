@@ -84,6 +84,7 @@ fn sample_recording(n: usize) -> Recording {
                 guidance_sigma: 4.5,
                 refine_steps: 3,
                 orientation_weight: 7.5,
+                noise_aware: true,
             },
             driver: "offline".into(),
             inference_ms: (0..n).map(|i| i as f32 * 0.25).collect(),
@@ -113,6 +114,7 @@ fn sample_recording(n: usize) -> Recording {
                 guidance_sigma: 4.5,
                 refine_steps: 10,
                 orientation_weight: 7.5,
+                noise_aware: false,
             },
         }],
         receive_ns: (0..n)

@@ -127,6 +127,10 @@ pub struct SamplingArgs {
     /// Weight of the IMU-orientation term of the guidance (0: UWB distances only).
     #[arg(long)]
     pub orientation_weight: Option<f32>,
+    /// Noise-aware distance term (true or false): each pair weighed by its expected noise, held
+    /// samples not counted again, measured distances far longer than the pose taken as outliers.
+    #[arg(long)]
+    pub noise_aware: Option<bool>,
 }
 
 impl SamplingArgs {
@@ -168,6 +172,9 @@ impl SamplingArgs {
         }
         if let Some(v) = self.orientation_weight {
             s.orientation_weight = v;
+        }
+        if let Some(v) = self.noise_aware {
+            s.noise_aware = v;
         }
         s
     }

@@ -28,6 +28,7 @@ use crate::body::sensors::{
 };
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
 use crate::signals::SensorFrame;
+use crate::signals::noise::UWB_PAIR_SIGMA;
 use crate::signals::normalize::root_relative;
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
@@ -48,6 +49,9 @@ pub struct Guidance {
     /// Per frame: measured distances (m) and their weights (1 valid, 0 not).
     measured: Vec<[f32; NUM_PAIRS]>,
     mask: Vec<[f32; NUM_PAIRS]>,
+    /// Per pair: how far (m) a measured distance may exceed the pose's before the excess counts
+    /// as an outlier (linearly, Huber's loss, rather than squared); infinite: never.
+    outlier_from: [f32; NUM_PAIRS],
     /// Per frame: measured root-relative orientations of the five non-root sensors and whether
     /// each counts.
     orientations: Vec<[Mat3; ROOT_SENSOR]>,
@@ -58,6 +62,34 @@ pub struct Guidance {
     orientation_weight: f32,
     /// The unsmoothed gradient, reused across calls.
     scratch: std::sync::Mutex<Vec<f32>>,
+}
+
+/// How much each pair's distance is trusted: with `noise_aware`, in proportion to 1/σ² of the
+/// noise model's per-pair table (normalised to a mean weight of 1), and only where the sample is
+/// fresh (a held repeat is not new evidence); otherwise 1 for every valid pair.
+fn distance_weights(
+    frames: &[SensorFrame],
+    use_distances: bool,
+    noise_aware: bool,
+) -> Vec<[f32; NUM_PAIRS]> {
+    let inv_var = UWB_PAIR_SIGMA.map(|s| 1.0 / (s * s));
+    let mean_inv_var = inv_var.iter().sum::<f32>() / NUM_PAIRS as f32;
+    frames
+        .iter()
+        .enumerate()
+        .map(|(n, f)| {
+            let counted = if noise_aware {
+                f.fresh_pairs(n.checked_sub(1).map(|p| &frames[p]))
+            } else {
+                f.uwb_valid
+            };
+            std::array::from_fn(|k| match (counted[k] && use_distances, noise_aware) {
+                (false, _) => 0.0,
+                (true, true) => inv_var[k] / mean_inv_var,
+                (true, false) => 1.0,
+            })
+        })
+        .collect()
 }
 
 /// Gram–Schmidt decoding of one 6D rotation (columns c0, c1, c0×c1), norms clamped at
@@ -180,10 +212,12 @@ impl Guidance {
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
             sites: site_terms,
             measured: frames.iter().map(|f| f.dist).collect(),
-            mask: frames
-                .iter()
-                .map(|f| f.uwb_valid.map(|v| (v && use_distances) as u8 as f32))
-                .collect(),
+            mask: distance_weights(frames, use_distances, settings.noise_aware),
+            outlier_from: if settings.noise_aware {
+                UWB_PAIR_SIGMA
+            } else {
+                [f32::INFINITY; NUM_PAIRS]
+            },
             orientations,
             orientation_mask,
             // over one frame (the online driver's row) smoothing in time is the identity
@@ -229,8 +263,16 @@ impl Guidance {
             let delta = site[i] - site[j];
             let d = (delta.length_squared() + 1e-12).sqrt();
             let e = d - self.measured[n][k];
-            loss += dist_scale * self.mask[n][k] * e * e;
-            let gd = 2.0 * dist_scale * self.mask[n][k] * e / d;
+            // UWB errors lengthen ranges (body shadowing, NLOS, the positive-only UIP noise):
+            // a measurement far longer than the pose is more likely wrong than the pose
+            let h = self.outlier_from[k];
+            let (l, de) = if e >= -h {
+                (e * e, 2.0 * e)
+            } else {
+                (h * (-2.0 * e - h), -2.0 * h)
+            };
+            loss += dist_scale * self.mask[n][k] * l;
+            let gd = dist_scale * self.mask[n][k] * de / d;
             d_site[i] += gd * delta;
             d_site[j] -= gd * delta;
         }
@@ -336,11 +378,13 @@ mod tests {
     use candle_core::{D, Device, IndexOp, Result, Tensor, Var};
     use glam::Quat;
 
-    /// Settings with the gradient unsmoothed, so each frame's gradient is its own.
+    /// Settings with the gradient unsmoothed, so each frame's gradient is its own, and the plain
+    /// distance term (the reference's loss).
     fn unsmoothed(orientation_weight: f32) -> SampleSettings {
         SampleSettings {
             orientation_weight,
             guidance_sigma: 0.0,
+            noise_aware: false,
             ..Default::default()
         }
     }
@@ -516,6 +560,74 @@ mod tests {
             let want = if idx % MOTION_DIM < 6 { 0.0 } else { fd };
             assert!(
                 (grad[idx] as f64 - want).abs() < 2e-2 * want.abs().max(1.0),
+                "index {idx}: reverse pass {} vs fd {fd}",
+                grad[idx]
+            );
+        }
+    }
+
+    #[test]
+    fn noise_aware_weights_follow_the_noise_table_and_skip_held_samples() {
+        let skel = Skeleton::smpl_male();
+        let sites = SensorSites::from_offsets(skel);
+        let settings = SampleSettings {
+            noise_aware: true,
+            ..unsmoothed(0.0)
+        };
+        let (g, _) = setup(3, 3, &settings);
+        let mut frames: Vec<SensorFrame> = g
+            .measured
+            .iter()
+            .map(|d| SensorFrame {
+                dist: *d,
+                uwb_valid: [true; NUM_PAIRS],
+                ..SensorFrame::empty(0.0)
+            })
+            .collect();
+        // frame 1 holds frame 0's distances, as 20 Hz UWB in a 60 Hz stream does
+        frames[1].dist = frames[0].dist;
+        let g = Guidance::new(skel, &sites, &frames, true, &settings, 3).unwrap();
+        let w = &g.mask;
+        assert!((w[0].iter().sum::<f32>() / NUM_PAIRS as f32 - 1.0).abs() < 1e-5);
+        for k in 0..NUM_PAIRS {
+            let want = (UWB_PAIR_SIGMA[0] / UWB_PAIR_SIGMA[k]).powi(2);
+            assert!((w[0][k] / w[0][0] - want).abs() < 1e-4, "pair {k}");
+            assert_eq!(w[1][k], 0.0, "held pair {k}");
+            assert_eq!(w[2][k], w[0][k], "fresh again, pair {k}");
+        }
+    }
+
+    #[test]
+    fn a_measured_distance_far_longer_than_the_pose_pulls_linearly() {
+        let settings = SampleSettings {
+            noise_aware: true,
+            ..unsmoothed(0.0)
+        };
+        let (aware, x0) = setup(2, 2, &settings);
+        let (plain, _) = setup(2, 2, &unsmoothed(0.0));
+        let longer = |g: Guidance, by: f32| Guidance {
+            measured: g.measured.iter().map(|m| m.map(|d| d + by)).collect(),
+            ..g
+        };
+        // past σ the loss grows linearly: from 0.5 m to 1 m it doubles, not quadruples
+        let (a1, a2) = (longer(aware, 0.5), longer(setup(2, 2, &settings).0, 1.0));
+        let ratio = a2.loss(&x0) / a1.loss(&x0);
+        assert!((1.8..2.2).contains(&ratio), "{ratio}");
+        let p = longer(plain, 1.0);
+        assert!(a2.loss(&x0) < 0.25 * p.loss(&x0));
+        // and the reverse pass follows the linear branch
+        let x = perturbed(&x0, 0.05, 9);
+        let grad = gradient(&a2, &x);
+        let h = 1e-3f32;
+        for idx in [6 * 4 + 1, 6 * 18 + 3, MOTION_DIM + 6 * 16 + 2] {
+            let eval = |delta: f32| {
+                let mut v = x.clone();
+                v[idx] += delta;
+                a2.loss(&v)
+            };
+            let fd = -(eval(h) - eval(-h)) / (2.0 * h as f64);
+            assert!(
+                (grad[idx] as f64 - fd).abs() < 2e-2 * fd.abs().max(1.0),
                 "index {idx}: reverse pass {} vs fd {fd}",
                 grad[idx]
             );

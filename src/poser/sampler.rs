@@ -44,6 +44,14 @@ pub struct SampleSettings {
     /// Weight of the IMU-orientation term of the guidance loss (0: distances only, as the paper).
     #[serde(default = "default_orientation_weight")]
     pub orientation_weight: f32,
+    /// Noise-aware distance term: each pair weighed by its expected noise, held samples not
+    /// counted again, a measured distance far longer than the pose taken as an outlier.
+    #[serde(default = "default_noise_aware")]
+    pub noise_aware: bool,
+}
+
+fn default_noise_aware() -> bool {
+    true
 }
 
 fn default_guidance_sigma() -> f32 {
@@ -62,7 +70,7 @@ impl SampleSettings {
     /// One line for status panels and event logs.
     pub fn summary(&self) -> String {
         format!(
-            "{} {} steps, λ {}, guided steps ≤ {}, refine {}, orientation weight {}, σ {}, seed {}",
+            "{} {} steps, λ {}, guided steps ≤ {}, refine {}, orientation weight {}, σ {}, seed {}{}",
             self.sampler,
             self.steps,
             self.lambda,
@@ -70,7 +78,12 @@ impl SampleSettings {
             self.refine_steps,
             self.orientation_weight,
             self.guidance_sigma,
-            self.seed
+            self.seed,
+            if self.noise_aware {
+                ", noise-aware"
+            } else {
+                ""
+            }
         )
     }
 }
@@ -94,6 +107,7 @@ impl Default for SampleSettings {
             guidance_sigma: default_guidance_sigma(),
             refine_steps: default_refine_steps(),
             orientation_weight: default_orientation_weight(),
+            noise_aware: default_noise_aware(),
         }
     }
 }

@@ -486,6 +486,7 @@ fn sample_settings(s: &proto::PoseSettings) -> SampleSettings {
         guidance_sigma: s.guidance_sigma,
         refine_steps: s.refine_steps as usize,
         orientation_weight: s.orientation_weight,
+        noise_aware: s.noise_aware,
     }
 }
 

@@ -435,6 +435,7 @@ pub fn pose_settings(model: &str, driver: &str, s: &SampleSettings) -> proto::Po
         guidance_sigma: s.guidance_sigma,
         refine_steps: s.refine_steps as u32,
         orientation_weight: s.orientation_weight,
+        noise_aware: s.noise_aware,
     }
 }
 

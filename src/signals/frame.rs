@@ -52,6 +52,18 @@ impl SensorFrame {
         self.uwb_valid.iter().filter(|v| **v).count()
     }
 
+    /// The valid pairs that hold a new sample, not `before`'s again: sample-and-hold (the 20 Hz
+    /// UWB of a 60 Hz stream, the live fuser's hold) repeats a distance bit for bit, where a new
+    /// measurement practically never does.
+    pub fn fresh_pairs(&self, before: Option<&SensorFrame>) -> [bool; NUM_PAIRS] {
+        std::array::from_fn(|k| {
+            self.uwb_valid[k]
+                && !before.is_some_and(|b| {
+                    b.uwb_valid[k] && b.dist[k].to_bits() == self.dist[k].to_bits()
+                })
+        })
+    }
+
     /// A frame with any non-finite value marked invalid (and zeroed) rather than passed on.
     /// Returns the frame and whether anything was rejected.
     pub fn sanitized(mut self) -> (Self, bool) {

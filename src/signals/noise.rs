@@ -27,6 +27,17 @@ pub const UIP_UWB_SIGMA: [f32; NUM_PAIRS] = [
     0.09, 0.075, 0.075, 0.05, 0.06, 0.075, 0.075, 0.05, 0.06, 0.06, 0.085, 0.03, 0.085, 0.03, 0.04,
 ];
 pub const UIP_UWB_SCALE: f32 = 1.5;
+/// The expected σ of each pair's distance noise (m): the UIP-DB table at the `uip` model's scale.
+/// The noise-aware guidance weighs each pair by it.
+pub const UWB_PAIR_SIGMA: [f32; NUM_PAIRS] = {
+    let mut s = UIP_UWB_SIGMA;
+    let mut k = 0;
+    while k < NUM_PAIRS {
+        s[k] *= UIP_UWB_SCALE;
+        k += 1;
+    }
+    s
+};
 pub const UIP_ACC_SIGMA_G: f32 = 0.6;
 pub const UIP_ORI_SIGMA_RAD: f32 = 0.15;
 pub const UIP_ORI_BIAS_SIGMA_RAD: f32 = 0.05453;

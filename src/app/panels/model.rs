@@ -79,6 +79,8 @@ impl ModelPanel {
             egui::Slider::new(&mut s.guidance_sigma, 0.0..=12.0)
                 .text("guidance smoothing σ (frames)"),
         );
+        ui.checkbox(&mut s.noise_aware, "noise-aware distances")
+            .on_hover_text("each pair weighed by its expected noise (σ of the UIP table), held samples not counted again, a measured distance far longer than the pose taken as an outlier");
         ui.add(egui::DragValue::new(&mut s.seed).prefix("seed "));
         let changed = *s != before;
         ui.horizontal(|ui| {
