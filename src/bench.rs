@@ -365,7 +365,10 @@ fn online_driver(
     let mut per: Vec<f64> = frames
         .iter()
         .take(2 * cfg.window + 60)
-        .map(|f| op.push(f).map(|p| p.map_or(0.0, |p| p.inference_ms as f64)))
+        .map(|f| {
+            op.push(f)
+                .map(|p| p.map_or(0.0, |p| p.pose.inference_ms as f64))
+        })
         .collect::<candle_core::Result<_>>()?;
     per.sort_by(f64::total_cmp);
     push(

@@ -123,8 +123,8 @@ fn replay_and_check(lookahead: usize) {
         .collect();
     posed.extend(reference.finish());
     for p in posed {
-        rots.push(p.local_rot);
-        roots.push(p.root);
+        rots.push(p.pose.local_rot);
+        roots.push(p.pose.root);
     }
     let ref_motion = ultrapose::body::Motion::new(60.0, rots, roots);
     let offline = per_frame(&ref_motion, Some(&gt.slice(0..n)), None, skel, &sites);

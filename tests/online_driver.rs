@@ -117,7 +117,7 @@ fn a_lookahead_delays_every_pose_by_its_frames_and_the_end_flushes_them() {
     posed.extend(online.finish());
     let order: Vec<usize> = posed.iter().map(|p| p.frame).collect();
     assert_eq!(order, (0..40).collect::<Vec<_>>());
-    assert!(posed.iter().all(|p| p.root.is_finite()));
+    assert!(posed.iter().all(|p| p.pose.root.is_finite()));
 }
 
 #[test]
@@ -140,7 +140,8 @@ fn new_sampling_settings_apply_from_the_next_frame_even_with_other_steps() {
             online.push(f).unwrap().unwrap(),
             reference.push(f).unwrap().unwrap(),
         );
-        let moved = (a.root - b.root).length() + (a.local_rot[18].dot(b.local_rot[18]) - 1.0).abs();
+        let moved = (a.pose.root - b.pose.root).length()
+            + (a.pose.local_rot[18].dot(b.pose.local_rot[18]) - 1.0).abs();
         // (two drivers on the same frames agree to rounding)
         if i < 30 {
             assert!(

@@ -169,8 +169,12 @@ impl LiveView {
             self.gaps += 1;
         }
         if let Some(p) = &f.pose {
-            self.pose = Some(crate::body::forward_kinematics(skel, &p.local_rot, p.root));
-            self.inference_ms.push_back(p.inference_ms as f64);
+            self.pose = Some(crate::body::forward_kinematics(
+                skel,
+                &p.pose.local_rot,
+                p.pose.root,
+            ));
+            self.inference_ms.push_back(p.pose.inference_ms as f64);
             self.undrawn = f.ready_ns;
         }
         if let Some(l) = f.latency_ms {

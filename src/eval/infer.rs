@@ -91,18 +91,9 @@ impl<W: Write + Seek> PosedWriter<'_, W> {
         if let Some((rot, root)) = gt {
             w.write_ground_truth(i, t, recv, rot, root)?;
         }
-        w.write_prediction(
-            i,
-            t,
-            recv,
-            &p.local_rot,
-            p.root,
-            p.contacts,
-            &self.pose,
-            p.inference_ms,
-        )?;
+        w.write_prediction(i, t, recv, &p.pose, &self.pose)?;
         let score = frame_score(
-            (&p.local_rot, p.root),
+            (&p.pose.local_rot, p.pose.root),
             gt,
             Some(&f.sensor),
             &self.poser.skeleton,

@@ -23,14 +23,17 @@ pub fn predict(
         posed.extend(driver.push(f)?);
     }
     posed.extend(driver.finish()?);
-    let (rots, roots) = posed.iter().map(|p| (p.local_rot, p.root)).unzip();
+    let (rots, roots) = posed
+        .iter()
+        .map(|p| (p.pose.local_rot, p.pose.root))
+        .unzip();
     Ok(Prediction {
         motion: Motion::new(crate::body::motion::MODEL_FPS, rots, roots),
-        contacts: posed.iter().map(|p| p.contacts).collect(),
+        contacts: posed.iter().map(|p| p.pose.contacts).collect(),
         model: poser.model.info.name.clone(),
         settings: settings.clone(),
         driver: name.into(),
-        inference_ms: posed.iter().map(|p| p.inference_ms).collect(),
+        inference_ms: posed.iter().map(|p| p.pose.inference_ms).collect(),
     })
 }
 

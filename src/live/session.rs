@@ -145,6 +145,18 @@ fn spawn_receiver(listen: SocketAddr, admission: Admission) -> std::io::Result<R
     })
 }
 
+impl Receiver_ {
+    /// What the receiver dropped, and whom it took, into `report`.
+    fn count_into(&self, report: &mut LiveReport) {
+        report.malformed = self.malformed.load(Ordering::Relaxed);
+        report.queue_dropped = self.dropped.load(Ordering::Relaxed);
+        let adm = self.admission.lock().unwrap_or_else(|e| e.into_inner());
+        report.refused = adm.refused_total();
+        report.refused_by_source = adm.refused_summary();
+        report.sources = adm.sources();
+    }
+}
+
 /// What a caller tells a running session (the app's live panel).
 #[derive(Clone, Debug)]
 pub enum LiveControl {
@@ -311,14 +323,7 @@ pub fn run_with(
         }
     }
     let mut report = posing.close()?;
-    report.malformed = recv.malformed.load(Ordering::Relaxed);
-    report.queue_dropped = recv.dropped.load(Ordering::Relaxed);
-    {
-        let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
-        report.refused = adm.refused_total();
-        report.refused_by_source = adm.refused_summary();
-        report.sources = adm.sources();
-    }
+    recv.count_into(&mut report);
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
@@ -497,7 +502,7 @@ impl<'p> Posing<'p> {
         // the frames posed while behind, just before this one, are recorded with it
         report.posed_late += unposed.len() as u64;
         report.posed += 1;
-        report.inference_ms.push(pose.inference_ms as f64);
+        report.inference_ms.push(pose.pose.inference_ms as f64);
         for ((index, time, capture_ns), p) in unposed.drain(..).chain([(of, pose)]) {
             report
                 .latency_ms
@@ -516,18 +521,7 @@ fn write_pose(
     p: &PosedFrame,
     settings: &crate::record::proto::PoseSettings,
 ) {
-    recorder.write(|w| {
-        w.write_prediction(
-            index,
-            time,
-            ready_ns,
-            &p.local_rot,
-            p.root,
-            p.contacts,
-            settings,
-            p.inference_ms,
-        )
-    });
+    recorder.write(|w| w.write_prediction(index, time, ready_ns, &p.pose, settings));
 }
 
 /// The one-line status of a running session.

@@ -238,10 +238,13 @@ impl Poser {
         if let Some(p) = hooks.progress {
             p(n, n);
         }
-        let (rots, roots) = posed.iter().map(|p| (p.local_rot, p.root)).unzip();
+        let (rots, roots) = posed
+            .iter()
+            .map(|p| (p.pose.local_rot, p.pose.root))
+            .unzip();
         Ok(PosedSequence {
             motion: Motion::new(MODEL_FPS, rots, roots),
-            contacts: posed.iter().map(|p| p.contacts).collect(),
+            contacts: posed.iter().map(|p| p.pose.contacts).collect(),
             layouts: posed.iter().map(|p| p.layout).collect(),
             oriented: posed.iter().map(|p| p.oriented).collect(),
             imu_only_frames,
@@ -250,20 +253,40 @@ impl Poser {
     }
 }
 
-/// One posed frame, from either driver.
+/// One frame's pose, as the poser makes it and a recording stores it (a prediction or the
+/// ground truth): what record, eval, live and the app carry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FramePose {
+    pub local_rot: [Quat; NUM_JOINTS],
+    pub root: Vec3,
+    pub contacts: [f32; 4],
+    /// Time spent posing it, ms (offline: its window's, shared over the window's frames; 0 for
+    /// ground truth).
+    pub inference_ms: f32,
+}
+
+impl Default for FramePose {
+    fn default() -> Self {
+        FramePose {
+            local_rot: [Quat::IDENTITY; NUM_JOINTS],
+            root: Vec3::ZERO,
+            contacts: [0.0; 4],
+            inference_ms: 0.0,
+        }
+    }
+}
+
+/// One posed frame, from either driver: its pose, and the layouts it was posed from (what the
+/// app's layout panel and the live view draw).
 #[derive(Clone, Copy, Debug)]
 pub struct PosedFrame {
     /// The frame it poses, counted from the driver's first.
     pub frame: usize,
-    pub local_rot: [Quat; NUM_JOINTS],
-    pub root: Vec3,
-    pub contacts: [f32; 4],
+    pub pose: FramePose,
     /// The canonical MDS layout and its mirror (`None` without UWB).
     pub layout: Option<LayoutPair>,
     /// The Rotation Estimator's oriented layout P (pelvis-relative, world axes).
     pub oriented: [Vec3; NUM_SENSORS],
-    /// Time spent posing it, ms (offline: its window's, shared over the window's frames).
-    pub inference_ms: f32,
 }
 
 /// A sampled row waiting for the smoothing to see the rows after it.
@@ -422,12 +445,14 @@ impl<'a> SequencePoser<'a> {
             let (local_rot, root, contacts) = decode_frame(&row, Vec3::ZERO);
             out.push(PosedFrame {
                 frame: f,
-                local_rot,
-                root,
-                contacts,
+                pose: FramePose {
+                    local_rot,
+                    root,
+                    contacts,
+                    inference_ms: here.inference_ms,
+                },
                 layout: here.layout,
                 oriented: here.oriented,
-                inference_ms: here.inference_ms,
             });
             self.emitted += 1;
         }

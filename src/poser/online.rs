@@ -17,7 +17,7 @@
 //! the root blends over from one to the other instead of stepping.
 
 use super::config::MOTION_DIM;
-use super::driver::{PosedFrame, Poser, inputs};
+use super::driver::{FramePose, PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
@@ -374,12 +374,14 @@ fn emit(
     let (local_rot, root, contacts) = decode_frame(row, Vec3::ZERO);
     PosedFrame {
         frame,
-        local_rot,
-        root,
-        contacts,
+        pose: FramePose {
+            local_rot,
+            root,
+            contacts,
+            inference_ms: (start.elapsed().as_secs_f64() * 1000.0) as f32,
+        },
         layout,
         oriented,
-        inference_ms: (start.elapsed().as_secs_f64() * 1000.0) as f32,
     }
 }
 

@@ -11,6 +11,7 @@ use super::topics;
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::body::skeleton::NUM_JOINTS;
+pub use crate::poser::driver::FramePose;
 use crate::poser::sampler::{SampleSettings, Sampler};
 use crate::signals::SensorFrame;
 use glam::{Quat, Vec3};
@@ -18,26 +19,6 @@ use prost::Message;
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::{Path, PathBuf};
-
-/// A pose as a recording stores it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FramePose {
-    pub local_rot: [Quat; NUM_JOINTS],
-    pub root: Vec3,
-    pub contact: [f32; 4],
-    pub inference_ms: f32,
-}
-
-impl Default for FramePose {
-    fn default() -> Self {
-        FramePose {
-            local_rot: [Quat::IDENTITY; NUM_JOINTS],
-            root: Vec3::ZERO,
-            contact: [0.0; 4],
-            inference_ms: 0.0,
-        }
-    }
-}
 
 /// One frame of a recording, with what the file holds for it.
 #[derive(Clone, Debug)]
@@ -229,7 +210,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                 let pose = FramePose {
                     local_rot: std::array::from_fn(|j| wxyz_quat(&m.local_rotation_wxyz[4 * j..])),
                     root: Vec3::from_slice(&m.root_position),
-                    contact,
+                    contacts: contact,
                     inference_ms: m.inference_ms,
                 };
                 let gt = topic == topics::GT_POSE;
@@ -456,7 +437,7 @@ impl HeldPoses {
         }
         self.rots.push(self.last.local_rot);
         self.roots.push(self.last.root);
-        self.contacts.push(self.last.contact);
+        self.contacts.push(self.last.contacts);
         self.ms
             .push(if fresh { self.last.inference_ms } else { 0.0 });
     }

@@ -11,6 +11,7 @@ use super::topics;
 use crate::body::fk::forward_kinematics;
 use crate::body::sensors::SensorSites;
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
+use crate::poser::driver::FramePose;
 use crate::poser::sampler::SampleSettings;
 use crate::signals::SensorFrame;
 use foxglove::Encode;
@@ -296,18 +297,16 @@ impl<W: Write + Seek> RecordingWriter<W> {
         index: u64,
         time: f64,
         receive_ns: u64,
-        local: &[Quat; NUM_JOINTS],
-        root: Vec3,
-        contacts: [f32; 4],
+        pose: &FramePose,
         settings: &proto::PoseSettings,
-        inference_ms: f32,
     ) -> Result<(), RecordError> {
         let t = ns(time);
+        let (local, root) = (&pose.local_rot, pose.root);
         let p = forward_kinematics(&self.skel, local, root);
         let mut msg = Self::body_pose(index, time, local, root, &p);
-        msg.contact = contacts.to_vec();
+        msg.contact = pose.contacts.to_vec();
         msg.settings = Some(settings.clone());
-        msg.inference_ms = inference_ms;
+        msg.inference_ms = pose.inference_ms;
         self.put(self.ch.pred_pose, receive_ns, t, &msg.encode_to_vec())?;
         self.put_fox(
             self.ch.tf,
@@ -479,18 +478,14 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
             rec.prediction.as_ref().filter(|p| i < p.motion.len()),
             &settings,
         ) {
-            let ms = p.inference_ms.get(i).copied().unwrap_or(0.0);
-            w.write_prediction(
-                idx,
-                f.time,
-                recv,
-                &p.motion.local_rot[i],
-                p.motion.root[i],
-                p.contacts.get(i).copied().unwrap_or_default(),
-                s,
-                ms,
-            )
-            .map_err(file)?;
+            let pose = FramePose {
+                local_rot: p.motion.local_rot[i],
+                root: p.motion.root[i],
+                contacts: p.contacts.get(i).copied().unwrap_or_default(),
+                inference_ms: p.inference_ms.get(i).copied().unwrap_or(0.0),
+            };
+            w.write_prediction(idx, f.time, recv, &pose, s)
+                .map_err(file)?;
         }
         if let Some(s) = rec.scores.get(i) {
             w.write_score(idx, f.time, recv, s).map_err(file)?;
