@@ -71,6 +71,9 @@ pub(super) struct EvalArgs {
     /// Print every sequence, not just the mean.
     #[arg(long)]
     pub(super) rows: bool,
+    /// Also print the mean's errors joint by joint (where the error sits).
+    #[arg(long)]
+    pub(super) per_joint: bool,
     /// Write the report as JSON.
     #[arg(long)]
     pub(super) json: Option<PathBuf>,
@@ -180,6 +183,9 @@ pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
         model.save_config(&args.driver.sampling.model)?;
     }
     print!("{}", report.table(args.rows));
+    if args.per_joint {
+        print!("\n{}", report.joint_table());
+    }
     if let Some(j) = &args.json {
         std::fs::write(j, serde_json::to_string_pretty(&report)? + "\n")
             .with_context(|| format!("writing {}", j.display()))?;

@@ -45,6 +45,12 @@ pub struct SequenceMetrics {
     /// cm; `None` without valid UWB pairs
     pub uwb_violation_mean_cm: Option<f64>,
     pub uwb_violation_max_cm: Option<f64>,
+    /// Per joint (SMPL order): position error after root alignment, cm, and global angle error,
+    /// degrees (the ignored joints follow their parents).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub joint_cm: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub joint_deg: Vec<f64>,
 }
 
 /// A pose as the protocol scores it: the ignored joints set to identity.
@@ -65,19 +71,22 @@ fn protocol_poses(m: &Motion, skel: &Skeleton) -> Vec<Pose> {
         .collect()
 }
 
-fn frame_errors(p: &Pose, t: &Pose) -> (f64, f64, f64) {
+/// Each joint's position error after aligning the roots (m) and global angle error (degrees).
+fn joint_errors(p: &Pose, t: &Pose) -> [(f64, f64); NUM_JOINTS] {
     let align = t.joints[0] - p.joints[0];
-    let mut je = 0.0;
-    let mut gae = 0.0;
-    let mut sip = 0.0;
-    for j in 0..NUM_JOINTS {
-        je += (p.joints[j] + align - t.joints[j]).length() as f64;
-        let a = angle_between(p.global_rot[j], t.global_rot[j]).to_degrees() as f64;
-        gae += a;
-        if SIP_JOINTS.contains(&j) {
-            sip += a;
-        }
-    }
+    std::array::from_fn(|j| {
+        (
+            (p.joints[j] + align - t.joints[j]).length() as f64,
+            angle_between(p.global_rot[j], t.global_rot[j]).to_degrees() as f64,
+        )
+    })
+}
+
+/// One frame's mean position error (m), mean angle error and SIP (degrees).
+fn frame_errors(p: &Pose, t: &Pose) -> (f64, f64, f64) {
+    let e = joint_errors(p, t);
+    let (je, gae) = e.iter().fold((0.0, 0.0), |(a, b), e| (a + e.0, b + e.1));
+    let sip: f64 = SIP_JOINTS.iter().map(|&j| e[j].1).sum();
     (
         je / NUM_JOINTS as f64,
         gae / NUM_JOINTS as f64,
@@ -167,22 +176,28 @@ pub fn evaluate_sequence(
     let (pred, gt) = (pred.slice(0..n), gt.slice(0..n));
     let pp = protocol_poses(&pred, skel);
     let pt = protocol_poses(&gt, skel);
-    let (mut je, mut gae, mut sip) = (0.0, 0.0, 0.0);
+    let mut joint = [(0.0, 0.0); NUM_JOINTS];
     for (p, t) in pp.iter().zip(&pt) {
-        let (a, b, c) = frame_errors(p, t);
-        je += a;
-        gae += b;
-        sip += c;
+        for (sum, e) in joint.iter_mut().zip(joint_errors(p, t)) {
+            sum.0 += e.0;
+            sum.1 += e.1;
+        }
     }
     let nf = n.max(1) as f64;
+    let joint_cm: Vec<f64> = joint.iter().map(|e| 100.0 * e.0 / nf).collect();
+    let joint_deg: Vec<f64> = joint.iter().map(|e| e.1 / nf).collect();
+    let mean = |v: &[f64], of: &mut dyn Iterator<Item = usize>| {
+        let (sum, k) = of.fold((0.0, 0), |(s, k), j| (s + v[j], k + 1));
+        sum / k as f64
+    };
     let v = frames.map(|f| violations(&pred, skel, sites, f));
     let all: Vec<f32> = v.iter().flatten().flatten().copied().collect();
     SequenceMetrics {
         name: name.to_owned(),
         frames: n,
-        sip_deg: sip / nf,
-        angle_deg: gae / nf,
-        jpe_cm: 100.0 * je / nf,
+        sip_deg: mean(&joint_deg, &mut SIP_JOINTS.into_iter()),
+        angle_deg: mean(&joint_deg, &mut (0..NUM_JOINTS)),
+        jpe_cm: mean(&joint_cm, &mut (0..NUM_JOINTS)),
         jitter: jerk(&pp, pred.fps) / 1000.0,
         jitter_gt: jerk(&pt, gt.fps) / 1000.0,
         te_2m: translation_error(&gt.root, &pred.root, 2.0),
@@ -190,6 +205,8 @@ pub fn evaluate_sequence(
         uwb_violation_mean_cm: (!all.is_empty())
             .then(|| all.iter().map(|&x| x as f64).sum::<f64>() / all.len() as f64),
         uwb_violation_max_cm: all.iter().copied().reduce(f32::max).map(|x| x as f64),
+        joint_cm,
+        joint_deg,
     }
 }
 
@@ -292,6 +309,24 @@ mod tests {
         // joints 16, 18, 20, 22 inherit the 10°; SIP sees only joint 16 of its four
         assert!((m.sip_deg - 2.5).abs() < 0.01);
         assert!((m.angle_deg - 40.0 / 24.0).abs() < 0.01);
+        // joint by joint: the 10° on the left arm's chain, the positions moved below the shoulder
+        for j in 0..NUM_JOINTS {
+            let on_arm = [16, 18, 20, 22].contains(&j);
+            assert_eq!(
+                m.joint_deg[j] > 9.9,
+                on_arm,
+                "joint {j}: {}°",
+                m.joint_deg[j]
+            );
+            assert_eq!(
+                m.joint_cm[j] > 0.1,
+                on_arm && j != 16,
+                "joint {j}: {} cm",
+                m.joint_cm[j]
+            );
+        }
+        let jpe = m.joint_cm.iter().sum::<f64>() / NUM_JOINTS as f64;
+        assert!((jpe - m.jpe_cm).abs() < 1e-9);
     }
 
     #[test]

@@ -22,6 +22,17 @@ fn mean_of(rows: &[SequenceMetrics], f: impl Fn(&SequenceMetrics) -> Option<f64>
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
+/// The unweighted mean over the rows that have per-joint figures.
+fn mean_per_joint(rows: &[SequenceMetrics], f: impl Fn(&SequenceMetrics) -> &Vec<f64>) -> Vec<f64> {
+    let with: Vec<&Vec<f64>> = rows.iter().map(&f).filter(|v| !v.is_empty()).collect();
+    let Some(first) = with.first() else {
+        return Vec::new();
+    };
+    (0..first.len())
+        .map(|j| with.iter().map(|v| v[j]).sum::<f64>() / with.len() as f64)
+        .collect()
+}
+
 impl EvalReport {
     pub fn new(
         settings: serde_json::Value,
@@ -41,6 +52,8 @@ impl EvalReport {
             te_5m: mean_of(&rows, |r| r.te_5m),
             uwb_violation_mean_cm: mean_of(&rows, |r| r.uwb_violation_mean_cm),
             uwb_violation_max_cm: mean_of(&rows, |r| r.uwb_violation_max_cm),
+            joint_cm: mean_per_joint(&rows, |r| &r.joint_cm),
+            joint_deg: mean_per_joint(&rows, |r| &r.joint_deg),
         };
         EvalReport {
             settings,
@@ -49,6 +62,31 @@ impl EvalReport {
             mean,
             ms_per_frame,
         }
+    }
+
+    /// The mean's errors joint by joint, worst position error first: where the error sits (no
+    /// sensor measures the hips, spine or shoulders).
+    pub fn joint_table(&self) -> String {
+        use crate::body::skeleton::JOINT_NAMES;
+        use std::fmt::Write;
+        let (cm, deg) = (&self.mean.joint_cm, &self.mean.joint_deg);
+        let mut order: Vec<usize> = (0..cm.len().min(deg.len())).collect();
+        order.sort_by(|&a, &b| cm[b].total_cmp(&cm[a]));
+        let mut s = format!("{:<16} {:>8} {:>9}\n", "joint", "JPE cm", "angle°");
+        for j in order {
+            let sip = if super::metrics::SIP_JOINTS.contains(&j) {
+                "  (SIP)"
+            } else {
+                ""
+            };
+            writeln!(
+                s,
+                "{:<16} {:>8.2} {:>9.2}{sip}",
+                JOINT_NAMES[j], cm[j], deg[j]
+            )
+            .ok();
+        }
+        s
     }
 
     pub fn table(&self, all_rows: bool) -> String {
