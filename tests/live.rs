@@ -282,7 +282,7 @@ fn a_live_process_killed_mid_recording_leaves_a_readable_file() {
 }
 
 #[test]
-fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
+fn a_live_recording_that_hits_the_file_size_limit_stops_goes_on_posing_and_resumes_in_a_new_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("full.mcap");
     let addr = free_loopback_addr();
@@ -325,7 +325,7 @@ fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
     let path = out.display().to_string();
     let said = stderr
         .lines()
-        .filter(|l| l.contains("recording stopped") && l.contains(&path))
+        .filter(|l| l.starts_with(&format!("error: {path}: recording stopped")))
         .count();
     assert_eq!(said, 1, "the error, with the path, once:\n{stderr}");
     // every frame of the stream was still taken
@@ -342,6 +342,29 @@ fn a_live_recording_that_hits_the_file_size_limit_stops_and_posing_goes_on() {
         "{} frames kept",
         rec.frames.len()
     );
+    // two seconds later the recording went on in a new file (the size limit is per file), from
+    // the session's frame it resumed at, which that file counts as its frame 0
+    let part2 = dir.path().join("full.part2.mcap");
+    let resumed_at: u64 = stdout
+        .lines()
+        .find(|l| l.starts_with(&part2.display().to_string()) && l.contains("recording resumed"))
+        .and_then(|l| l.rsplit(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("the resume, said with its file:\n{stdout}"));
+    assert!(
+        resumed_at as usize > rec.frames.len(),
+        "no frame written twice"
+    );
+    let (part, _) = read_recording(&part2).unwrap();
+    assert!(!part.frames.is_empty());
+    assert_eq!(
+        part.metadata["capture"]["first_frame"],
+        resumed_at.to_string()
+    );
+    assert_eq!(part.metadata["capture"]["continues"], path);
+    // its first frame is the stream's frame it says, as the session numbered it
+    let k = resumed_at as usize;
+    let d = part.frames[0].ori[5].angle_between(demo.frames[k].ori[5]);
+    assert!(d < 0.02, "frame {k}: {d} rad off");
 }
 
 /// A loopback address with a port no one listens on now.

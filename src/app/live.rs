@@ -22,6 +22,8 @@ pub enum LiveEvent {
     Frame(Box<LiveFrame>),
     /// The recording stopped on a write error; the session goes on.
     RecordingStopped(String),
+    /// It went on in a new file.
+    RecordingResumed(String),
     Ended(Result<String, String>),
 }
 
@@ -83,6 +85,7 @@ impl LiveClient {
                         let event = match event {
                             SessionEvent::Frame(f) => LiveEvent::Frame(f),
                             SessionEvent::RecordingStopped(why) => LiveEvent::RecordingStopped(why),
+                            SessionEvent::RecordingResumed(msg) => LiveEvent::RecordingResumed(msg),
                             SessionEvent::Status(_) => return,
                         };
                         let _ = tx.try_send(event);
@@ -144,6 +147,8 @@ pub struct LiveView {
     pub calibration: Option<CalibrationProgress>,
     /// The calibration in use.
     pub calibrated: Option<Calibration>,
+    /// The recording stopped on a write error and has not resumed yet.
+    pub recording_stopped: bool,
     /// Per device, its packet count a second or more ago, for the packet rate.
     rate_base: std::collections::BTreeMap<u16, (std::time::Instant, u64)>,
     /// Per device, packets per second over the last second or so.
@@ -263,6 +268,16 @@ impl LiveView {
         let p = |v: &VecDeque<f64>, q: f64| {
             LiveReport::percentile(&v.iter().copied().collect::<Vec<f64>>(), q)
         };
+        if self.recording_stopped
+            && ui
+                .button("resume recording")
+                .on_hover_text(
+                    "go on in a new file beside the stopped one (tried every 2 s anyway)",
+                )
+                .clicked()
+        {
+            asked = Some(LiveControl::ResumeRecording);
+        }
         ui.label(format!(
             "{} frames ({:.0}/s), {} gaps",
             self.frames,

@@ -403,7 +403,14 @@ impl UltraposeApp {
         for ev in client.rx.try_iter() {
             match ev {
                 live::LiveEvent::Frame(f) => view.take(*f),
-                live::LiveEvent::RecordingStopped(why) => self.state.error = Some(why),
+                live::LiveEvent::RecordingStopped(why) => {
+                    view.recording_stopped = true;
+                    self.state.error = Some(why);
+                }
+                live::LiveEvent::RecordingResumed(msg) => {
+                    view.recording_stopped = false;
+                    self.state.status = msg;
+                }
                 live::LiveEvent::Ended(r) => ended = Some(r),
             }
         }

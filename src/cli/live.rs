@@ -150,7 +150,15 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     }
     if r.record_error.is_some() {
         // the error itself, with the path, was said when it happened
-        anyhow::bail!("the recording stopped early; posing went on to the end of the stream");
+        let parts: Vec<String> = r
+            .record_parts
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+        anyhow::bail!(
+            "the recording stopped early; posing went on to the end of the stream; recorded in {}",
+            parts.join(", ")
+        );
     }
     if let Some(p) = &args.record {
         println!("recorded {}", p.display());
@@ -210,6 +218,7 @@ impl EventPrinter {
         match event {
             SessionEvent::Status(line) => println!("{line}"),
             SessionEvent::RecordingStopped(why) => eprintln!("error: {why}"),
+            SessionEvent::RecordingResumed(msg) => println!("{msg}"),
             SessionEvent::Frame(f) => match &f.calibration {
                 Some(CalibrationProgress::Countdown { pose, .. }) if !self.counting_down => {
                     self.counting_down = true;

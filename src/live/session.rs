@@ -76,6 +76,8 @@ pub struct LiveReport {
     pub lost_packets: u64,
     /// Why the recording stopped early, if it did.
     pub record_error: Option<String>,
+    /// The files the recording went to: the one asked for, then the parts it resumed in.
+    pub record_parts: Vec<PathBuf>,
 }
 
 impl LiveReport {
@@ -166,6 +168,8 @@ pub enum LiveControl {
     Calibrate(CalibrationPose),
     /// Turn the body to face +z as it stands at the next frame; the sensor alignment stays.
     ResetHeading,
+    /// Try now to resume a recording stopped by a write error, in a new file.
+    ResumeRecording,
 }
 
 /// What the session reports about each finished frame (for the app's live view and status).
@@ -197,6 +201,8 @@ pub enum SessionEvent {
     Status(String),
     /// The recording stopped on a write error (the path and why); posing goes on.
     RecordingStopped(String),
+    /// The recording went on in a new file (its path and the frame it starts at).
+    RecordingResumed(String),
 }
 
 /// The live recording is flushed this often, s: a process killed at any moment loses at most
@@ -265,12 +271,9 @@ pub fn run_with(
         let newest = pending.iter().rposition(|f| f.gap.is_none());
         for (i, f) in pending.drain(..).enumerate() {
             // what the caller asked applies from the next frame on
-            for c in control.into_iter().flat_map(|c| c.try_iter()) {
-                match c {
-                    LiveControl::Settings(s) => posing.change_settings(s),
-                    LiveControl::Calibrate(pose) => cal.start(pose),
-                    LiveControl::ResetHeading => cal.reset_heading(),
-                }
+            let resume_asked = apply_controls(control, &mut posing, &mut cal);
+            if let Some(msg) = posing.recorder.resume_if_due(f.index, resume_asked) {
+                on_event(SessionEvent::RecordingResumed(msg));
             }
             let (progress, new_calibration) = cal.take(&f);
             if let Some(c) = &new_calibration {
@@ -329,6 +332,24 @@ pub fn run_with(
     report.cpu_seconds = cpu_seconds() - cpu0;
     report.calibration = cal.in_use().copied();
     Ok(report)
+}
+
+/// Applies what the caller sent; whether it asked to resume a stopped recording.
+fn apply_controls(
+    control: Option<&Receiver<LiveControl>>,
+    posing: &mut Posing,
+    cal: &mut Calibrator,
+) -> bool {
+    let mut resume = false;
+    for c in control.into_iter().flat_map(|c| c.try_iter()) {
+        match c {
+            LiveControl::Settings(s) => posing.change_settings(s),
+            LiveControl::Calibrate(pose) => cal.start(pose),
+            LiveControl::ResetHeading => cal.reset_heading(),
+            LiveControl::ResumeRecording => resume = true,
+        }
+    }
+    resume
 }
 
 fn capture_meta(m: &mut Metadata, key: &str, value: String) {
@@ -445,6 +466,7 @@ impl<'p> Posing<'p> {
         }
         self.recorder.finish();
         self.report.record_error = self.recorder.failed().map(str::to_owned);
+        self.report.record_parts = self.recorder.parts.clone();
         Ok(self.report)
     }
 

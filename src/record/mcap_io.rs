@@ -77,6 +77,9 @@ pub struct RecordingWriter<W: Write + Seek> {
     bones: [Vec3; NUM_JOINTS],
     /// Last sensor frame written, for the sensor poses and UWB lines drawn with each pose.
     last_frame: Option<SensorFrame>,
+    /// The caller's frame number that is this file's frame 0 (a live recording resumed into a
+    /// new file continues the session's numbering; the file counts from 0).
+    first_frame: u64,
 }
 
 impl RecordingWriter<BufWriter<std::fs::File>> {
@@ -171,7 +174,20 @@ impl<W: Write + Seek> RecordingWriter<W> {
             sites,
             bones,
             last_frame: None,
+            first_frame: 0,
         })
+    }
+
+    /// This file starts at the caller's frame `frame`: every frame number given is written less
+    /// `frame`.
+    pub fn continuing_from(mut self, frame: u64) -> Self {
+        self.first_frame = frame;
+        self
+    }
+
+    /// A caller's frame number as this file counts it.
+    fn frame(&self, index: u64) -> u64 {
+        index.saturating_sub(self.first_frame)
     }
 
     fn put(
@@ -215,6 +231,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         receive_ns: u64,
     ) -> Result<(), RecordError> {
         let t = ns(f.time);
+        let index = self.frame(index);
         let imu = proto::ImuFrame {
             frame: index,
             sensor_time: f.time,
@@ -263,7 +280,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
     ) -> Result<(), RecordError> {
         let t = ns(time);
         let p = forward_kinematics(&self.skel, local, root);
-        let msg = Self::body_pose(index, time, local, root, &p);
+        let msg = Self::body_pose(self.frame(index), time, local, root, &p);
         self.put(self.ch.gt_pose, receive_ns, t, &msg.encode_to_vec())?;
         self.put_fox(
             self.ch.tf,
@@ -303,7 +320,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let t = ns(time);
         let (local, root) = (&pose.local_rot, pose.root);
         let p = forward_kinematics(&self.skel, local, root);
-        let mut msg = Self::body_pose(index, time, local, root, &p);
+        let mut msg = Self::body_pose(self.frame(index), time, local, root, &p);
         msg.contact = pose.contacts.to_vec();
         msg.settings = Some(settings.clone());
         msg.inference_ms = pose.inference_ms;
@@ -341,7 +358,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         s: &FrameMetrics,
     ) -> Result<(), RecordError> {
         let msg = proto::FrameScore {
-            frame: index,
+            frame: self.frame(index),
             sensor_time: time,
             jpe_cm: s.jpe_cm,
             sip_deg: s.sip_deg,
@@ -352,7 +369,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
 
     pub fn write_gap(&mut self, gap: &GapMark, receive_ns: u64) -> Result<(), RecordError> {
         let msg = proto::Gap {
-            frame: gap.frame,
+            frame: self.frame(gap.frame),
             sensor_time: gap.sensor_time,
             frames: gap.frames,
             what: gap.what.clone(),
@@ -391,7 +408,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         settings: &proto::PoseSettings,
     ) -> Result<(), RecordError> {
         let msg = proto::SettingsChange {
-            frame,
+            frame: self.frame(frame),
             sensor_time,
             settings: Some(settings.clone()),
         };
