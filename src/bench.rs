@@ -257,7 +257,11 @@ fn kernels(
     let cond = Tensor::randn(0f32, 1.0, (w, 1, 154), &dev)?;
     let hist = Tensor::zeros((cfg.history, 1, MOTION_DIM), DType::F32, &dev)?;
     let steps = Tensor::new(&[10u32], &dev)?;
-    let kernel = crate::poser::kernels::Isa::best().name();
+    let isa = crate::poser::kernels::Isa::best();
+    let kernel = match crate::poser::kernels::Recurrent::half_on(isa) {
+        true => format!("{}, W_hh in f16", isa.name()),
+        false => isa.name().to_owned(),
+    };
     for (what, frames) in [
         (ROW_DENOISER_FULL, w),
         (ROW_DENOISER_ONLINE, ONLINE_TOKENS.min(w)),

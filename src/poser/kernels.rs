@@ -78,12 +78,53 @@ impl Isa {
     }
 }
 
+/// The recurrent weights `W_hh` (4H × H, row-major) as a path reads them: f32 on every path, or
+/// half precision on the AVX2 path where the CPU has F16C ([`Recurrent::half_on`]). At batch 1
+/// the step streams W_hh from the cache each token; the compact denoiser's 1 MB a layer does not
+/// fit a laptop's 512 KB L2, its half-precision copy (converted once at load, 2⁻¹¹ relative
+/// rounding) nearly does, and the product then runs 1.6× faster.
+#[derive(Clone, Copy)]
+pub enum Recurrent<'a> {
+    F32(&'a [f32]),
+    F16(&'a [u16]),
+}
+
+impl Recurrent<'_> {
+    /// Whether `isa` reads the recurrent weights in half precision on this CPU
+    /// (`ULTRAPOSE_HALF_WEIGHTS=0` keeps them f32).
+    pub fn half_on(isa: Isa) -> bool {
+        static F16C: OnceLock<bool> = OnceLock::new();
+        isa == Isa::Avx2
+            && *F16C.get_or_init(|| {
+                #[cfg(target_arch = "x86_64")]
+                let has = std::arch::is_x86_feature_detected!("f16c");
+                #[cfg(not(target_arch = "x86_64"))]
+                let has = false;
+                has && std::env::var("ULTRAPOSE_HALF_WEIGHTS").as_deref() != Ok("0")
+            })
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            Recurrent::F32(w) => w.len(),
+            Recurrent::F16(w) => w.len(),
+        }
+    }
+}
+
+/// `w` in half precision (IEEE binary16 bits, round to nearest).
+pub fn to_half(w: &[f32]) -> Vec<u16> {
+    w.iter()
+        .map(|&v| half::f16::from_f32(v).to_bits())
+        .collect()
+}
+
 /// One LSTM step at batch 1 (PyTorch gate order i, f, g, o), in place:
 /// `gates` (4H) holds `W_ih·x + b` on entry, `h`/`c` (H) hold the previous state (`first`: none).
 /// On return `h` and `c` are the new state; `gates` is scratch.
 pub fn lstm_step(
     isa: Isa,
-    w_hh: &[f32],
+    w_hh: Recurrent,
     gates: &mut [f32],
     h: &mut [f32],
     c: &mut [f32],
@@ -94,13 +135,19 @@ pub fn lstm_step(
         gates.len() == 4 * hid && c.len() == hid && w_hh.len() == 4 * hid * hid,
         "lstm step: shapes"
     );
-    match isa {
+    match (isa, w_hh) {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU.
-        Isa::Avx512 => unsafe { x86::step_avx512(w_hh, gates, h, c, first) },
+        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU;
+        // half weights are made only where `half_on` found F16C.
+        (Isa::Avx512, Recurrent::F32(w)) => unsafe { x86::step_avx512(w, gates, h, c, first) },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::step_avx2(w_hh, gates, h, c, first) },
-        _ => portable_step(w_hh, gates, h, c, first),
+        (Isa::Avx2, Recurrent::F32(w)) => unsafe { x86::step_avx2(w, gates, h, c, first) },
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx2, Recurrent::F16(w)) if Recurrent::half_on(isa) => unsafe {
+            x86::step_avx2_f16(w, gates, h, c, first)
+        },
+        (_, Recurrent::F32(w)) => portable_step(w, gates, h, c, first),
+        (_, Recurrent::F16(_)) => panic!("half-precision weights on the {} path", isa.name()),
     }
 }
 
@@ -160,22 +207,48 @@ pub fn weights_changed() {
     WEIGHTS_GENERATION.fetch_add(1, Ordering::SeqCst);
 }
 
-/// A layer's packed weights, made on first use and again after [`weights_changed`].
-#[derive(Default)]
-pub struct PackCache(Mutex<Option<(u64, Arc<Packed>)>>);
+/// A copy of a layer's weights in the layout a kernel reads, made on first use and again after
+/// [`weights_changed`].
+pub struct Cached<T>(Mutex<Option<(u64, Arc<T>)>>);
 
-impl PackCache {
-    pub fn get(&self, w: &[f32], out: usize, inp: usize) -> Arc<Packed> {
+impl<T> Default for Cached<T> {
+    fn default() -> Self {
+        Cached(Mutex::new(None))
+    }
+}
+
+impl<T> Cached<T> {
+    /// The copy, made by `make` when there is none of the current weights or `fits` refuses it.
+    fn get_or_make(&self, fits: impl Fn(&T) -> bool, make: impl FnOnce() -> T) -> Arc<T> {
         let generation = WEIGHTS_GENERATION.load(Ordering::SeqCst);
-        let mut cached = self.0.lock().expect("pack cache");
+        let mut cached = self.0.lock().expect("weight cache");
         match &*cached {
-            Some((g, p)) if *g == generation && p.out == out && p.inp == inp => p.clone(),
+            Some((g, p)) if *g == generation && fits(p) => p.clone(),
             _ => {
-                let p = Arc::new(Packed::new(w, out, inp));
+                let p = Arc::new(make());
                 *cached = Some((generation, p.clone()));
                 p
             }
         }
+    }
+}
+
+/// A layer's weights packed for [`project`].
+pub type PackCache = Cached<Packed>;
+
+impl Cached<Packed> {
+    pub fn get(&self, w: &[f32], out: usize, inp: usize) -> Arc<Packed> {
+        self.get_or_make(
+            |p| p.out == out && p.inp == inp,
+            || Packed::new(w, out, inp),
+        )
+    }
+}
+
+impl Cached<Vec<u16>> {
+    /// `w` in half precision ([`to_half`]).
+    pub fn half(&self, w: &[f32]) -> Arc<Vec<u16>> {
+        self.get_or_make(|h| h.len() == w.len(), || to_half(w))
     }
 }
 
@@ -419,6 +492,57 @@ mod x86 {
         super::matvec_portable(&w[r * k..], x, &mut y[r..]);
     }
 
+    /// [`matvec_avx2`] over half-precision `W` (F16C widens eight weights a load): half the
+    /// bytes streamed from the cache.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    pub fn matvec_avx2_f16(w: &[u16], x: &[f32], y: &mut [f32]) {
+        let (k, rows) = (x.len(), y.len());
+        let body = k / 16 * 16;
+        let half = |v: u16| half::f16::from_bits(v).to_f32();
+        let mut r = 0;
+        // SAFETY: every load reads 8 halves or floats at offset < body ≤ k inside a row of `w`
+        // or `x`.
+        unsafe {
+            let load = |p: *const u16| _mm256_cvtph_ps(_mm_loadu_si128(p as *const __m128i));
+            while r + 4 <= rows {
+                let row = |i: usize| w.as_ptr().add((r + i) * k);
+                let rows4 = [row(0), row(1), row(2), row(3)];
+                let mut a = [[_mm256_setzero_ps(); 2]; 4];
+                let mut c = 0;
+                while c < body {
+                    let x0 = _mm256_loadu_ps(x.as_ptr().add(c));
+                    let x1 = _mm256_loadu_ps(x.as_ptr().add(c + 8));
+                    for (acc, p) in a.iter_mut().zip(&rows4) {
+                        acc[0] = _mm256_fmadd_ps(load(p.add(c)), x0, acc[0]);
+                        acc[1] = _mm256_fmadd_ps(load(p.add(c + 8)), x1, acc[1]);
+                    }
+                    c += 16;
+                }
+                for (i, acc) in a.iter().enumerate() {
+                    let v = _mm256_add_ps(acc[0], acc[1]);
+                    let h = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+                    let pair = _mm_add_ps(h, _mm_movehl_ps(h, h));
+                    let sum = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+                    let tail: f32 = (body..k).map(|c| half(*row(i).add(c)) * x[c]).sum();
+                    y[r + i] += sum + tail;
+                }
+                r += 4;
+            }
+        }
+        for (yr, wr) in y[r..].iter_mut().zip(w[r * k..].chunks_exact(k)) {
+            *yr += wr.iter().zip(x).map(|(&w, &x)| half(w) * x).sum::<f32>();
+        }
+    }
+
+    /// The AVX2 step over half-precision weights.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    pub fn step_avx2_f16(w: &[u16], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+        if !first {
+            matvec_avx2_f16(w, h, gates);
+        }
+        cell(gates, h, c, first);
+    }
+
     /// The AVX2 step: the product above, then the portable gate math compiled for AVX2 + FMA
     /// (its fixed-width lanes become ymm code).
     #[target_feature(enable = "avx2,fma")]
@@ -499,6 +623,59 @@ mod tests {
     }
 
     #[test]
+    fn half_precision_weights_give_the_step_to_their_rounding() {
+        if !Recurrent::half_on(Isa::Avx2) {
+            eprintln!("skipped: this CPU has no F16C (or ULTRAPOSE_HALF_WEIGHTS=0)");
+            return;
+        }
+        // 256 columns as the compact model's (with a tail of rows and columns besides)
+        for hid in [256, 13] {
+            let w: Vec<f32> = (0..4 * hid * hid)
+                .map(|i| ((i * 37 % 101) as f32 - 50.0) / 800.0)
+                .collect();
+            let h0: Vec<f32> = (0..hid)
+                .map(|i| ((i * 7 % 23) as f32 - 11.0) / 11.0)
+                .collect();
+            let g0: Vec<f32> = (0..4 * hid)
+                .map(|i| ((i * 13 % 29) as f32 - 14.0) / 9.0)
+                .collect();
+            let c0: Vec<f32> = (0..hid).map(|i| (i as f32 - 3.0) / (hid as f32)).collect();
+            let run = |w: Recurrent| {
+                let (mut g, mut h, mut c) = (g0.clone(), h0.clone(), c0.clone());
+                lstm_step(Isa::Avx2, w, &mut g, &mut h, &mut c, false);
+                (h, c)
+            };
+            let (want_h, want_c) = run(Recurrent::F32(&w));
+            let half = to_half(&w);
+            let (h, c) = run(Recurrent::F16(&half));
+            // each weight rounds by at most 2⁻¹¹ of itself: the pre-activations move by at most
+            // 2⁻¹¹ Σ|w·h|, and the gates pass that on at slope ≤ 1
+            let bound = (0..4 * hid)
+                .map(|r| {
+                    (0..hid)
+                        .map(|k| (w[r * hid + k] * h0[k]).abs())
+                        .sum::<f32>()
+                })
+                .fold(0.0f32, f32::max)
+                / 2048.0;
+            for j in 0..hid {
+                assert!(
+                    (h[j] - want_h[j]).abs() <= 2.0 * bound,
+                    "h[{j}] {} vs {}",
+                    h[j],
+                    want_h[j]
+                );
+                assert!(
+                    (c[j] - want_c[j]).abs() <= 2.0 * bound,
+                    "c[{j}] {} vs {}",
+                    c[j],
+                    want_c[j]
+                );
+            }
+        }
+    }
+
+    #[test]
     fn every_path_computes_the_same_step() {
         // a shape with row and column tails (13 columns, 4·13 rows)
         let hid = 13;
@@ -535,7 +712,7 @@ mod tests {
         }
         for isa in Isa::available() {
             let (mut g, mut h, mut c) = (g0.clone(), h0.clone(), c0.clone());
-            lstm_step(isa, &w, &mut g, &mut h, &mut c, false);
+            lstm_step(isa, Recurrent::F32(&w), &mut g, &mut h, &mut c, false);
             for j in 0..hid {
                 assert!(
                     (h[j] - want_h[j]).abs() < 1e-5,

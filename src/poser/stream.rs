@@ -48,6 +48,8 @@ impl Dense {
 struct LstmRows {
     /// Per layer: W_ih, W_hh, b_ih + b_hh.
     layers: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)>,
+    /// Per layer, W_hh in half precision where the best path reads it so.
+    half: Option<Vec<Vec<u16>>>,
     hidden: usize,
 }
 
@@ -85,7 +87,17 @@ impl LstmRows {
             })
             .collect::<Result<Vec<_>>>()?;
         let hidden = lstm.layers.first().map_or(0, |l| l.w_hh.dims()[1]);
-        Ok(LstmRows { layers, hidden })
+        let half = kernels::Recurrent::half_on(Isa::best()).then(|| {
+            layers
+                .iter()
+                .map(|(_, w_hh, _)| kernels::to_half(w_hh))
+                .collect()
+        });
+        Ok(LstmRows {
+            layers,
+            half,
+            hidden,
+        })
     }
 
     fn state(&self) -> LstmState {
@@ -106,6 +118,10 @@ impl LstmRows {
             st.gates.copy_from_slice(b);
             kernels::matvec(isa, w_ih, &st.input, &mut st.gates);
             let (h, c) = (&mut st.h[l * hid..][..hid], &mut st.c[l * hid..][..hid]);
+            let w_hh = match &self.half {
+                Some(half) if kernels::Recurrent::half_on(isa) => kernels::Recurrent::F16(&half[l]),
+                _ => kernels::Recurrent::F32(w_hh),
+            };
             kernels::lstm_step(isa, w_hh, &mut st.gates, h, c, !st.started);
             st.input.clear();
             st.input.extend_from_slice(h);

@@ -11,7 +11,7 @@
 
 mod recurrence;
 
-use super::kernels::{Isa, PackCache, lstm_step, project};
+use super::kernels::{Cached, Isa, PackCache, Recurrent, lstm_step, project};
 use candle_core::{CpuStorage, Layout, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 use recurrence::Recurrence;
@@ -24,6 +24,8 @@ pub struct LstmLayer {
     hidden: usize,
     /// `W_ih` packed for the inference kernel.
     packed_ih: PackCache,
+    /// `W_hh` in half precision, for the path that reads it so.
+    half_hh: Cached<Vec<u16>>,
 }
 
 pub struct Lstm {
@@ -57,6 +59,7 @@ impl Lstm {
                     b_hh: vb.get_with_hints(4 * hidden, &format!("bias_hh_l{l}"), init)?,
                     hidden,
                     packed_ih: PackCache::default(),
+                    half_hh: Cached::default(),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -150,6 +153,10 @@ impl LstmLayer {
         let mut out = vec![0.0f32; t_len * b * hid];
         with_data(&xp, |xp| {
             with_data(&self.w_hh, |w| {
+                let half = Recurrent::half_on(isa).then(|| self.half_hh.half(w));
+                let w = half
+                    .as_deref()
+                    .map_or(Recurrent::F32(w), |h| Recurrent::F16(h));
                 let mut gates = vec![0.0f32; 4 * hid];
                 let mut h = vec![0.0f32; b * hid];
                 let mut c = vec![0.0f32; b * hid];
@@ -231,14 +238,16 @@ mod tests {
             let lstm = Lstm::new(vb, 5, hid, 2, 0.0)?;
             let x = Tensor::randn(0f32, 1.0, (7, b, 5), &dev)?;
             let plain = reference(&lstm.layers[1], &reference(&lstm.layers[0], &x)?)?;
+            // f32 kernels to rounding; half-precision W_hh to its 2⁻¹¹ of each weight
+            let tolerance = |isa| if Recurrent::half_on(isa) { 2e-4 } else { 1e-5 };
             for isa in Isa::available() {
                 let h = lstm.layers[1].infer(&lstm.layers[0].infer(&x, isa)?, isa)?;
                 let diff = (&h - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
-                assert!(diff < 1e-5, "{isa:?}, batch {b}: differs by {diff}");
+                assert!(diff < tolerance(isa), "{isa:?}, batch {b}: differs by {diff}");
             }
             let default = lstm.forward(&x, false)?;
             let diff = (&default - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
-            assert!(diff < 1e-5, "inference forward differs by {diff}");
+            assert!(diff < tolerance(Isa::best()), "inference forward differs by {diff}");
         }
         Ok(())
     }
