@@ -243,11 +243,17 @@ mod tests {
             for isa in Isa::available() {
                 let h = lstm.layers[1].infer(&lstm.layers[0].infer(&x, isa)?, isa)?;
                 let diff = (&h - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
-                assert!(diff < tolerance(isa), "{isa:?}, batch {b}: differs by {diff}");
+                assert!(
+                    diff < tolerance(isa),
+                    "{isa:?}, batch {b}: differs by {diff}"
+                );
             }
             let default = lstm.forward(&x, false)?;
             let diff = (&default - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
-            assert!(diff < tolerance(Isa::best()), "inference forward differs by {diff}");
+            assert!(
+                diff < tolerance(Isa::best()),
+                "inference forward differs by {diff}"
+            );
         }
         Ok(())
     }

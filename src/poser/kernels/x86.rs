@@ -1,0 +1,206 @@
+//! The x86-64 kernels: AVX-512F and AVX2 + FMA (with F16C for half-precision weights).
+
+use super::cell;
+use std::arch::x86_64::*;
+
+/// `y += W·x`, four rows of W against the same loads of x; a tail of rows or columns that
+/// does not fill a register goes through scalar code.
+#[target_feature(enable = "avx512f")]
+pub fn matvec_avx512(w: &[f32], x: &[f32], y: &mut [f32]) {
+    let (k, rows) = (x.len(), y.len());
+    let body = k / 16 * 16;
+    let mut r = 0;
+    // SAFETY: every load reads 16 floats at offset < body ≤ k inside a row of `w` or `x`.
+    unsafe {
+        while r + 4 <= rows {
+            let row = |i: usize| w.as_ptr().add((r + i) * k);
+            let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
+            let mut a = [_mm512_setzero_ps(); 4];
+            let mut c = 0;
+            while c < body {
+                let xv = _mm512_loadu_ps(x.as_ptr().add(c));
+                a[0] = _mm512_fmadd_ps(_mm512_loadu_ps(w0.add(c)), xv, a[0]);
+                a[1] = _mm512_fmadd_ps(_mm512_loadu_ps(w1.add(c)), xv, a[1]);
+                a[2] = _mm512_fmadd_ps(_mm512_loadu_ps(w2.add(c)), xv, a[2]);
+                a[3] = _mm512_fmadd_ps(_mm512_loadu_ps(w3.add(c)), xv, a[3]);
+                c += 16;
+            }
+            for (i, acc) in a.iter().enumerate() {
+                let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
+                y[r + i] += _mm512_reduce_add_ps(*acc) + tail;
+            }
+            r += 4;
+        }
+    }
+    super::matvec_portable(&w[r * k..], x, &mut y[r..]);
+}
+
+/// Rows of `x` per register tile of [`project_avx512`]: 12 × 2 accumulators.
+const TILE: usize = 12;
+
+/// `N` rows of x (starting at `x`, `k` apart) against one packed block (`k` × 32): the
+/// 32 results of each row, without bias. Constant trip counts keep the accumulators in
+/// registers.
+#[inline(always)]
+unsafe fn tile<const N: usize>(wb: *const f32, x: *const f32, k: usize) -> [[__m512; 2]; N] {
+    // SAFETY (caller): wb holds k·32 floats and x holds N rows of k floats.
+    unsafe {
+        let mut acc = [[_mm512_setzero_ps(); 2]; N];
+        for kk in 0..k {
+            let p = wb.add(kk * super::BLOCK);
+            let wv = [_mm512_loadu_ps(p), _mm512_loadu_ps(p.add(16))];
+            for (t, row) in acc.iter_mut().enumerate() {
+                let xv = _mm512_set1_ps(*x.add(t * k + kk));
+                for (a, wv) in row.iter_mut().zip(&wv) {
+                    *a = _mm512_fmadd_ps(*wv, xv, *a);
+                }
+            }
+        }
+        acc
+    }
+}
+
+#[target_feature(enable = "avx512f")]
+pub fn project_avx512(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
+    let (k, out) = (w.inp, w.out);
+    let rows = x.len() / k.max(1);
+    for b in 0..out.div_ceil(super::BLOCK) {
+        let wb = w.data[b * k * super::BLOCK..][..k * super::BLOCK].as_ptr();
+        let cols = super::BLOCK.min(out - b * super::BLOCK);
+        let bb = &bias[b * super::BLOCK..][..cols];
+        let mut store = |r: usize, acc: &[__m512; 2]| {
+            let mut v = [0.0f32; super::BLOCK];
+            // SAFETY: two 16-float stores into a 32-float array.
+            unsafe {
+                for (q, a) in acc.iter().enumerate() {
+                    _mm512_storeu_ps(v.as_mut_ptr().add(16 * q), *a);
+                }
+            }
+            let dst = &mut y[r * out + b * super::BLOCK..][..cols];
+            for ((d, v), bv) in dst.iter_mut().zip(&v).zip(bb) {
+                *d = v + bv;
+            }
+        };
+        let mut r = 0;
+        // SAFETY: rows r..r+N of x exist (r + N ≤ rows) and the block holds k·32 floats.
+        while r + TILE <= rows {
+            let acc = unsafe { tile::<TILE>(wb, x.as_ptr().add(r * k), k) };
+            for (t, a) in acc.iter().enumerate() {
+                store(r + t, a);
+            }
+            r += TILE;
+        }
+        while r < rows {
+            let acc = unsafe { tile::<1>(wb, x.as_ptr().add(r * k), k) };
+            store(r, &acc[0]);
+            r += 1;
+        }
+    }
+}
+
+#[target_feature(enable = "avx512f")]
+pub fn step_avx512(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+    if !first {
+        matvec_avx512(w, h, gates);
+    }
+    cell(gates, h, c, first);
+}
+
+/// `y += W·x` with AVX2 + FMA: four rows of W against the same loads of x, two accumulators
+/// a row (even and odd blocks of eight columns), so that eight FMA chains hide the FMA's
+/// latency; a tail of rows or columns goes through scalar code.
+#[target_feature(enable = "avx2,fma")]
+pub fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
+    let (k, rows) = (x.len(), y.len());
+    let body = k / 16 * 16;
+    let mut r = 0;
+    // SAFETY: every load reads 8 floats at offset < body ≤ k inside a row of `w` or `x`.
+    unsafe {
+        while r + 4 <= rows {
+            let row = |i: usize| w.as_ptr().add((r + i) * k);
+            let rows4 = [row(0), row(1), row(2), row(3)];
+            let mut a = [[_mm256_setzero_ps(); 2]; 4];
+            let mut c = 0;
+            while c < body {
+                let x0 = _mm256_loadu_ps(x.as_ptr().add(c));
+                let x1 = _mm256_loadu_ps(x.as_ptr().add(c + 8));
+                for (acc, p) in a.iter_mut().zip(&rows4) {
+                    acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c)), x0, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c + 8)), x1, acc[1]);
+                }
+                c += 16;
+            }
+            for (i, acc) in a.iter().enumerate() {
+                let v = _mm256_add_ps(acc[0], acc[1]);
+                let half = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+                let pair = _mm_add_ps(half, _mm_movehl_ps(half, half));
+                let sum = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+                let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
+                y[r + i] += sum + tail;
+            }
+            r += 4;
+        }
+    }
+    super::matvec_portable(&w[r * k..], x, &mut y[r..]);
+}
+
+/// [`matvec_avx2`] over half-precision `W` (F16C widens eight weights a load): half the
+/// bytes streamed from the cache.
+#[target_feature(enable = "avx2,fma,f16c")]
+pub fn matvec_avx2_f16(w: &[u16], x: &[f32], y: &mut [f32]) {
+    let (k, rows) = (x.len(), y.len());
+    let body = k / 16 * 16;
+    let half = |v: u16| half::f16::from_bits(v).to_f32();
+    let mut r = 0;
+    // SAFETY: every load reads 8 halves or floats at offset < body ≤ k inside a row of `w`
+    // or `x`.
+    unsafe {
+        let load = |p: *const u16| _mm256_cvtph_ps(_mm_loadu_si128(p as *const __m128i));
+        while r + 4 <= rows {
+            let row = |i: usize| w.as_ptr().add((r + i) * k);
+            let rows4 = [row(0), row(1), row(2), row(3)];
+            let mut a = [[_mm256_setzero_ps(); 2]; 4];
+            let mut c = 0;
+            while c < body {
+                let x0 = _mm256_loadu_ps(x.as_ptr().add(c));
+                let x1 = _mm256_loadu_ps(x.as_ptr().add(c + 8));
+                for (acc, p) in a.iter_mut().zip(&rows4) {
+                    acc[0] = _mm256_fmadd_ps(load(p.add(c)), x0, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(load(p.add(c + 8)), x1, acc[1]);
+                }
+                c += 16;
+            }
+            for (i, acc) in a.iter().enumerate() {
+                let v = _mm256_add_ps(acc[0], acc[1]);
+                let h = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+                let pair = _mm_add_ps(h, _mm_movehl_ps(h, h));
+                let sum = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+                let tail: f32 = (body..k).map(|c| half(*row(i).add(c)) * x[c]).sum();
+                y[r + i] += sum + tail;
+            }
+            r += 4;
+        }
+    }
+    for (yr, wr) in y[r..].iter_mut().zip(w[r * k..].chunks_exact(k)) {
+        *yr += wr.iter().zip(x).map(|(&w, &x)| half(w) * x).sum::<f32>();
+    }
+}
+
+/// The AVX2 step over half-precision weights.
+#[target_feature(enable = "avx2,fma,f16c")]
+pub fn step_avx2_f16(w: &[u16], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+    if !first {
+        matvec_avx2_f16(w, h, gates);
+    }
+    cell(gates, h, c, first);
+}
+
+/// The AVX2 step: the product above, then the portable gate math compiled for AVX2 + FMA
+/// (its fixed-width lanes become ymm code).
+#[target_feature(enable = "avx2,fma")]
+pub fn step_avx2(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+    if !first {
+        matvec_avx2(w, h, gates);
+    }
+    cell(gates, h, c, first);
+}
