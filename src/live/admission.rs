@@ -33,6 +33,15 @@ impl std::str::FromStr for AllowedSource {
     }
 }
 
+impl std::fmt::Display for AllowedSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.port {
+            Some(p) => write!(f, "{}@{}", self.device, SocketAddr::new(self.ip, p)),
+            None => write!(f, "{}@{}", self.device, self.ip),
+        }
+    }
+}
+
 impl AllowedSource {
     fn admits(&self, device: u16, from: SocketAddr) -> bool {
         self.device == device && self.ip == from.ip() && self.port.is_none_or(|p| p == from.port())
@@ -88,14 +97,7 @@ impl Admission {
     /// The sources each device is taken from (given, or learned).
     pub fn sources(&self) -> Vec<String> {
         if !self.allowed.is_empty() {
-            return self
-                .allowed
-                .iter()
-                .map(|a| match a.port {
-                    Some(p) => format!("{}@{}", a.device, SocketAddr::new(a.ip, p)),
-                    None => format!("{}@{}", a.device, a.ip),
-                })
-                .collect();
+            return self.allowed.iter().map(|a| a.to_string()).collect();
         }
         let mut bound: Vec<(&u16, &SocketAddr)> = self.bound.iter().collect();
         bound.sort();
@@ -107,7 +109,8 @@ impl Admission {
         self.refused.values().sum()
     }
 
-    /// What was refused, a source a line part: `10.0.0.7:5000 412 unsigned`.
+    /// What was refused, per source and reason: `10.0.0.7:5000: 412 (not signed with the session
+    /// key)`.
     pub fn refused_summary(&self) -> Vec<String> {
         self.refused
             .iter()
