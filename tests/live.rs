@@ -76,6 +76,48 @@ fn replay_and_check(lookahead: usize) {
     });
     let (rec, file) = read_recording(&out).unwrap();
     assert!(!file.truncated, "the session finished its file");
+    // every sample says how it was made: the lost packets' samples are not passed off as measured
+    let mut counts = ultrapose::signals::frame::OriginCounts::default();
+    ultrapose::record::stream_frames(&out, |f| {
+        let o = f.origins.expect("a live frame's origins");
+        for s in 0..6 {
+            let made_up = o.imu[s] != ultrapose::signals::SampleOrigin::Measured;
+            assert!(
+                made_up || f.sensor.imu_valid[s],
+                "frame {}: measured means valid",
+                f.index
+            );
+        }
+        counts.add(Some(&o));
+        Ok::<_, ultrapose::record::mcap_io::RecordError>(())
+    })
+    .unwrap();
+    let [_, measured, interpolated, held, missing] = counts.imu;
+    assert_eq!(
+        measured + interpolated + held + missing,
+        6 * rec.frames.len() as u64
+    );
+    assert!(
+        interpolated + held + missing > 6 * rec.frames.len() as u64 / 20,
+        "about a tenth of the IMU packets were lost: {:?}",
+        counts.imu
+    );
+    assert!(
+        measured > 6 * rec.frames.len() as u64 * 7 / 10,
+        "{:?}",
+        counts.imu
+    );
+    let info = std::process::Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .args(["info", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        info.contains(&format!(
+            "IMU {measured} measured, {interpolated} interpolated, {held} held, {missing} missing"
+        )),
+        "{info}"
+    );
     // every frame is there (dense) and is either posed or marked as a gap
     assert!(rec.frames.len() >= 175, "{} frames", rec.frames.len());
     assert_eq!(report.frames as usize, rec.frames.len());

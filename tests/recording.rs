@@ -208,7 +208,7 @@ fn writer_child_process() {
     };
     let mut w = RecordingWriter::create(Path::new(&path), &BTreeMap::new()).unwrap();
     for i in 0.. {
-        w.write_frame(i, &frame(i as usize), i * 16_666_667)
+        w.write_frame(i, &frame(i as usize), None, i * 16_666_667)
             .unwrap();
         if i % 60 == 59 {
             // once a second of data, as live capture does

@@ -26,7 +26,9 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
     // one streaming pass: the recording is never held in memory
     let (mut frames, mut first_time, mut last_time) = (0usize, None, 0.0);
     let (mut gt, mut pred, mut scores, mut invalid_imu, mut no_uwb) = (false, false, false, 0, 0);
+    let mut origins = crate::signals::frame::OriginCounts::default();
     let summary = crate::record::stream_frames(file, |f| {
+        origins.add(f.origins.as_ref());
         frames += 1;
         first_time.get_or_insert(f.sensor.time);
         last_time = f.sensor.time;
@@ -96,6 +98,10 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
             "  frame {} (t = {:.3} s): {} frames, {}",
             g.frame, g.sensor_time, g.frames, g.what
         );
+    }
+    if let Some((imu, uwb)) = origins.lines() {
+        println!("samples     IMU {imu}");
+        println!("            UWB {uwb}");
     }
     if !summary.settings_changes.is_empty() {
         println!(

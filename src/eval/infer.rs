@@ -86,7 +86,7 @@ impl<W: Write + Seek> PosedWriter<'_, W> {
         while let Some(g) = self.gaps.next_if(|g| g.frame <= i) {
             w.write_gap(g, recv)?;
         }
-        w.write_frame(i, &f.sensor, recv)?;
+        w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;
         let gt = f.ground_truth.as_ref().map(|g| (&g.local_rot, g.root));
         if let Some((rot, root)) = gt {
             w.write_ground_truth(i, t, recv, rot, root)?;

@@ -8,15 +8,21 @@
 //!   missing. A slot with no IMU data at all is a gap.
 //! * UWB: per pair, sample-and-hold of the latest measurement no older than `uwb_age`; older pairs
 //!   are invalid.
+//!
+//! Every sample says how it was made ([`FusedFrame::origins`]): measured (an IMU sample within
+//! [`MEASURED_WITHIN_NS`] of the slot, a UWB sample within its half-frame), interpolated, held
+//! or missing. The poser needs the filled-in values; the recording keeps which they are.
 
 use super::adapters::normalize_acceleration;
 use super::protocol::{Packet, Payload};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, pair_index};
-use crate::signals::SensorFrame;
+use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 
 pub const SLOT_NS: u64 = 1_000_000_000 / 60;
+/// An IMU sample this close to a slot's time is that slot's measurement (not interpolated).
+pub const MEASURED_WITHIN_NS: u64 = 1_000_000;
 
 /// A capture time this far from the stream's newest one is a clock discontinuity (a device reset,
 /// a clock step), not a late or early packet: the stream clock is re-anchored on it.
@@ -51,6 +57,8 @@ pub struct FusedFrame {
     /// Arrival (receiver clock, ns) of the newest packet that went into it.
     pub receive_ns: u64,
     pub capture_ns: u64,
+    /// How each sample was made: measured, interpolated, held or missing.
+    pub origins: SampleOrigins,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -232,35 +240,52 @@ impl Fuser {
         let t = self.slot_time(k);
         let c = self.config;
         let mut f = SensorFrame::empty(k as f64 * SLOT_NS as f64 * 1e-9);
+        let mut origins = SampleOrigins::default();
         for s in 0..NUM_SENSORS {
             let q = &self.imu[s];
             let at = q.partition_point(|x| x.t <= t);
             let before = at.checked_sub(1).map(|i| q[i]);
             let after = q.get(at).copied();
+            let at_slot = |p: &ImuPoint| p.t.abs_diff(t) <= MEASURED_WITHIN_NS;
             let pick = match (before, after) {
+                (Some(a), _) if at_slot(&a) => Some((a.ori, a.acc, SampleOrigin::Measured)),
+                (_, Some(b)) if at_slot(&b) => Some((b.ori, b.acc, SampleOrigin::Measured)),
                 (Some(a), Some(b))
                     if t - a.t <= c.imu_gap_ns && b.t - t <= c.imu_gap_ns && b.t > a.t =>
                 {
                     let w = (t - a.t) as f32 / (b.t - a.t) as f32;
-                    Some((a.ori.slerp(b.ori, w), a.acc.lerp(b.acc, w)))
+                    let (o, acc) = (a.ori.slerp(b.ori, w), a.acc.lerp(b.acc, w));
+                    Some((o, acc, SampleOrigin::Interpolated))
                 }
-                (Some(a), _) if t - a.t <= c.imu_hold_ns => Some((a.ori, a.acc)),
-                (_, Some(b)) if b.t - t <= c.imu_hold_ns => Some((b.ori, b.acc)),
+                (Some(a), _) if t - a.t <= c.imu_hold_ns => {
+                    Some((a.ori, a.acc, SampleOrigin::Held))
+                }
+                (_, Some(b)) if b.t - t <= c.imu_hold_ns => {
+                    Some((b.ori, b.acc, SampleOrigin::Held))
+                }
                 _ => None,
             };
-            if let Some((o, a)) = pick {
+            origins.imu[s] = pick.map_or(SampleOrigin::Missing, |p| p.2);
+            if let Some((o, a, _)) = pick {
                 f.ori[s] = o;
                 f.acc[s] = a;
                 f.imu_valid[s] = true;
             }
         }
         for k in 0..NUM_PAIRS {
+            origins.uwb[k] = SampleOrigin::Missing;
             if let Some((&tm, &(d, v))) = self.uwb[k].range(..=t + SLOT_NS / 2).next_back()
                 && t.saturating_sub(tm) <= c.uwb_age_ns
                 && v
             {
                 f.dist[k] = d;
                 f.uwb_valid[k] = true;
+                // measured for this slot: within its half-frame either side
+                origins.uwb[k] = if t.saturating_sub(tm) < SLOT_NS / 2 {
+                    SampleOrigin::Measured
+                } else {
+                    SampleOrigin::Held
+                };
             }
         }
         // forget what no later slot can use
@@ -283,6 +308,7 @@ impl Fuser {
             gap,
             receive_ns: self.last_receive,
             capture_ns: t,
+            origins,
         }
     }
 
@@ -376,10 +402,10 @@ mod tests {
     fn slots_interpolate_imu_hold_uwb_and_mark_gaps() {
         let mut f = Fuser::new(FuserConfig::default());
         let mut out = Vec::new();
-        // IMU at 60 Hz with frames 3..=8 lost; UWB at 20 Hz
+        // IMU at 60 Hz with frames 3..=8 and 12 lost; UWB at 20 Hz
         for k in 0..30u64 {
             let t = k * SLOT_NS;
-            if !(3..=8).contains(&k) {
+            if !(3..=8).contains(&k) && k != 12 {
                 f.push(&imu(k as u32, t, 0.01 * k as f32), t);
             }
             if k % 3 == 0 {
@@ -396,13 +422,25 @@ mod tests {
             out[5].gap.is_some() && out[6].gap.is_some(),
             "the middle of a 116 ms hole is a gap"
         );
-        assert_eq!(f.devices[&1].lost, 6);
+        assert_eq!(f.devices[&1].lost, 7);
         // UWB: slot 4 holds the sample of slot 3
         assert!(out[4].frame.uwb_valid[0] && (out[4].frame.dist[0] - 0.53).abs() < 1e-6);
         assert!(
             !out[4].frame.uwb_valid[1],
             "pairs never measured stay invalid"
         );
+        // and each sample says how it was made
+        use SampleOrigin::*;
+        let imu: Vec<SampleOrigin> = out.iter().map(|s| s.origins.imu[0]).collect();
+        assert_eq!(&imu[..4], &[Measured, Measured, Measured, Held]);
+        assert_eq!((imu[5], imu[6], imu[9]), (Missing, Missing, Measured));
+        assert_eq!(
+            (imu[11], imu[12], imu[13]),
+            (Measured, Interpolated, Measured)
+        );
+        let uwb: Vec<SampleOrigin> = out[3..7].iter().map(|s| s.origins.uwb[0]).collect();
+        assert_eq!(uwb, [Measured, Held, Held, Measured]);
+        assert_eq!(out[4].origins.uwb[1], Missing);
     }
 
     #[test]

@@ -449,7 +449,7 @@ impl<'p> Posing<'p> {
         self.report.frames += 1;
         let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
         self.recorder
-            .write(|w| w.write_frame(f.index, &frame, f.receive_ns));
+            .write(|w| w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns));
         Ok(())
     }
 
@@ -500,14 +500,14 @@ impl<'p> Posing<'p> {
             };
             recorder.write(|w| {
                 w.write_gap(&gap, f.receive_ns)?;
-                w.write_frame(f.index, &frame, f.receive_ns)
+                w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns)
             });
             return Ok(None);
         }
         // with a lookahead k the pose that comes out is that of the frame taken k frames ago
         taken.push_back((f.index, frame.time, f.capture_ns));
         let posed = online.push(&frame)?;
-        recorder.write(|w| w.write_frame(f.index, &frame, f.receive_ns));
+        recorder.write(|w| w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns));
         let Some(pose) = posed else {
             return Ok(None);
         };

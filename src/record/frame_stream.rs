@@ -13,7 +13,7 @@ use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::body::skeleton::NUM_JOINTS;
 pub use crate::poser::driver::FramePose;
 use crate::poser::sampler::{SampleSettings, Sampler};
-use crate::signals::SensorFrame;
+use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
 use prost::Message;
 use std::collections::{BTreeMap, HashMap};
@@ -32,6 +32,8 @@ pub struct StreamedFrame {
     pub score: Option<FrameMetrics>,
     /// The prediction's settings, on the first frame with a prediction.
     pub prediction_settings: Option<proto::PoseSettings>,
+    /// How each sample was made, where the file says (live recordings).
+    pub origins: Option<SampleOrigins>,
 }
 
 /// What a whole pass over a recording learned besides its frames.
@@ -74,6 +76,9 @@ struct Parts {
     ground_truth: Option<FramePose>,
     prediction: Option<FramePose>,
     score: Option<FrameMetrics>,
+    /// Per sensor and per pair, how the sample was made (empty: the file does not say).
+    imu_origin: Vec<u8>,
+    uwb_origin: Vec<u8>,
 }
 
 impl Parts {
@@ -171,6 +176,16 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
             } else {
                 None
             };
+            let origins =
+                (!parts.imu_origin.is_empty() || !parts.uwb_origin.is_empty()).then(|| {
+                    let at = |v: &[u8], i: usize| {
+                        SampleOrigin::from_byte(v.get(i).copied().unwrap_or(0))
+                    };
+                    SampleOrigins {
+                        imu: std::array::from_fn(|s| at(&parts.imu_origin, s)),
+                        uwb: std::array::from_fn(|k| at(&parts.uwb_origin, k)),
+                    }
+                });
             (self.on_frame)(StreamedFrame {
                 index: k,
                 receive_ns: receive.unwrap_or(ns(sensor.time)),
@@ -179,6 +194,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                 prediction: parts.prediction,
                 score: parts.score,
                 prediction_settings: settings,
+                origins,
             })?;
         }
         Ok(())
@@ -284,6 +300,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                     std::array::from_fn(|s| m.valid[s]),
                     log,
                 ));
+                p.imu_origin = m.origin;
             }
         } else {
             let m = proto::UwbMatrix::decode(data).map_err(decode_error)?;
@@ -297,6 +314,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                     std::array::from_fn(|k| m.valid[k]),
                     log,
                 ));
+                p.uwb_origin = m.origin;
             }
         }
         Ok(())

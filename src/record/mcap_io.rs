@@ -13,7 +13,7 @@ use crate::body::sensors::SensorSites;
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::poser::driver::FramePose;
 use crate::poser::sampler::SampleSettings;
-use crate::signals::SensorFrame;
+use crate::signals::{SampleOrigins, SensorFrame};
 use foxglove::Encode;
 use glam::{Quat, Vec3};
 use prost::Message;
@@ -223,11 +223,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.put(channel, log_ns, publish_ns, &buf)
     }
 
-    /// One sensor frame (IMU block and UWB matrix). `receive_ns` = when it arrived.
+    /// One sensor frame (IMU block and UWB matrix), with how each sample was made where known.
+    /// `receive_ns` = when it arrived.
     pub fn write_frame(
         &mut self,
         index: u64,
         f: &SensorFrame,
+        origins: Option<&SampleOrigins>,
         receive_ns: u64,
     ) -> Result<(), RecordError> {
         let t = ns(f.time);
@@ -238,12 +240,14 @@ impl<W: Write + Seek> RecordingWriter<W> {
             orientation_wxyz: f.ori.iter().flat_map(|q| quat_wxyz(*q)).collect(),
             acceleration: f.acc.iter().flat_map(|a| a.to_array()).collect(),
             valid: f.imu_valid.to_vec(),
+            origin: origins.map_or(Vec::new(), |o| o.imu.map(|x| x as u8).to_vec()),
         };
         let uwb = proto::UwbMatrix {
             frame: index,
             sensor_time: f.time,
             distance: f.dist.to_vec(),
             valid: f.uwb_valid.to_vec(),
+            origin: origins.map_or(Vec::new(), |o| o.uwb.map(|x| x as u8).to_vec()),
         };
         self.put(self.ch.imu, receive_ns, t, &imu.encode_to_vec())?;
         self.put(self.ch.uwb, receive_ns, t, &uwb.encode_to_vec())?;
@@ -486,7 +490,7 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
             w.write_settings_change(c.frame, c.sensor_time, recv, &s)
                 .map_err(file)?;
         }
-        w.write_frame(idx, f, recv).map_err(file)?;
+        w.write_frame(idx, f, None, recv).map_err(file)?;
         if let Some(gt) = rec.ground_truth.as_ref().filter(|m| i < m.len()) {
             w.write_ground_truth(idx, f.time, recv, &gt.local_rot[i], gt.root[i])
                 .map_err(file)?;

@@ -3,6 +3,86 @@
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS};
 use glam::{Quat, Vec3};
 
+/// How one sample of a frame came to be: measured for it, or made up by the receiver from the
+/// samples around it (right for the poser's input, but not a measurement).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum SampleOrigin {
+    /// Not recorded (files from before, synthesized data).
+    #[default]
+    Unknown = 0,
+    /// A sample taken at the frame's time (IMU: within a millisecond; UWB: within the frame).
+    Measured = 1,
+    /// Between the samples before and after it (IMU).
+    Interpolated = 2,
+    /// The nearest or latest sample repeated.
+    Held = 3,
+    /// None: the frame has no value there.
+    Missing = 4,
+}
+
+impl SampleOrigin {
+    pub const ALL: [SampleOrigin; 5] = [
+        SampleOrigin::Unknown,
+        SampleOrigin::Measured,
+        SampleOrigin::Interpolated,
+        SampleOrigin::Held,
+        SampleOrigin::Missing,
+    ];
+
+    /// The origin a stored byte names (an unknown value reads as unknown).
+    pub fn from_byte(b: u8) -> Self {
+        Self::ALL.get(b as usize).copied().unwrap_or_default()
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SampleOrigin::Unknown => "unknown",
+            SampleOrigin::Measured => "measured",
+            SampleOrigin::Interpolated => "interpolated",
+            SampleOrigin::Held => "held",
+            SampleOrigin::Missing => "missing",
+        }
+    }
+}
+
+/// The origin of every sample of one frame: each sensor's IMU sample, each pair's distance.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SampleOrigins {
+    pub imu: [SampleOrigin; NUM_SENSORS],
+    pub uwb: [SampleOrigin; NUM_PAIRS],
+}
+
+/// How many of a recording's samples were measured, interpolated, held or missing.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct OriginCounts {
+    /// By [`SampleOrigin`] (its byte), IMU samples and UWB distances.
+    pub imu: [u64; 5],
+    pub uwb: [u64; 5],
+}
+
+impl OriginCounts {
+    pub fn add(&mut self, o: Option<&SampleOrigins>) {
+        if let Some(o) = o {
+            o.imu.iter().for_each(|&x| self.imu[x as usize] += 1);
+            o.uwb.iter().for_each(|&x| self.uwb[x as usize] += 1);
+        }
+    }
+
+    /// `"1200 measured, 30 interpolated, 2 held, 0 missing"` for the IMU and the UWB, where the
+    /// file said any.
+    pub fn lines(&self) -> Option<(String, String)> {
+        let line = |c: &[u64; 5]| {
+            SampleOrigin::ALL[1..]
+                .iter()
+                .map(|o| format!("{} {}", c[*o as usize], o.name()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        (self.imu.iter().sum::<u64>() > 0).then(|| (line(&self.imu), line(&self.uwb)))
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SensorFrame {
     /// Capture time in seconds.

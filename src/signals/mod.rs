@@ -6,7 +6,7 @@ pub mod noise;
 pub mod normalize;
 pub mod synth;
 
-pub use frame::SensorFrame;
+pub use frame::{SampleOrigin, SampleOrigins, SensorFrame};
 pub use noise::NoiseModel;
 pub use synth::synthesize;
 
