@@ -11,6 +11,7 @@ use ultrapose::poser::sampler::{SampleSettings, Sampler};
 use ultrapose::record::mcap_io::{RecordingWriter, write_recording};
 use ultrapose::record::recording::{GapMark, SettingsChange};
 use ultrapose::record::{Prediction, Recording, read_recording};
+use ultrapose::signals::SampleOrigin;
 use ultrapose::signals::SensorFrame;
 
 fn value(i: usize, k: usize) -> f32 {
@@ -120,6 +121,13 @@ fn sample_recording(n: usize) -> Recording {
         receive_ns: (0..n)
             .map(|i| 1_000_000_000 + i as u64 * 16_666_667 + 1_234)
             .collect(),
+        // every origin at some sample of some frame
+        origins: (0..n)
+            .map(|i| ultrapose::signals::SampleOrigins {
+                imu: std::array::from_fn(|s| SampleOrigin::from_byte(((i + s) % 4 + 1) as u8)),
+                uwb: std::array::from_fn(|k| SampleOrigin::from_byte(((i + k) % 3 + 1) as u8)),
+            })
+            .collect(),
     }
 }
 
@@ -138,6 +146,7 @@ fn every_message_type_round_trips_bit_exactly() {
     assert_eq!(back.gaps, rec.gaps);
     assert_eq!(back.settings_changes, rec.settings_changes);
     assert_eq!(back.receive_ns, rec.receive_ns);
+    assert_eq!(back.origins, rec.origins);
     assert_eq!(back.metadata, rec.metadata);
     let topics: Vec<&str> = report.channels.iter().map(|c| c.topic.as_str()).collect();
     for t in [

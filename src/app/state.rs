@@ -28,6 +28,9 @@ pub struct Loaded {
     pub layouts: Vec<Option<LayoutPair>>,
     /// The runs of frames without any UWB distance (the timeline marks them).
     pub no_uwb: Vec<Range<usize>>,
+    /// The runs of frames with an IMU sample the receiver made up (interpolated or held), where
+    /// the recording says (the timeline marks them).
+    pub filled_imu: Vec<Range<usize>>,
 }
 
 impl Loaded {
@@ -39,12 +42,17 @@ impl Loaded {
             .map(|f| tracker.push(&f.dist, &f.uwb_valid, None).layouts)
             .collect();
         let no_uwb = runs(recording.frames.iter().map(|f| f.valid_pairs() == 0));
+        let filled_imu = runs(recording.origins.iter().map(|o| {
+            use crate::signals::SampleOrigin::{Held, Interpolated};
+            o.imu.iter().any(|x| matches!(x, Interpolated | Held))
+        }));
         Loaded {
             path: path.to_owned(),
             frames: Arc::new(std::mem::take(&mut recording.frames)),
             ground_truth: recording.ground_truth.take().map(Arc::new),
             layouts,
             no_uwb,
+            filled_imu,
             recording,
         }
     }
@@ -398,5 +406,24 @@ mod tests {
         let flags = [false, true, true, false, true, false, false, true];
         assert_eq!(runs(flags.into_iter()), vec![1..3, 4..5, 7..8]);
         assert!(runs([false; 3].into_iter()).is_empty());
+    }
+
+    #[test]
+    fn frames_with_a_made_up_imu_sample_are_marked() {
+        use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
+        let mut origins = vec![SampleOrigins::default(); 8];
+        origins[2].imu[1] = SampleOrigin::Interpolated;
+        origins[3].imu[4] = SampleOrigin::Held;
+        origins[6].imu[0] = SampleOrigin::Missing; // a gap, not a made-up sample
+        let rec = Recording {
+            frames: vec![SensorFrame::empty(0.0); 8],
+            origins,
+            ..Default::default()
+        };
+        let loaded = Loaded::new(Path::new("live.mcap"), rec);
+        assert_eq!(loaded.filled_imu, vec![2..4]);
+        // a recording that does not say marks nothing
+        let plain = Loaded::new(Path::new("synth.mcap"), Recording::default());
+        assert!(plain.filled_imu.is_empty());
     }
 }

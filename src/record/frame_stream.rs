@@ -495,6 +495,8 @@ fn sample_settings(s: &proto::PoseSettings) -> SampleSettings {
 pub struct Collector {
     frames: Vec<SensorFrame>,
     receive_ns: Vec<u64>,
+    origins: Vec<SampleOrigins>,
+    any_origin: bool,
     ground_truth: HeldPoses,
     prediction: HeldPoses,
     scores: Vec<FrameMetrics>,
@@ -506,6 +508,8 @@ impl Collector {
     pub fn push(&mut self, f: StreamedFrame) {
         self.frames.push(f.sensor);
         self.receive_ns.push(f.receive_ns);
+        self.any_origin |= f.origins.is_some();
+        self.origins.push(f.origins.unwrap_or_default());
         self.ground_truth.push(f.ground_truth);
         self.prediction.push(f.prediction);
         self.any_score |= f.score.is_some();
@@ -537,9 +541,11 @@ impl Collector {
             }
         });
         let scores = std::mem::take(&mut self.scores);
+        let origins = std::mem::take(&mut self.origins);
         Recording {
             frames: std::mem::take(&mut self.frames),
             receive_ns: std::mem::take(&mut self.receive_ns),
+            origins: if self.any_origin { origins } else { Vec::new() },
             ground_truth: self.ground_truth.take().map(|m| m.0),
             prediction,
             scores: if self.any_score { scores } else { Vec::new() },

@@ -490,7 +490,8 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
             w.write_settings_change(c.frame, c.sensor_time, recv, &s)
                 .map_err(file)?;
         }
-        w.write_frame(idx, f, None, recv).map_err(file)?;
+        w.write_frame(idx, f, rec.origins.get(i), recv)
+            .map_err(file)?;
         if let Some(gt) = rec.ground_truth.as_ref().filter(|m| i < m.len()) {
             w.write_ground_truth(idx, f.time, recv, &gt.local_rot[i], gt.root[i])
                 .map_err(file)?;

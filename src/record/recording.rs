@@ -3,7 +3,7 @@
 
 use crate::body::motion::Motion;
 use crate::poser::sampler::SampleSettings;
-use crate::signals::SensorFrame;
+use crate::signals::{SampleOrigins, SensorFrame};
 use std::collections::BTreeMap;
 
 /// MCAP metadata records by name (`capture`, `provenance`, `model`, …), each a string map.
@@ -56,6 +56,8 @@ pub struct Recording {
     pub settings_changes: Vec<SettingsChange>,
     /// Receive time of each frame (ns), where it differs from the capture time (live capture).
     pub receive_ns: Vec<u64>,
+    /// How each frame's samples were made (live capture); empty where the file does not say.
+    pub origins: Vec<SampleOrigins>,
 }
 
 impl Recording {

@@ -119,20 +119,23 @@ fn scrub_bar(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
     let painter = ui.painter_at(rect);
     painter.rect_filled(rect, 3.0, ui.visuals().extreme_bg_color);
     let x_of = |f: usize| rect.left() + rect.width() * f as f32 / n.max(1) as f32;
-    // runs less than a pixel apart are drawn as one rectangle
-    let mut spans: Vec<(f32, f32)> = Vec::new();
-    for r in state.loaded.iter().flat_map(|l| &l.no_uwb) {
-        let (a, b) = (x_of(r.start), x_of(r.end));
-        match spans.last_mut() {
-            Some(last) if a - last.1 < 1.0 => last.1 = b,
-            _ => spans.push((a, b)),
+    // frames without UWB over the whole bar; frames with a made-up IMU sample as its lower third
+    let lower = rect.bottom() - rect.height() / 3.0..=rect.bottom();
+    let marks = |runs: &[std::ops::Range<usize>], y: egui::Rangef, color: egui::Color32| {
+        for (a, b) in merged_spans(runs, &x_of) {
+            painter.rect_filled(egui::Rect::from_x_y_ranges(a..=b, y), 0.0, color);
         }
-    }
-    for (a, b) in spans {
-        painter.rect_filled(
-            egui::Rect::from_x_y_ranges(a..=b, rect.y_range()),
-            0.0,
+    };
+    if let Some(l) = &state.loaded {
+        marks(
+            &l.no_uwb,
+            rect.y_range(),
             egui::Color32::from_rgb(120, 90, 40),
+        );
+        marks(
+            &l.filled_imu,
+            lower.into(),
+            egui::Color32::from_rgb(210, 170, 60),
         );
     }
     for (g, len) in &gaps {
@@ -157,7 +160,22 @@ fn scrub_bar(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
         let f = (((p.x - rect.left()) / rect.width()) * n as f32) as usize;
         state.timeline.seek(f, n);
     }
-    resp.on_hover_text("scrub; red = gaps in the data, brown = frames without UWB");
+    resp.on_hover_text(
+        "scrub; red = gaps in the data, brown = frames without UWB, yellow below = frames with an IMU sample the receiver interpolated or held",
+    );
+}
+
+/// The x-spans of `runs` of frames, runs less than a pixel apart drawn as one rectangle.
+fn merged_spans(runs: &[std::ops::Range<usize>], x_of: &dyn Fn(usize) -> f32) -> Vec<(f32, f32)> {
+    let mut spans: Vec<(f32, f32)> = Vec::new();
+    for r in runs {
+        let (a, b) = (x_of(r.start), x_of(r.end));
+        match spans.last_mut() {
+            Some(last) if a - last.1 < 1.0 => last.1 = b,
+            _ => spans.push((a, b)),
+        }
+    }
+    spans
 }
 
 /// The current run's per-frame metrics; a click seeks.
