@@ -39,7 +39,7 @@ pub fn amass_npz(data: &[u8]) {
 
 /// A recording (`.mcap`).
 pub fn recording(data: &[u8]) {
-    let _ = crate::record::frame_stream::read_recording_from(data, Path::new("fuzz.mcap"));
+    let _ = crate::record::collector::read_recording_from(data, Path::new("fuzz.mcap"));
 }
 
 /// A live datagram.

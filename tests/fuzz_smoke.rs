@@ -67,7 +67,7 @@ fn fuzzer_findings_stay_fixed() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fuzz");
     // an MCAP header whose string length claims 4 GB (the reader used to reserve it)
     let data = std::fs::read(dir.join("recording-oom-string-length.mcap")).unwrap();
-    let err = ultrapose::record::frame_stream::read_recording_from(&data[..], Path::new("x.mcap"))
+    let err = ultrapose::record::collector::read_recording_from(&data[..], Path::new("x.mcap"))
         .unwrap_err()
         .to_string();
     assert!(err.starts_with("x.mcap: not a readable recording"), "{err}");

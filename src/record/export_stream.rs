@@ -2,7 +2,8 @@
 //! BVH, AMASS-style npz, CSV): memory does not grow with its length (except for the npz, whose
 //! arrays are written whole).
 
-use super::frame_stream::{Collector, stream_frames};
+use super::collector::Collector;
+use super::frame_stream::stream_frames;
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 

@@ -2,6 +2,7 @@
 //! the research datasets' takes imported as recordings, Rerun logging, and exports to BVH,
 //! AMASS-style npz and CSV.
 
+pub mod collector;
 pub mod foxglove_geometry;
 pub mod frame_stream;
 pub mod mcap_io;
@@ -11,9 +12,8 @@ pub mod recording;
 pub mod research;
 pub mod research_splits;
 
-pub use frame_stream::{
-    StreamedFrame, read_recording, read_training_pairs, scan_frames, stream_frames,
-};
+pub use collector::{read_recording, read_training_pairs};
+pub use frame_stream::{StreamedFrame, scan_frames, stream_frames};
 pub use mcap_io::RecordingWriter;
 pub use mcap_read::ReadReport;
 pub use recording::{Prediction, Recording};
