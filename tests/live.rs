@@ -72,8 +72,9 @@ fn replay_and_check(lookahead: usize) {
         )
         .unwrap();
         assert!(stats.dropped > 10 && stats.reordered > 3, "{stats:?}");
-        session.join().unwrap()
+        (session.join().unwrap(), stats)
     });
+    let (report, sent) = (report.0, report.1.sent);
     let (rec, file) = read_recording(&out).unwrap();
     assert!(!file.truncated, "the session finished its file");
     // every sample says how it was made: the lost packets' samples are not passed off as measured
@@ -118,6 +119,27 @@ fn replay_and_check(lookahead: usize) {
         )),
         "{info}"
     );
+    // and the datagrams as they arrived: every one the sender sent (loopback loses none)
+    let mut raw = 0u64;
+    ultrapose::record::mcap_read::for_each_message(
+        &out,
+        |topic, _, _, data| {
+            if topic == "/raw/packets" {
+                use prost::Message;
+                let p = ultrapose::record::proto::RawPacket::decode(data).unwrap();
+                let packet = ultrapose::live::protocol::decode(&p.datagram).unwrap();
+                assert_eq!(
+                    (packet.device as u32, packet.sequence),
+                    (p.device, p.sequence)
+                );
+                raw += 1;
+            }
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(raw, sent, "the raw channel holds every datagram received");
     // every frame is there (dense) and is either posed or marked as a gap
     assert!(rec.frames.len() >= 175, "{} frames", rec.frames.len());
     assert_eq!(report.frames as usize, rec.frames.len());

@@ -8,6 +8,7 @@ pub mod calibration;
 pub mod clock;
 pub mod fuser;
 pub mod protocol;
+mod receiver;
 pub mod recorder;
 pub mod replay;
 pub mod session;

@@ -7,23 +7,21 @@ use super::admission::{Admission, AllowedSource};
 use super::calibration::{Calibration, CalibrationPose, CalibrationProgress, Calibrator};
 use super::clock::{cpu_seconds, unix_ns};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
-use super::protocol::{Packet, decode};
+use super::receiver::{Received, Receiver_, spawn_receiver};
 use super::recorder::Recorder;
 use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
 use crate::record::mcap_io::pose_settings;
 use crate::record::recording::{GapMark, Metadata};
-use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
+use crossbeam_channel::{Receiver, RecvTimeoutError};
 use std::collections::VecDeque;
-use std::net::{SocketAddr, UdpSocket};
+use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Packets waiting for the poser; beyond this the receiver drops (and counts) them.
-pub const QUEUE_CAPACITY: usize = 2048;
+pub use super::receiver::QUEUE_CAPACITY;
 
 /// Frames that may wait unshown while the poser is behind: half a second at 60 Hz.
 const MAX_WAITING: usize = 30;
@@ -91,72 +89,14 @@ impl LiveReport {
     }
 }
 
-struct Receiver_ {
-    rx: Receiver<(Packet, u64)>,
-    malformed: Arc<AtomicU64>,
-    admission: Arc<Mutex<Admission>>,
-    dropped: Arc<AtomicU64>,
-    stop: Arc<AtomicBool>,
-}
-
-fn spawn_receiver(listen: SocketAddr, admission: Admission) -> std::io::Result<Receiver_> {
-    let sock = UdpSocket::bind(listen)?;
-    let admission = Arc::new(Mutex::new(admission));
-    let adm = admission.clone();
-    sock.set_read_timeout(Some(Duration::from_millis(100)))?;
-    let (tx, rx) = bounded(QUEUE_CAPACITY);
-    let malformed = Arc::new(AtomicU64::new(0));
-    let dropped = Arc::new(AtomicU64::new(0));
-    let stop = Arc::new(AtomicBool::new(false));
-    let (m, d, s) = (malformed.clone(), dropped.clone(), stop.clone());
-    std::thread::Builder::new()
-        .name("udp-receiver".into())
-        .spawn(move || {
-            let mut buf = [0u8; super::protocol::MAX_DATAGRAM + 1];
-            while !s.load(Ordering::Relaxed) {
-                let Ok((n, from)) = sock.recv_from(&mut buf) else {
-                    continue;
-                };
-                let now = unix_ns();
-                match decode(&buf[..n]) {
-                    Ok(p) => {
-                        let admitted = adm.lock().unwrap_or_else(|e| e.into_inner()).admit(
-                            &buf[..n],
-                            p.device,
-                            from,
-                        );
-                        if !admitted {
-                            continue;
-                        }
-                        if tx.try_send((p, now)).is_err() {
-                            d.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
-                    Err(_) => {
-                        m.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-            }
-        })?;
-    Ok(Receiver_ {
-        rx,
-        malformed,
-        admission,
-        dropped,
-        stop,
-    })
-}
-
-impl Receiver_ {
-    /// What the receiver dropped, and whom it took, into `report`.
-    fn count_into(&self, report: &mut LiveReport) {
-        report.malformed = self.malformed.load(Ordering::Relaxed);
-        report.queue_dropped = self.dropped.load(Ordering::Relaxed);
-        let adm = self.admission.lock().unwrap_or_else(|e| e.into_inner());
-        report.refused = adm.refused_total();
-        report.refused_by_source = adm.refused_summary();
-        report.sources = adm.sources();
-    }
+/// What the receiver dropped, and whom it took, into `report`.
+fn count_into(recv: &Receiver_, report: &mut LiveReport) {
+    report.malformed = recv.malformed.load(Ordering::Relaxed);
+    report.queue_dropped = recv.dropped.load(Ordering::Relaxed);
+    let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
+    report.refused = adm.refused_total();
+    report.refused_by_source = adm.refused_summary();
+    report.sources = adm.sources();
 }
 
 /// What a caller tells a running session (the app's live panel).
@@ -250,13 +190,13 @@ pub fn run_with(
             break;
         }
         match recv.rx.recv_timeout(Duration::from_millis(50)) {
-            Ok((p, at)) => {
+            Ok(r) => {
                 started = true;
                 last_packet = Instant::now();
-                fuser.push(&p, at);
+                posing.take(&r, &mut fuser);
                 // and whatever else arrived while the last frame was posed
-                while let Ok((p, at)) = recv.rx.try_recv() {
-                    fuser.push(&p, at);
+                while let Ok(r) = recv.rx.try_recv() {
+                    posing.take(&r, &mut fuser);
                 }
                 pending.extend(fuser.ready());
             }
@@ -326,7 +266,7 @@ pub fn run_with(
         }
     }
     let mut report = posing.close()?;
-    recv.count_into(&mut report);
+    count_into(&recv, &mut report);
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
@@ -441,6 +381,14 @@ impl<'p> Posing<'p> {
             .write(|w| w.write_settings_change(frame, time, f.receive_ns, settings));
         self.settings_applied = Some((frame, s));
         Ok(())
+    }
+
+    /// A datagram into the fuser, and as it was received into the recording's raw channel.
+    fn take(&mut self, r: &Received, fuser: &mut Fuser) {
+        let (p, from) = (&r.packet, r.from.to_string());
+        self.recorder
+            .write(|w| w.write_raw(r.at, &from, p.device, p.sequence, &r.datagram));
+        fuser.push(p, r.at);
     }
 
     /// Records a frame that is not posed (a calibration is under way).

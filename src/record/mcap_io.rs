@@ -65,6 +65,7 @@ struct Channels {
     pred_skeleton: u16,
     sensors: u16,
     uwb_pairs: u16,
+    raw: u16,
 }
 
 /// Writes a recording incrementally.
@@ -134,6 +135,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let s_score = ours(&mut w, "ultrapose.FrameScore")?;
         let s_gap = ours(&mut w, "ultrapose.Gap")?;
         let s_settings = ours(&mut w, "ultrapose.SettingsChange")?;
+        let s_raw = ours(&mut w, "ultrapose.RawPacket")?;
         let s_tf = fox(&mut w, foxglove::schemas::FrameTransforms::get_schema())?;
         let s_scene = fox(&mut w, foxglove::schemas::SceneUpdate::get_schema())?;
         let s_poses = fox(&mut w, foxglove::schemas::PosesInFrame::get_schema())?;
@@ -155,6 +157,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             pred_skeleton: chan(s_scene, topics::PRED_SKELETON)?,
             sensors: chan(s_poses, topics::SENSORS)?,
             uwb_pairs: chan(s_scene, topics::UWB_PAIRS)?,
+            raw: chan(s_raw, topics::RAW_PACKETS)?,
         };
         for (name, map) in metadata {
             w.write_metadata(&mcap::records::Metadata {
@@ -384,6 +387,25 @@ impl<W: Write + Seek> RecordingWriter<W> {
             ns(gap.sensor_time),
             &msg.encode_to_vec(),
         )
+    }
+
+    /// A live datagram as it arrived (`receive_ns`, from `source`), before fusion.
+    pub fn write_raw(
+        &mut self,
+        receive_ns: u64,
+        source: &str,
+        device: u16,
+        sequence: u32,
+        datagram: &[u8],
+    ) -> Result<(), RecordError> {
+        let msg = proto::RawPacket {
+            receive_ns,
+            source: source.to_owned(),
+            device: device as u32,
+            sequence,
+            datagram: datagram.to_vec(),
+        };
+        self.put(self.ch.raw, receive_ns, receive_ns, &msg.encode_to_vec())
     }
 
     /// A metadata record written mid-file (a calibration made during a live session): readers

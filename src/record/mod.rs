@@ -32,6 +32,7 @@ pub mod topics {
     pub const PRED_SKELETON: &str = "/world/pred/skeleton";
     pub const SENSORS: &str = "/world/sensors";
     pub const UWB_PAIRS: &str = "/world/uwb/pairs";
+    pub const RAW_PACKETS: &str = "/raw/packets";
 }
 pub mod export;
 pub mod export_stream;
