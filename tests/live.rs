@@ -140,6 +140,14 @@ fn replay_and_check(lookahead: usize) {
     )
     .unwrap();
     assert_eq!(raw, sent, "the raw channel holds every datagram received");
+    // fused again from them with the session's settings: the frames the session recorded
+    let refused = dir.path().join("refused.mcap");
+    let again = ultrapose::live::refuse::refuse(&out, &refused, Default::default()).unwrap();
+    assert_eq!(again.packets, sent);
+    let (back, _) = read_recording(&refused).unwrap();
+    assert_eq!(back.frames, rec.frames, "re-fused frames");
+    assert_eq!(back.origins, rec.origins, "re-fused origins");
+    assert_eq!(back.gaps.len(), rec.gaps.len());
     // every frame is there (dense) and is either posed or marked as a gap
     assert!(rec.frames.len() >= 175, "{} frames", rec.frames.len());
     assert_eq!(report.frames as usize, rec.frames.len());

@@ -166,6 +166,50 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[derive(clap::Args)]
+pub(super) struct RefuseArgs {
+    /// A live recording (its raw channel).
+    pub(super) file: PathBuf,
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+    /// How long a slot waits for late packets, ms.
+    #[arg(long)]
+    pub(super) reorder_ms: Option<f64>,
+    /// IMU samples up to this far on both sides of a slot are interpolated, ms.
+    #[arg(long)]
+    pub(super) imu_gap_ms: Option<f64>,
+    /// An IMU sample this close to a slot is held for it, ms.
+    #[arg(long)]
+    pub(super) imu_hold_ms: Option<f64>,
+    /// A UWB distance is held this long, ms.
+    #[arg(long)]
+    pub(super) uwb_age_ms: Option<f64>,
+}
+
+pub(super) fn refuse(a: RefuseArgs) -> anyhow::Result<()> {
+    let mut config = crate::live::fuser::FuserConfig::default();
+    let ns = |ms: f64| (ms * 1e6).round().max(0.0) as u64;
+    for (given, field) in [
+        (a.reorder_ms, &mut config.reorder_ns),
+        (a.imu_gap_ms, &mut config.imu_gap_ns),
+        (a.imu_hold_ms, &mut config.imu_hold_ns),
+        (a.uwb_age_ms, &mut config.uwb_age_ns),
+    ] {
+        if let Some(ms) = given {
+            *field = ns(ms);
+        }
+    }
+    let done = crate::live::refuse::refuse(&a.file, &a.out, config)?;
+    println!(
+        "{}: {} frames fused from {} datagrams of {} ({config:?})",
+        a.out.display(),
+        done.frames,
+        done.packets,
+        a.file.display()
+    );
+    Ok(())
+}
+
 /// Set by SIGINT or SIGTERM: the session ends as at the end of the stream, and its recording is
 /// finished (summary and footer) before the command exits.
 static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);

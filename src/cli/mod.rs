@@ -68,6 +68,8 @@ enum Command {
         #[arg(short, long)]
         out: PathBuf,
     },
+    /// Fuse a live recording again from the datagrams it kept, with other fuser settings.
+    Refuse(live::RefuseArgs),
     /// Run the poser on a recording's sensor data and write the recording with predictions.
     Infer(infer::InferArgs),
     /// Export a recording: to Rerun (.rrd or a viewer), BVH, AMASS-style npz, CSV.
@@ -232,6 +234,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(args) => import::synth(args),
         Command::Info { file } => inspect::info(&file),
         Command::Recover { file, out } => inspect::recover(&file, &out),
+        Command::Refuse(a) => live::refuse(a),
         Command::Infer(args) => infer::infer(args),
         Command::Metrics { files, json } => inspect::metrics(&files, json.as_deref()),
         Command::Export(args) => export::export(args),

@@ -10,5 +10,6 @@ pub mod fuser;
 pub mod protocol;
 mod receiver;
 pub mod recorder;
+pub mod refuse;
 pub mod replay;
 pub mod session;

@@ -181,6 +181,7 @@ pub fn run_with(
     let mut last_status = Instant::now();
     let mut started = false;
     let mut pending: Vec<FusedFrame> = Vec::new();
+    let mut batch = 0u64;
     loop {
         if stop.load(Ordering::Relaxed)
             || opts
@@ -193,10 +194,11 @@ pub fn run_with(
             Ok(r) => {
                 started = true;
                 last_packet = Instant::now();
-                posing.take(&r, &mut fuser);
+                batch += 1;
+                posing.take(&r, batch, &mut fuser);
                 // and whatever else arrived while the last frame was posed
                 while let Ok(r) = recv.rx.try_recv() {
-                    posing.take(&r, &mut fuser);
+                    posing.take(&r, batch, &mut fuser);
                 }
                 pending.extend(fuser.ready());
             }
@@ -383,11 +385,13 @@ impl<'p> Posing<'p> {
         Ok(())
     }
 
-    /// A datagram into the fuser, and as it was received into the recording's raw channel.
-    fn take(&mut self, r: &Received, fuser: &mut Fuser) {
+    /// A datagram of the session's `batch` into the fuser, and as it was received into the
+    /// recording's raw channel.
+    fn take(&mut self, r: &Received, batch: u64, fuser: &mut Fuser) {
         let (p, from) = (&r.packet, r.from.to_string());
+        let id = (p.device, p.sequence, batch);
         self.recorder
-            .write(|w| w.write_raw(r.at, &from, p.device, p.sequence, &r.datagram));
+            .write(|w| w.write_raw(r.at, &from, id, &r.datagram));
         fuser.push(p, r.at);
     }
 

@@ -389,13 +389,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
         )
     }
 
-    /// A live datagram as it arrived (`receive_ns`, from `source`), before fusion.
+    /// A live datagram as it arrived (`receive_ns`, from `source`, in the session's `batch`),
+    /// before fusion.
     pub fn write_raw(
         &mut self,
         receive_ns: u64,
         source: &str,
-        device: u16,
-        sequence: u32,
+        (device, sequence, batch): (u16, u32, u64),
         datagram: &[u8],
     ) -> Result<(), RecordError> {
         let msg = proto::RawPacket {
@@ -404,6 +404,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             device: device as u32,
             sequence,
             datagram: datagram.to_vec(),
+            batch,
         };
         self.put(self.ch.raw, receive_ns, receive_ns, &msg.encode_to_vec())
     }
