@@ -120,11 +120,15 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub(super) fn metrics(files: &[PathBuf], json: Option<&std::path::Path>) -> anyhow::Result<()> {
+pub(super) fn metrics(
+    files: &[PathBuf],
+    json: Option<&std::path::Path>,
+    measured_only: bool,
+) -> anyhow::Result<()> {
     let skel = crate::body::Skeleton::smpl_male();
     let sites = crate::body::SensorSites::from_offsets(skel);
     let (mut rows, mut ms, mut frames) = (Vec::new(), 0.0, 0usize);
-    let mut settings = Vec::new();
+    let (mut settings, mut measured) = (Vec::new(), Vec::new());
     for file in files {
         let (rec, _) = crate::record::read_recording(file)?;
         let gt = rec
@@ -149,6 +153,17 @@ pub(super) fn metrics(files: &[PathBuf], json: Option<&std::path::Path>) -> anyh
             skel,
             &sites,
         ));
+        if measured_only {
+            let score = crate::eval::metrics::measured_frames_score(
+                &pred.motion,
+                gt,
+                &rec.frames,
+                &rec.origins,
+                skel,
+                &sites,
+            );
+            measured.push((name.clone(), rec.frames.len(), score));
+        }
         ms += pred.inference_ms.iter().map(|&m| m as f64).sum::<f64>();
         frames += pred.inference_ms.len();
         settings.push(serde_json::json!({"file": file.display().to_string(), "model": pred.model, "settings": pred.settings, "driver": pred.driver}));
@@ -159,6 +174,17 @@ pub(super) fn metrics(files: &[PathBuf], json: Option<&std::path::Path>) -> anyh
     };
     let report = crate::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
     print!("{}", report.table(true));
+    for (name, frames, score) in measured {
+        match score {
+            Some((n, m)) => println!(
+                "{name}: measured frames only ({n} of {frames}): JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm",
+                m.jpe_cm, m.sip_deg, m.uwb_violation_cm
+            ),
+            None => {
+                println!("{name}: does not say how its samples were made (not a live recording)")
+            }
+        }
+    }
     if let Some(j) = json {
         std::fs::write(j, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", j.display()))?;

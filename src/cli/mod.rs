@@ -83,6 +83,10 @@ enum Command {
         /// Also write the report as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Also score each live recording over only the frames whose IMU samples were all
+        /// measured (none interpolated or held by the receiver).
+        #[arg(long)]
+        measured_only: bool,
     },
     /// Synthesize sensors for motion clips, run the poser and report the metrics.
     Eval(infer::EvalArgs),
@@ -236,7 +240,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Recover { file, out } => inspect::recover(&file, &out),
         Command::Refuse(a) => live::refuse(a),
         Command::Infer(args) => infer::infer(args),
-        Command::Metrics { files, json } => inspect::metrics(&files, json.as_deref()),
+        Command::Metrics {
+            files,
+            json,
+            measured_only,
+        } => inspect::metrics(&files, json.as_deref(), measured_only),
         Command::Export(args) => export::export(args),
         Command::Live(args) => live::live(args),
         Command::Bench(args) => bench::bench(args),

@@ -260,6 +260,55 @@ pub fn frame_score(
     }
 }
 
+/// The mean frame scores over the frames whose every IMU sample was measured (none interpolated
+/// or held by the receiver), and how many such frames there are; `None` where the recording does
+/// not say how its samples were made.
+pub fn measured_frames_score(
+    pred: &Motion,
+    gt: &Motion,
+    frames: &[SensorFrame],
+    origins: &[crate::signals::SampleOrigins],
+    skel: &Skeleton,
+    sites: &SensorSites,
+) -> Option<(usize, FrameMetrics)> {
+    use crate::signals::SampleOrigin::{Held, Interpolated};
+    if origins.is_empty() {
+        return None;
+    }
+    let n = pred
+        .len()
+        .min(gt.len())
+        .min(frames.len())
+        .min(origins.len());
+    let kept: Vec<FrameMetrics> = (0..n)
+        .filter(|&f| {
+            !origins[f]
+                .imu
+                .iter()
+                .any(|o| matches!(o, Interpolated | Held))
+        })
+        .map(|f| {
+            frame_score(
+                (&pred.local_rot[f], pred.root[f]),
+                Some((&gt.local_rot[f], gt.root[f])),
+                Some(&frames[f]),
+                skel,
+                sites,
+            )
+        })
+        .collect();
+    let k = kept.len().max(1) as f32;
+    let mean = |v: fn(&FrameMetrics) -> f32| kept.iter().map(v).sum::<f32>() / k;
+    Some((
+        kept.len(),
+        FrameMetrics {
+            jpe_cm: mean(|m| m.jpe_cm),
+            sip_deg: mean(|m| m.sip_deg),
+            uwb_violation_cm: mean(|m| m.uwb_violation_cm),
+        },
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -272,6 +321,26 @@ mod tests {
     fn eval(p: &Motion, t: &Motion) -> SequenceMetrics {
         let skel = Skeleton::smpl_male();
         evaluate_sequence("t", p, t, None, skel, &SensorSites::from_offsets(skel))
+    }
+
+    #[test]
+    fn measured_only_scores_leave_out_frames_with_made_up_samples() {
+        use crate::signals::{SampleOrigin, SampleOrigins};
+        let gt = still(6);
+        let mut pred = gt.clone();
+        let mut origins = vec![SampleOrigins::default(); 6];
+        for f in [2, 3] {
+            pred.local_rot[f][1] *= Quat::from_rotation_x(0.3);
+            origins[f].imu[2] = SampleOrigin::Interpolated;
+        }
+        let skel = Skeleton::smpl_male();
+        let sites = SensorSites::from_offsets(skel);
+        let frames = vec![SensorFrame::empty(0.0); 6];
+        let (n, m) = measured_frames_score(&pred, &gt, &frames, &origins, skel, &sites).unwrap();
+        assert_eq!(n, 4);
+        assert!(m.jpe_cm < 1e-4 && m.sip_deg < 0.05, "{m:?}");
+        assert!(eval(&pred, &gt).jpe_cm > 0.1, "the frames left out are the wrong ones");
+        assert!(measured_frames_score(&pred, &gt, &frames, &[], skel, &sites).is_none());
     }
 
     #[test]
