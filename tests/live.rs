@@ -77,77 +77,7 @@ fn replay_and_check(lookahead: usize) {
     let (report, sent) = (report.0, report.1.sent);
     let (rec, file) = read_recording(&out).unwrap();
     assert!(!file.truncated, "the session finished its file");
-    // every sample says how it was made: the lost packets' samples are not passed off as measured
-    let mut counts = ultrapose::signals::frame::OriginCounts::default();
-    ultrapose::record::stream_frames(&out, |f| {
-        let o = f.origins.expect("a live frame's origins");
-        for s in 0..6 {
-            let made_up = o.imu[s] != ultrapose::signals::SampleOrigin::Measured;
-            assert!(
-                made_up || f.sensor.imu_valid[s],
-                "frame {}: measured means valid",
-                f.index
-            );
-        }
-        counts.add(Some(&o));
-        Ok::<_, ultrapose::record::mcap_io::RecordError>(())
-    })
-    .unwrap();
-    let [_, measured, interpolated, held, missing] = counts.imu;
-    assert_eq!(
-        measured + interpolated + held + missing,
-        6 * rec.frames.len() as u64
-    );
-    assert!(
-        interpolated + held + missing > 6 * rec.frames.len() as u64 / 20,
-        "about a tenth of the IMU packets were lost: {:?}",
-        counts.imu
-    );
-    assert!(
-        measured > 6 * rec.frames.len() as u64 * 7 / 10,
-        "{:?}",
-        counts.imu
-    );
-    let info = std::process::Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .args(["info", out.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let info = String::from_utf8_lossy(&info.stdout);
-    assert!(
-        info.contains(&format!(
-            "IMU {measured} measured, {interpolated} interpolated, {held} held, {missing} missing"
-        )),
-        "{info}"
-    );
-    // and the datagrams as they arrived: every one the sender sent (loopback loses none)
-    let mut raw = 0u64;
-    ultrapose::record::mcap_read::for_each_message(
-        &out,
-        |topic, _, _, data| {
-            if topic == "/raw/packets" {
-                use prost::Message;
-                let p = ultrapose::record::proto::RawPacket::decode(data).unwrap();
-                let packet = ultrapose::live::protocol::decode(&p.datagram).unwrap();
-                assert_eq!(
-                    (packet.device as u32, packet.sequence),
-                    (p.device, p.sequence)
-                );
-                raw += 1;
-            }
-            Ok(())
-        },
-        |_| {},
-    )
-    .unwrap();
-    assert_eq!(raw, sent, "the raw channel holds every datagram received");
-    // fused again from them with the session's settings: the frames the session recorded
-    let refused = dir.path().join("refused.mcap");
-    let again = ultrapose::live::refuse::refuse(&out, &refused, Default::default()).unwrap();
-    assert_eq!(again.packets, sent);
-    let (back, _) = read_recording(&refused).unwrap();
-    assert_eq!(back.frames, rec.frames, "re-fused frames");
-    assert_eq!(back.origins, rec.origins, "re-fused origins");
-    assert_eq!(back.gaps.len(), rec.gaps.len());
+    provenance_and_raw_packets(&out, &rec, sent, dir.path());
     // every frame is there (dense) and is either posed or marked as a gap
     assert!(rec.frames.len() >= 175, "{} frames", rec.frames.len());
     assert_eq!(report.frames as usize, rec.frames.len());
@@ -534,4 +464,123 @@ fn a_session_takes_only_its_own_sensors() {
             );
         }
     }
+}
+
+/// A live recording's provenance: every sample says how it was made (the lost packets' samples
+/// are not passed off as measured, and `info` counts them), the raw channel holds every datagram
+/// the sender sent (`sent`; loopback loses none), and fusing them again with the session's
+/// settings gives the recorded frames.
+fn provenance_and_raw_packets(
+    out: &Path,
+    rec: &ultrapose::record::Recording,
+    sent: u64,
+    dir: &Path,
+) {
+    let mut counts = ultrapose::signals::frame::OriginCounts::default();
+    ultrapose::record::stream_frames(out, |f| {
+        let o = f.origins.expect("a live frame's origins");
+        for s in 0..6 {
+            let made_up = o.imu[s] != ultrapose::signals::SampleOrigin::Measured;
+            assert!(
+                made_up || f.sensor.imu_valid[s],
+                "frame {}: measured means valid",
+                f.index
+            );
+        }
+        counts.add(Some(&o));
+        Ok::<_, ultrapose::record::mcap_io::RecordError>(())
+    })
+    .unwrap();
+    let [_, measured, interpolated, held, missing] = counts.imu;
+    assert_eq!(
+        measured + interpolated + held + missing,
+        6 * rec.frames.len() as u64
+    );
+    assert!(
+        interpolated + held + missing > 6 * rec.frames.len() as u64 / 20,
+        "about a tenth of the IMU packets were lost: {:?}",
+        counts.imu
+    );
+    assert!(
+        measured > 6 * rec.frames.len() as u64 * 7 / 10,
+        "{:?}",
+        counts.imu
+    );
+    let info = std::process::Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .args(["info", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        info.contains(&format!(
+            "IMU {measured} measured, {interpolated} interpolated, {held} held, {missing} missing"
+        )),
+        "{info}"
+    );
+    // and the datagrams as they arrived: every one the sender sent (loopback loses none)
+    let mut raw = 0u64;
+    ultrapose::record::mcap_read::for_each_message(
+        out,
+        |topic, _, _, data| {
+            if topic == "/raw/packets" {
+                use prost::Message;
+                let p = ultrapose::record::proto::RawPacket::decode(data).unwrap();
+                let packet = ultrapose::live::protocol::decode(&p.datagram).unwrap();
+                assert_eq!(
+                    (packet.device as u32, packet.sequence),
+                    (p.device, p.sequence)
+                );
+                raw += 1;
+            }
+            Ok(())
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(raw, sent, "the raw channel holds every datagram received");
+    // fused again from them with the session's settings: the frames the session recorded
+    let refused = dir.join("refused.mcap");
+    let again = ultrapose::live::refuse::refuse(out, &refused, Default::default()).unwrap();
+    assert_eq!(again.packets, sent);
+    let (back, _) = read_recording(&refused).unwrap();
+    assert_eq!(back.frames, rec.frames, "re-fused frames");
+    assert_eq!(back.origins, rec.origins, "re-fused origins");
+    assert_eq!(back.gaps.len(), rec.gaps.len());
+}
+
+#[test]
+fn with_a_fifth_of_the_datagrams_lost_the_recording_says_what_was_filled_in() {
+    let (demo, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();
+    let mut clip = demo.clone();
+    clip.frames.truncate(150);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("lossy.mcap");
+    let listen: std::net::SocketAddr = free_loopback_addr().parse().unwrap();
+    let opts = LiveOptions {
+        listen,
+        record: Some(out.clone()),
+        duration_s: Some(60.0),
+        idle_timeout_s: 1.0,
+        online: OnlineSettings::default(),
+        calibrate: None,
+        fuser: Default::default(),
+        status_every_s: 1.0,
+        admission: Default::default(),
+    };
+    let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
+    let stop = AtomicBool::new(false);
+    let loss = Impairments {
+        loss: 0.2,
+        seed: 5,
+        ..Default::default()
+    };
+    let sent = std::thread::scope(|s| {
+        let session = s.spawn(|| run(&poser, &opts, Default::default(), &stop).unwrap());
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let stats = replay(&clip, listen, 1.0, 3, &loss).unwrap();
+        session.join().unwrap();
+        stats.sent
+    });
+    let (rec, _) = read_recording(&out).unwrap();
+    provenance_and_raw_packets(&out, &rec, sent, dir.path());
 }

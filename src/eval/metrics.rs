@@ -339,7 +339,10 @@ mod tests {
         let (n, m) = measured_frames_score(&pred, &gt, &frames, &origins, skel, &sites).unwrap();
         assert_eq!(n, 4);
         assert!(m.jpe_cm < 1e-4 && m.sip_deg < 0.05, "{m:?}");
-        assert!(eval(&pred, &gt).jpe_cm > 0.1, "the frames left out are the wrong ones");
+        assert!(
+            eval(&pred, &gt).jpe_cm > 0.1,
+            "the frames left out are the wrong ones"
+        );
         assert!(measured_frames_score(&pred, &gt, &frames, &[], skel, &sites).is_none());
     }
 
