@@ -388,10 +388,11 @@ impl<'p> Posing<'p> {
     /// A datagram of the session's `batch` into the fuser, and as it was received into the
     /// recording's raw channel.
     fn take(&mut self, r: &Received, batch: u64, fuser: &mut Fuser) {
-        let (p, from) = (&r.packet, r.from.to_string());
+        let p = &r.packet;
         let id = (p.device, p.sequence, batch);
+        // (the closure runs only while a recording is written)
         self.recorder
-            .write(|w| w.write_raw(r.at, &from, id, &r.datagram));
+            .write(|w| w.write_raw(r.at, &r.from.to_string(), id, &r.datagram));
         fuser.push(p, r.at);
     }
 
