@@ -77,7 +77,35 @@ pub fn research_pickle(data: &[u8]) {
 }
 
 /// Every target, by name (for the smoke test and `fuzz/`).
-pub const TARGETS: [(&str, fn(&[u8])); 8] = [
+/// One sensor file of an IMU export, parsed and fused as the pelvis sensor's track.
+fn sensor_file(
+    data: &[u8],
+    parse: fn(
+        &Path,
+        &str,
+    ) -> Result<
+        crate::record::sensor_files::SensorTrack,
+        crate::record::sensor_files::SensorFileError,
+    >,
+) {
+    use crate::record::sensor_files::assemble;
+    if let Ok(t) = parse(Path::new("Pelvis.txt"), &String::from_utf8_lossy(data)) {
+        let sites = [Some(crate::body::sensors::ROOT_SENSOR)];
+        let _ = assemble(std::slice::from_ref(&t), &sites, None);
+    }
+}
+
+/// An Xsens DOT CSV export.
+pub fn xsens_dot_csv(data: &[u8]) {
+    sensor_file(data, crate::record::sensor_files::xsens_dot::parse);
+}
+
+/// An MT Manager (MTw) text export.
+pub fn xsens_mtw_txt(data: &[u8]) {
+    sensor_file(data, crate::record::sensor_files::xsens_mtw::parse);
+}
+
+pub const TARGETS: [(&str, fn(&[u8])); 10] = [
     ("bvh", bvh),
     ("asf_amc", asf_amc),
     ("amass_npz", amass_npz),
@@ -86,4 +114,6 @@ pub const TARGETS: [(&str, fn(&[u8])); 8] = [
     ("xsens_relay", xsens_relay),
     ("dw3000_line", dw3000_line),
     ("research_pickle", research_pickle),
+    ("xsens_dot_csv", xsens_dot_csv),
+    ("xsens_mtw_txt", xsens_mtw_txt),
 ];

@@ -158,3 +158,38 @@ fn amass_npz_export_imports_back() {
         assert!((d.y - (back.root[0] - gt.root[0]).y).abs() < 1e-4);
     }
 }
+
+#[test]
+fn bad_sensor_files_fail_with_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.mcap");
+    let real = common::real_fixture("xsens-dot/Pelvis_20210820_202113_836.csv");
+    let text = std::fs::read_to_string(&real).unwrap();
+    let p = |n: &str, body: String| {
+        let f = dir.path().join(n);
+        std::fs::write(&f, body).unwrap();
+        f
+    };
+    let import = |f: &Path| {
+        vec![
+            "import-sensors".to_string(),
+            f.display().to_string(),
+            "-o".into(),
+            out.display().to_string(),
+        ]
+    };
+    let check = |f: &Path, what: &str| {
+        let a = import(f);
+        expect_error(&a.iter().map(String::as_str).collect::<Vec<_>>(), f, what);
+    };
+    let f = p("Pelvis_cut.csv", text.replace("FreeAcc_Y", "Free_Y"));
+    check(&f, "no acceleration (FreeAcc_X…Z or Acc_X…Z) column");
+    let f = p(
+        "Pelvis_rate.csv",
+        text.replace("OutputRate:,60Hz", "OutputRate:,120Hz"),
+    );
+    check(&f, "states 120 Hz but its samples are 16.7 ms apart");
+    let f = p("notes.txt", "hello\n".into());
+    check(&f, "neither an Xsens DOT CSV export");
+    assert!(!out.exists(), "nothing written on a refused import");
+}

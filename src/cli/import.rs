@@ -1,4 +1,4 @@
-//! Bringing data in: `import`, `synth`, `import-dataset` and `corpus build`.
+//! Bringing data in: `import`, `import-sensors`, `synth`, `import-dataset` and `corpus build`.
 
 use crate::motion_io::{self, ImportOptions};
 use anyhow::Context;
@@ -36,6 +36,89 @@ pub(super) struct SynthArgs {
     /// for long test recordings.
     #[arg(long)]
     pub(super) loop_to_seconds: Option<f32>,
+}
+
+#[derive(clap::Args)]
+pub(super) struct ImportSensorsArgs {
+    /// One file per sensor, recorded together.
+    #[arg(required = true)]
+    pub(super) files: Vec<PathBuf>,
+    /// KEY=SITE: the files whose name holds KEY (a serial, a segment name) are sensor SITE (lw,
+    /// rw, lk, rk, head, root, or skip). Without it a file named for a body segment (Pelvis,
+    /// LTibia, RShank, Head, LWrist, …) goes to that segment's site.
+    #[arg(long, value_parser = crate::record::sensor_files::parse_map_entry)]
+    pub(super) map: Vec<(String, Option<usize>)>,
+    /// Calibrate on a still pose at the start (sensor-to-bone alignment and heading reset).
+    #[arg(long, value_enum)]
+    pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
+    /// The still span to calibrate on, seconds from the start: FROM..TO.
+    #[arg(long, default_value = "0..1", value_parser = parse_span)]
+    pub(super) still: (f64, f64),
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+}
+
+fn parse_span(s: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("'{s}' is not FROM..TO in seconds (e.g. 0..1)");
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?);
+    (a < b).then_some((a, b)).ok_or_else(bad)
+}
+
+pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
+    use crate::body::sensors::SENSOR_NAMES;
+    use crate::record::sensor_files as files;
+    let tracks = args
+        .files
+        .iter()
+        .map(|f| files::read_track(f))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (sites, notes) = files::assign_sites(&tracks, &args.map)?;
+    for n in &notes {
+        println!("{n}");
+    }
+    let calibrate = args.calibrate.map(|pose| files::CalibrateOn {
+        pose,
+        still: args.still,
+    });
+    let done = files::assemble(&tracks, &sites, calibrate)?;
+    let rec = &done.recording;
+    for (t, s) in tracks.iter().zip(&sites) {
+        if let Some(s) = s {
+            println!(
+                "{:<5} {} ({}, {} Hz, {} samples)",
+                SENSOR_NAMES[*s],
+                t.name(),
+                t.format,
+                t.rate_hz,
+                t.samples.len()
+            );
+        }
+    }
+    println!(
+        "missing sites: {}",
+        rec.meta("capture", "missing_sites").unwrap_or("none")
+    );
+    if let Some(c) = &done.calibration {
+        println!(
+            "calibration residual (acceleration spread, orientation wobble): {}",
+            c.residual_line()
+        );
+    }
+    let mut counts = crate::signals::frame::OriginCounts::default();
+    rec.origins.iter().for_each(|o| counts.add(Some(o)));
+    if let Some((imu, _)) = counts.lines() {
+        println!("IMU samples: {imu}");
+    }
+    crate::record::mcap_io::write_recording(&args.out, rec)?;
+    println!(
+        "{}: {} frames, {:.2} s, {} gap marks",
+        args.out.display(),
+        rec.frames.len(),
+        rec.duration_s(),
+        rec.gaps.len()
+    );
+    Ok(())
 }
 
 #[derive(clap::Subcommand)]

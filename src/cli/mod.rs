@@ -57,6 +57,10 @@ enum Command {
         #[arg(short, long)]
         out: PathBuf,
     },
+    /// Import IMU files (Xsens DOT CSV, MT Manager MTw export) recorded together as one
+    /// recording at 60 Hz: aligned on their clock, converted to ultrapose's frames, the sites
+    /// without a file marked missing.
+    ImportSensors(import::ImportSensorsArgs),
     /// Synthesize sensor data (IMU + UWB) for a motion file and write a recording with it and the
     /// motion as ground truth.
     Synth(import::SynthArgs),
@@ -235,6 +239,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Import(args) => import::import(args),
         Command::Train(args) => train::train(args),
+        Command::ImportSensors(args) => import::import_sensors(args),
         Command::Synth(args) => import::synth(args),
         Command::Info { file } => inspect::info(&file),
         Command::Recover { file, out } => inspect::recover(&file, &out),

@@ -27,6 +27,17 @@ pub struct Calibration {
     /// Per sensor, the acceleration standard deviation while holding still, m/s²: the one that
     /// moved is the one to hold better.
     pub spread: [f32; NUM_SENSORS],
+    /// Per sensor, the RMS angle of its orientation from its mean while holding still, degrees:
+    /// how far the alignment found can be off.
+    #[serde(default)]
+    pub wobble_deg: [f32; NUM_SENSORS],
+    /// Which sensors took part (a partial set calibrates the ones it has).
+    #[serde(default = "all_present")]
+    pub present: [bool; NUM_SENSORS],
+}
+
+fn all_present() -> [bool; NUM_SENSORS] {
+    [true; NUM_SENSORS]
 }
 
 /// Standard deviation above which a sensor was not still enough to calibrate on, m/s².
@@ -56,7 +67,26 @@ impl Calibration {
             sensor_to_bone: [Quat::IDENTITY; NUM_SENSORS],
             heading: Quat::IDENTITY,
             spread: [0.0; NUM_SENSORS],
+            wobble_deg: [0.0; NUM_SENSORS],
+            present: all_present(),
         }
+    }
+
+    /// `"lk 0.04 m/s² 0.3°, rk …"`: each calibrated sensor's acceleration spread and
+    /// orientation wobble while holding still.
+    pub fn residual_line(&self) -> String {
+        (0..NUM_SENSORS)
+            .filter(|&s| self.present[s])
+            .map(|s| {
+                format!(
+                    "{} {:.3} m/s² {:.2}°",
+                    crate::body::SENSOR_NAMES[s],
+                    self.spread[s],
+                    self.wobble_deg[s]
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 
     /// The largest acceleration standard deviation seen while holding still, m/s².
@@ -74,7 +104,9 @@ impl Calibration {
         }
     }
 
-    /// From frames recorded while the wearer held `pose`; refuses if anyone moved.
+    /// From frames recorded while the wearer held `pose`; refuses if anyone moved. A sensor
+    /// with no data in any of the frames is left out (a partial set); one that dropped out
+    /// part way is an error, and so is a missing pelvis sensor, which sets the heading.
     pub fn from_still(frames: &[SensorFrame], pose: CalibrationPose) -> Result<Self, String> {
         if frames.len() < 30 {
             return Err(format!(
@@ -82,37 +114,56 @@ impl Calibration {
                 frames.len()
             ));
         }
+        let present: [bool; NUM_SENSORS] =
+            std::array::from_fn(|s| frames.iter().any(|f| f.imu_valid[s]));
         let mut spread = [0.0f32; NUM_SENSORS];
-        for (s, spread) in spread.iter_mut().enumerate() {
-            if frames.iter().any(|f| !f.imu_valid[s]) {
-                return Err(format!(
-                    "sensor {} dropped out while calibrating",
-                    crate::body::SENSOR_NAMES[s]
-                ));
+        let mut wobble_deg = [0.0f32; NUM_SENSORS];
+        let mut mean_ori = [Quat::IDENTITY; NUM_SENSORS];
+        for s in 0..NUM_SENSORS {
+            let name = crate::body::SENSOR_NAMES[s];
+            if !present[s] && s == ROOT_SENSOR {
+                return Err("no pelvis (root) sensor: it sets the heading".into());
             }
-            let mean: Vec3 = frames.iter().map(|f| f.acc[s]).sum::<Vec3>() / frames.len() as f32;
+            if !present[s] {
+                continue;
+            }
+            if frames.iter().any(|f| !f.imu_valid[s]) {
+                return Err(format!("sensor {name} dropped out while calibrating"));
+            }
+            let n = frames.len() as f32;
+            let mean: Vec3 = frames.iter().map(|f| f.acc[s]).sum::<Vec3>() / n;
             let var = frames
                 .iter()
                 .map(|f| (f.acc[s] - mean).length_squared())
                 .sum::<f32>()
-                / frames.len() as f32;
-            *spread = var.sqrt();
+                / n;
+            spread[s] = var.sqrt();
+            mean_ori[s] = crate::body::rotation::mean_rotation(frames.iter().map(|f| f.ori[s]));
+            let sq: f32 = frames
+                .iter()
+                .map(|f| f.ori[s].angle_between(mean_ori[s]).powi(2))
+                .sum();
+            wobble_deg[s] = (sq / n).sqrt().to_degrees();
         }
-        let mean_ori: [Quat; NUM_SENSORS] = std::array::from_fn(|s| {
-            crate::body::rotation::mean_rotation(frames.iter().map(|f| f.ori[s]))
-        });
         // heading: turn the pelvis sensor's forward (its bone's +z once aligned) onto +z; only yaw
         let root_fwd = mean_ori[ROOT_SENSOR] * Vec3::Z;
         let yaw = root_fwd.x.atan2(root_fwd.z);
         let heading = Quat::from_rotation_y(-yaw);
         let bones = bone_orientations(pose);
-        let sensor_to_bone =
-            std::array::from_fn(|s| ((heading * mean_ori[s]).inverse() * bones[s]).normalize());
+        let sensor_to_bone = std::array::from_fn(|s| {
+            if present[s] {
+                ((heading * mean_ori[s]).inverse() * bones[s]).normalize()
+            } else {
+                Quat::IDENTITY
+            }
+        });
         let c = Calibration {
             pose,
             sensor_to_bone,
             heading,
             spread,
+            wobble_deg,
+            present,
         };
         let worst = c.stillness();
         if worst > STILL_LIMIT {

@@ -11,6 +11,7 @@ pub mod proto;
 pub mod recording;
 pub mod research;
 pub mod research_splits;
+pub mod sensor_files;
 
 pub use collector::{read_recording, read_training_pairs};
 pub use frame_stream::{StreamedFrame, scan_frames, stream_frames};

@@ -108,3 +108,29 @@ pub fn damage_chunk(bytes: &mut [u8], (at, len, ..): (usize, usize, u64, u64)) {
         *b ^= 0xff;
     }
 }
+
+/// A path in the real sensor files beside a development checkout (`../shared/real`): `None`,
+/// said plainly, when they are absent, unless ULTRAPOSE_REQUIRE_CORPUS is set (CI).
+pub fn shared_real(rel: &str) -> Option<std::path::PathBuf> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/real");
+    if root.is_dir() {
+        return Some(root.join(rel));
+    }
+    assert!(
+        std::env::var_os("ULTRAPOSE_REQUIRE_CORPUS").is_none(),
+        "the real sensor files {} are required (ULTRAPOSE_REQUIRE_CORPUS is set)",
+        root.display()
+    );
+    eprintln!(
+        "skipped: the real sensor files ({}) are not beside this checkout",
+        root.display()
+    );
+    None
+}
+
+/// A real sensor-file fixture kept in `tests/data/real` (see its README).
+pub fn real_fixture(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/real")
+        .join(rel)
+}

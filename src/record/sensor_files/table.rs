@@ -1,0 +1,138 @@
+//! The text tables IMU vendors export: a block of `key: value` metadata lines, one line of column
+//! names, then one row per sample. The formats differ in separators and prefixes, not in shape.
+
+use super::SensorFileError;
+use std::path::Path;
+
+pub struct Table {
+    /// Metadata as written (`OutputRate` → `60Hz`), keys and values trimmed.
+    pub meta: Vec<(String, String)>,
+    pub columns: Vec<String>,
+    /// Each row's fields and its line number (1-based), for errors.
+    pub rows: Vec<(usize, Vec<String>)>,
+}
+
+impl Table {
+    /// Splits `text` at `sep`. The column line is the first that starts with `first_column`;
+    /// every line before it that holds a `:` is metadata (after `strip`ping a prefix such as
+    /// `//`).
+    pub fn parse(
+        file: &Path,
+        text: &str,
+        sep: char,
+        first_column: &str,
+        strip: &str,
+    ) -> Result<Table, SensorFileError> {
+        let err = |what: String| SensorFileError::new(file, what);
+        let mut lines = text.lines().enumerate();
+        let mut meta = Vec::new();
+        let columns = loop {
+            let Some((_, line)) = lines.next() else {
+                return Err(err(format!(
+                    "no column line (one that starts with '{first_column}')"
+                )));
+            };
+            let line = line.trim_start_matches('\u{feff}');
+            if line.starts_with(first_column) {
+                break line
+                    .split(sep)
+                    .map(|c| c.trim().to_owned())
+                    .collect::<Vec<_>>();
+            }
+            let line = line.trim().strip_prefix(strip).unwrap_or(line).trim();
+            if let Some((k, v)) = line.split_once(':') {
+                let v = v.trim().trim_start_matches(sep).trim();
+                meta.push((k.trim().to_owned(), v.to_owned()));
+            }
+        };
+        let rows = lines
+            .filter(|(_, l)| !l.trim().is_empty())
+            .map(|(i, l)| (i + 1, l.split(sep).map(|f| f.trim().to_owned()).collect()))
+            .collect();
+        Ok(Table {
+            meta,
+            columns,
+            rows,
+        })
+    }
+
+    pub fn meta(&self, key: &str) -> Option<&str> {
+        self.meta
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case(key))
+            .map(|(_, v)| v.as_str())
+    }
+
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|c| c == name)
+    }
+
+    /// The indices of `names` if every one is there.
+    pub fn columns_of<const N: usize>(&self, names: [&str; N]) -> Option<[usize; N]> {
+        let found = names.map(|n| self.column(n));
+        found
+            .iter()
+            .all(Option::is_some)
+            .then(|| found.map(Option::unwrap))
+    }
+}
+
+/// A row's fields as numbers, with the file, line and column named when one is not.
+pub struct Row<'a> {
+    pub file: &'a Path,
+    pub line: usize,
+    pub fields: &'a [String],
+    pub columns: &'a [String],
+}
+
+impl Row<'_> {
+    pub fn text(&self, c: usize) -> &str {
+        self.fields.get(c).map_or("", |s| s.as_str())
+    }
+
+    pub fn f64(&self, c: usize) -> Result<f64, SensorFileError> {
+        let s = self.text(c);
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            _ => Err(SensorFileError::new(
+                self.file,
+                format!(
+                    "line {}, column {}: '{s}' is not a number",
+                    self.line, self.columns[c]
+                ),
+            )),
+        }
+    }
+
+    pub fn f32s<const N: usize>(&self, cols: [usize; N]) -> Result<[f32; N], SensorFileError> {
+        let mut out = [0.0; N];
+        for (o, c) in out.iter_mut().zip(cols) {
+            *o = self.f64(c)? as f32;
+        }
+        Ok(out)
+    }
+
+    pub fn u64(&self, c: usize) -> Result<u64, SensorFileError> {
+        let s = self.text(c);
+        s.parse::<u64>().map_err(|_| {
+            SensorFileError::new(
+                self.file,
+                format!(
+                    "line {}, column {}: '{s}' is not a counter (a whole number)",
+                    self.line, self.columns[c]
+                ),
+            )
+        })
+    }
+}
+
+/// A rate as vendors write it (`60Hz`, `100.0Hz`, `60 Hz`).
+pub fn parse_rate(s: &str) -> Option<f64> {
+    let v: f64 = s
+        .trim()
+        .trim_end_matches(|c: char| c.is_ascii_alphabetic())
+        .trim()
+        .parse()
+        .ok()?;
+    (v.is_finite() && v > 0.0).then_some(v)
+}
