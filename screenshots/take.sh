@@ -11,3 +11,16 @@ view --frame 240 --screenshot screenshots/main.png
 view --frame 240 --layout --screenshot screenshots/layout.png
 # guidance off (λ = 0): the pose's sensor distances disagree with the measured ones
 view --frame 240 --lambda 0 --screenshot screenshots/violation.png
+# real partial sets (pelvis and shanks, no UWB) imported from the Xsens DOT and MTw exports
+real=../shared/real
+if [ -d "$real" ]; then
+    tmp=$(mktemp -d)
+    ./target/release/ultrapose import-sensors "$real"/xsens-dot/*.csv --calibrate n-pose -o "$tmp/dot.mcap"
+    ./target/release/ultrapose import-sensors "$real"/xsens-mtw/MT_*.txt --calibrate n-pose \
+        --map 00B42279=root --map 00B4227D=rk --map 00B421ED=lk --map 00B42268=skip \
+        --map 00B4227C=skip --map 00B421EE=skip --map 00B421EF=skip --map 00B421E6=skip -o "$tmp/mtw.mcap"
+    # run from the recordings' folder, so the window names them without a temporary path
+    bin=$PWD/target/release/ultrapose shots=$PWD/screenshots
+    (cd "$tmp" && xvfb-run -a -s "-screen 0 1600x1000x24" "$bin" view dot.mcap --frame 200 --screenshot "$shots/real-dot.png")
+    (cd "$tmp" && xvfb-run -a -s "-screen 0 1600x1000x24" "$bin" view mtw.mcap --frame 900 --screenshot "$shots/real-mtw.png")
+fi

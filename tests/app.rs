@@ -478,3 +478,58 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         "without guidance the UWB violation grows: {before} m before, {after} m after"
     );
 }
+
+/// A real partial set (Xsens DOT, MTw: pelvis and shanks, no UWB), imported from the files:
+/// the app opens it, poses it from what is there, plays it, and says what is missing.
+#[test]
+fn real_sensor_files_open_play_and_mark_the_missing_sites() {
+    use ultrapose::record::sensor_files::{assemble, assign_sites, parse_map_entry, read_track};
+    let dir = tempfile::tempdir().unwrap();
+    let sets: [(&str, &[&str]); 2] = [
+        ("xsens-dot", &[]),
+        ("xsens-mtw", &["00B42279=root", "00B421ED=lk"]),
+    ];
+    for (set, map) in sets {
+        let files: Vec<PathBuf> = std::fs::read_dir(common::real_fixture(set))
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| !p.display().to_string().contains("LICENSE"))
+            .collect();
+        let tracks: Vec<_> = files.iter().map(|f| read_track(f).unwrap()).collect();
+        let map: Vec<_> = map.iter().map(|m| parse_map_entry(m).unwrap()).collect();
+        let (sites, _) = assign_sites(&tracks, &map).unwrap();
+        let rec = assemble(&tracks, &sites, None).unwrap().recording;
+        let path = dir.path().join(format!("{set}.mcap"));
+        ultrapose::record::mcap_io::write_recording(&path, &rec).unwrap();
+
+        let mut h = harness(AppOptions {
+            recording: Some(path.clone()),
+            ..options()
+        });
+        wait_for_files(&mut h);
+        assert!(
+            h.state().state.error.is_none(),
+            "{:?}",
+            h.state().state.error
+        );
+        assert_eq!(h.state().state.frames(), rec.frames.len());
+        // both fixtures hold the pelvis and the left shank
+        h.get_by_label_contains("No sensor at lw, rw, rk, head and no UWB");
+        wait_for_run(&mut h);
+        h.get_by_label("play").click();
+        for _ in 0..10 {
+            h.step();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(h.state().state.timeline.frame > 0, "{set} plays");
+        let run = h.state().state.current.as_ref().unwrap();
+        assert!(
+            run.motion
+                .local_rot
+                .iter()
+                .all(|p| p.iter().all(|q| q.is_finite()))
+        );
+        assert!(run.motion.root.iter().all(|r| r.is_finite()));
+    }
+}

@@ -31,6 +31,9 @@ pub struct Loaded {
     /// The runs of frames with an IMU sample the receiver made up (interpolated or held), where
     /// the recording says (the timeline marks them).
     pub filled_imu: Vec<Range<usize>>,
+    /// What a partial sensor set lacks for the whole recording, said over the viewport: the
+    /// sites with no IMU sample in any frame, and whether no frame has a UWB distance.
+    pub missing: Option<String>,
 }
 
 impl Loaded {
@@ -46,8 +49,10 @@ impl Loaded {
             use crate::signals::SampleOrigin::{Held, Interpolated};
             o.imu.iter().any(|x| matches!(x, Interpolated | Held))
         }));
+        let missing = missing_banner(&recording.frames);
         Loaded {
             path: path.to_owned(),
+            missing,
             frames: Arc::new(std::mem::take(&mut recording.frames)),
             ground_truth: recording.ground_truth.take().map(Arc::new),
             layouts,
@@ -385,6 +390,29 @@ impl BodyMesh {
 }
 
 /// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
+/// `"No sensor at lw, rw, head and no UWB: posed from the others (missing sensors grey)"`, or
+/// `None` for a full set.
+fn missing_banner(frames: &[SensorFrame]) -> Option<String> {
+    use crate::body::sensors::{NUM_SENSORS, SENSOR_NAMES};
+    if frames.is_empty() {
+        return None;
+    }
+    let sites: Vec<&str> = (0..NUM_SENSORS)
+        .filter(|&s| frames.iter().all(|f| !f.imu_valid[s]))
+        .map(|s| SENSOR_NAMES[s])
+        .collect();
+    let no_uwb = frames.iter().all(|f| f.valid_pairs() == 0);
+    let what = match (sites.is_empty(), no_uwb) {
+        (true, false) => return None,
+        (true, true) => "No UWB in this recording".to_string(),
+        (false, false) => format!("No sensor at {}", sites.join(", ")),
+        (false, true) => format!("No sensor at {} and no UWB", sites.join(", ")),
+    };
+    Some(format!(
+        "{what}: posed from what is there (missing sensors grey); see docs/partial-sensor-sets.md for what each costs"
+    ))
+}
+
 fn runs(flags: impl Iterator<Item = bool>) -> Vec<Range<usize>> {
     let mut out: Vec<Range<usize>> = Vec::new();
     for (k, on) in flags.enumerate() {

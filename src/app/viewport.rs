@@ -18,6 +18,12 @@ type Labels = Vec<(Vec3, String)>;
 
 impl UltraposeApp {
     pub(super) fn viewport(&mut self, ui: &mut egui::Ui, reset_camera: bool) {
+        // a partial sensor set says so above the scene, for as long as it is open
+        if self.live.is_none()
+            && let Some(banner) = self.state.loaded.as_ref().and_then(|l| l.missing.as_ref())
+        {
+            ui.label(egui::RichText::new(banner).color(egui::Color32::from_rgb(240, 190, 90)));
+        }
         let rect = ui.available_rect_before_wrap();
         self.viewport_rect = Some(rect);
         let resp = ui.allocate_rect(rect, egui::Sense::click_and_drag());

@@ -118,6 +118,20 @@ pub fn orientations(pose: &Pose) -> [Quat; NUM_SENSORS] {
     SENSOR_JOINTS.map(|j| pose.global_rot[j])
 }
 
+/// The sensors' bone orientations of a body standing facing +z, arms out to the sides (SMPL's
+/// rest pose, a T-pose) or hanging down (an N-pose).
+pub fn standing_orientations(arms_down: bool) -> [Quat; NUM_SENSORS] {
+    // left arm +x → down: −90° about z; right arm −x → down: +90°
+    let arm = |s: f32| match arms_down {
+        false => Quat::IDENTITY,
+        true => Quat::from_rotation_z(-s * std::f32::consts::FRAC_PI_2),
+    };
+    let mut q = [Quat::IDENTITY; NUM_SENSORS];
+    q[0] = arm(1.0);
+    q[1] = arm(-1.0);
+    q
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,7 +1,7 @@
 //! Reading recordings back: `info`, `recover` and `metrics`.
 
 use anyhow::Context;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 pub(super) fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
     let (rec, report) = crate::record::read_recording(file)?;
@@ -188,6 +188,30 @@ pub(super) fn metrics(
     if let Some(j) = json {
         std::fs::write(j, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", j.display()))?;
+    }
+    Ok(())
+}
+
+pub(super) fn uwb_noise(files: &[PathBuf], markdown: Option<&Path>) -> anyhow::Result<()> {
+    use crate::eval::uwb_noise;
+    let logs = files
+        .iter()
+        .map(|f| crate::record::sensor_files::dwm1001::read(f))
+        .collect::<Result<Vec<_>, _>>()?;
+    let real = uwb_noise::real_rows(&logs);
+    let models = uwb_noise::model_rows(200_000, 0);
+    let dirs: std::collections::BTreeSet<String> = files
+        .iter()
+        .filter_map(|f| f.parent().map(|p| format!("{}/*.csv", p.display())))
+        .collect();
+    let command = format!(
+        "ultrapose uwb-noise {} --markdown FILE",
+        dirs.into_iter().collect::<Vec<_>>().join(" ")
+    );
+    let text = uwb_noise::markdown(&real, &models, &command);
+    print!("{text}");
+    if let Some(p) = markdown {
+        std::fs::write(p, &text).with_context(|| format!("{}: cannot write", p.display()))?;
     }
     Ok(())
 }

@@ -92,6 +92,15 @@ enum Command {
         #[arg(long)]
         measured_only: bool,
     },
+    /// Compare the UWB noise models with real ranging logs (DWM1001 CSV; the true distance in
+    /// the name, `_<d>m.csv`, the condition the folder): bias and σ by condition and distance.
+    UwbNoise {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Also write the comparison as Markdown (e.g. docs/uwb-noise.md).
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+    },
     /// Synthesize sensors for motion clips, run the poser and report the metrics.
     Eval(infer::EvalArgs),
     /// Receive live sensor streams, pose them online, and record.
@@ -251,6 +260,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             measured_only,
         } => inspect::metrics(&files, json.as_deref(), measured_only),
         Command::Export(args) => export::export(args),
+        Command::UwbNoise { files, markdown } => inspect::uwb_noise(&files, markdown.as_deref()),
         Command::Live(args) => live::live(args),
         Command::Bench(args) => bench::bench(args),
         Command::Results(a) => bench::results(a),

@@ -6,6 +6,7 @@ pub mod infer;
 pub mod metrics;
 pub mod report;
 pub mod run;
+pub mod uwb_noise;
 
 pub use infer::infer_recording;
 pub use metrics::{FrameMetrics, SequenceMetrics, evaluate_sequence, frame_score, per_frame};

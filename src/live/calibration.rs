@@ -45,19 +45,7 @@ pub const STILL_LIMIT: f32 = 0.35;
 
 /// The bones' global orientations in the calibration pose (body facing +z).
 fn bone_orientations(pose: CalibrationPose) -> [Quat; NUM_SENSORS] {
-    let arm = |s: f32| match pose {
-        CalibrationPose::TPose => Quat::IDENTITY,
-        // left arm +x → down: −90° about z; right arm −x → down: +90°
-        CalibrationPose::NPose => Quat::from_rotation_z(-s * std::f32::consts::FRAC_PI_2),
-    };
-    [
-        arm(1.0),
-        arm(-1.0),
-        Quat::IDENTITY,
-        Quat::IDENTITY,
-        Quat::IDENTITY,
-        Quat::IDENTITY,
-    ]
+    crate::body::sensors::standing_orientations(pose == CalibrationPose::NPose)
 }
 
 impl Calibration {

@@ -12,11 +12,13 @@
 //! * `dropout`: each pair drops out in bursts (Gilbert–Elliott: 1 % chance per frame to fail,
 //!   10 % to recover, ≈ 9 % of frames lost, mean burst 10 frames); dropped pairs are marked
 //!   invalid with distance 0, never NaN.
+//! * `no-<site>` (`no-lw`, …, `no-head`): that sensor is absent, as in a partial set: its IMU
+//!   sample invalid (identity, zero) and its five pairs invalid. `no-uwb`: no ranging at all.
 
 use super::GRAVITY;
 use super::frame::SensorFrame;
 use crate::body::fk::Pose;
-use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS};
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_NAMES};
 use crate::body::skeleton::joint;
 use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng, rngs::StdRng};
@@ -45,7 +47,7 @@ pub const UIP_ORI_BIAS_SIGMA_RAD: f32 = 0.05453;
 pub const UWB_HOLD_FRAMES: usize = 3;
 
 const NLOS_TORSO_RADIUS: f32 = 0.13;
-const NLOS_EXTRA_SIGMA: f32 = 0.05;
+pub const NLOS_EXTRA_SIGMA: f32 = 0.05;
 const DROPOUT_FAIL: f64 = 0.01;
 const DROPOUT_RECOVER: f64 = 0.10;
 
@@ -54,6 +56,9 @@ pub enum NoiseKind {
     Uip,
     Nlos,
     Dropout,
+    /// The sensor of this site is not worn.
+    Without(u8),
+    NoUwb,
 }
 
 /// A combination of noise kinds; empty = clean.
@@ -72,11 +77,18 @@ impl std::str::FromStr for NoiseModel {
                 "uip" => kinds.push(NoiseKind::Uip),
                 "nlos" => kinds.push(NoiseKind::Nlos),
                 "dropout" => kinds.push(NoiseKind::Dropout),
-                other => {
-                    return Err(format!(
-                        "unknown noise model '{other}' (expected clean, uip, nlos, dropout, or a '+' combination)"
-                    ));
-                }
+                "no-uwb" => kinds.push(NoiseKind::NoUwb),
+                other => match other
+                    .strip_prefix("no-")
+                    .and_then(|site| SENSOR_NAMES.iter().position(|n| *n == site))
+                {
+                    Some(s) if s != ROOT_SENSOR => kinds.push(NoiseKind::Without(s as u8)),
+                    _ => {
+                        return Err(format!(
+                            "unknown noise model '{other}' (expected clean, uip, nlos, dropout, no-lw, no-rw, no-lk, no-rk, no-head, no-uwb, or a '+' combination)"
+                        ));
+                    }
+                },
             }
         }
         kinds.dedup();
@@ -89,13 +101,15 @@ impl std::fmt::Display for NoiseModel {
         if self.kinds.is_empty() {
             return write!(f, "clean");
         }
-        let names: Vec<&str> = self
+        let names: Vec<String> = self
             .kinds
             .iter()
             .map(|k| match k {
-                NoiseKind::Uip => "uip",
-                NoiseKind::Nlos => "nlos",
-                NoiseKind::Dropout => "dropout",
+                NoiseKind::Uip => "uip".into(),
+                NoiseKind::Nlos => "nlos".into(),
+                NoiseKind::Dropout => "dropout".into(),
+                NoiseKind::Without(s) => format!("no-{}", SENSOR_NAMES[*s as usize]),
+                NoiseKind::NoUwb => "no-uwb".into(),
             })
             .collect();
         write!(f, "{}", names.join("+"))
@@ -126,6 +140,11 @@ impl NoiseModel {
                 NoiseKind::Uip => apply_uip(frames, &mut rng),
                 NoiseKind::Nlos => apply_nlos(frames, poses, sites, &mut rng),
                 NoiseKind::Dropout => apply_dropout(frames, &mut rng),
+                NoiseKind::Without(s) => remove_sensor(frames, *s as usize),
+                NoiseKind::NoUwb => frames.iter_mut().for_each(|f| {
+                    f.uwb_valid = [false; NUM_PAIRS];
+                    f.dist = [0.0; NUM_PAIRS];
+                }),
             }
         }
     }
@@ -207,6 +226,21 @@ fn apply_nlos(
     }
 }
 
+/// The sensor at `s` absent: its IMU sample and its pairs invalid.
+fn remove_sensor(frames: &mut [SensorFrame], s: usize) {
+    for f in frames.iter_mut() {
+        f.imu_valid[s] = false;
+        f.ori[s] = Quat::IDENTITY;
+        f.acc[s] = Vec3::ZERO;
+        for (k, &(i, j)) in PAIRS.iter().enumerate() {
+            if i == s || j == s {
+                f.uwb_valid[k] = false;
+                f.dist[k] = 0.0;
+            }
+        }
+    }
+}
+
 fn apply_dropout(frames: &mut [SensorFrame], rng: &mut StdRng) {
     let mut lost = [false; NUM_PAIRS];
     for f in frames.iter_mut() {
@@ -241,11 +275,35 @@ mod tests {
     }
 
     #[test]
+    fn a_removed_sensor_is_invalid_with_its_pairs() {
+        let mut frames = flat(3);
+        let m: NoiseModel = "no-head".parse().unwrap();
+        m.apply(&mut frames, &[], &[], 0);
+        for f in &frames {
+            assert!(!f.imu_valid[4] && f.imu_valid[..4].iter().all(|v| *v));
+            assert_eq!(f.valid_pairs(), 10);
+            assert!(
+                PAIRS
+                    .iter()
+                    .zip(f.uwb_valid)
+                    .all(|(&(i, j), v)| v != (i == 4 || j == 4))
+            );
+        }
+    }
+
+    #[test]
     fn names_parse_and_print() {
         let m: NoiseModel = "uip+dropout".parse().unwrap();
         assert_eq!(m.kinds, [NoiseKind::Uip, NoiseKind::Dropout]);
         assert_eq!(m.to_string(), "uip+dropout");
         assert!("clean".parse::<NoiseModel>().unwrap().is_clean());
+        let m: NoiseModel = "no-lw+no-uwb".parse().unwrap();
+        assert_eq!(m.kinds, [NoiseKind::Without(0), NoiseKind::NoUwb]);
+        assert_eq!(m.to_string(), "no-lw+no-uwb");
+        assert!(
+            "no-root".parse::<NoiseModel>().is_err(),
+            "the poser needs the pelvis"
+        );
         assert!(
             "fog"
                 .parse::<NoiseModel>()

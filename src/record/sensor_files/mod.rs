@@ -10,6 +10,7 @@
 //! the recording has no UWB.
 
 mod columns;
+pub mod dwm1001;
 mod table;
 pub mod xsens_dot;
 pub mod xsens_mtw;
