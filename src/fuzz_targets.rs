@@ -88,7 +88,7 @@ fn sensor_file(
         crate::record::sensor_files::SensorFileError,
     >,
 ) {
-    use crate::record::sensor_files::assemble;
+    use crate::live::file_import::assemble;
     if let Ok(t) = parse(Path::new("Pelvis.txt"), &String::from_utf8_lossy(data)) {
         let sites = [Some(crate::body::sensors::ROOT_SENSOR)];
         let _ = assemble(std::slice::from_ref(&t), &sites, None);

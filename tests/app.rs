@@ -483,7 +483,8 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
 /// the app opens it, poses it from what is there, plays it, and says what is missing.
 #[test]
 fn real_sensor_files_open_play_and_mark_the_missing_sites() {
-    use ultrapose::record::sensor_files::{assemble, assign_sites, parse_map_entry, read_track};
+    use ultrapose::live::file_import::assemble;
+    use ultrapose::record::sensor_files::{assign_sites, parse_map_entry, read_track};
     let dir = tempfile::tempdir().unwrap();
     let sets: [(&str, &[&str]); 2] = [
         ("xsens-dot", &[]),

@@ -77,11 +77,13 @@ pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
     for n in &notes {
         println!("{n}");
     }
-    let calibrate = args.calibrate.map(|pose| files::CalibrateOn {
-        pose,
-        still: args.still,
-    });
-    let done = files::assemble(&tracks, &sites, calibrate)?;
+    let calibrate = args
+        .calibrate
+        .map(|pose| crate::live::file_import::CalibrateOn {
+            pose,
+            still: args.still,
+        });
+    let done = crate::live::file_import::assemble(&tracks, &sites, calibrate)?;
     let rec = &done.recording;
     for (t, s) in tracks.iter().zip(&sites) {
         if let Some(s) = s {

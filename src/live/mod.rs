@@ -6,6 +6,7 @@ pub mod adapters;
 pub mod admission;
 pub mod calibration;
 pub mod clock;
+pub mod file_import;
 pub mod fuser;
 pub mod protocol;
 mod receiver;

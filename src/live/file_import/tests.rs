@@ -1,6 +1,9 @@
 //! The importers' checks on small made-up files: clocks that wrap, and each clear error.
 
 use super::*;
+use crate::body::sensors::ROOT_SENSOR;
+use crate::record::sensor_files::{assign_sites, parse_map_entry, xsens_dot};
+use glam::Vec3;
 
 /// A DOT export of `n` samples from `t0` µs, `step` µs apart, with `sync` and `rate` in its
 /// metadata and `columns` as its acceleration.
