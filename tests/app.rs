@@ -534,3 +534,76 @@ fn real_sensor_files_open_play_and_mark_the_missing_sites() {
         assert!(run.motion.root.iter().all(|r| r.is_finite()));
     }
 }
+
+/// Navigation as in other players: G and a typed frame, a loop set with `[` and `]`.
+#[test]
+fn go_to_frame_and_loop_a_range() {
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.key_press(egui::Key::G);
+    h.run_steps(2);
+    h.get_by_role(egui::accesskit::Role::TextInput)
+        .type_text("123");
+    h.run_steps(1);
+    h.key_press(egui::Key::Enter);
+    h.run_steps(2);
+    assert_eq!(h.state().state.timeline.frame, 123);
+    // loop 100..=110 and play across its end
+    h.state_mut().state.timeline.seek(100, 10_000);
+    h.run_steps(1);
+    h.key_press(egui::Key::OpenBracket);
+    h.run_steps(1);
+    h.state_mut().state.timeline.seek(110, 10_000);
+    h.run_steps(1);
+    h.key_press(egui::Key::CloseBracket);
+    h.run_steps(1);
+    assert_eq!(h.state().state.timeline.loop_range, Some((100, 110)));
+    h.get_by_label("loop 100–110");
+    h.get_by_label("play").click();
+    let mut seen = std::collections::BTreeSet::new();
+    for _ in 0..40 {
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+        seen.insert(h.state().state.timeline.frame);
+    }
+    assert!(seen.iter().all(|f| (100..=110).contains(f)), "{seen:?}");
+    assert!(
+        seen.len() > 3 && seen.contains(&100),
+        "it wrapped: {seen:?}"
+    );
+}
+
+/// A UWB pair picked from the list: its measured distance, the prediction's and the ground
+/// truth's at the cursor are the recording's own, and the prediction's sites' (checked here
+/// from the run's motion through the library's FK).
+#[test]
+fn a_chosen_pair_shows_its_three_distances() {
+    use ultrapose::body::sensors::{SensorSites, site_distances};
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.get_by_role_and_label(egui::accesskit::Role::ComboBox, "UWB pair")
+        .click();
+    h.run_steps(2);
+    h.get_by_label("lw–head").click();
+    h.run_steps(1);
+    let k = ultrapose::body::sensors::pair_index(0, 4);
+    assert_eq!(h.state().state.pair, Some(k));
+    h.state_mut().state.timeline.seek(240, 10_000);
+    h.run_steps(2);
+    let s = &h.state().state;
+    let l = s.loaded.as_ref().unwrap();
+    let skel = ultrapose::body::Skeleton::smpl_male();
+    let sites = SensorSites::from_offsets(skel);
+    let d = |p: &ultrapose::body::Pose| site_distances(&sites.positions(p))[k];
+    let measured = l.frames[240].dist[k];
+    let truth = d(&l.gt_pose(240).unwrap());
+    let predicted = d(&s.current.as_ref().unwrap().pose(240));
+    assert!(l.frames[240].uwb_valid[k]);
+    assert!(
+        (predicted - truth).abs() > 1e-4,
+        "the three are different numbers"
+    );
+    h.get_by_label(&format!(
+        "lw–head at frame 240: measured {measured:.3} m, prediction {predicted:.3} m, ground truth {truth:.3} m"
+    ));
+}

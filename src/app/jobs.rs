@@ -4,8 +4,9 @@
 //! opens, and the status bar shows what is in flight and for how long.
 
 use super::state::{BodyMesh, Opened};
+use crate::record::Recording;
 use crossbeam_channel::{Receiver, Sender, unbounded};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -91,4 +92,26 @@ pub fn label(doing: &str, path: &std::path::Path) -> String {
         |n| n.to_string_lossy().into_owned(),
     );
     format!("{doing} {name}")
+}
+
+/// Reads a recording or imports a motion file and synthesizes its sensors; with a line on what
+/// a damaged recording lost.
+pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<(Recording, Option<String>)> {
+    let is_mcap = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if is_mcap {
+        let (rec, report) = crate::record::read_recording(path)?;
+        let damage = report.damage().map(|d| format!("{}: {d}", path.display()));
+        return Ok((rec, damage));
+    }
+    let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
+    let clip = crate::motion_io::import(path, &Default::default())?;
+    let rec = Recording::synthesized(
+        &clip.motion,
+        &noise,
+        0,
+        &[("source_file", path.display().to_string())],
+    );
+    Ok((rec, None))
 }

@@ -48,6 +48,8 @@ pub struct AppOptions {
     pub live_record: Option<PathBuf>,
     /// An SMPL model file (`.npz`) for drawing the skinned body.
     pub smpl_model: Option<PathBuf>,
+    /// The UWB pair whose distances the timeline plots from the start.
+    pub pair: Option<usize>,
 }
 
 pub struct UltraposeApp {
@@ -188,7 +190,7 @@ impl UltraposeApp {
     pub fn open(&mut self, path: &Path) {
         let (path, noise) = (path.to_owned(), self.files.noise.clone());
         self.jobs.start(jobs::label("opening", &path), move || {
-            let result = load_any(&path, &noise)
+            let result = jobs::load_any(&path, &noise)
                 .map(|(rec, damage)| (Box::new(state::Opened::prepare(&path, rec)), damage))
                 .map_err(|e| format!("{e:#}"));
             Outcome::Opened { result }
@@ -230,6 +232,7 @@ impl UltraposeApp {
                 self.state.open(*opened);
                 // a damaged file opens with what was intact, and says what was lost
                 self.state.error = damage;
+                self.state.pair = self.state.pair.or(self.options.pair.filter(|_| startup));
                 if let Some(f) = self.options.frame.filter(|_| startup) {
                     let n = self.state.frames();
                     self.state.timeline.seek(f, n);
@@ -370,28 +373,6 @@ impl UltraposeApp {
             Outcome::Written { path, result }
         });
     }
-}
-
-/// Reads a recording or imports a motion file and synthesizes its sensors; with a line on what
-/// a damaged recording lost.
-pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<(Recording, Option<String>)> {
-    let is_mcap = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    if is_mcap {
-        let (rec, report) = crate::record::read_recording(path)?;
-        let damage = report.damage().map(|d| format!("{}: {d}", path.display()));
-        return Ok((rec, damage));
-    }
-    let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
-    let clip = crate::motion_io::import(path, &Default::default())?;
-    let rec = Recording::synthesized(
-        &clip.motion,
-        &noise,
-        0,
-        &[("source_file", path.display().to_string())],
-    );
-    Ok((rec, None))
 }
 
 impl UltraposeApp {

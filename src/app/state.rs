@@ -4,6 +4,7 @@
 use super::worker::RunResult;
 use crate::body::fk::Pose;
 use crate::body::motion::Motion;
+use crate::body::sensors::NUM_PAIRS;
 use crate::body::smpl_model::{ShapedBody, SmplModel};
 use crate::eval::{FrameMetrics, SequenceMetrics};
 use crate::layout::{LayoutPair, LayoutTracker};
@@ -34,6 +35,9 @@ pub struct Loaded {
     /// What a partial sensor set lacks for the whole recording, said over the viewport: the
     /// sites with no IMU sample in any frame, and whether no frame has a UWB distance.
     pub missing: Option<String>,
+    /// The UWB pairs' distances between the ground truth's sensor sites, per frame; made the
+    /// first time a pair's curve is drawn.
+    pub gt_site_distances: std::sync::OnceLock<Vec<Option<[f32; NUM_PAIRS]>>>,
 }
 
 impl Loaded {
@@ -53,6 +57,7 @@ impl Loaded {
         Loaded {
             path: path.to_owned(),
             missing,
+            gt_site_distances: Default::default(),
             frames: Arc::new(std::mem::take(&mut recording.frames)),
             ground_truth: recording.ground_truth.take().map(Arc::new),
             layouts,
@@ -81,6 +86,14 @@ impl Loaded {
     }
 
     /// The ground-truth pose of frame `f`.
+    pub fn gt_site_distances(&self) -> Option<&[Option<[f32; NUM_PAIRS]>]> {
+        let gt = self.ground_truth.as_ref()?;
+        Some(
+            self.gt_site_distances
+                .get_or_init(|| site_distances(gt, None)),
+        )
+    }
+
     pub fn gt_pose(&self, f: usize) -> Option<Pose> {
         self.ground_truth
             .as_ref()
@@ -110,12 +123,20 @@ pub struct Run {
     pub summary: Option<SequenceMetrics>,
     pub seconds: f64,
     pub imu_only_frames: usize,
+    /// The UWB pairs' distances between this run's sensor sites, per frame (None where not
+    /// posed); made the first time a pair's curve is drawn.
+    pub site_distances: std::sync::OnceLock<Vec<Option<[f32; NUM_PAIRS]>>>,
 }
 
 impl Run {
     /// The pose of frame `f`.
     pub fn pose(&self, f: usize) -> Pose {
         self.motion.pose(crate::body::Skeleton::smpl_male(), f)
+    }
+
+    pub fn site_distances(&self) -> &[Option<[f32; NUM_PAIRS]>] {
+        self.site_distances
+            .get_or_init(|| site_distances(&self.motion, Some(&self.posed)))
     }
 
     pub fn from_result(r: RunResult, frames: usize, previous: Option<&Run>) -> Run {
@@ -130,6 +151,7 @@ impl Run {
                 seconds: seq.seconds,
                 imu_only_frames: seq.imu_only_frames,
                 settings: r.settings,
+                site_distances: Default::default(),
             },
             Some(range) => {
                 // patch the preview window into the previous run (or into an empty one)
@@ -143,6 +165,7 @@ impl Run {
                         summary: None,
                         seconds: seq.seconds,
                         imu_only_frames: p.imu_only_frames,
+                        site_distances: Default::default(),
                     },
                     None => Run {
                         settings: r.settings.clone(),
@@ -157,6 +180,7 @@ impl Run {
                         summary: None,
                         seconds: seq.seconds,
                         imu_only_frames: 0,
+                        site_distances: Default::default(),
                     },
                 };
                 for (k, f) in range.enumerate() {
@@ -179,6 +203,8 @@ pub struct Timeline {
     pub speed: f32,
     /// Seconds of playback not yet turned into frames.
     pub carry: f64,
+    /// Frames `[a, b]` that playback repeats (set with `[` and `]`).
+    pub loop_range: Option<(usize, usize)>,
 }
 
 impl Default for Timeline {
@@ -188,6 +214,7 @@ impl Default for Timeline {
             playing: false,
             speed: 1.0,
             carry: 0.0,
+            loop_range: None,
         }
     }
 }
@@ -200,7 +227,18 @@ impl Timeline {
         self.carry += dt * self.speed as f64 * fps as f64;
         let step = self.carry.floor() as usize;
         self.carry -= step as f64;
-        self.frame = (self.frame + step) % frames;
+        self.frame = match self.loop_range {
+            Some((a, b)) if a <= b && b < frames => {
+                // from outside the loop playback jumps into it
+                let from = if (a..=b).contains(&self.frame) {
+                    self.frame
+                } else {
+                    a
+                };
+                a + (from - a + step) % (b - a + 1)
+            }
+            _ => (self.frame + step) % frames,
+        };
     }
 
     pub fn seek(&mut self, frame: usize, frames: usize) {
@@ -269,6 +307,8 @@ pub struct AppState {
     pub previous: Option<Run>,
     pub error: Option<String>,
     pub status: String,
+    /// The UWB pair whose distances over time the timeline plots.
+    pub pair: Option<usize>,
 }
 
 impl AppState {
@@ -288,6 +328,7 @@ impl AppState {
             previous: None,
             error: None,
             status: String::new(),
+            pair: None,
         }
     }
 
@@ -347,6 +388,7 @@ impl Opened {
                 summary,
                 seconds: p.inference_ms.iter().map(|&m| m as f64).sum::<f64>() / 1000.0,
                 imu_only_frames: 0,
+                site_distances: Default::default(),
             }
         });
         Opened { loaded, run }
@@ -390,6 +432,22 @@ impl BodyMesh {
 }
 
 /// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
+/// Per frame, the distances of the UWB pairs between a motion's sensor sites (the sites the
+/// guidance and the evaluation use), where `posed` says the frame has a pose.
+fn site_distances(motion: &Motion, posed: Option<&[bool]>) -> Vec<Option<[f32; NUM_PAIRS]>> {
+    let skel = crate::body::Skeleton::smpl_male();
+    let sites = crate::body::SensorSites::from_offsets(skel);
+    (0..motion.len())
+        .map(|f| {
+            posed
+                .is_none_or(|p| p.get(f).copied().unwrap_or(false))
+                .then(|| {
+                    crate::body::sensors::site_distances(&sites.positions(&motion.pose(skel, f)))
+                })
+        })
+        .collect()
+}
+
 /// `"No sensor at lw, rw, head and no UWB: posed from the others (missing sensors grey)"`, or
 /// `None` for a full set.
 fn missing_banner(frames: &[SensorFrame]) -> Option<String> {
@@ -428,6 +486,26 @@ fn runs(flags: impl Iterator<Item = bool>) -> Vec<Range<usize>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn playback_wraps_inside_a_loop_and_jumps_into_it() {
+        let mut t = Timeline {
+            frame: 5,
+            playing: true,
+            loop_range: Some((10, 14)),
+            ..Default::default()
+        };
+        t.advance(1.0 / 60.0, 60.0, 100);
+        assert_eq!(t.frame, 11, "from outside the loop into it");
+        for want in [12, 13, 14, 10, 11] {
+            t.advance(1.0 / 60.0, 60.0, 100);
+            assert_eq!(t.frame, want);
+        }
+        t.loop_range = None;
+        t.frame = 99;
+        t.advance(1.0 / 60.0, 60.0, 100);
+        assert_eq!(t.frame, 0);
+    }
 
     #[test]
     fn runs_merge_consecutive_frames() {

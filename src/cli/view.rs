@@ -30,6 +30,20 @@ pub(super) struct ViewArgs {
     /// SMPL model file (.npz, converted once from the official .pkl) to draw the skinned body.
     #[arg(long)]
     pub(super) smpl_model: Option<PathBuf>,
+    /// Plot this UWB pair's distances over the recording (e.g. lw-head).
+    #[arg(long, value_parser = parse_pair)]
+    pub(super) pair: Option<usize>,
+}
+
+/// `lw-head` (or `lw–head`): the index of that pair.
+fn parse_pair(s: &str) -> Result<usize, String> {
+    use crate::body::sensors::{SENSOR_NAMES, pair_index};
+    let bad =
+        || format!("'{s}' is not a pair of sites (e.g. lw-head; sites lw rw lk rk head root)");
+    let (a, b) = s.split_once(['-', '–']).ok_or_else(bad)?;
+    let site = |x: &str| SENSOR_NAMES.iter().position(|n| *n == x).ok_or_else(bad);
+    let (i, j) = (site(a)?, site(b)?);
+    (i != j).then(|| pair_index(i, j)).ok_or_else(bad)
 }
 
 #[cfg(not(feature = "app"))]
@@ -69,5 +83,6 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         smpl_model: args.smpl_model,
         live: args.live,
         live_record: args.live_record,
+        pair: args.pair,
     })
 }

@@ -1,5 +1,6 @@
 //! The app's panels: each a small struct with a `ui` that reads and changes the app state.
 
+pub mod distances;
 pub mod files;
 pub mod layout;
 pub mod model;

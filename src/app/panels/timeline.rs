@@ -1,12 +1,16 @@
-//! Timeline: play/pause, speed, step, scrub, jump to a frame, gap markers, and a plot strip of
-//! per-frame JPE, SIP and distance violation that follows the cursor and seeks on click.
-//! Keys as in aitviewer: space (play/pause), `,` / `.` (step), Home / End.
+//! Timeline: play/pause, speed, step, scrub, go to a frame, loop a range, gap markers, and a plot
+//! strip of per-frame JPE, SIP and distance violation (and a chosen UWB pair's distances) that
+//! follows the cursor and seeks on click. Keys as in aitviewer: space (play/pause), `,` / `.`
+//! (step), Home / End; G goes to a typed frame, `[` and `]` set the loop's ends, Escape clears it.
 
 use crate::app::state::AppState;
 use egui_plot::{Legend, Line, Plot, VLine};
 
 #[derive(Default)]
-pub struct TimelinePanel;
+pub struct TimelinePanel {
+    /// The frame being typed after G (go to frame), while its field is open.
+    goto: Option<String>,
+}
 
 impl TimelinePanel {
     pub fn keys(&mut self, ctx: &egui::Context, state: &mut AppState) {
@@ -33,6 +37,20 @@ impl TimelinePanel {
             if i.key_pressed(egui::Key::End) {
                 t.seek(n - 1, n);
             }
+            if i.key_pressed(egui::Key::G) {
+                self.goto = Some(String::new());
+            }
+            if i.key_pressed(egui::Key::OpenBracket) {
+                let end = t.loop_range.map_or(n - 1, |r| r.1).max(t.frame);
+                t.loop_range = Some((t.frame, end));
+            }
+            if i.key_pressed(egui::Key::CloseBracket) {
+                let start = t.loop_range.map_or(0, |r| r.0).min(t.frame);
+                t.loop_range = Some((start, t.frame));
+            }
+            if i.key_pressed(egui::Key::Escape) {
+                t.loop_range = None;
+            }
         });
     }
 
@@ -42,14 +60,38 @@ impl TimelinePanel {
             ui.label("No recording open.");
             return;
         }
-        transport(ui, state, n);
+        transport(ui, state, n, &mut self.goto);
         scrub_bar(ui, state, n);
         metrics_plot(ui, state, n);
+        super::distances::pair_plot(ui, state, n);
     }
 }
 
-/// The transport row: first, previous, play, next, last, speed, frame and time.
-fn transport(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
+/// The go-to-frame field G opens: typed digits, Enter seeks, Escape or a click away closes it.
+fn goto_field(ui: &mut egui::Ui, state: &mut AppState, n: usize, goto: &mut Option<String>) {
+    let Some(text) = goto else { return };
+    let resp = ui.add(
+        egui::TextEdit::singleline(text)
+            .desired_width(60.0)
+            .hint_text("go to frame"),
+    );
+    if !resp.has_focus() && !resp.lost_focus() {
+        resp.request_focus();
+    }
+    if resp.lost_focus() {
+        if ui.input(|i| i.key_pressed(egui::Key::Enter))
+            && let Ok(f) = text.trim().parse::<usize>()
+        {
+            state.timeline.playing = false;
+            state.timeline.seek(f, n);
+        }
+        *goto = None;
+    }
+}
+
+/// The transport row: first, previous, play, next, last, speed, frame and time, the loop, the
+/// UWB pair to plot.
+fn transport(ui: &mut egui::Ui, state: &mut AppState, n: usize, goto: &mut Option<String>) {
     let fps = state.loaded.as_ref().map_or(60.0, |l| l.fps());
     ui.horizontal(|ui| {
         let t = &mut state.timeline;
@@ -100,6 +142,18 @@ fn transport(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
             t.frame as f32 / fps,
             n as f32 / fps
         ));
+        if let Some((a, b)) = t.loop_range {
+            ui.label(format!("loop {a}–{b}"));
+            if ui
+                .small_button("×")
+                .on_hover_text("stop looping (Esc)")
+                .clicked()
+            {
+                t.loop_range = None;
+            }
+        }
+        goto_field(ui, state, n, goto);
+        super::distances::pair_choice(ui, state);
     });
 }
 
@@ -228,7 +282,7 @@ fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
 /// At most two points per bucket of consecutive points (its lowest and its highest, in frame
 /// order): a long recording's plot then costs the renderer what a short one's does (every
 /// segment is several triangles), and its peaks stay visible.
-fn decimate(points: Vec<[f64; 2]>, buckets: usize) -> Vec<[f64; 2]> {
+pub(super) fn decimate(points: Vec<[f64; 2]>, buckets: usize) -> Vec<[f64; 2]> {
     if points.len() <= 2 * buckets {
         return points;
     }
