@@ -12,6 +12,7 @@ view --frame 240 --layout --screenshot screenshots/layout.png
 # guidance off (λ = 0): the pose's sensor distances disagree with the measured ones
 view --frame 240 --lambda 0 --screenshot screenshots/violation.png
 view --frame 240 --lambda 0 --pair lw-head --screenshot screenshots/pair-distance.png
+view --frame 240 --lambda 0 --both-runs --joint-heatmap --screenshot screenshots/compare-runs.png
 # real partial sets (pelvis and shanks, no UWB) imported from the Xsens DOT and MTw exports
 real=../shared/real
 if [ -d "$real" ]; then

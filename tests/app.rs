@@ -607,3 +607,72 @@ fn a_chosen_pair_shows_its_three_distances() {
         "lw–head at frame 240: measured {measured:.3} m, prediction {predicted:.3} m, ground truth {truth:.3} m"
     ));
 }
+
+/// Two runs of one recording (the shipped λ 5 prediction, then a λ 0 run): A, B and both, with
+/// each run's curves in the plot strip.
+#[test]
+fn two_runs_are_shown_toggled_and_plotted() {
+    use ultrapose::app::state::RunsShown;
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.state_mut().state.timeline.seek(240, 10_000);
+    h.state_mut().state.model.settings.lambda = 0.0;
+    h.get_by_label("re-run").click();
+    wait_for_run(&mut h);
+    let lambda =
+        |h: &Harness<'_, UltraposeApp>| h.state().state.shown_runs().0.map(|r| r.settings.lambda);
+    assert_eq!(lambda(&h), Some(0.0), "A is the new run");
+    let a_triangles = h.state().drawn_triangles;
+    assert!(
+        h.query_by_label("JPE A (cm)").is_none(),
+        "one run: its curves unnamed"
+    );
+    h.key_press(egui::Key::B);
+    h.run_steps(2);
+    assert_eq!(h.state().state.view.runs, RunsShown::B);
+    assert_eq!(lambda(&h), Some(5.0), "B is the shipped run");
+    h.key_press(egui::Key::A);
+    h.run_steps(2);
+    assert_eq!(lambda(&h), Some(0.0));
+    h.get_by_label("A and B").click();
+    h.run_steps(2);
+    assert!(
+        h.state().drawn_triangles > a_triangles,
+        "B's body drawn too"
+    );
+    h.get_by_label("JPE A (cm)");
+    h.get_by_label("JPE B (cm)");
+}
+
+/// The per-joint heatmap: a click on it seeks to the frame under the pointer.
+#[test]
+fn the_joint_heatmap_seeks_on_click() {
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.get_by_label("joints").click();
+    h.run_steps(2);
+    let n = h.state().state.frames();
+    h.get_by_label("per-joint error").click();
+    h.run_steps(2);
+    let f = h.state().state.timeline.frame as f32;
+    // the node's centre: the middle frame, within one column of the texture
+    assert!(
+        (f - n as f32 / 2.0).abs() < n as f32 / 100.0 + 2.0,
+        "{f} of {n}"
+    );
+    let errs = h.state().state.current.as_ref().unwrap().joint_errors(
+        h.state()
+            .state
+            .loaded
+            .as_ref()
+            .unwrap()
+            .ground_truth
+            .as_ref()
+            .unwrap(),
+    );
+    assert_eq!(errs.len(), n);
+    assert!(
+        errs.iter().all(|e| e.is_some_and(|e| e[0] < 1e-3)),
+        "the root is aligned"
+    );
+}

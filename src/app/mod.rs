@@ -50,6 +50,9 @@ pub struct AppOptions {
     pub smpl_model: Option<PathBuf>,
     /// The UWB pair whose distances the timeline plots from the start.
     pub pair: Option<usize>,
+    /// Show runs A and B together, and the per-joint heatmap, from the start.
+    pub both_runs: bool,
+    pub joint_heatmap: bool,
 }
 
 pub struct UltraposeApp {
@@ -232,7 +235,14 @@ impl UltraposeApp {
                 self.state.open(*opened);
                 // a damaged file opens with what was intact, and says what was lost
                 self.state.error = damage;
-                self.state.pair = self.state.pair.or(self.options.pair.filter(|_| startup));
+                if startup {
+                    let o = &self.options;
+                    self.state.pair = o.pair;
+                    self.state.joint_heatmap = o.joint_heatmap;
+                    if o.both_runs {
+                        self.state.view.runs = state::RunsShown::Both;
+                    }
+                }
                 if let Some(f) = self.options.frame.filter(|_| startup) {
                     let n = self.state.frames();
                     self.state.timeline.seek(f, n);

@@ -12,6 +12,8 @@ use glam::{Quat, Vec3};
 
 pub const GT_COLOR: [f32; 4] = [0.30, 0.78, 0.42, 1.0];
 pub const PRED_COLOR: [f32; 4] = [0.98, 0.58, 0.16, 1.0];
+/// Run B (the previous run) when both runs are shown.
+pub const RUN_B_COLOR: [f32; 4] = [0.35, 0.60, 1.0, 1.0];
 pub const SENSOR_COLOR: [f32; 4] = [0.35, 0.6, 1.0, 1.0];
 /// Joint errors at or above this are drawn fully red (the legend's scale).
 pub const ERROR_SCALE_CM: f32 = 20.0;

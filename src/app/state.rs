@@ -126,12 +126,37 @@ pub struct Run {
     /// The UWB pairs' distances between this run's sensor sites, per frame (None where not
     /// posed); made the first time a pair's curve is drawn.
     pub site_distances: std::sync::OnceLock<Vec<Option<[f32; NUM_PAIRS]>>>,
+    /// Each joint's error against the ground truth (cm), per frame; made the first time the
+    /// per-joint heatmap is drawn.
+    pub joint_errors: std::sync::OnceLock<Vec<Option<[f32; crate::body::skeleton::NUM_JOINTS]>>>,
 }
 
 impl Run {
     /// The pose of frame `f`.
     pub fn pose(&self, f: usize) -> Pose {
         self.motion.pose(crate::body::Skeleton::smpl_male(), f)
+    }
+
+    /// Per frame, each joint's error against `truth` (cm), where this run posed the frame.
+    pub fn joint_errors(
+        &self,
+        truth: &Motion,
+    ) -> &[Option<[f32; crate::body::skeleton::NUM_JOINTS]>] {
+        self.joint_errors.get_or_init(|| {
+            let skel = crate::body::Skeleton::smpl_male();
+            let m = &self.motion;
+            (0..m.len().min(truth.len()))
+                .map(|f| {
+                    self.posed[f].then(|| {
+                        crate::eval::metrics::frame_joint_errors_cm(
+                            (&m.local_rot[f], m.root[f]),
+                            (&truth.local_rot[f], truth.root[f]),
+                            skel,
+                        )
+                    })
+                })
+                .collect()
+        })
     }
 
     pub fn site_distances(&self) -> &[Option<[f32; NUM_PAIRS]>] {
@@ -152,6 +177,7 @@ impl Run {
                 imu_only_frames: seq.imu_only_frames,
                 settings: r.settings,
                 site_distances: Default::default(),
+                joint_errors: Default::default(),
             },
             Some(range) => {
                 // patch the preview window into the previous run (or into an empty one)
@@ -166,6 +192,7 @@ impl Run {
                         seconds: seq.seconds,
                         imu_only_frames: p.imu_only_frames,
                         site_distances: Default::default(),
+                        joint_errors: Default::default(),
                     },
                     None => Run {
                         settings: r.settings.clone(),
@@ -181,6 +208,7 @@ impl Run {
                         seconds: seq.seconds,
                         imu_only_frames: 0,
                         site_distances: Default::default(),
+                        joint_errors: Default::default(),
                     },
                 };
                 for (k, f) in range.enumerate() {
@@ -267,6 +295,17 @@ pub struct ViewOptions {
     pub follow_root: bool,
     /// Draw the skinned SMPL body instead of the bones (when a model file is loaded).
     pub show_mesh: bool,
+    /// Which runs the viewport and the plots show (keys A and B).
+    pub runs: RunsShown,
+}
+
+/// Run A is the current run, B the one before it (another λ, another model).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RunsShown {
+    #[default]
+    A,
+    B,
+    Both,
 }
 
 impl Default for ViewOptions {
@@ -282,6 +321,7 @@ impl Default for ViewOptions {
             uwb_threshold_cm: 5.0,
             follow_root: true,
             show_mesh: true,
+            runs: RunsShown::A,
         }
     }
 }
@@ -309,9 +349,22 @@ pub struct AppState {
     pub status: String,
     /// The UWB pair whose distances over time the timeline plots.
     pub pair: Option<usize>,
+    /// Whether the timeline shows the per-joint error heatmap.
+    pub joint_heatmap: bool,
 }
 
 impl AppState {
+    /// The run the viewport draws as the prediction, and a second one drawn beside it when
+    /// both are asked for (B falls back to A while there is no previous run).
+    pub fn shown_runs(&self) -> (Option<&Run>, Option<&Run>) {
+        let (a, b) = (self.current.as_ref(), self.previous.as_ref());
+        match self.view.runs {
+            RunsShown::A => (a, None),
+            RunsShown::B => (b.or(a), None),
+            RunsShown::Both => (a, b),
+        }
+    }
+
     pub fn new(settings: SampleSettings) -> Self {
         AppState {
             loaded: None,
@@ -329,6 +382,7 @@ impl AppState {
             error: None,
             status: String::new(),
             pair: None,
+            joint_heatmap: false,
         }
     }
 
@@ -389,6 +443,7 @@ impl Opened {
                 seconds: p.inference_ms.iter().map(|&m| m as f64).sum::<f64>() / 1000.0,
                 imu_only_frames: 0,
                 site_distances: Default::default(),
+                joint_errors: Default::default(),
             }
         });
         Opened { loaded, run }

@@ -6,7 +6,7 @@ use super::UltraposeApp;
 use super::camera::OrbitCamera;
 use super::render::{Geometry, SceneCallback};
 use super::scene;
-use super::state::Arrangement;
+use super::state::{Arrangement, Run};
 use crate::body::skeleton::NUM_JOINTS;
 use crate::body::{PAIRS, Pose};
 use crate::signals::SensorFrame;
@@ -94,11 +94,9 @@ impl UltraposeApp {
         let v = self.state.view.clone();
         let gt = l.gt_pose(f);
         let gt = gt.as_ref();
-        let run = self
-            .state
-            .current
-            .as_ref()
-            .filter(|r| r.posed.get(f).copied().unwrap_or(false));
+        let posed = |r: &&Run| r.posed.get(f).copied().unwrap_or(false);
+        let (run, second) = self.state.shown_runs();
+        let (run, second) = (run.filter(posed), second.filter(posed));
         // the prediction starts at the origin; put its first frame where the truth starts
         let align = match (l.ground_truth.as_ref(), run) {
             (Some(t), Some(r)) => (t.root[0] - r.motion.root[0]) * Vec3::new(1.0, 0.0, 1.0),
@@ -172,6 +170,9 @@ impl UltraposeApp {
                     .map(|t| joint_error_colors(p, t));
                 g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref());
             }
+        }
+        if let Some(b) = second {
+            g.skeleton(&b.pose(f), pred_offset, scene::RUN_B_COLOR, None);
         }
         let sites = self.sites.positions(p);
         if v.show_sensors {

@@ -33,6 +33,13 @@ pub(super) struct ViewArgs {
     /// Plot this UWB pair's distances over the recording (e.g. lw-head).
     #[arg(long, value_parser = parse_pair)]
     pub(super) pair: Option<usize>,
+    /// Show the run before the current one beside it (with sampling settings given here, the
+    /// recording's stored prediction is that run).
+    #[arg(long)]
+    pub(super) both_runs: bool,
+    /// Show each joint's error over the recording.
+    #[arg(long)]
+    pub(super) joint_heatmap: bool,
 }
 
 /// `lw-head` (or `lw–head`): the index of that pair.
@@ -84,5 +91,7 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         live: args.live,
         live_record: args.live_record,
         pair: args.pair,
+        both_runs: args.both_runs,
+        joint_heatmap: args.joint_heatmap,
     })
 }

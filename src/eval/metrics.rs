@@ -82,6 +82,20 @@ fn joint_errors(p: &Pose, t: &Pose) -> [(f64, f64); NUM_JOINTS] {
     })
 }
 
+/// Each joint's position error (cm) in one frame, by the protocol (the ignored joints' local
+/// rotations set to identity, the roots aligned): what the per-joint table averages.
+pub fn frame_joint_errors_cm(
+    pred: (&[Quat; NUM_JOINTS], Vec3),
+    gt: (&[Quat; NUM_JOINTS], Vec3),
+    skel: &Skeleton,
+) -> [f32; NUM_JOINTS] {
+    let e = joint_errors(
+        &protocol_pose(pred.0, pred.1, skel),
+        &protocol_pose(gt.0, gt.1, skel),
+    );
+    e.map(|(m, _)| (m * 100.0) as f32)
+}
+
 /// One frame's mean position error (m), mean angle error and SIP (degrees).
 fn frame_errors(p: &Pose, t: &Pose) -> (f64, f64, f64) {
     let e = joint_errors(p, t);

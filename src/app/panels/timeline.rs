@@ -3,13 +3,14 @@
 //! follows the cursor and seeks on click. Keys as in aitviewer: space (play/pause), `,` / `.`
 //! (step), Home / End; G goes to a typed frame, `[` and `]` set the loop's ends, Escape clears it.
 
-use crate::app::state::AppState;
+use crate::app::state::{AppState, RunsShown};
 use egui_plot::{Legend, Line, Plot, VLine};
 
 #[derive(Default)]
 pub struct TimelinePanel {
     /// The frame being typed after G (go to frame), while its field is open.
     goto: Option<String>,
+    joints: super::joints::JointHeatmap,
 }
 
 impl TimelinePanel {
@@ -37,6 +38,12 @@ impl TimelinePanel {
             if i.key_pressed(egui::Key::End) {
                 t.seek(n - 1, n);
             }
+            if i.key_pressed(egui::Key::A) {
+                state.view.runs = RunsShown::A;
+            }
+            if i.key_pressed(egui::Key::B) {
+                state.view.runs = RunsShown::B;
+            }
             if i.key_pressed(egui::Key::G) {
                 self.goto = Some(String::new());
             }
@@ -63,6 +70,7 @@ impl TimelinePanel {
         transport(ui, state, n, &mut self.goto);
         scrub_bar(ui, state, n);
         metrics_plot(ui, state, n);
+        self.joints.ui(ui, state, n);
         super::distances::pair_plot(ui, state, n);
     }
 }
@@ -154,6 +162,8 @@ fn transport(ui: &mut egui::Ui, state: &mut AppState, n: usize, goto: &mut Optio
         }
         goto_field(ui, state, n, goto);
         super::distances::pair_choice(ui, state);
+        ui.toggle_value(&mut state.joint_heatmap, "joints")
+            .on_hover_text("each joint's error over the recording, a row per joint");
     });
 }
 
@@ -232,11 +242,15 @@ fn merged_spans(runs: &[std::ops::Range<usize>], x_of: &dyn Fn(usize) -> f32) ->
     spans
 }
 
-/// The current run's per-frame metrics; a click seeks.
+/// The shown runs' per-frame metrics (A's, B's, or both with their names); a click seeks.
 fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
-    let Some(run) = &state.current else { return };
+    let runs: Vec<(&crate::app::state::Run, &str)> = match state.shown_runs() {
+        (Some(a), Some(b)) => vec![(a, " A"), (b, " B")],
+        (Some(a), None) => vec![(a, "")],
+        _ => return,
+    };
     let buckets = (ui.available_width() / 8.0).max(1.0) as usize;
-    let series = |f: fn(&crate::eval::FrameMetrics) -> f32| -> Vec<[f64; 2]> {
+    let series = |run: &crate::app::state::Run, f: fn(&crate::eval::FrameMetrics) -> f32| {
         let points = run
             .per_frame
             .iter()
@@ -261,14 +275,22 @@ fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
         // grid lines closer than 24 px are left out: each is a long thin quad, costly to rasterize
         .grid_spacing(24.0..=300.0);
     super::show_plot(ui, plot, |p| {
-        if has_gt {
-            p.line(Line::new("JPE (cm)", series(|m| m.jpe_cm)));
-            p.line(Line::new("SIP (°)", series(|m| m.sip_deg)));
+        for (run, name) in &runs {
+            if has_gt {
+                p.line(Line::new(
+                    format!("JPE{name} (cm)"),
+                    series(run, |m| m.jpe_cm),
+                ));
+                p.line(Line::new(
+                    format!("SIP{name} (°)"),
+                    series(run, |m| m.sip_deg),
+                ));
+            }
+            p.line(Line::new(
+                format!("UWB violation{name} (cm)"),
+                series(run, |m| m.uwb_violation_cm),
+            ));
         }
-        p.line(Line::new(
-            "UWB violation (cm)",
-            series(|m| m.uwb_violation_cm),
-        ));
         p.vline(VLine::new("frame", cursor).color(egui::Color32::WHITE));
         if p.response().clicked() {
             seek = p.pointer_coordinate().map(|c| c.x.max(0.0) as usize);

@@ -1,8 +1,8 @@
 //! What the viewport shows: ground truth and prediction (overlaid or side by side), the error
 //! colouring and its legend, sensors, the UWB violation overlay with its threshold, follow-root.
 
-use crate::app::scene::{ERROR_SCALE_CM, GT_COLOR, PRED_COLOR, heat};
-use crate::app::state::{AppState, Arrangement};
+use crate::app::scene::{ERROR_SCALE_CM, GT_COLOR, PRED_COLOR, RUN_B_COLOR, heat};
+use crate::app::state::{AppState, Arrangement, RunsShown};
 
 #[derive(Default)]
 pub struct ViewPanel;
@@ -38,6 +38,15 @@ impl ViewPanel {
             ui.selectable_value(&mut v.arrangement, Arrangement::Overlaid, "overlaid");
         });
         ui.horizontal(|ui| {
+            ui.label("runs");
+            ui.selectable_value(&mut v.runs, RunsShown::A, "A")
+                .on_hover_text("the current run (key A)");
+            ui.selectable_value(&mut v.runs, RunsShown::B, "B")
+                .on_hover_text("the run before it (key B)");
+            ui.selectable_value(&mut v.runs, RunsShown::Both, "A and B")
+                .on_hover_text("both: B drawn in blue over A, both runs' curves in the plot");
+        });
+        ui.horizontal(|ui| {
             ui.add_enabled(
                 state.body_mesh.is_some(),
                 egui::Checkbox::new(&mut v.show_mesh, "body mesh"),
@@ -70,6 +79,9 @@ impl ViewPanel {
         ui.label("Legend");
         swatch(ui, GT_COLOR, "ground truth");
         swatch(ui, PRED_COLOR, "prediction");
+        if state.view.runs == RunsShown::Both {
+            swatch(ui, RUN_B_COLOR, "run B (the run before)");
+        }
         ui.horizontal(|ui| {
             ui.label("error 0");
             let (r, _) = ui.allocate_exact_size(egui::vec2(100.0, 12.0), egui::Sense::hover());
