@@ -79,7 +79,7 @@ impl ViewPanel {
         ui.label("Legend");
         swatch(ui, GT_COLOR, "ground truth");
         swatch(ui, PRED_COLOR, "prediction");
-        if state.view.runs == RunsShown::Both {
+        if v.runs == RunsShown::Both {
             swatch(ui, RUN_B_COLOR, "run B (the run before)");
         }
         ui.horizontal(|ui| {
