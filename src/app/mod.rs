@@ -12,6 +12,7 @@ pub mod panels;
 pub mod render;
 pub mod scene;
 pub mod state;
+pub mod video;
 mod viewport;
 pub mod worker;
 
@@ -70,7 +71,8 @@ pub struct UltraposeApp {
     sites: SensorSites,
     options: AppOptions,
     screenshot_pending: Option<(PathBuf, Option<egui::Rect>)>,
-    viewport_rect: Option<egui::Rect>,
+    /// Where the viewport was last drawn (screenshots crop to it).
+    pub viewport_rect: Option<egui::Rect>,
     frames_after_result: usize,
     /// FPS measurement: (start, frames drawn, runs finished).
     fps: Option<(std::time::Instant, usize, usize)>,

@@ -62,10 +62,13 @@ const BACKDROP_SHADER: &str = r#"
 "#;
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+/// The viewport's clear colour (the app's and a rendered video's).
+pub const VIEWPORT_BACKGROUND: [f64; 4] = [0.09, 0.10, 0.12, 1.0];
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
 struct Target {
     size: [u32; 2],
+    color_texture: wgpu::Texture,
     color: wgpu::TextureView,
     depth: wgpu::TextureView,
     blit_bind: wgpu::BindGroup,
@@ -264,28 +267,31 @@ impl SceneRenderer {
             return;
         }
         let tex = |format, usage| {
-            device
-                .create_texture(&wgpu::TextureDescriptor {
-                    label: Some("viewport"),
-                    size: wgpu::Extent3d {
-                        width: size[0],
-                        height: size[1],
-                        depth_or_array_layers: 1,
-                    },
-                    mip_level_count: 1,
-                    sample_count: 1,
-                    dimension: wgpu::TextureDimension::D2,
-                    format,
-                    usage,
-                    view_formats: &[],
-                })
-                .create_view(&Default::default())
+            let t = device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("viewport"),
+                size: wgpu::Extent3d {
+                    width: size[0],
+                    height: size[1],
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            });
+            let view = t.create_view(&Default::default());
+            (t, view)
         };
-        let color = tex(
+        // copied out for a video frame (`read_frame`)
+        let (color_texture, color) = tex(
             COLOR_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::COPY_SRC,
         );
-        let depth = tex(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        let (_, depth) = tex(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
         let blit_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("blit"),
             layout: &self.blit.get_bind_group_layout(0),
@@ -302,10 +308,136 @@ impl SceneRenderer {
         });
         self.target = Some(Target {
             size,
+            color_texture,
             color,
             depth,
             blit_bind,
         });
+    }
+
+    /// Draws `scene` into the offscreen target (sized to it).
+    fn draw(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        scene: &SceneCallback,
+    ) {
+        let size = [scene.size_px[0].max(1), scene.size_px[1].max(1)];
+        self.ensure_target(device, size);
+        queue.write_buffer(
+            &self.uniforms,
+            0,
+            bytemuck::cast_slice(&scene.view_proj.to_cols_array()),
+        );
+        SceneRenderer::upload(device, queue, &mut self.line_buf, &scene.geometry.lines);
+        SceneRenderer::upload(device, queue, &mut self.tri_buf, &scene.geometry.triangles);
+        let t = self.target.as_ref().expect("made above");
+        let [cr, cg, cb, ca] = scene.background;
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("viewport"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &t.color,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color {
+                        r: cr,
+                        g: cg,
+                        b: cb,
+                        a: ca,
+                    }),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &t.depth,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Discard,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_bind_group(0, &self.scene_bind, &[]);
+        if let Some((buf, n)) = self.tri_buf.as_ref().filter(|(_, n)| *n > 0) {
+            pass.set_pipeline(&self.triangles);
+            pass.set_vertex_buffer(0, buf.slice(..));
+            pass.draw(0..*n, 0..1);
+        }
+        if let Some((buf, n)) = self.line_buf.as_ref().filter(|(_, n)| *n > 0) {
+            pass.set_pipeline(&self.lines);
+            pass.set_vertex_buffer(0, buf.slice(..));
+            pass.draw(0..*n, 0..1);
+        }
+    }
+
+    /// A renderer for frames without a window (`ultrapose render`): the scene drawn into the
+    /// same offscreen target as the app's viewport and read back.
+    pub fn headless(device: &wgpu::Device) -> Self {
+        SceneRenderer::new(device, COLOR_FORMAT)
+    }
+
+    /// Draws `scene` and returns its pixels, RGBA rows top to bottom.
+    pub fn read_frame(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &SceneCallback,
+    ) -> Result<Vec<u8>, String> {
+        let mut encoder = device.create_command_encoder(&Default::default());
+        self.draw(device, queue, &mut encoder, scene);
+        let t = self.target.as_ref().expect("drawn");
+        let [w, h] = t.size;
+        // rows of a texture copy are aligned to 256 bytes
+        let row = (4 * w).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let buf = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame"),
+            size: (row * h) as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        encoder.copy_texture_to_buffer(
+            t.color_texture.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &buf,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row),
+                    rows_per_image: Some(h),
+                },
+            },
+            wgpu::Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
+        );
+        queue.submit([encoder.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        buf.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| e.to_string())?;
+        rx.recv()
+            .map_err(|e| e.to_string())?
+            .map_err(|e| e.to_string())?;
+        let data = buf
+            .slice(..)
+            .get_mapped_range()
+            .map_err(|e| e.to_string())?;
+        let mut out = Vec::with_capacity((4 * w * h) as usize);
+        for y in 0..h as usize {
+            let start = y * row as usize;
+            out.extend_from_slice(&data[start..start + 4 * w as usize]);
+        }
+        Ok(out)
     }
 
     fn upload(
@@ -351,58 +483,8 @@ impl CallbackTrait for SceneCallback {
         encoder: &mut wgpu::CommandEncoder,
         resources: &mut CallbackResources,
     ) -> Vec<wgpu::CommandBuffer> {
-        let Some(r) = resources.get_mut::<SceneRenderer>() else {
-            return Vec::new();
-        };
-        let size = [self.size_px[0].max(1), self.size_px[1].max(1)];
-        r.ensure_target(device, size);
-        queue.write_buffer(
-            &r.uniforms,
-            0,
-            bytemuck::cast_slice(&self.view_proj.to_cols_array()),
-        );
-        SceneRenderer::upload(device, queue, &mut r.line_buf, &self.geometry.lines);
-        SceneRenderer::upload(device, queue, &mut r.tri_buf, &self.geometry.triangles);
-        let t = r.target.as_ref().unwrap();
-        let [cr, cg, cb, ca] = self.background;
-        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("viewport"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &t.color,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color {
-                        r: cr,
-                        g: cg,
-                        b: cb,
-                        a: ca,
-                    }),
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &t.depth,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(1.0),
-                    store: wgpu::StoreOp::Discard,
-                }),
-                stencil_ops: None,
-            }),
-            timestamp_writes: None,
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
-        pass.set_bind_group(0, &r.scene_bind, &[]);
-        if let Some((buf, n)) = r.tri_buf.as_ref().filter(|(_, n)| *n > 0) {
-            pass.set_pipeline(&r.triangles);
-            pass.set_vertex_buffer(0, buf.slice(..));
-            pass.draw(0..*n, 0..1);
-        }
-        if let Some((buf, n)) = r.line_buf.as_ref().filter(|(_, n)| *n > 0) {
-            pass.set_pipeline(&r.lines);
-            pass.set_vertex_buffer(0, buf.slice(..));
-            pass.draw(0..*n, 0..1);
+        if let Some(r) = resources.get_mut::<SceneRenderer>() {
+            r.draw(device, queue, encoder, self);
         }
         Vec::new()
     }

@@ -6,7 +6,8 @@ use super::UltraposeApp;
 use super::camera::OrbitCamera;
 use super::render::{Geometry, SceneCallback};
 use super::scene;
-use super::state::{Arrangement, Run};
+use super::state::{AppState, Arrangement, Run};
+use crate::body::SensorSites;
 use crate::body::skeleton::NUM_JOINTS;
 use crate::body::{PAIRS, Pose};
 use crate::signals::SensorFrame;
@@ -14,7 +15,7 @@ use glam::Vec3;
 use std::sync::Arc;
 
 /// Labels drawn over the scene: a point in the world and its text.
-type Labels = Vec<(Vec3, String)>;
+pub type Labels = Vec<(Vec3, String)>;
 
 impl UltraposeApp {
     pub(super) fn viewport(&mut self, ui: &mut egui::Ui, reset_camera: bool) {
@@ -84,103 +85,9 @@ impl UltraposeApp {
         }
     }
 
-    /// The loaded recording at the current frame: ground truth and the current run's
-    /// prediction (overlaid or side by side, as bones or skinned), coloured by error if asked.
+    /// The loaded recording at the current frame (see [`recording_scene`]).
     fn recording_geometry(&mut self, g: &mut Geometry, labels: &mut Labels) {
-        let Some(l) = &self.state.loaded else {
-            return;
-        };
-        let f = self.state.timeline.frame;
-        let v = self.state.view.clone();
-        let gt = l.gt_pose(f);
-        let gt = gt.as_ref();
-        let posed = |r: &&Run| r.posed.get(f).copied().unwrap_or(false);
-        let (run, second) = self.state.shown_runs();
-        let (run, second) = (run.filter(posed), second.filter(posed));
-        // the prediction starts at the origin; put its first frame where the truth starts
-        let align = match (l.ground_truth.as_ref(), run) {
-            (Some(t), Some(r)) => (t.root[0] - r.motion.root[0]) * Vec3::new(1.0, 0.0, 1.0),
-            _ => Vec3::ZERO,
-        };
-        let right = {
-            let fwd = (self.camera.target - self.camera.eye()) * Vec3::new(1.0, 0.0, 1.0);
-            fwd.normalize_or(Vec3::Z).cross(Vec3::Y)
-        };
-        let side_by_side = v.arrangement == Arrangement::SideBySide && gt.is_some();
-        let pred_offset = align
-            + if side_by_side && v.show_gt {
-                right
-            } else {
-                Vec3::ZERO
-            };
-        let focus = gt
-            .map(|p| p.joints[0])
-            .or(run.map(|r| r.pose(f).joints[0] + pred_offset));
-        if v.follow_root
-            && let Some(c) = focus
-        {
-            let between = if side_by_side && run.is_some() {
-                right * 0.5
-            } else {
-                Vec3::ZERO
-            };
-            self.camera.target = Vec3::new(c.x, 0.9, c.z) + between;
-        }
-        g.grid(self.camera.target, 12, 0.5);
-        let frame = &l.frames[f];
-        // with an SMPL model file the bodies are drawn skinned instead of as bones
-        let mesh = self.state.body_mesh.as_ref().filter(|_| v.show_mesh);
-        let gt_mesh = mesh
-            .filter(|_| v.show_gt || (v.show_pred && v.color_by_error))
-            .zip(l.ground_truth.as_deref().filter(|_| gt.is_some()))
-            .map(|(m, t)| m.vertices(t, f));
-        if v.show_gt
-            && let Some(p) = gt
-        {
-            match (mesh, &gt_mesh) {
-                (Some(m), Some((verts, _))) => {
-                    g.mesh(verts, m.faces(), |_| scene::GT_COLOR, Vec3::ZERO)
-                }
-                _ => g.skeleton(p, Vec3::ZERO, scene::GT_COLOR, None),
-            }
-            if v.show_sensors && run.is_none() {
-                g.sensors(&self.sites.positions(p), frame, Vec3::ZERO, v.show_accel);
-            }
-        }
-        let Some(r) = run.filter(|_| v.show_pred) else {
-            return;
-        };
-        let p = &r.pose(f);
-        // errors with both bodies root-aligned
-        match mesh {
-            Some(m) => {
-                let (verts, root) = m.vertices(&r.motion, f);
-                let truth = gt_mesh.as_ref().filter(|_| v.color_by_error);
-                let color = |i: usize| match truth {
-                    Some((t, t_root)) => {
-                        scene::error_color(((verts[i] - root) - (t[i] - *t_root)).length())
-                    }
-                    None => scene::PRED_COLOR,
-                };
-                g.mesh(&verts, m.faces(), color, pred_offset);
-            }
-            None => {
-                let colors = gt
-                    .filter(|_| v.color_by_error)
-                    .map(|t| joint_error_colors(p, t));
-                g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref());
-            }
-        }
-        if let Some(b) = second {
-            g.skeleton(&b.pose(f), pred_offset, scene::RUN_B_COLOR, None);
-        }
-        let sites = self.sites.positions(p);
-        if v.show_sensors {
-            g.sensors(&sites, frame, pred_offset, v.show_accel);
-        }
-        if v.show_uwb {
-            uwb_overlay(g, labels, &sites, frame, v.uwb_threshold_cm, pred_offset);
-        }
+        recording_scene(&self.state, &mut self.camera, &self.sites, g, labels);
     }
 
     /// Hands the scene to the wgpu callback and draws the labels and the empty-state hint.
@@ -190,7 +97,7 @@ impl UltraposeApp {
         let cb = SceneCallback {
             geometry: Arc::new(g),
             view_proj: self.camera.view_proj(aspect),
-            background: [0.09, 0.10, 0.12, 1.0],
+            background: super::render::VIEWPORT_BACKGROUND,
             size_px: [(rect.width() * ppp) as u32, (rect.height() * ppp) as u32],
         };
         ui.painter()
@@ -249,4 +156,109 @@ fn uwb_overlay(
 fn joint_error_colors(p: &Pose, truth: &Pose) -> [[f32; 4]; NUM_JOINTS] {
     let align = truth.joints[0] - p.joints[0];
     std::array::from_fn(|j| scene::error_color((p.joints[j] + align - truth.joints[j]).length()))
+}
+
+/// The loaded recording at the current frame: ground truth and the shown run's
+/// prediction (overlaid or side by side, as bones or skinned), coloured by error if asked.
+pub fn recording_scene(
+    state: &AppState,
+    camera: &mut OrbitCamera,
+    sites: &SensorSites,
+    g: &mut Geometry,
+    labels: &mut Labels,
+) {
+    let Some(l) = &state.loaded else {
+        return;
+    };
+    let f = state.timeline.frame;
+    let v = state.view.clone();
+    let gt = l.gt_pose(f);
+    let gt = gt.as_ref();
+    let posed = |r: &&Run| r.posed.get(f).copied().unwrap_or(false);
+    let (run, second) = state.shown_runs();
+    let (run, second) = (run.filter(posed), second.filter(posed));
+    // the prediction starts at the origin; put its first frame where the truth starts
+    let align = match (l.ground_truth.as_ref(), run) {
+        (Some(t), Some(r)) => (t.root[0] - r.motion.root[0]) * Vec3::new(1.0, 0.0, 1.0),
+        _ => Vec3::ZERO,
+    };
+    let right = {
+        let fwd = (camera.target - camera.eye()) * Vec3::new(1.0, 0.0, 1.0);
+        fwd.normalize_or(Vec3::Z).cross(Vec3::Y)
+    };
+    let side_by_side = v.arrangement == Arrangement::SideBySide && gt.is_some();
+    let pred_offset = align
+        + if side_by_side && v.show_gt {
+            right
+        } else {
+            Vec3::ZERO
+        };
+    let focus = gt
+        .map(|p| p.joints[0])
+        .or(run.map(|r| r.pose(f).joints[0] + pred_offset));
+    if v.follow_root
+        && let Some(c) = focus
+    {
+        let between = if side_by_side && run.is_some() {
+            right * 0.5
+        } else {
+            Vec3::ZERO
+        };
+        camera.target = Vec3::new(c.x, 0.9, c.z) + between;
+    }
+    g.grid(camera.target, 12, 0.5);
+    let frame = &l.frames[f];
+    // with an SMPL model file the bodies are drawn skinned instead of as bones
+    let mesh = state.body_mesh.as_ref().filter(|_| v.show_mesh);
+    let gt_mesh = mesh
+        .filter(|_| v.show_gt || (v.show_pred && v.color_by_error))
+        .zip(l.ground_truth.as_deref().filter(|_| gt.is_some()))
+        .map(|(m, t)| m.vertices(t, f));
+    if v.show_gt
+        && let Some(p) = gt
+    {
+        match (mesh, &gt_mesh) {
+            (Some(m), Some((verts, _))) => {
+                g.mesh(verts, m.faces(), |_| scene::GT_COLOR, Vec3::ZERO)
+            }
+            _ => g.skeleton(p, Vec3::ZERO, scene::GT_COLOR, None),
+        }
+        if v.show_sensors && run.is_none() {
+            g.sensors(&sites.positions(p), frame, Vec3::ZERO, v.show_accel);
+        }
+    }
+    let Some(r) = run.filter(|_| v.show_pred) else {
+        return;
+    };
+    let p = &r.pose(f);
+    // errors with both bodies root-aligned
+    match mesh {
+        Some(m) => {
+            let (verts, root) = m.vertices(&r.motion, f);
+            let truth = gt_mesh.as_ref().filter(|_| v.color_by_error);
+            let color = |i: usize| match truth {
+                Some((t, t_root)) => {
+                    scene::error_color(((verts[i] - root) - (t[i] - *t_root)).length())
+                }
+                None => scene::PRED_COLOR,
+            };
+            g.mesh(&verts, m.faces(), color, pred_offset);
+        }
+        None => {
+            let colors = gt
+                .filter(|_| v.color_by_error)
+                .map(|t| joint_error_colors(p, t));
+            g.skeleton(p, pred_offset, scene::PRED_COLOR, colors.as_ref());
+        }
+    }
+    if let Some(b) = second {
+        g.skeleton(&b.pose(f), pred_offset, scene::RUN_B_COLOR, None);
+    }
+    let sites = sites.positions(p);
+    if v.show_sensors {
+        g.sensors(&sites, frame, pred_offset, v.show_accel);
+    }
+    if v.show_uwb {
+        uwb_overlay(g, labels, &sites, frame, v.uwb_threshold_cm, pred_offset);
+    }
 }

@@ -33,6 +33,8 @@ pub struct Cli {
 enum Command {
     /// Open the desktop app (the default command).
     View(view::ViewArgs),
+    /// Render a posed recording's viewport to an H.264 MP4 without a display.
+    Render(view::RenderArgs),
     /// Import a motion file (BVH, ASF/AMC, AMASS npz) and print what was read.
     Import(import::ImportArgs),
     /// Import a research dataset file (real IMU + SMPL ground truth) as a recording; UWB
@@ -250,6 +252,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::train(args),
         Command::ImportSensors(args) => import::import_sensors(args),
         Command::Synth(args) => import::synth(args),
+        Command::Render(args) => view::render(args),
         Command::Info { file } => inspect::info(&file),
         Command::Recover { file, out } => inspect::recover(&file, &out),
         Command::Refuse(a) => live::refuse(a),

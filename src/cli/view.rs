@@ -95,3 +95,79 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         joint_heatmap: args.joint_heatmap,
     })
 }
+
+/// How the rendered viewport arranges the bodies.
+#[derive(Clone, Copy, Debug, Default, clap::ValueEnum)]
+pub(super) enum VideoView {
+    /// Ground truth beside the prediction (as the app opens).
+    #[default]
+    SideBySide,
+    Overlaid,
+}
+
+#[derive(clap::Args)]
+pub(super) struct RenderArgs {
+    /// A posed recording (one that holds a prediction: `ultrapose infer` writes one).
+    pub(super) file: PathBuf,
+    #[arg(short, long)]
+    pub(super) out: PathBuf,
+    #[arg(long, value_enum, default_value_t)]
+    pub(super) view: VideoView,
+    /// WIDTHxHEIGHT in pixels (even numbers).
+    #[arg(long, default_value = "1280x720", value_parser = parse_size)]
+    pub(super) size: [u32; 2],
+    /// Only frames FROM..TO (TO not included).
+    #[arg(long, value_parser = parse_frames)]
+    pub(super) frames: Option<(usize, usize)>,
+}
+
+fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let bad = || format!("'{s}' is not WIDTHxHEIGHT (e.g. 1280x720)");
+    let (w, h) = s.split_once('x').ok_or_else(bad)?;
+    Ok([w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?])
+}
+
+fn parse_frames(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("'{s}' is not FROM..TO (e.g. 0..600)");
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    Ok((a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?))
+}
+
+#[cfg(not(feature = "app"))]
+pub(super) fn render(_: RenderArgs) -> anyhow::Result<()> {
+    anyhow::bail!("this build has no renderer (built without the `app` feature)")
+}
+
+/// Renders the viewport of every frame offscreen and encodes an MP4, with a progress bar.
+#[cfg(feature = "app")]
+pub(super) fn render(args: RenderArgs) -> anyhow::Result<()> {
+    use crate::app::state::{Arrangement, RunsShown};
+    let opts = crate::app::video::VideoOptions {
+        size: args.size,
+        arrangement: match args.view {
+            VideoView::SideBySide => Arrangement::SideBySide,
+            VideoView::Overlaid => Arrangement::Overlaid,
+        },
+        runs: RunsShown::A,
+        frames: args.frames,
+    };
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
+            .expect("a valid template"),
+    );
+    let done = crate::app::video::render_video(&args.file, &args.out, &opts, |k, n| {
+        bar.set_length(n as u64);
+        bar.set_position(k as u64);
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {} frames, {}x{} H.264, {:.2} s ({:.1} ms/frame)",
+        args.out.display(),
+        done.frames,
+        args.size[0],
+        args.size[1],
+        done.seconds,
+        done.seconds * 1000.0 / done.frames as f64
+    );
+    Ok(())
+}
