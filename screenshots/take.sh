@@ -13,6 +13,14 @@ view --frame 240 --layout --screenshot screenshots/layout.png
 view --frame 240 --lambda 0 --screenshot screenshots/violation.png
 view --frame 240 --lambda 0 --pair lw-head --screenshot screenshots/pair-distance.png
 view --frame 240 --lambda 0 --both-runs --joint-heatmap --screenshot screenshots/compare-runs.png
+# a folder of posed recordings as a table
+split=$(mktemp -d)/split && mkdir -p "$split"
+cp recordings/demo.mcap "$split/demo.mcap"
+./target/release/ultrapose infer recordings/demo.mcap -o "$split/demo-lambda0.mcap" --lambda 0
+./target/release/ultrapose synth tests/data/motion/cmu/bvh_iclone/06/06_01.bvh.gz --noise uip -o "$split/06_01-uip.mcap"
+./target/release/ultrapose infer "$split/06_01-uip.mcap" -o "$split/06_01-uip.mcap"
+(cd "$split/.." && xvfb-run -a -s "-screen 0 1600x1000x24" "$OLDPWD/target/release/ultrapose" view split/demo.mcap \
+    --data-dir "$OLDPWD" --folder split --screenshot "$OLDPWD/screenshots/folder-table.png")
 # real partial sets (pelvis and shanks, no UWB) imported from the Xsens DOT and MTw exports
 real=../shared/real
 if [ -d "$real" ]; then

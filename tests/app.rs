@@ -676,3 +676,103 @@ fn the_joint_heatmap_seeks_on_click() {
         "the root is aligned"
     );
 }
+
+/// A folder of posed recordings as a table with the metrics `ultrapose metrics` prints for each;
+/// sorted by a column; a click on a name opens the recording.
+#[test]
+fn the_folder_table_lists_recordings_with_their_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::copy("recordings/demo.mcap", d.join("demo.mcap")).unwrap();
+    let second = d.join("second.mcap");
+    common::ultrapose_in(
+        None,
+        &[
+            "infer",
+            "recordings/demo.mcap",
+            "-o",
+            second.to_str().unwrap(),
+            "--lambda",
+            "0",
+        ],
+    );
+    let files = [d.join("demo.mcap"), second.clone()];
+    let printed = common::ultrapose_in(
+        None,
+        &[
+            "metrics",
+            files[0].to_str().unwrap(),
+            files[1].to_str().unwrap(),
+        ],
+    );
+    // `metrics` prints: sequence frames SIP angle JPE …
+    let jpe_of = |name: &str| -> String {
+        let line = printed.lines().find(|l| l.starts_with(name)).unwrap();
+        line.split_whitespace().nth(4).unwrap().to_string()
+    };
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.state_mut().open_folder(d);
+    wait_for_files(&mut h);
+    let rows: Vec<(String, String)> = h
+        .state()
+        .folder
+        .rows
+        .iter()
+        .map(|r| {
+            (
+                r.name.clone(),
+                format!("{:.2}", r.metrics.as_ref().unwrap().jpe_cm),
+            )
+        })
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for (name, jpe) in &rows {
+        assert_eq!(
+            *jpe,
+            jpe_of(name),
+            "{name}: the table's JPE is what `metrics` prints"
+        );
+        h.get_by_label(name);
+    }
+    // sorted by JPE, ascending, then descending
+    h.get_by_label("JPE cm").click();
+    h.run_steps(1);
+    let jpes = |h: &Harness<'_, UltraposeApp>| -> Vec<f64> {
+        h.state()
+            .folder
+            .rows
+            .iter()
+            .map(|r| r.metrics.as_ref().unwrap().jpe_cm)
+            .collect()
+    };
+    assert!(jpes(&h)[0] <= jpes(&h)[1]);
+    h.get_by_label("JPE cm").click();
+    h.run_steps(1);
+    assert!(jpes(&h)[0] >= jpes(&h)[1]);
+    h.get_by_label("second.mcap").click();
+    wait_for_files(&mut h);
+    let s = &h.state().state;
+    let path = &s.loaded.as_ref().unwrap().path;
+    assert!(path.ends_with("second.mcap"), "{path:?} {:?}", s.error);
+}
+
+/// The app's "Export video…" writes what `ultrapose render` writes.
+#[test]
+fn the_app_exports_its_viewport_as_video() {
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("viewport.mp4");
+    h.state_mut().export_video(&out);
+    wait_for_files(&mut h);
+    assert!(
+        h.state().state.error.is_none(),
+        "{:?}",
+        h.state().state.error
+    );
+    let bytes = std::fs::read(&out).unwrap();
+    // an MP4: its first box is `ftyp`, and the H.264 track's configuration box is there
+    assert_eq!(&bytes[4..8], b"ftyp");
+    assert!(bytes.windows(4).any(|w| w == b"avcC"));
+}

@@ -20,7 +20,12 @@ pub enum Outcome {
         path: PathBuf,
         result: Result<BodyMesh, String>,
     },
-    /// A file written (a saved recording, a Rerun export).
+    /// A folder's recordings read and scored.
+    Folder {
+        dir: PathBuf,
+        result: Result<Vec<super::panels::folder::FolderRow>, String>,
+    },
+    /// A file written (a saved recording, a Rerun export, a video).
     Written {
         path: PathBuf,
         result: Result<(), String>,

@@ -11,6 +11,13 @@ impl UltraposeApp {
                 if ui.button("Open…").clicked() {
                     self.files.show(Purpose::OpenRecording, "");
                 }
+                if ui
+                    .button("Open folder…")
+                    .on_hover_text("a table of the folder's recordings with their metrics")
+                    .clicked()
+                {
+                    self.files.show(Purpose::OpenFolder, "");
+                }
                 let has = self.state.loaded.is_some();
                 if ui
                     .add_enabled(has, egui::Button::new("Save recording…"))
@@ -32,6 +39,13 @@ impl UltraposeApp {
                     .clicked()
                 {
                     self.files.show(Purpose::SaveScreenshot, "viewport.png");
+                }
+                if ui
+                    .add_enabled(has, egui::Button::new("Export video…"))
+                    .on_hover_text("the viewport of every frame as an H.264 MP4 (1280×720)")
+                    .clicked()
+                {
+                    self.files.show(Purpose::ExportVideo, "viewport.mp4");
                 }
                 ui.toggle_value(&mut self.show_layout, "Spatial layout");
                 if let Some((client, _)) = &self.live {
@@ -60,11 +74,20 @@ impl UltraposeApp {
                 Purpose::OpenSmplModel => self.open_smpl_model(&path),
                 Purpose::SaveRecording => self.save_recording(&path),
                 Purpose::ExportRerun => self.export_rerun(&path),
+                Purpose::OpenFolder => self.open_folder(&path),
+                Purpose::ExportVideo => self.export_video(&path),
                 Purpose::SaveScreenshot => {
                     let crop = self.viewport_rect;
                     self.screenshot_pending = Some((path, crop));
                 }
             }
+        }
+    }
+
+    /// The folder table, while it is open; a click on a recording opens it.
+    pub(super) fn folder_window(&mut self, ctx: &egui::Context) {
+        if let Some(p) = self.folder.ui(ctx) {
+            self.open(&p);
         }
     }
 

@@ -5,6 +5,7 @@
 
 mod automation;
 pub mod camera;
+mod file_work;
 pub mod jobs;
 pub mod live;
 mod menu;
@@ -21,11 +22,11 @@ use crate::body::skeleton::Skeleton;
 use crate::poser::model::LoadedModel;
 use crate::record::Recording;
 use camera::OrbitCamera;
-use jobs::{FileJobs, Outcome};
+use jobs::FileJobs;
 use panels::files::{FileDialog, Purpose};
 use render::{BackdropCallback, SceneRenderer};
 use state::{AppState, Run};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use worker::{RunRequest, Worker, WorkerEvent};
 
 /// How the app was started.
@@ -54,6 +55,8 @@ pub struct AppOptions {
     /// Show runs A and B together, and the per-joint heatmap, from the start.
     pub both_runs: bool,
     pub joint_heatmap: bool,
+    /// A folder whose recordings the folder table shows from the start.
+    pub folder: Option<PathBuf>,
 }
 
 pub struct UltraposeApp {
@@ -67,6 +70,7 @@ pub struct UltraposeApp {
     view: panels::view::ViewPanel,
     model: panels::model::ModelPanel,
     layout: panels::layout::LayoutPanel,
+    pub folder: panels::folder::FolderTable,
     show_layout: bool,
     sites: SensorSites,
     options: AppOptions,
@@ -117,6 +121,7 @@ impl UltraposeApp {
             view: Default::default(),
             model: Default::default(),
             layout: Default::default(),
+            folder: Default::default(),
             show_layout: options.layout_panel,
             sites: SensorSites::from_offsets(Skeleton::smpl_male()),
             screenshot_pending: None,
@@ -138,6 +143,9 @@ impl UltraposeApp {
         if let Some(p) = app.options.recording.clone() {
             app.startup_open = true;
             app.open(&p);
+        }
+        if let Some(d) = app.options.folder.clone() {
+            app.open_folder(&d);
         }
         if let Some(addr) = app.options.live {
             let record = app.options.live_record.clone();
@@ -177,53 +185,6 @@ impl UltraposeApp {
         self.live = Some((client, live::LiveView::default()));
         self.state.status = format!("live: listening on {addr}");
         Ok(())
-    }
-
-    /// Loads an SMPL model file for the body mesh, off the UI thread; a bad file shows why and
-    /// changes nothing.
-    pub fn open_smpl_model(&mut self, path: &Path) {
-        let path = path.to_owned();
-        self.jobs.start(jobs::label("loading", &path), move || {
-            let result = state::BodyMesh::load(&path);
-            Outcome::SmplModel { path, result }
-        });
-    }
-
-    /// Opens a recording (`.mcap`) or a motion file (sensors synthesized with the dialog's noise
-    /// model), off the UI thread. A file that cannot be read leaves everything as it was and
-    /// shows why.
-    pub fn open(&mut self, path: &Path) {
-        let (path, noise) = (path.to_owned(), self.files.noise.clone());
-        self.jobs.start(jobs::label("opening", &path), move || {
-            let result = jobs::load_any(&path, &noise)
-                .map(|(rec, damage)| (Box::new(state::Opened::prepare(&path, rec)), damage))
-                .map_err(|e| format!("{e:#}"));
-            Outcome::Opened { result }
-        });
-    }
-
-    /// Takes what the file jobs finished.
-    fn poll_jobs(&mut self) {
-        for outcome in self.jobs.poll() {
-            match outcome {
-                Outcome::Opened { result } => {
-                    let startup = std::mem::take(&mut self.startup_open);
-                    self.opened(result, startup);
-                }
-                Outcome::SmplModel { path, result } => match result {
-                    Ok(m) => {
-                        self.state.status = format!("SMPL model {}", path.display());
-                        self.state.body_mesh = Some(m);
-                        self.state.view.show_mesh = true;
-                    }
-                    Err(e) => self.state.error = Some(e),
-                },
-                Outcome::Written { path, result } => match result {
-                    Ok(()) => self.state.status = format!("saved {}", path.display()),
-                    Err(e) => self.state.error = Some(e),
-                },
-            }
-        }
     }
 
     /// Shows a recording that finished opening (or why it did not open).
@@ -351,39 +312,6 @@ impl UltraposeApp {
             }
         }
         Some(rec)
-    }
-
-    /// Saves the annotated recording, off the UI thread.
-    fn save_recording(&mut self, path: &Path) {
-        let Some(rec) = self.annotated_recording() else {
-            return;
-        };
-        let path = path.to_owned();
-        self.jobs.start(jobs::label("saving", &path), move || {
-            let result =
-                crate::record::mcap_io::write_recording(&path, &rec).map_err(|e| e.to_string());
-            Outcome::Written { path, result }
-        });
-    }
-
-    /// Writes what the app shows to a Rerun `.rrd` file (as `ultrapose export --rrd` does), off
-    /// the UI thread.
-    pub fn export_rerun(&mut self, path: &Path) {
-        let Some(rec) = self.annotated_recording() else {
-            return;
-        };
-        let path = path.to_owned();
-        self.jobs.start(jobs::label("exporting", &path), move || {
-            let result = crate::record::rerun_log::RerunLogger::new(
-                crate::record::rerun_log::Target::File(path.clone()),
-            )
-            .and_then(|r| {
-                r.log_recording(&rec)?;
-                r.flush()
-            })
-            .map_err(|e| format!("{e:#}"));
-            Outcome::Written { path, result }
-        });
     }
 }
 
@@ -556,6 +484,7 @@ impl eframe::App for UltraposeApp {
         }
 
         self.file_dialog(&ctx);
+        self.folder_window(&ctx);
         // a screenshot is taken one frame after the dialog closed, so the dialog is not in it
         if let Some((path, crop)) = self.screenshot_pending.take() {
             self.request_screenshot(&ctx, path, crop);

@@ -38,8 +38,11 @@ fn headless_device() -> anyhow::Result<(wgpu::Device, wgpu::Queue)> {
 }
 
 /// The recording opened as the app opens it, with its stored prediction as the run.
-fn open(recording: &Path, opts: &VideoOptions) -> anyhow::Result<AppState> {
-    let (rec, _) = crate::record::read_recording(recording)?;
+fn open(
+    recording: &Path,
+    rec: crate::record::Recording,
+    opts: &VideoOptions,
+) -> anyhow::Result<AppState> {
     let settings = rec.prediction.as_ref().map(|p| p.settings.clone());
     let Some(settings) = settings else {
         bail!(
@@ -62,9 +65,21 @@ fn nal_units(stream: &[u8]) -> impl Iterator<Item = &[u8]> {
     })
 }
 
-/// Renders `recording` to `out`; `progress(done, total)` after each frame.
+/// Renders the recording file `recording` to `out`; `progress(done, total)` after each frame.
 pub fn render_video(
     recording: &Path,
+    out: &Path,
+    opts: &VideoOptions,
+    progress: impl FnMut(usize, usize),
+) -> anyhow::Result<Rendered> {
+    let (rec, _) = crate::record::read_recording(recording)?;
+    render_recording(recording, rec, out, opts, progress)
+}
+
+/// Renders `rec` (read from, or to be saved as, `path`) to `out`.
+pub fn render_recording(
+    path: &Path,
+    rec: crate::record::Recording,
     out: &Path,
     opts: &VideoOptions,
     mut progress: impl FnMut(usize, usize),
@@ -73,7 +88,7 @@ pub fn render_video(
     if w % 2 != 0 || h % 2 != 0 || w < 16 || h < 16 {
         bail!("--size {w}x{h}: width and height must be even and at least 16");
     }
-    let mut state = open(recording, opts)?;
+    let mut state = open(path, rec, opts)?;
     let n = state.frames();
     let (first, end) = opts.frames.unwrap_or((0, n));
     if first >= end || end > n {

@@ -40,6 +40,9 @@ pub(super) struct ViewArgs {
     /// Show each joint's error over the recording.
     #[arg(long)]
     pub(super) joint_heatmap: bool,
+    /// Also show the table of the recordings in this folder, with their metrics.
+    #[arg(long)]
+    pub(super) folder: Option<PathBuf>,
 }
 
 /// `lw-head` (or `lw–head`): the index of that pair.
@@ -93,6 +96,7 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         pair: args.pair,
         both_runs: args.both_runs,
         joint_heatmap: args.joint_heatmap,
+        folder: args.folder,
     })
 }
 

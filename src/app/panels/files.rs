@@ -10,6 +10,9 @@ pub enum Purpose {
     SaveRecording,
     ExportRerun,
     SaveScreenshot,
+    /// A folder of recordings, shown as a table.
+    OpenFolder,
+    ExportVideo,
 }
 
 impl Purpose {
@@ -20,6 +23,8 @@ impl Purpose {
             Purpose::SaveRecording => "Save the annotated recording",
             Purpose::ExportRerun => "Export to a Rerun recording (.rrd)",
             Purpose::SaveScreenshot => "Save a screenshot of the viewport",
+            Purpose::OpenFolder => "Open a folder of recordings (its table of metrics)",
+            Purpose::ExportVideo => "Export the viewport as a video (.mp4)",
         }
     }
 
@@ -37,11 +42,16 @@ impl Purpose {
             Purpose::SaveRecording => name.ends_with(".mcap"),
             Purpose::ExportRerun => name.ends_with(".rrd"),
             Purpose::SaveScreenshot => name.ends_with(".png"),
+            Purpose::OpenFolder => name.ends_with(".mcap"),
+            Purpose::ExportVideo => name.ends_with(".mp4"),
         }
     }
 
     fn saves(self) -> bool {
-        !matches!(self, Purpose::OpenRecording | Purpose::OpenSmplModel)
+        !matches!(
+            self,
+            Purpose::OpenRecording | Purpose::OpenSmplModel | Purpose::OpenFolder
+        )
     }
 }
 
@@ -133,7 +143,11 @@ impl FileDialog {
                         ui.text_edit_singleline(&mut self.noise);
                     });
                 }
-                if ui
+                if purpose == Purpose::OpenFolder {
+                    if ui.button("open this folder").clicked() {
+                        chosen = Some(self.dir.clone());
+                    }
+                } else if ui
                     .button(if purpose.saves() { "save" } else { "open" })
                     .clicked()
                     && !self.name.is_empty()

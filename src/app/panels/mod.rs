@@ -2,6 +2,7 @@
 
 pub mod distances;
 pub mod files;
+pub mod folder;
 pub mod joints;
 pub mod layout;
 pub mod model;
