@@ -776,3 +776,28 @@ fn the_app_exports_its_viewport_as_video() {
     assert_eq!(&bytes[4..8], b"ftyp");
     assert!(bytes.windows(4).any(|w| w == b"avcC"));
 }
+
+/// Camera bookmarks (Ctrl+1 keeps the view, 1 returns to it) and the top-down trajectory of the
+/// truth and the prediction.
+#[test]
+fn camera_bookmarks_and_the_trajectory_view() {
+    let mut h = harness(options());
+    wait_for_files(&mut h);
+    h.state_mut().state.view.follow_root = false;
+    h.state_mut().camera.yaw = 1.25;
+    h.run_steps(1);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num1);
+    h.run_steps(1);
+    let kept = h.state().camera;
+    h.state_mut().camera.yaw = -0.5;
+    h.state_mut().camera.distance = 9.0;
+    h.run_steps(1);
+    h.key_press(egui::Key::Num1);
+    h.run_steps(1);
+    assert_eq!(h.state().camera, kept);
+    h.get_by_label("top-down trajectory").click();
+    h.state_mut().state.timeline.seek(240, 10_000);
+    h.run_steps(2);
+    h.get_by_label("ground truth (m)");
+    h.get_by_label("prediction (m)");
+}

@@ -64,7 +64,9 @@ pub struct UltraposeApp {
     pub worker: Option<Worker>,
     /// Opening, saving and exporting files, off the UI thread.
     pub jobs: FileJobs,
-    camera: OrbitCamera,
+    pub camera: OrbitCamera,
+    /// Camera views kept with Ctrl+1…4, recalled with 1…4.
+    bookmarks: [Option<OrbitCamera>; 4],
     files: FileDialog,
     timeline: panels::timeline::TimelinePanel,
     view: panels::view::ViewPanel,
@@ -126,6 +128,7 @@ impl UltraposeApp {
             sites: SensorSites::from_offsets(Skeleton::smpl_male()),
             screenshot_pending: None,
             viewport_rect: None,
+            bookmarks: [None; 4],
             frames_after_result: 0,
             fps: None,
             pending_png: None,
@@ -453,6 +456,10 @@ impl eframe::App for UltraposeApp {
                     if self.show_layout {
                         ui.separator();
                         self.layout.ui(ui, &self.state);
+                    }
+                    if self.state.view.show_trajectory {
+                        ui.separator();
+                        panels::trajectory::ui(ui, &self.state);
                     }
                 });
             });

@@ -297,6 +297,8 @@ pub struct ViewOptions {
     pub show_mesh: bool,
     /// Which runs the viewport and the plots show (keys A and B).
     pub runs: RunsShown,
+    /// The top-down trajectory plot in the model panel.
+    pub show_trajectory: bool,
 }
 
 /// Run A is the current run, B the one before it (another λ, another model).
@@ -322,6 +324,7 @@ impl Default for ViewOptions {
             follow_root: true,
             show_mesh: true,
             runs: RunsShown::A,
+            show_trajectory: false,
         }
     }
 }

@@ -31,6 +31,7 @@ impl UltraposeApp {
         if reset_camera || resp.double_clicked() {
             self.camera = OrbitCamera::default();
         }
+        self.camera_bookmarks(ui.ctx());
         let d = resp.drag_delta();
         if resp.dragged_by(egui::PointerButton::Primary) {
             self.camera.orbit(d.x, d.y);
@@ -56,6 +57,32 @@ impl UltraposeApp {
         }
         self.drawn_triangles = g.triangles.len() / 3;
         self.paint(ui, rect, g, labels);
+    }
+
+    /// Ctrl+1…4 keeps the current view, 1…4 goes back to it.
+    fn camera_bookmarks(&mut self, ctx: &egui::Context) {
+        if ctx.egui_wants_keyboard_input() {
+            return;
+        }
+        let keys = [
+            egui::Key::Num1,
+            egui::Key::Num2,
+            egui::Key::Num3,
+            egui::Key::Num4,
+        ];
+        ctx.input(|i| {
+            for (k, key) in keys.iter().enumerate() {
+                if !i.key_pressed(*key) {
+                    continue;
+                }
+                if i.modifiers.command {
+                    self.bookmarks[k] = Some(self.camera);
+                    self.state.status = format!("camera view {} kept", k + 1);
+                } else if let Some(c) = self.bookmarks[k] {
+                    self.camera = c;
+                }
+            }
+        });
     }
 
     /// The live session's latest pose, its sensors and UWB pairs.

@@ -7,6 +7,7 @@ pub mod joints;
 pub mod layout;
 pub mod model;
 pub mod timeline;
+pub mod trajectory;
 pub mod view;
 
 use crate::app::render::BackdropCallback;

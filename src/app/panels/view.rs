@@ -66,6 +66,7 @@ impl ViewPanel {
         ui.checkbox(&mut v.show_sensors, "sensors (orientation axes)");
         ui.checkbox(&mut v.show_accel, "acceleration arrows");
         ui.checkbox(&mut v.show_uwb, "UWB violation overlay");
+        ui.checkbox(&mut v.show_trajectory, "top-down trajectory");
         ui.add(
             egui::Slider::new(&mut v.uwb_threshold_cm, 0.5..=30.0)
                 .text("threshold (cm)")
