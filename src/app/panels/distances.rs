@@ -6,7 +6,7 @@
 use super::timeline::decimate;
 use crate::app::state::AppState;
 use crate::body::sensors::{NUM_PAIRS, PAIRS, SENSOR_NAMES};
-use egui_plot::{Legend, Line, Plot, Points, VLine};
+use egui_plot::{Line, Points, VLine};
 
 /// `lw–rw`.
 pub fn pair_name(k: usize) -> String {
@@ -86,13 +86,7 @@ pub fn pair_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
     let invalid = decimate(invalid, buckets);
     let cursor = state.timeline.frame as f64;
     let mut seek = None;
-    let plot = Plot::new("pair distance")
-        .height(110.0)
-        .legend(Legend::default())
-        .allow_scroll(false)
-        .allow_zoom(false)
-        .allow_drag(false)
-        .grid_spacing(24.0..=300.0);
+    let plot = super::strip_plot("pair distance");
     super::show_plot(ui, plot, |p| {
         p.points(Points::new("measured (m)", measured).radius(1.5));
         p.line(Line::new("prediction (m)", predicted));

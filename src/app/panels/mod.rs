@@ -12,6 +12,19 @@ pub mod view;
 
 use crate::app::render::BackdropCallback;
 
+/// A plot of the timeline's strip: one frame per x unit, the legend, no zoom or drag of its own
+/// (a click seeks instead).
+pub fn strip_plot(id: &str) -> egui_plot::Plot<'_> {
+    egui_plot::Plot::new(id)
+        .height(110.0)
+        .legend(egui_plot::Legend::default())
+        .allow_scroll(false)
+        .allow_zoom(false)
+        .allow_drag(false)
+        // grid lines closer than 24 px are left out: each is a long thin quad, costly to rasterize
+        .grid_spacing(24.0..=300.0)
+}
+
 /// Shows `plot` with its background painted by the backdrop pipeline instead of by egui (see
 /// `BackdropCallback`): the same look, at a fraction of a software rasterizer's time.
 pub fn show_plot<R>(

@@ -4,7 +4,7 @@
 //! (step), Home / End; G goes to a typed frame, `[` and `]` set the loop's ends, Escape clears it.
 
 use crate::app::state::{AppState, RunsShown};
-use egui_plot::{Legend, Line, Plot, VLine};
+use egui_plot::{Line, VLine};
 
 #[derive(Default)]
 pub struct TimelinePanel {
@@ -266,14 +266,7 @@ fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
         .is_some_and(|l| l.ground_truth.is_some());
     let cursor = state.timeline.frame as f64;
     let mut seek = None;
-    let plot = Plot::new("per-frame metrics")
-        .height(110.0)
-        .legend(Legend::default())
-        .allow_scroll(false)
-        .allow_zoom(false)
-        .allow_drag(false)
-        // grid lines closer than 24 px are left out: each is a long thin quad, costly to rasterize
-        .grid_spacing(24.0..=300.0);
+    let plot = super::strip_plot("per-frame metrics");
     super::show_plot(ui, plot, |p| {
         for (run, name) in &runs {
             if has_gt {

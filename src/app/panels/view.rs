@@ -1,5 +1,6 @@
 //! What the viewport shows: ground truth and prediction (overlaid or side by side), the error
-//! colouring and its legend, sensors, the UWB violation overlay with its threshold, follow-root.
+//! colouring and its legend, sensors, the UWB violation overlay with its threshold, follow-root,
+//! which runs, the top-down trajectory.
 
 use crate::app::scene::{ERROR_SCALE_CM, GT_COLOR, PRED_COLOR, RUN_B_COLOR, heat};
 use crate::app::state::{AppState, Arrangement, RunsShown};
@@ -66,13 +67,13 @@ impl ViewPanel {
         ui.checkbox(&mut v.show_sensors, "sensors (orientation axes)");
         ui.checkbox(&mut v.show_accel, "acceleration arrows");
         ui.checkbox(&mut v.show_uwb, "UWB violation overlay");
-        ui.checkbox(&mut v.show_trajectory, "top-down trajectory");
         ui.add(
             egui::Slider::new(&mut v.uwb_threshold_cm, 0.5..=30.0)
                 .text("threshold (cm)")
                 .logarithmic(true),
         );
         ui.checkbox(&mut v.follow_root, "follow root");
+        ui.checkbox(&mut v.show_trajectory, "top-down trajectory");
         if ui.button("reset camera").clicked() {
             actions.reset_camera = true;
         }

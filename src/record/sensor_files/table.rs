@@ -63,6 +63,16 @@ impl Table {
             .map(|(_, v)| v.as_str())
     }
 
+    /// The rate the metadata line `key` states, Hz.
+    pub fn rate(&self, file: &Path, key: &str) -> Result<f64, SensorFileError> {
+        let rate = self
+            .meta(key)
+            .ok_or_else(|| SensorFileError::new(file, format!("no '{key}' line in the header")))?;
+        parse_rate(rate).ok_or_else(|| {
+            SensorFileError::new(file, format!("{key} '{rate}' is not a rate in Hz"))
+        })
+    }
+
     pub fn column(&self, name: &str) -> Option<usize> {
         self.columns.iter().position(|c| c == name)
     }

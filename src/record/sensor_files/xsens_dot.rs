@@ -6,7 +6,7 @@
 //! `FreeAcc_X..Z` (global frame, gravity removed) or `Acc_X..Z` (sensor frame, with gravity).
 
 use super::columns::{AccelerationColumns, OrientationColumns, samples};
-use super::table::{Table, parse_rate};
+use super::table::Table;
 use super::{Clock, SensorFileError, SensorTrack};
 use std::path::Path;
 
@@ -24,12 +24,7 @@ pub fn looks_like(text: &str) -> bool {
 pub fn parse(file: &Path, text: &str) -> Result<SensorTrack, SensorFileError> {
     let table = Table::parse(file, text, ',', "PacketCounter", "")?;
     let missing = |what: &str| SensorFileError::new(file, format!("no {what} column"));
-    let rate = table
-        .meta("OutputRate")
-        .ok_or_else(|| SensorFileError::new(file, "no 'OutputRate' line in the metadata block"))?;
-    let rate_hz = parse_rate(rate).ok_or_else(|| {
-        SensorFileError::new(file, format!("OutputRate '{rate}' is not a rate in Hz"))
-    })?;
+    let rate_hz = table.rate(file, "OutputRate")?;
     let time = table
         .column("SampleTimeFine")
         .ok_or_else(|| missing("SampleTimeFine"))?;

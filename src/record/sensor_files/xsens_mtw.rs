@@ -7,7 +7,7 @@
 //! removed) or `Acc_X..Z` (sensor frame, with gravity).
 
 use super::columns::{AccelerationColumns, OrientationColumns, samples};
-use super::table::{Table, parse_rate};
+use super::table::Table;
 use super::{Clock, SensorFileError, SensorTrack};
 use std::path::Path;
 
@@ -31,12 +31,7 @@ const MATRIX: [&str; 9] = [
 pub fn parse(file: &Path, text: &str) -> Result<SensorTrack, SensorFileError> {
     let table = Table::parse(file, text, '\t', "PacketCounter", "//")?;
     let missing = |what: &str| SensorFileError::new(file, format!("no {what} column"));
-    let rate = table
-        .meta("Update Rate")
-        .ok_or_else(|| SensorFileError::new(file, "no '// Update Rate:' header line"))?;
-    let rate_hz = parse_rate(rate).ok_or_else(|| {
-        SensorFileError::new(file, format!("Update Rate '{rate}' is not a rate in Hz"))
-    })?;
+    let rate_hz = table.rate(file, "Update Rate")?;
     let counter = table
         .column("PacketCounter")
         .ok_or_else(|| missing("PacketCounter"))?;
