@@ -169,3 +169,58 @@ fn a_video_frame_looks_like_the_apps_viewport() {
     eprintln!("colour histogram L1 distance, video frame against the app: {l1:.4}");
     assert!(l1 < 0.1, "histogram distance {l1}");
 }
+
+/// `--compare`: a second run of the same recording drawn beside the first; a run of another
+/// recording is refused with one line.
+#[test]
+fn two_runs_render_together() {
+    if ffmpeg_tools().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let other = dir.path().join("lambda0.mcap");
+    common::ultrapose_in(
+        None,
+        &[
+            "infer",
+            "recordings/demo.mcap",
+            "-o",
+            other.to_str().unwrap(),
+            "--lambda",
+            "0",
+        ],
+    );
+    let out = dir.path().join("both.mp4");
+    let o = other.to_str().unwrap();
+    render(
+        &out,
+        &["--size", "320x180", "--frames", "0..30", "--compare", o],
+    );
+    assert_eq!(probe(&out).1, 30);
+    let short = dir.path().join("short.mcap");
+    common::ultrapose_in(
+        None,
+        &[
+            "synth",
+            "tests/data/motion/cmu/bvh_iclone/06/06_01.bvh.gz",
+            "-o",
+            short.to_str().unwrap(),
+            "--seconds",
+            "1",
+        ],
+    );
+    let err = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "render",
+            "recordings/demo.mcap",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .args(["--compare", short.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!err.status.success());
+    let msg = String::from_utf8_lossy(&err.stderr);
+    assert!(msg.contains("not a run of the same recording"), "{msg}");
+}

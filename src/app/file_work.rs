@@ -111,6 +111,7 @@ impl UltraposeApp {
             arrangement: self.state.view.arrangement,
             runs: super::state::RunsShown::A,
             frames: None,
+            compare: None,
         };
         let (source, path) = (l.path.clone(), path.to_owned());
         self.jobs.start(jobs::label("rendering", &path), move || {

@@ -414,6 +414,11 @@ pub struct Opened {
 }
 
 impl Opened {
+    /// The run of the recording's stored prediction, if it has one.
+    pub fn into_run(self) -> Option<Run> {
+        self.run
+    }
+
     pub fn prepare(path: &Path, recording: Recording) -> Self {
         let loaded = Loaded::new(path, recording);
         let run = loaded.recording.prediction.as_ref().map(|p| {

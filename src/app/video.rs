@@ -21,6 +21,8 @@ pub struct VideoOptions {
     pub runs: RunsShown,
     /// The first frame and the frame after the last (default: all).
     pub frames: Option<(usize, usize)>,
+    /// A second posed recording of the same frames: its prediction drawn as run B.
+    pub compare: Option<std::path::PathBuf>,
 }
 
 pub struct Rendered {
@@ -50,10 +52,28 @@ fn open(
             recording.display()
         );
     };
+    let n = rec.frames.len();
     let mut state = AppState::new(settings);
     state.open(Opened::prepare(recording, rec));
     state.view.arrangement = opts.arrangement;
     state.view.runs = opts.runs;
+    if let Some(other) = &opts.compare {
+        let (rec, _) = crate::record::read_recording(other)?;
+        if rec.frames.len() != n {
+            bail!(
+                "{}: {} frames, where {} has {n}: not a run of the same recording",
+                other.display(),
+                rec.frames.len(),
+                recording.display()
+            );
+        }
+        let run = Opened::prepare(other, rec).into_run();
+        let Some(run) = run else {
+            bail!("{}: no prediction to compare with", other.display());
+        };
+        state.previous = Some(run);
+        state.view.runs = RunsShown::Both;
+    }
     Ok(state)
 }
 

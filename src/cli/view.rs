@@ -123,6 +123,10 @@ pub(super) struct RenderArgs {
     /// Only frames FROM..TO (TO not included).
     #[arg(long, value_parser = parse_frames)]
     pub(super) frames: Option<(usize, usize)>,
+    /// A second posed recording of the same frames (another λ, another model): its prediction
+    /// drawn in blue over the first, as the app's "A and B".
+    #[arg(long)]
+    pub(super) compare: Option<PathBuf>,
 }
 
 fn parse_size(s: &str) -> Result<[u32; 2], String> {
@@ -154,6 +158,7 @@ pub(super) fn render(args: RenderArgs) -> anyhow::Result<()> {
         },
         runs: RunsShown::A,
         frames: args.frames,
+        compare: args.compare,
     };
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
