@@ -3,7 +3,7 @@
 //! This is the quantity the guidance works on; the frames without a measurement (dropout,
 //! rejected ranges) are marked along the bottom. A click seeks.
 
-use super::timeline::decimate;
+use super::decimate;
 use crate::app::state::AppState;
 use crate::body::sensors::{NUM_PAIRS, PAIRS, SENSOR_NAMES};
 use egui_plot::{Line, Points, VLine};

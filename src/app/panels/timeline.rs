@@ -258,7 +258,7 @@ fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
             .filter(|(k, _)| run.posed.get(*k).copied().unwrap_or(false))
             .map(|(k, m)| [k as f64, f(m) as f64])
             .collect();
-        decimate(points, buckets)
+        super::decimate(points, buckets)
     };
     let has_gt = state
         .loaded
@@ -291,40 +291,5 @@ fn metrics_plot(ui: &mut egui::Ui, state: &mut AppState, n: usize) {
     });
     if let Some(f) = seek {
         state.timeline.seek(f, n);
-    }
-}
-
-/// At most two points per bucket of consecutive points (its lowest and its highest, in frame
-/// order): a long recording's plot then costs the renderer what a short one's does (every
-/// segment is several triangles), and its peaks stay visible.
-pub(super) fn decimate(points: Vec<[f64; 2]>, buckets: usize) -> Vec<[f64; 2]> {
-    if points.len() <= 2 * buckets {
-        return points;
-    }
-    points
-        .chunks(points.len().div_ceil(buckets))
-        .flat_map(|c| {
-            let lo = *c.iter().min_by(|a, b| a[1].total_cmp(&b[1])).unwrap();
-            let hi = *c.iter().max_by(|a, b| a[1].total_cmp(&b[1])).unwrap();
-            if lo[0] <= hi[0] { [lo, hi] } else { [hi, lo] }
-        })
-        .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn decimation_keeps_peaks_in_order_and_short_series_whole() {
-        let short: Vec<[f64; 2]> = (0..10).map(|k| [k as f64, k as f64]).collect();
-        assert_eq!(decimate(short.clone(), 5), short);
-        let mut long: Vec<[f64; 2]> = (0..1000).map(|k| [k as f64, 1.0]).collect();
-        long[437][1] = 50.0;
-        long[438][1] = -3.0;
-        let d = decimate(long, 10);
-        assert!(d.len() <= 20);
-        assert!(d.windows(2).all(|w| w[0][0] <= w[1][0]));
-        assert!(d.contains(&[437.0, 50.0]) && d.contains(&[438.0, -3.0]));
     }
 }
