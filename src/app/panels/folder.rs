@@ -73,8 +73,11 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<FolderRow>, String> {
         .collect())
 }
 
+/// How a row sorts by a column (NaN where it has no value there).
+type SortKey = fn(&FolderRow) -> f64;
+
 /// The columns, their headers and how a row sorts by them.
-const COLUMNS: [(&str, fn(&FolderRow) -> f64); 7] = [
+const COLUMNS: [(&str, SortKey); 7] = [
     ("frames", |r| r.frames as f64),
     ("s", |r| r.seconds),
     ("JPE cm", |r| {
