@@ -88,6 +88,8 @@ pub struct SceneRenderer {
     target: Option<Target>,
     line_buf: Option<(wgpu::Buffer, u32)>,
     tri_buf: Option<(wgpu::Buffer, u32)>,
+    /// Where `read_frame` copies a frame to, kept for the next frame of the same size.
+    readback: Option<(wgpu::Buffer, [u32; 2])>,
 }
 
 /// The 3D scene's pipeline for one primitive topology: coloured vertices, depth-tested, drawn
@@ -259,6 +261,7 @@ impl SceneRenderer {
             target: None,
             line_buf: None,
             tri_buf: None,
+            readback: None,
         }
     }
 
@@ -395,16 +398,20 @@ impl SceneRenderer {
         // rows of a texture copy are aligned to 256 bytes
         let row = (4 * w).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
             * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-        let buf = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("frame"),
-            size: (row * h) as u64,
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
+        if self.readback.as_ref().is_none_or(|b| b.1 != t.size) {
+            let buf = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("frame"),
+                size: (row * h) as u64,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            self.readback = Some((buf, t.size));
+        }
+        let buf = &self.readback.as_ref().expect("made above").0;
         encoder.copy_texture_to_buffer(
             t.color_texture.as_image_copy(),
             wgpu::TexelCopyBufferInfo {
-                buffer: &buf,
+                buffer: buf,
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(row),
@@ -428,15 +435,19 @@ impl SceneRenderer {
         rx.recv()
             .map_err(|e| e.to_string())?
             .map_err(|e| e.to_string())?;
-        let data = buf
-            .slice(..)
-            .get_mapped_range()
-            .map_err(|e| e.to_string())?;
         let mut out = Vec::with_capacity((4 * w * h) as usize);
-        for y in 0..h as usize {
-            let start = y * row as usize;
-            out.extend_from_slice(&data[start..start + 4 * w as usize]);
+        {
+            let data = buf
+                .slice(..)
+                .get_mapped_range()
+                .map_err(|e| e.to_string())?;
+            for y in 0..h as usize {
+                let start = y * row as usize;
+                out.extend_from_slice(&data[start..start + 4 * w as usize]);
+            }
         }
+        // mapped for reading: unmapped before the next frame's copy into it
+        buf.unmap();
         Ok(out)
     }
 

@@ -128,6 +128,7 @@ pub fn render_recording(
     let api = openh264::OpenH264API::from_source();
     let mut encoder = openh264::encoder::Encoder::with_api_config(api, config)?;
     let mut mp4 = Mp4Out::new(out, [w, h], fps)?;
+    let mut yuv = openh264::formats::YUVBuffer::new(w as usize, h as usize);
     let start = std::time::Instant::now();
     for f in first..end {
         state.timeline.seek(f, n);
@@ -142,8 +143,10 @@ pub fn render_recording(
         let rgba = renderer
             .read_frame(&device, &queue, &scene)
             .map_err(|e| anyhow::anyhow!("reading a frame back: {e}"))?;
-        let source = openh264::formats::RgbaSliceU8::new(&rgba, (w as usize, h as usize));
-        let yuv = openh264::formats::YUVBuffer::from_rgb_source(source);
+        yuv.read_rgb(openh264::formats::RgbaSliceU8::new(
+            &rgba,
+            (w as usize, h as usize),
+        ));
         let bits = encoder.encode(&yuv)?.to_vec();
         mp4.frame(&bits)?;
         progress(f + 1 - first, end - first);

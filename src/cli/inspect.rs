@@ -131,20 +131,12 @@ pub(super) fn metrics(
     let (mut settings, mut measured) = (Vec::new(), Vec::new());
     for file in files {
         let (rec, _) = crate::record::read_recording(file)?;
-        let gt = rec
-            .ground_truth
-            .as_ref()
-            .with_context(|| format!("{}: no ground truth to score against", file.display()))?;
-        let pred = rec.prediction.as_ref().with_context(|| {
-            format!(
-                "{}: no prediction (run `ultrapose infer` first)",
-                file.display()
-            )
-        })?;
         let name = file
             .file_name()
             .map(|n| n.to_string_lossy().to_string())
             .unwrap_or_default();
+        let (gt, pred) = crate::eval::metrics::posed(&rec)
+            .map_err(|why| anyhow::anyhow!("{}: {why}", file.display()))?;
         rows.push(crate::eval::evaluate_sequence(
             &name,
             &pred.motion,

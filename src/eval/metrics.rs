@@ -177,6 +177,40 @@ fn violations(
         .collect()
 }
 
+/// A recording's ground truth and stored prediction, or what it lacks to be scored.
+pub fn posed(
+    rec: &crate::record::Recording,
+) -> Result<(&Motion, &crate::record::Prediction), &'static str> {
+    let gt = rec
+        .ground_truth
+        .as_ref()
+        .ok_or("no ground truth to score against")?;
+    let pred = rec
+        .prediction
+        .as_ref()
+        .ok_or("no prediction (run `ultrapose infer` first)")?;
+    Ok((gt, pred))
+}
+
+/// A posed recording's stored prediction scored against its ground truth, as `ultrapose
+/// metrics` scores it (the app's folder table).
+pub fn score_recording(
+    rec: &crate::record::Recording,
+    name: &str,
+) -> Result<SequenceMetrics, &'static str> {
+    let (gt, pred) = posed(rec)?;
+    let skel = Skeleton::smpl_male();
+    let sites = SensorSites::from_offsets(skel);
+    Ok(evaluate_sequence(
+        name,
+        &pred.motion,
+        gt,
+        Some(&rec.frames),
+        skel,
+        &sites,
+    ))
+}
+
 /// All metrics of one sequence. `frames` (the measured sensor data) enables the UWB violation.
 pub fn evaluate_sequence(
     name: &str,

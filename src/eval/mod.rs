@@ -9,6 +9,8 @@ pub mod run;
 pub mod uwb_noise;
 
 pub use infer::infer_recording;
-pub use metrics::{FrameMetrics, SequenceMetrics, evaluate_sequence, frame_score, per_frame};
+pub use metrics::{
+    FrameMetrics, SequenceMetrics, evaluate_sequence, frame_score, per_frame, score_recording,
+};
 pub use report::EvalReport;
 pub use run::{EvalPass, evaluate_clips, predict};

@@ -58,74 +58,36 @@ pub fn fixture(rel: &str) -> std::path::PathBuf {
         .join(rel)
 }
 
-/// A path in the whole mocap corpus (`../shared/motion`, beside a development checkout; a user's
-/// clone does not have it). `None`, said plainly, when the corpus is absent, unless
-/// ULTRAPOSE_REQUIRE_CORPUS is set (CI), where its absence fails the test.
+/// `../shared/<folder>` beside a development checkout (a user's clone does not have it), joined
+/// with `rel`. `None`, said plainly, when it is absent, unless ULTRAPOSE_REQUIRE_CORPUS is set
+/// (CI), where its absence fails the test.
+fn shared(folder: &str, what: &str, rel: &str) -> Option<std::path::PathBuf> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared")
+        .join(folder);
+    if root.is_dir() {
+        return Some(root.join(rel));
+    }
+    assert!(
+        std::env::var_os("ULTRAPOSE_REQUIRE_CORPUS").is_none(),
+        "{what} {} is required (ULTRAPOSE_REQUIRE_CORPUS is set)",
+        root.display()
+    );
+    eprintln!(
+        "skipped: {what} ({}) is not beside this checkout",
+        root.display()
+    );
+    None
+}
+
+/// A path in the whole mocap corpus (`../shared/motion`).
 pub fn corpus(rel: &str) -> Option<std::path::PathBuf> {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/motion");
-    if root.is_dir() {
-        return Some(root.join(rel));
-    }
-    assert!(
-        std::env::var_os("ULTRAPOSE_REQUIRE_CORPUS").is_none(),
-        "the mocap corpus {} is required (ULTRAPOSE_REQUIRE_CORPUS is set)",
-        root.display()
-    );
-    eprintln!(
-        "skipped: the mocap corpus ({}) is not beside this checkout",
-        root.display()
-    );
-    None
+    shared("motion", "the mocap corpus", rel)
 }
 
-/// The chunk records of an MCAP file: (offset of the record, body length, first and last
-/// message log time from the chunk header).
-pub fn mcap_chunks(bytes: &[u8]) -> Vec<(usize, usize, u64, u64)> {
-    let mut out = Vec::new();
-    let mut at = 8; // after the magic
-    while at + 9 <= bytes.len() {
-        let op = bytes[at];
-        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
-        let body = &bytes[at + 9..at + 9 + len];
-        match op {
-            0x06 => out.push((
-                at,
-                len,
-                u64::from_le_bytes(body[..8].try_into().unwrap()),
-                u64::from_le_bytes(body[8..16].try_into().unwrap()),
-            )),
-            0x02 => break,
-            _ => {}
-        }
-        at += 9 + len;
-    }
-    out
-}
-
-/// Flips 50 bytes in the middle of a chunk's compressed records (as `mcap_chunks` lists it).
-pub fn damage_chunk(bytes: &mut [u8], (at, len, ..): (usize, usize, u64, u64)) {
-    for b in &mut bytes[at + 9 + len / 2..][..50] {
-        *b ^= 0xff;
-    }
-}
-
-/// A path in the real sensor files beside a development checkout (`../shared/real`): `None`,
-/// said plainly, when they are absent, unless ULTRAPOSE_REQUIRE_CORPUS is set (CI).
+/// A path in the real sensor files (`../shared/real`).
 pub fn shared_real(rel: &str) -> Option<std::path::PathBuf> {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/real");
-    if root.is_dir() {
-        return Some(root.join(rel));
-    }
-    assert!(
-        std::env::var_os("ULTRAPOSE_REQUIRE_CORPUS").is_none(),
-        "the real sensor files {} are required (ULTRAPOSE_REQUIRE_CORPUS is set)",
-        root.display()
-    );
-    eprintln!(
-        "skipped: the real sensor files ({}) are not beside this checkout",
-        root.display()
-    );
-    None
+    shared("real", "the real sensor files", rel)
 }
 
 /// A real sensor-file fixture kept in `tests/data/real` (see its README).

@@ -29,8 +29,6 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<FolderRow>, String> {
         })
         .collect();
     files.sort();
-    let skel = crate::body::Skeleton::smpl_male();
-    let sites = crate::body::SensorSites::from_offsets(skel);
     Ok(files
         .into_iter()
         .map(|path| {
@@ -52,19 +50,9 @@ pub fn scan_folder(dir: &Path) -> Result<Vec<FolderRow>, String> {
                 Ok((rec, _)) => {
                     row.frames = rec.frames.len();
                     row.seconds = rec.duration_s();
-                    match (&rec.prediction, &rec.ground_truth) {
-                        (Some(p), Some(gt)) => {
-                            row.metrics = Some(crate::eval::evaluate_sequence(
-                                &name,
-                                &p.motion,
-                                gt,
-                                Some(&rec.frames),
-                                skel,
-                                &sites,
-                            ))
-                        }
-                        (None, _) => row.note = "no prediction (ultrapose infer)".into(),
-                        (_, None) => row.note = "no ground truth".into(),
+                    match crate::eval::score_recording(&rec, &name) {
+                        Ok(m) => row.metrics = Some(m),
+                        Err(why) => row.note = why.into(),
                     }
                 }
             }

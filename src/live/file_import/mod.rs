@@ -305,9 +305,7 @@ fn calibrate_recording(
         )
     })?;
     for f in &mut rec.frames {
-        let valid = f.imu_valid;
         *f = cal.apply(f);
-        f.imu_valid = valid;
     }
     rec.set_meta(
         "capture",

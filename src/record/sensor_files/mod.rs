@@ -79,12 +79,8 @@ impl SensorTrack {
 
     /// Each sample's time on the file's clock, unwrapped, in ticks from its first sample.
     pub fn unwrapped(&self) -> Result<Vec<u64>, SensorFileError> {
-        let mut out = Vec::with_capacity(self.samples.len());
-        let mut t = 0u64;
+        let mut out = vec![0];
         for (i, w) in self.samples.windows(2).enumerate() {
-            if i == 0 {
-                out.push(0);
-            }
             let step = w[1].tick.wrapping_sub(w[0].tick) % self.clock.wrap;
             if step == 0 || step > self.clock.wrap / 2 {
                 return Err(SensorFileError::new(
@@ -98,11 +94,7 @@ impl SensorTrack {
                     ),
                 ));
             }
-            t += step;
-            out.push(t);
-        }
-        if self.samples.len() == 1 {
-            out.push(0);
+            out.push(out[i] + step);
         }
         Ok(out)
     }
