@@ -90,6 +90,37 @@ pub fn shared_real(rel: &str) -> Option<std::path::PathBuf> {
     shared("real", "the real sensor files", rel)
 }
 
+/// The chunk records of an MCAP file: (offset of the record, body length, first and last
+/// message log time from the chunk header).
+pub fn mcap_chunks(bytes: &[u8]) -> Vec<(usize, usize, u64, u64)> {
+    let mut out = Vec::new();
+    let mut at = 8; // after the magic
+    while at + 9 <= bytes.len() {
+        let op = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        let body = &bytes[at + 9..at + 9 + len];
+        match op {
+            0x06 => out.push((
+                at,
+                len,
+                u64::from_le_bytes(body[..8].try_into().unwrap()),
+                u64::from_le_bytes(body[8..16].try_into().unwrap()),
+            )),
+            0x02 => break,
+            _ => {}
+        }
+        at += 9 + len;
+    }
+    out
+}
+
+/// Flips 50 bytes in the middle of a chunk's compressed records (as `mcap_chunks` lists it).
+pub fn damage_chunk(bytes: &mut [u8], (at, len, ..): (usize, usize, u64, u64)) {
+    for b in &mut bytes[at + 9 + len / 2..][..50] {
+        *b ^= 0xff;
+    }
+}
+
 /// A real sensor-file fixture kept in `tests/data/real` (see its README).
 pub fn real_fixture(rel: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
