@@ -21,6 +21,7 @@
 
 use super::config::MOTION_DIM;
 use super::features::TRANSLATION;
+use super::kernels::Isa;
 use super::sampler::{Guide, SampleSettings};
 use super::smoothing::{gaussian_weights, smooth_rows};
 use crate::body::sensors::{
@@ -31,7 +32,10 @@ use crate::signals::SensorFrame;
 use crate::signals::noise::UWB_PAIR_SIGMA;
 use crate::signals::normalize::root_relative;
 use glam::{Mat3, Vec3};
+use lanes::LANES;
 use rayon::prelude::*;
+
+mod lanes;
 
 /// Norms below this are clamped in the 6D decoding (as the tensor decoder does).
 const NORM_FLOOR: f32 = 1e-8;
@@ -328,23 +332,36 @@ impl Guidance {
             self.measured.len() * MOTION_DIM,
             "one x̂₀ row per frame"
         );
+        let isa = Isa::best();
+        // frames LANES at a time, one per SIMD lane; the last few one by one
+        let block = LANES * MOTION_DIM;
+        let one_block = |(b, (g, x)): (usize, (&mut [f32], &[f32]))| {
+            if x.len() == block {
+                self.frames(isa, b * LANES, x, g);
+            } else {
+                for (k, (g, x)) in g
+                    .chunks_mut(MOTION_DIM)
+                    .zip(x.chunks(MOTION_DIM))
+                    .enumerate()
+                {
+                    self.frame(b * LANES + k, x, Some(g));
+                }
+            }
+            g.iter_mut().for_each(|v| *v = -*v);
+        };
         let frame_gradients = |raw: &mut [f32]| {
-            let one = |(n, (g, x)): (usize, (&mut [f32], &[f32]))| {
-                self.frame(n, x, Some(g));
-                g.iter_mut().for_each(|v| *v = -*v);
-            };
             // on one thread the pool's hand-off costs more than a window's frames
             if rayon::current_num_threads() > 1 {
-                raw.par_chunks_mut(MOTION_DIM)
-                    .zip(x0.par_chunks(MOTION_DIM))
+                raw.par_chunks_mut(block)
+                    .zip(x0.par_chunks(block))
                     .enumerate()
-                    .with_min_len(16)
-                    .for_each(one);
+                    .with_min_len(2)
+                    .for_each(one_block);
             } else {
-                raw.chunks_mut(MOTION_DIM)
-                    .zip(x0.chunks(MOTION_DIM))
+                raw.chunks_mut(block)
+                    .zip(x0.chunks(block))
                     .enumerate()
-                    .for_each(one);
+                    .for_each(one_block);
             }
         };
         if self.smoothing.is_empty() {

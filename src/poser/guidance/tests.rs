@@ -323,3 +323,37 @@ fn without_distances_the_orientations_still_guide() {
     assert!(g.loss(&x0) > 0.1);
     assert!(gradient(&g, &x0).iter().any(|v| v.abs() > 1e-3));
 }
+
+#[test]
+fn frames_in_lanes_match_the_per_frame_pass_on_every_path() {
+    let settings = SampleSettings {
+        noise_aware: true,
+        ..unsmoothed(10.0)
+    };
+    let (mut g, x) = setup(2 * LANES, 170, &settings);
+    // masks that differ from lane to lane, and a measurement long enough to count as an outlier
+    g.mask[3][2] = 0.0;
+    g.mask[9][7] = 0.0;
+    g.orientation_mask[5][1] = false;
+    g.orientation_mask[12][4] = false;
+    g.measured[6][4] += 0.5;
+    let x = perturbed(&x, 0.3, 7);
+    for isa in Isa::available() {
+        for n0 in [0, LANES] {
+            let rows = &x[n0 * MOTION_DIM..(n0 + LANES) * MOTION_DIM];
+            let mut got = vec![0.0; rows.len()];
+            let loss = g.frames(isa, n0, rows, &mut got);
+            for (l, (row, got)) in rows
+                .chunks(MOTION_DIM)
+                .zip(got.chunks(MOTION_DIM))
+                .enumerate()
+            {
+                let mut want = vec![0.0; MOTION_DIM];
+                let want_loss = g.frame(n0 + l, row, Some(&mut want));
+                // the same operations in the same order: the same numbers
+                assert_eq!(loss[l], want_loss, "{} frame {}", isa.name(), n0 + l);
+                assert_eq!(got, &want[..], "{} frame {}", isa.name(), n0 + l);
+            }
+        }
+    }
+}

@@ -1,0 +1,582 @@
+//! The reverse pass of [`Guidance`] over eight frames at once, one frame per SIMD lane: the
+//! operations of the per-frame pass (`Guidance::frame`) in the same order, on arrays of eight
+//! that the compiler turns into one AVX2 instruction each (pairs of SSE or NEON instructions on
+//! the portable path). The frames of a window share the joints, bones and sites, so the lanes
+//! never diverge: masks become zero weights and branches become per-lane selects.
+
+use super::{Guidance, NORM_FLOOR};
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
+use crate::body::skeleton::{NUM_JOINTS, PARENTS};
+use crate::poser::config::MOTION_DIM;
+use crate::poser::kernels::Isa;
+use glam::{Mat3, Vec3};
+
+/// Frames per call.
+pub(super) const LANES: usize = 8;
+
+/// One f32 per lane and the operations the pass needs: the portable lanes, or an AVX2 register.
+/// Each operation rounds as the scalar one does (IEEE add, sub, mul, div, sqrt).
+trait Simd: Copy {
+    type Mask: Copy;
+    fn splat(v: f32) -> Self;
+    fn from_array(a: [f32; LANES]) -> Self;
+    fn to_array(self) -> [f32; LANES];
+    fn add(self, o: Self) -> Self;
+    fn sub(self, o: Self) -> Self;
+    fn mul(self, o: Self) -> Self;
+    fn div(self, o: Self) -> Self;
+    fn sqrt(self) -> Self;
+    /// `max(self, o)` where `self` may be NaN (then `o`, as `f32::max`).
+    fn max(self, o: Self) -> Self;
+    fn gt(self, o: Self) -> Self::Mask;
+    fn ge(self, o: Self) -> Self::Mask;
+    fn mask(m: [bool; LANES]) -> Self::Mask;
+    /// Per lane: `a` where `pick`, else `b`.
+    fn select(pick: Self::Mask, a: Self, b: Self) -> Self;
+}
+
+/// The portable lanes: plain arrays, which the compiler turns into SSE or NEON code.
+#[derive(Clone, Copy)]
+struct Lanes([f32; LANES]);
+
+impl Lanes {
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(f32, f32) -> f32) -> Self {
+        let mut out = [0.0; LANES];
+        for (l, v) in out.iter_mut().enumerate() {
+            *v = f(self.0[l], o.0[l]);
+        }
+        Lanes(out)
+    }
+    #[inline(always)]
+    fn test(self, o: Self, f: impl Fn(f32, f32) -> bool) -> [bool; LANES] {
+        let mut out = [false; LANES];
+        for (l, v) in out.iter_mut().enumerate() {
+            *v = f(self.0[l], o.0[l]);
+        }
+        out
+    }
+}
+
+impl Simd for Lanes {
+    type Mask = [bool; LANES];
+    #[inline(always)]
+    fn splat(v: f32) -> Self {
+        Lanes([v; LANES])
+    }
+    #[inline(always)]
+    fn from_array(a: [f32; LANES]) -> Self {
+        Lanes(a)
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f32; LANES] {
+        self.0
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        self.zip(o, |a, b| a + b)
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        self.zip(o, |a, b| a - b)
+    }
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        self.zip(o, |a, b| a * b)
+    }
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        self.zip(o, |a, b| a / b)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.zip(self, |a, _| a.sqrt())
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        self.zip(o, f32::max)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> [bool; LANES] {
+        self.test(o, |a, b| a > b)
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> [bool; LANES] {
+        self.test(o, |a, b| a >= b)
+    }
+    #[inline(always)]
+    fn mask(m: [bool; LANES]) -> [bool; LANES] {
+        m
+    }
+    #[inline(always)]
+    fn select(pick: [bool; LANES], a: Self, b: Self) -> Self {
+        let mut out = b.0;
+        for (l, v) in out.iter_mut().enumerate() {
+            if pick[l] {
+                *v = a.0[l];
+            }
+        }
+        Lanes(out)
+    }
+}
+
+/// The AVX2 lanes: one 256-bit register. Its methods are only reached from
+/// `Guidance::frames_avx2`, which runs where the CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{LANES, Simd};
+    use std::arch::x86_64::*;
+
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx2(__m256);
+
+    // SAFETY (every method): reached only inside `frames_avx2`, compiled for and run on AVX2.
+    impl Simd for Avx2 {
+        type Mask = __m256;
+        #[inline(always)]
+        fn splat(v: f32) -> Self {
+            Avx2(unsafe { _mm256_set1_ps(v) })
+        }
+        #[inline(always)]
+        fn from_array(a: [f32; LANES]) -> Self {
+            Avx2(unsafe { _mm256_loadu_ps(a.as_ptr()) })
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f32; LANES] {
+            let mut out = [0.0; LANES];
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), self.0) };
+            out
+        }
+        #[inline(always)]
+        fn add(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_add_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sub(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_sub_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_mul_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn div(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_div_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            Avx2(unsafe { _mm256_sqrt_ps(self.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            // maxps returns its second operand where either is NaN
+            Avx2(unsafe { _mm256_max_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn gt(self, o: Self) -> __m256 {
+            unsafe { _mm256_cmp_ps::<_CMP_GT_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn ge(self, o: Self) -> __m256 {
+            unsafe { _mm256_cmp_ps::<_CMP_GE_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn mask(m: [bool; LANES]) -> __m256 {
+            let mut bits = [0i32; LANES];
+            for (b, on) in bits.iter_mut().zip(m) {
+                *b = -(on as i32);
+            }
+            unsafe { _mm256_castsi256_ps(_mm256_loadu_si256(bits.as_ptr().cast())) }
+        }
+        #[inline(always)]
+        fn select(pick: __m256, a: Self, b: Self) -> Self {
+            Avx2(unsafe { _mm256_blendv_ps(b.0, a.0, pick) })
+        }
+    }
+}
+
+/// Eight 3-vectors, one per lane.
+#[derive(Clone, Copy)]
+struct V<S> {
+    x: S,
+    y: S,
+    z: S,
+}
+
+impl<S: Simd> V<S> {
+    #[inline(always)]
+    fn zero() -> Self {
+        V::splat(Vec3::ZERO)
+    }
+    #[inline(always)]
+    fn splat(v: Vec3) -> Self {
+        V {
+            x: S::splat(v.x),
+            y: S::splat(v.y),
+            z: S::splat(v.z),
+        }
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        V {
+            x: self.x.add(o.x),
+            y: self.y.add(o.y),
+            z: self.z.add(o.z),
+        }
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        V {
+            x: self.x.sub(o.x),
+            y: self.y.sub(o.y),
+            z: self.z.sub(o.z),
+        }
+    }
+    /// Each lane's vector times that lane's scalar.
+    #[inline(always)]
+    fn scale(self, s: S) -> Self {
+        V {
+            x: self.x.mul(s),
+            y: self.y.mul(s),
+            z: self.z.mul(s),
+        }
+    }
+    #[inline(always)]
+    fn div(self, s: S) -> Self {
+        V {
+            x: self.x.div(s),
+            y: self.y.div(s),
+            z: self.z.div(s),
+        }
+    }
+    #[inline(always)]
+    fn dot(self, o: Self) -> S {
+        self.x.mul(o.x).add(self.y.mul(o.y)).add(self.z.mul(o.z))
+    }
+    #[inline(always)]
+    fn cross(self, o: Self) -> Self {
+        V {
+            x: self.y.mul(o.z).sub(o.y.mul(self.z)),
+            y: self.z.mul(o.x).sub(o.z.mul(self.x)),
+            z: self.x.mul(o.y).sub(o.x.mul(self.y)),
+        }
+    }
+    #[inline(always)]
+    fn select(pick: S::Mask, a: Self, b: Self) -> Self {
+        V {
+            x: S::select(pick, a.x, b.x),
+            y: S::select(pick, a.y, b.y),
+            z: S::select(pick, a.z, b.z),
+        }
+    }
+}
+
+/// Eight 3×3 matrices by columns, one per lane.
+#[derive(Clone, Copy)]
+struct M<S>([V<S>; 3]);
+
+impl<S: Simd> M<S> {
+    #[inline(always)]
+    fn splat(m: Mat3) -> Self {
+        M([V::splat(m.x_axis), V::splat(m.y_axis), V::splat(m.z_axis)])
+    }
+    #[inline(always)]
+    fn apply(self, v: V<S>) -> V<S> {
+        let [a, b, c] = self.0;
+        a.scale(v.x).add(b.scale(v.y)).add(c.scale(v.z))
+    }
+    #[inline(always)]
+    fn mat(self, o: Self) -> Self {
+        M([self.apply(o.0[0]), self.apply(o.0[1]), self.apply(o.0[2])])
+    }
+    #[inline(always)]
+    fn transpose(self) -> Self {
+        let [a, b, c] = self.0;
+        M([
+            V {
+                x: a.x,
+                y: b.x,
+                z: c.x,
+            },
+            V {
+                x: a.y,
+                y: b.y,
+                z: c.y,
+            },
+            V {
+                x: a.z,
+                y: b.z,
+                z: c.z,
+            },
+        ])
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        M([
+            self.0[0].add(o.0[0]),
+            self.0[1].add(o.0[1]),
+            self.0[2].add(o.0[2]),
+        ])
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        M([
+            self.0[0].sub(o.0[0]),
+            self.0[1].sub(o.0[1]),
+            self.0[2].sub(o.0[2]),
+        ])
+    }
+    #[inline(always)]
+    fn scale(self, s: S) -> Self {
+        M([self.0[0].scale(s), self.0[1].scale(s), self.0[2].scale(s)])
+    }
+    #[inline(always)]
+    fn select(pick: S::Mask, a: Self, b: Self) -> Self {
+        M([
+            V::select(pick, a.0[0], b.0[0]),
+            V::select(pick, a.0[1], b.0[1]),
+            V::select(pick, a.0[2], b.0[2]),
+        ])
+    }
+    /// `a bᵀ`.
+    #[inline(always)]
+    fn outer(a: V<S>, b: V<S>) -> Self {
+        M([a.scale(b.x), a.scale(b.y), a.scale(b.z)])
+    }
+}
+
+/// One decoded 6D rotation per lane, with what the reverse pass needs (as `super::Decoded`).
+#[derive(Clone, Copy)]
+struct Decoded<S> {
+    m: M<S>,
+    c0: V<S>,
+    c1: V<S>,
+    b: V<S>,
+    na: S,
+    nu: S,
+}
+
+#[inline(always)]
+fn decode<S: Simd>(a: V<S>, b: V<S>) -> Decoded<S> {
+    let floor = S::splat(NORM_FLOOR);
+    let na = a.dot(a).sqrt().max(floor);
+    let c0 = a.div(na);
+    let u = b.sub(c0.scale(c0.dot(b)));
+    let nu = u.dot(u).sqrt().max(floor);
+    let c1 = u.div(nu);
+    Decoded {
+        m: M([c0, c1, c0.cross(c1)]),
+        c0,
+        c1,
+        b,
+        na,
+        nu,
+    }
+}
+
+/// ∂L/∂(6D) of each lane from its ∂L/∂M (as `super::decode_backward`).
+#[inline(always)]
+fn decode_backward<S: Simd>(d: &Decoded<S>, dm: M<S>) -> (V<S>, V<S>) {
+    let floor = S::splat(NORM_FLOOR);
+    let [dmx, dmy, dmz] = dm.0;
+    let mut dc0 = dmx.add(d.c1.cross(dmz));
+    let dc1 = dmy.add(dmz.cross(d.c0));
+    let du = V::select(
+        d.nu.gt(floor),
+        dc1.sub(d.c1.scale(d.c1.dot(dc1))).div(d.nu),
+        dc1.div(d.nu),
+    );
+    let c0_du = d.c0.dot(du);
+    let db = du.sub(d.c0.scale(c0_du));
+    dc0 = dc0.sub(du.scale(d.c0.dot(d.b)).add(d.b.scale(c0_du)));
+    let da = V::select(
+        d.na.gt(floor),
+        dc0.sub(d.c0.scale(d.c0.dot(dc0))).div(d.na),
+        dc0.div(d.na),
+    );
+    (da, db)
+}
+
+/// Channels `i..i + 3` of the LANES rows of `x`, one row per lane.
+#[inline(always)]
+fn gather3<S: Simd>(x: &[f32], i: usize) -> V<S> {
+    let mut v = [[0.0; LANES]; 3];
+    for l in 0..LANES {
+        for (c, v) in v.iter_mut().enumerate() {
+            v[l] = x[l * MOTION_DIM + i + c];
+        }
+    }
+    V {
+        x: S::from_array(v[0]),
+        y: S::from_array(v[1]),
+        z: S::from_array(v[2]),
+    }
+}
+
+/// What the frames `n0..n0 + LANES` measured, one frame per lane; a masked entry holds zeros.
+struct Targets<S: Simd> {
+    measured: [S; NUM_PAIRS],
+    weight: [S; NUM_PAIRS],
+    orientations: [M<S>; ROOT_SENSOR],
+    oriented: [S::Mask; ROOT_SENSOR],
+}
+
+impl Guidance {
+    #[inline(always)]
+    fn targets<S: Simd>(&self, n0: usize) -> Targets<S> {
+        let mut measured = [[0.0; LANES]; NUM_PAIRS];
+        let mut weight = [[0.0; LANES]; NUM_PAIRS];
+        let mut orientations = [[Mat3::ZERO; LANES]; ROOT_SENSOR];
+        let mut oriented = [[false; LANES]; ROOT_SENSOR];
+        for l in 0..LANES {
+            let n = n0 + l;
+            for k in 0..NUM_PAIRS {
+                weight[k][l] = self.mask[n][k];
+                if self.mask[n][k] != 0.0 {
+                    measured[k][l] = self.measured[n][k];
+                }
+            }
+            for s in 0..ROOT_SENSOR {
+                if self.orientation_mask[n][s] {
+                    oriented[s][l] = true;
+                    orientations[s][l] = self.orientations[n][s];
+                }
+            }
+        }
+        // (no closures or array maps here: they would not be compiled for AVX2 with the rest)
+        let mut t = Targets {
+            measured: [S::splat(0.0); NUM_PAIRS],
+            weight: [S::splat(0.0); NUM_PAIRS],
+            orientations: [M::splat(Mat3::ZERO); ROOT_SENSOR],
+            oriented: [S::mask([false; LANES]); ROOT_SENSOR],
+        };
+        for k in 0..NUM_PAIRS {
+            t.measured[k] = S::from_array(measured[k]);
+            t.weight[k] = S::from_array(weight[k]);
+        }
+        for s in 0..ROOT_SENSOR {
+            t.oriented[s] = S::mask(oriented[s]);
+            for c in 0..3 {
+                let mut col = [[0.0; LANES]; 3];
+                for l in 0..LANES {
+                    let v = orientations[s][l].col(c);
+                    (col[0][l], col[1][l], col[2][l]) = (v.x, v.y, v.z);
+                }
+                t.orientations[s].0[c] = V {
+                    x: S::from_array(col[0]),
+                    y: S::from_array(col[1]),
+                    z: S::from_array(col[2]),
+                };
+            }
+        }
+        t
+    }
+
+    /// The loss of frames `n0..n0 + LANES` at their x̂₀ rows `x` (LANES × 151) and `∂L/∂x` into
+    /// `grad` (the same layout), on the instruction-set path `isa`.
+    pub(super) fn frames(&self, isa: Isa, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
+        #[cfg(target_arch = "x86_64")]
+        if isa != Isa::Portable {
+            // SAFETY: `isa` is a path `Isa::available` found, so the CPU has AVX2 and FMA.
+            return unsafe { self.frames_avx2(n0, x, grad) };
+        }
+        let _ = isa;
+        self.frames_in::<Lanes>(n0, x, grad)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn frames_avx2(&self, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
+        self.frames_in::<avx2::Avx2>(n0, x, grad)
+    }
+
+    #[inline(always)]
+    fn frames_in<S: Simd>(&self, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
+        assert!(x.len() == LANES * MOTION_DIM && grad.len() == x.len());
+        let target = self.targets::<S>(n0);
+        let tw = self.full_window as f32;
+        // forward: the chain from the root at the origin with identity rotation
+        let mut dec = [decode(V::zero(), V::zero()); NUM_JOINTS];
+        let mut g = [M::splat(Mat3::IDENTITY); NUM_JOINTS];
+        let mut p = [V::zero(); NUM_JOINTS];
+        for &j in &self.needed[1..] {
+            let par = PARENTS[j].expect("non-root");
+            let d = decode(gather3(x, 6 * j), gather3(x, 6 * j + 3));
+            p[j] = p[par].add(g[par].apply(V::splat(self.bones[j])));
+            g[j] = g[par].mat(d.m);
+            dec[j] = d;
+        }
+        let mut site = [V::zero(); NUM_SENSORS];
+        for (site, terms) in site.iter_mut().zip(&self.sites) {
+            for &(j, w, off) in terms {
+                *site = site.add(p[j].add(g[j].apply(V::splat(off))).scale(S::splat(w)));
+            }
+        }
+        // the loss and its gradient with respect to the sites and the sensor joints' rotations
+        let dist_scale = S::splat(1e4 / (36.0 * tw));
+        let mut loss = S::splat(0.0);
+        let mut d_site = [V::zero(); NUM_SENSORS];
+        for (k, &(i, j)) in PAIRS.iter().enumerate() {
+            let delta = site[i].sub(site[j]);
+            let d = delta.dot(delta).add(S::splat(1e-12)).sqrt();
+            let e = d.sub(target.measured[k]);
+            let h = self.outlier_from[k];
+            let inlier = e.ge(S::splat(-h));
+            let linear = S::splat(h).mul(S::splat(-2.0).mul(e).sub(S::splat(h)));
+            let l2 = S::select(inlier, e.mul(e), linear);
+            let de = S::select(inlier, S::splat(2.0).mul(e), S::splat(-2.0 * h));
+            let scale = dist_scale.mul(target.weight[k]);
+            loss = loss.add(scale.mul(l2));
+            let gd = scale.mul(de).div(d);
+            d_site[i] = d_site[i].add(delta.scale(gd));
+            d_site[j] = d_site[j].sub(delta.scale(gd));
+        }
+        let mut dg = [M::splat(Mat3::ZERO); NUM_JOINTS];
+        let wo = self.orientation_weight / tw;
+        if wo != 0.0 {
+            for s in 0..ROOT_SENSOR {
+                let on = target.oriented[s];
+                let sj = SENSOR_JOINTS[s];
+                let diff = g[sj].sub(target.orientations[s]);
+                let [a, b, c] = diff.0;
+                let sq = a.dot(a).add(b.dot(b)).add(c.dot(c));
+                loss = S::select(on, loss.add(S::splat(wo).mul(sq)), loss);
+                let added = dg[sj].add(diff.scale(S::splat(2.0 * wo)));
+                dg[sj] = M::select(on, added, dg[sj]);
+            }
+        }
+        // reverse: sites → joints → up the chain → each joint's 6D
+        let mut dp = [V::zero(); NUM_JOINTS];
+        for (s, terms) in self.sites.iter().enumerate() {
+            for &(j, w, off) in terms {
+                let wd = d_site[s].scale(S::splat(w));
+                dp[j] = dp[j].add(wd);
+                dg[j] = dg[j].add(M::outer(wd, V::splat(off)));
+            }
+        }
+        grad.fill(0.0);
+        for &j in self.needed[1..].iter().rev() {
+            let par = PARENTS[j].expect("non-root");
+            let d = &dec[j];
+            let dpj = dp[j];
+            dp[par] = dp[par].add(dpj);
+            let up = M::outer(dpj, V::splat(self.bones[j])).add(dg[j].mat(d.m.transpose()));
+            dg[par] = dg[par].add(up);
+            let (da, db) = decode_backward(d, g[par].transpose().mat(dg[j]));
+            let parts = [
+                da.x.to_array(),
+                da.y.to_array(),
+                da.z.to_array(),
+                db.x.to_array(),
+                db.y.to_array(),
+                db.z.to_array(),
+            ];
+            for l in 0..LANES {
+                for (c, part) in parts.iter().enumerate() {
+                    grad[l * MOTION_DIM + 6 * j + c] = part[l];
+                }
+            }
+        }
+        loss.to_array()
+    }
+}
