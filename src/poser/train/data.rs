@@ -5,6 +5,7 @@ use crate::body::motion::Motion;
 use crate::body::sensors::SensorSites;
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
+use crate::motion_io::resample::resample;
 use crate::poser::config::{IMU_DIM, MOTION_DIM};
 use crate::poser::features::{self, encode_frame};
 use crate::poser::model::LoadedModel;
@@ -19,6 +20,23 @@ use super::TrainSettings;
 
 /// Frames of context on each side of a window so accelerations use the smoothed stencil.
 const ACC_MARGIN: usize = 4;
+
+/// Share of synthesized training windows whose motion is played faster or slower, and the
+/// largest factor either way (log-uniform in [1/f, f]): the validation people move at other
+/// speeds than the training people.
+pub(super) const TIME_WARP_SHARE: f64 = 0.5;
+pub(super) const TIME_WARP_MAX: f32 = 1.25;
+
+/// `frames` frames of `clip` from `start` played `speed` times as fast (resampled: slerp and
+/// lerp), or `None` where the clip ends too soon.
+fn time_warped(clip: &Motion, start: usize, frames: usize, speed: f32) -> Option<Motion> {
+    let source = ((frames - 1) as f32 * speed).ceil() as usize + 1;
+    (start + source <= clip.len()).then(|| {
+        let mut m = resample(&clip.slice(start..start + source), clip.fps / speed);
+        m.fps = clip.fps;
+        m.slice(0..frames)
+    })
+}
 
 /// One batch, time-major, as plain arrays.
 pub struct Batch {
@@ -191,6 +209,12 @@ impl WindowSource {
         let span = start..start + total + 2 * ACC_MARGIN;
         let mut m = self.clips[clip].slice(span.clone());
         let mut measured = self.measured[clip].as_ref().map(|f| f[span].to_vec());
+        if augment && measured.is_none() && rng.random_bool(TIME_WARP_SHARE) {
+            let speed = (rng.random_range(-1.0..1.0f32) * TIME_WARP_MAX.ln()).exp();
+            if let Some(warped) = time_warped(&self.clips[clip], start, m.len(), speed) {
+                m = warped;
+            }
+        }
         if augment {
             if measured.is_none() && rng.random_bool(0.5) {
                 m = m.mirrored();
@@ -285,5 +309,33 @@ impl WindowSource {
                 batch.x0[((n - h) * b + item) * MOTION_DIM..][..MOTION_DIM].copy_from_slice(&row);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::body::skeleton::NUM_JOINTS;
+
+    #[test]
+    fn a_time_warped_window_moves_at_the_new_speed_and_keeps_its_length() {
+        // the root walks 1 cm a frame
+        let n = 100;
+        let root = (0..n)
+            .map(|i| Vec3::new(0.01 * i as f32, 0.9, 0.0))
+            .collect();
+        let clip = Motion::new(60.0, vec![[Quat::IDENTITY; NUM_JOINTS]; n], root);
+        let fast = time_warped(&clip, 10, 40, 1.25).expect("fits");
+        assert_eq!((fast.len(), fast.fps), (40, 60.0));
+        for (k, r) in fast.root.iter().enumerate() {
+            assert!(
+                (r.x - 0.01 * (10.0 + 1.25 * k as f32)).abs() < 1e-5,
+                "frame {k}: {r}"
+            );
+        }
+        let slow = time_warped(&clip, 0, 40, 0.8).expect("fits");
+        assert!((slow.root[39].x - 0.01 * 0.8 * 39.0).abs() < 1e-5);
+        // 40 frames at 1.25× need 50 source frames: from frame 60 they are not there
+        assert!(time_warped(&clip, 60, 40, 1.25).is_none());
     }
 }

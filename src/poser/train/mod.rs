@@ -73,8 +73,11 @@ impl TrainingRecord {
         } else {
             "same terms as the training data".into()
         };
-        self.sampling =
-            "windows drawn with square-root balancing of the datasets (cmu, bandai)".into();
+        self.sampling = format!(
+            "windows drawn with square-root balancing of the datasets (cmu, bandai); {:.0}% of the synthesized ones played 1/{f}–{f}× as fast",
+            data::TIME_WARP_SHARE * 100.0,
+            f = data::TIME_WARP_MAX
+        );
         self.noise = format!(
             "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB",
             settings.clean_fraction * 100.0,
