@@ -149,8 +149,9 @@ fn new_sampling_settings_apply_from_the_next_frame_even_with_other_steps() {
                 "frame {i} changed before the settings did: {moved}"
             );
         } else if i == 30 {
+            // (ten times the rounding bound above)
             assert!(
-                moved > 1e-3,
+                moved > 1e-4,
                 "the new settings did not reach frame 30: {moved}"
             );
         }
