@@ -1,8 +1,9 @@
 //! The reverse pass of [`Guidance`] over eight frames at once, one frame per SIMD lane: the
-//! operations of the per-frame pass (`Guidance::frame`) in the same order, on arrays of eight
-//! that the compiler turns into one AVX2 instruction each (pairs of SSE or NEON instructions on
-//! the portable path). The frames of a window share the joints, bones and sites, so the lanes
-//! never diverge: masks become zero weights and branches become per-lane selects.
+//! operations of the per-frame pass (`Guidance::frame`) in the same order, so the same numbers
+//! bit for bit, on an AVX2 register (intrinsics: left to the auto-vectoriser, arrays of eight
+//! ran no faster than the per-frame pass) or, on the portable path, on arrays of eight (SSE or
+//! NEON code). The frames of a window share the joints, bones and sites, so the lanes never
+//! diverge: masks become zero weights and branches become per-lane selects.
 
 use super::{Guidance, NORM_FLOOR};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
