@@ -32,10 +32,12 @@ alone=(--lambda 0 --refine-steps 0 --orientation-weight 0)
 row() { "$bin" eval "$@" 2>/dev/null | grep '^mean'; }
 echo "shipped, $clip:            $(row --corpus "$work/one.safetensors" "${alone[@]}")"
 echo "shipped, same, DDPM-50:    $(row --corpus "$work/one.safetensors" "${alone[@]}" --sampler ddpm --steps 50)"
+# 200 steps from the shipped model, then 200 more from that checkpoint (its optimizer state too)
+from=assets/models/udp-compact
 for epochs in 5 10; do
-    "$bin" train --resume "$( [ "$epochs" = 5 ] && echo assets/models/udp-compact || echo "$work/model")" \
-        --corpus "$work/one.safetensors" -o "$work/model" --epochs "$epochs" --steps-per-epoch 40 \
-        --batch 32 --lr 3e-4 >&2
+    "$bin" train --resume "$from" --corpus "$work/one.safetensors" -o "$work/model" \
+        --epochs "$epochs" --steps-per-epoch 40 --batch 32 --lr 3e-4 >&2
+    from=$work/model
     echo "after $((epochs * 40)) steps on it:      $(row --model "$work/model" --corpus "$work/one.safetensors" "${alone[@]}")"
 done
 [ -f data/train.corpus.safetensors ] || "$bin" corpus build --split train -o data/train.corpus.safetensors >&2

@@ -414,7 +414,54 @@ fn gather3<S: Simd>(x: &[f32], i: usize) -> V<S> {
     }
 }
 
-/// What the frames `n0..n0 + LANES` measured, one frame per lane; a masked entry holds zeros.
+/// What the frames of one block (`LANES` frames from a multiple of `LANES`) measured, in lane
+/// layout, a masked entry zero: made once per window in [`Guidance::new`], since the refinement
+/// reads it every iteration.
+pub(super) struct Block {
+    measured: [[f32; LANES]; NUM_PAIRS],
+    weight: [[f32; LANES]; NUM_PAIRS],
+    /// Per sensor: the orientation's columns' x, y, z, one frame per lane.
+    orientations: [[[f32; LANES]; 9]; ROOT_SENSOR],
+    oriented: [[bool; LANES]; ROOT_SENSOR],
+}
+
+impl Block {
+    /// The blocks of every whole group of `LANES` frames of `g`.
+    pub(super) fn all(g: &Guidance) -> Vec<Block> {
+        (0..g.measured.len() / LANES)
+            .map(|b| Block::new(g, b * LANES))
+            .collect()
+    }
+
+    fn new(g: &Guidance, n0: usize) -> Block {
+        let mut block = Block {
+            measured: [[0.0; LANES]; NUM_PAIRS],
+            weight: [[0.0; LANES]; NUM_PAIRS],
+            orientations: [[[0.0; LANES]; 9]; ROOT_SENSOR],
+            oriented: [[false; LANES]; ROOT_SENSOR],
+        };
+        for l in 0..LANES {
+            let n = n0 + l;
+            for k in 0..NUM_PAIRS {
+                block.weight[k][l] = g.mask[n][k];
+                if g.mask[n][k] != 0.0 {
+                    block.measured[k][l] = g.measured[n][k];
+                }
+            }
+            for s in 0..ROOT_SENSOR {
+                if g.orientation_mask[n][s] {
+                    block.oriented[s][l] = true;
+                    for (i, v) in g.orientations[n][s].to_cols_array().into_iter().enumerate() {
+                        block.orientations[s][i][l] = v;
+                    }
+                }
+            }
+        }
+        block
+    }
+}
+
+/// A [`Block`] in registers.
 struct Targets<S: Simd> {
     measured: [S; NUM_PAIRS],
     weight: [S; NUM_PAIRS],
@@ -422,29 +469,10 @@ struct Targets<S: Simd> {
     oriented: [S::Mask; ROOT_SENSOR],
 }
 
-impl Guidance {
+impl<S: Simd> Targets<S> {
+    // (no closures or array maps here: they would not be compiled for AVX2 with the rest)
     #[inline(always)]
-    fn targets<S: Simd>(&self, n0: usize) -> Targets<S> {
-        let mut measured = [[0.0; LANES]; NUM_PAIRS];
-        let mut weight = [[0.0; LANES]; NUM_PAIRS];
-        let mut orientations = [[Mat3::ZERO; LANES]; ROOT_SENSOR];
-        let mut oriented = [[false; LANES]; ROOT_SENSOR];
-        for l in 0..LANES {
-            let n = n0 + l;
-            for k in 0..NUM_PAIRS {
-                weight[k][l] = self.mask[n][k];
-                if self.mask[n][k] != 0.0 {
-                    measured[k][l] = self.measured[n][k];
-                }
-            }
-            for s in 0..ROOT_SENSOR {
-                if self.orientation_mask[n][s] {
-                    oriented[s][l] = true;
-                    orientations[s][l] = self.orientations[n][s];
-                }
-            }
-        }
-        // (no closures or array maps here: they would not be compiled for AVX2 with the rest)
+    fn load(b: &Block) -> Self {
         let mut t = Targets {
             measured: [S::splat(0.0); NUM_PAIRS],
             weight: [S::splat(0.0); NUM_PAIRS],
@@ -452,27 +480,25 @@ impl Guidance {
             oriented: [S::mask([false; LANES]); ROOT_SENSOR],
         };
         for k in 0..NUM_PAIRS {
-            t.measured[k] = S::from_array(measured[k]);
-            t.weight[k] = S::from_array(weight[k]);
+            t.measured[k] = S::from_array(b.measured[k]);
+            t.weight[k] = S::from_array(b.weight[k]);
         }
         for s in 0..ROOT_SENSOR {
-            t.oriented[s] = S::mask(oriented[s]);
+            t.oriented[s] = S::mask(b.oriented[s]);
+            let o = &b.orientations[s];
             for c in 0..3 {
-                let mut col = [[0.0; LANES]; 3];
-                for l in 0..LANES {
-                    let v = orientations[s][l].col(c);
-                    (col[0][l], col[1][l], col[2][l]) = (v.x, v.y, v.z);
-                }
                 t.orientations[s].0[c] = V {
-                    x: S::from_array(col[0]),
-                    y: S::from_array(col[1]),
-                    z: S::from_array(col[2]),
+                    x: S::from_array(o[3 * c]),
+                    y: S::from_array(o[3 * c + 1]),
+                    z: S::from_array(o[3 * c + 2]),
                 };
             }
         }
         t
     }
+}
 
+impl Guidance {
     /// The loss of frames `n0..n0 + LANES` at their x̂₀ rows `x` (LANES × 151) and `∂L/∂x` into
     /// `grad` (the same layout), on the instruction-set path `isa`.
     pub(super) fn frames(&self, isa: Isa, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
@@ -494,7 +520,8 @@ impl Guidance {
     #[inline(always)]
     fn frames_in<S: Simd>(&self, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
         assert!(x.len() == LANES * MOTION_DIM && grad.len() == x.len());
-        let target = self.targets::<S>(n0);
+        assert!(n0 % LANES == 0, "a block starts at a multiple of LANES");
+        let target = Targets::<S>::load(&self.blocks[n0 / LANES]);
         let tw = self.full_window as f32;
         // forward: the chain from the root at the origin with identity rotation
         let mut dec = [decode(V::zero(), V::zero()); NUM_JOINTS];

@@ -64,6 +64,8 @@ pub struct Guidance {
     smoothing: Vec<f32>,
     /// w_R, the weight of the orientation term.
     orientation_weight: f32,
+    /// The targets of each whole block of LANES frames, in the lane layout.
+    blocks: Vec<lanes::Block>,
     /// The unsmoothed gradient, reused across calls.
     scratch: std::sync::Mutex<Vec<f32>>,
 }
@@ -210,7 +212,7 @@ impl Guidance {
                 )
             })
             .unzip();
-        Some(Guidance {
+        let mut guidance = Guidance {
             full_window: full_window.max(1),
             bones: std::array::from_fn(|j| skel.bone(j)),
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
@@ -231,8 +233,11 @@ impl Guidance {
                 Vec::new()
             },
             orientation_weight,
+            blocks: Vec::new(),
             scratch: Default::default(),
-        })
+        };
+        guidance.blocks = lanes::Block::all(&guidance);
+        Some(guidance)
     }
 
     /// Frame `n`'s share of `L` at its x̂₀ row `x` (151); with `grad`, also writes `∂L/∂x` there

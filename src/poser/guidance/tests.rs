@@ -21,6 +21,17 @@ fn unsmoothed(orientation_weight: f32) -> SampleSettings {
 }
 
 fn setup(t: usize, full_window: usize, settings: &SampleSettings) -> (Guidance, Vec<f32>) {
+    setup_with(t, full_window, settings, |_| {})
+}
+
+/// [`setup`] with the synthesized frames edited (masks, measurements) before the guidance reads
+/// them.
+fn setup_with(
+    t: usize,
+    full_window: usize,
+    settings: &SampleSettings,
+    edit: impl FnOnce(&mut [SensorFrame]),
+) -> (Guidance, Vec<f32>) {
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
     let rots: Vec<[Quat; NUM_JOINTS]> = (0..t)
@@ -31,7 +42,8 @@ fn setup(t: usize, full_window: usize, settings: &SampleSettings) -> (Guidance, 
         })
         .collect();
     let m = Motion::new(60.0, rots, vec![Vec3::new(0.0, 0.9, 0.0); t]);
-    let frames = synthesize(&m, skel, &sites);
+    let mut frames = synthesize(&m, skel, &sites);
+    edit(&mut frames);
     let g = Guidance::new(skel, &sites, &frames, true, settings, full_window).unwrap();
     let x = (0..t)
         .flat_map(|f| encode_frame(&m.local_rot[f], m.root[f], Vec3::ZERO, [0.0; 4]))
@@ -330,13 +342,16 @@ fn frames_in_lanes_match_the_per_frame_pass_on_every_path() {
         noise_aware: true,
         ..unsmoothed(10.0)
     };
-    let (mut g, x) = setup(2 * LANES, 170, &settings);
     // masks that differ from lane to lane, and a measurement long enough to count as an outlier
-    g.mask[3][2] = 0.0;
-    g.mask[9][7] = 0.0;
-    g.orientation_mask[5][1] = false;
-    g.orientation_mask[12][4] = false;
-    g.measured[6][4] += 0.5;
+    let (g, x) = setup_with(2 * LANES, 170, &settings, |f| {
+        f[3].uwb_valid[2] = false;
+        f[9].uwb_valid[7] = false;
+        f[5].imu_valid[1] = false;
+        f[12].imu_valid[4] = false;
+        f[6].dist[4] += 0.5;
+    });
+    assert!(g.mask[3][2] == 0.0 && g.mask[9][7] == 0.0);
+    assert!(!g.orientation_mask[5][1] && !g.orientation_mask[12][4]);
     let x = perturbed(&x, 0.3, 7);
     for isa in Isa::available() {
         for n0 in [0, LANES] {

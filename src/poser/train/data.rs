@@ -207,14 +207,16 @@ impl WindowSource {
         let (h, w, b) = (self.history, self.window, batch.b);
         let total = h + w;
         let span = start..start + total + 2 * ACC_MARGIN;
-        let mut m = self.clips[clip].slice(span.clone());
-        let mut measured = self.measured[clip].as_ref().map(|f| f[span].to_vec());
-        if augment && measured.is_none() && rng.random_bool(TIME_WARP_SHARE) {
-            let speed = (rng.random_range(-1.0..1.0f32) * TIME_WARP_MAX.ln()).exp();
-            if let Some(warped) = time_warped(&self.clips[clip], start, m.len(), speed) {
-                m = warped;
-            }
-        }
+        let mut measured = self.measured[clip]
+            .as_ref()
+            .map(|f| f[span.clone()].to_vec());
+        let warped = (augment && measured.is_none() && rng.random_bool(TIME_WARP_SHARE))
+            .then(|| {
+                let speed = (rng.random_range(-1.0..1.0f32) * TIME_WARP_MAX.ln()).exp();
+                time_warped(&self.clips[clip], start, span.len(), speed)
+            })
+            .flatten();
+        let mut m = warped.unwrap_or_else(|| self.clips[clip].slice(span));
         if augment {
             if measured.is_none() && rng.random_bool(0.5) {
                 m = m.mirrored();
