@@ -90,7 +90,7 @@ impl LstmRows {
         let half = kernels::Recurrent::half_on(Isa::best()).then(|| {
             layers
                 .iter()
-                .map(|(_, w_hh, _)| kernels::to_half(w_hh))
+                .map(|(_, w_hh, _)| kernels::to_half(w_hh, hidden))
                 .collect()
         });
         Ok(LstmRows {

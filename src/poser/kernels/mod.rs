@@ -78,11 +78,11 @@ impl Isa {
     }
 }
 
-/// The recurrent weights `W_hh` (4H × H, row-major) as a path reads them: f32 on every path, or
-/// half precision on the AVX2 path where the CPU has F16C ([`Recurrent::half_on`]). At batch 1
-/// the step streams W_hh from the cache each token; the compact denoiser's 1 MB a layer does not
-/// fit a laptop's 512 KB L2, its half-precision copy (converted once at load, 2⁻¹¹ relative
-/// rounding) nearly does, and the product then runs 1.6× faster.
+/// The recurrent weights `W_hh` (4H × H) as a path reads them: f32 row-major on every path, or
+/// half precision on the AVX2 path where the CPU has F16C ([`Recurrent::half_on`]), packed by
+/// [`to_half`]. At batch 1 the step streams W_hh from the cache each token; the compact
+/// denoiser's 1 MB a layer does not fit a laptop's 512 KB L2, its half-precision copy (converted
+/// once at load, 2⁻¹¹ relative rounding) nearly does, and the product then runs 1.6× faster.
 #[derive(Clone, Copy)]
 pub enum Recurrent<'a> {
     F32(&'a [f32]),
@@ -104,19 +104,33 @@ impl Recurrent<'_> {
             })
     }
 
-    fn len(&self) -> usize {
+    /// Whether the weights are those of `rows` × `cols`.
+    fn fits(&self, rows: usize, cols: usize) -> bool {
         match self {
-            Recurrent::F32(w) => w.len(),
-            Recurrent::F16(w) => w.len(),
+            Recurrent::F32(w) => w.len() == rows * cols,
+            Recurrent::F16(w) => w.len() == rows.div_ceil(HALF_BLOCK) * HALF_BLOCK * cols,
         }
     }
 }
 
-/// `w` in half precision (IEEE binary16 bits, round to nearest).
-pub fn to_half(w: &[f32]) -> Vec<u16> {
-    w.iter()
-        .map(|&v| half::f16::from_f32(v).to_bits())
-        .collect()
+/// Rows per block of the half-precision packing: eight AVX2 registers of sums.
+pub const HALF_BLOCK: usize = 64;
+
+/// `w` (rows × `cols`, row-major) in half precision (IEEE binary16 bits, round to nearest),
+/// packed for the column-by-column product: blocks of [`HALF_BLOCK`] rows, each stored
+/// column-major (`[col][HALF_BLOCK]`), the last block zero-padded. The product then broadcasts
+/// one x per column into eight register-held sums a block: no horizontal sums, one load per
+/// eight weights, 30 % faster than row by row (measured at 1024 × 256).
+pub fn to_half(w: &[f32], cols: usize) -> Vec<u16> {
+    let rows = w.len() / cols.max(1);
+    let mut out = vec![0u16; rows.div_ceil(HALF_BLOCK) * HALF_BLOCK * cols];
+    for (r, row) in w.chunks_exact(cols).enumerate() {
+        let block = &mut out[r / HALF_BLOCK * HALF_BLOCK * cols..];
+        for (c, &v) in row.iter().enumerate() {
+            block[c * HALF_BLOCK + r % HALF_BLOCK] = half::f16::from_f32(v).to_bits();
+        }
+    }
+    out
 }
 
 /// One LSTM step at batch 1 (PyTorch gate order i, f, g, o), in place:
@@ -132,7 +146,7 @@ pub fn lstm_step(
 ) {
     let hid = h.len();
     assert!(
-        gates.len() == 4 * hid && c.len() == hid && w_hh.len() == 4 * hid * hid,
+        gates.len() == 4 * hid && c.len() == hid && w_hh.fits(4 * hid, hid),
         "lstm step: shapes"
     );
     match (isa, w_hh) {
@@ -246,9 +260,10 @@ impl Cached<Packed> {
 }
 
 impl Cached<Vec<u16>> {
-    /// `w` in half precision ([`to_half`]).
-    pub fn half(&self, w: &[f32]) -> Arc<Vec<u16>> {
-        self.get_or_make(|h| h.len() == w.len(), || to_half(w))
+    /// `w` (rows × `cols`) in half precision, packed by [`to_half`].
+    pub fn half(&self, w: &[f32], cols: usize) -> Arc<Vec<u16>> {
+        let len = (w.len() / cols.max(1)).div_ceil(HALF_BLOCK) * HALF_BLOCK * cols;
+        self.get_or_make(|h| h.len() == len, || to_half(w, cols))
     }
 }
 

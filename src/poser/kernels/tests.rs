@@ -90,7 +90,7 @@ fn half_precision_weights_give_the_step_to_their_rounding() {
             (h, c)
         };
         let (want_h, want_c) = run(Recurrent::F32(&w));
-        let half = to_half(&w);
+        let half = to_half(&w, hid);
         let (h, c) = run(Recurrent::F16(&half));
         // each weight rounds by at most 2⁻¹¹ of itself: the pre-activations move by at most
         // 2⁻¹¹ Σ|w·h|, and the gates pass that on at slope ≤ 1

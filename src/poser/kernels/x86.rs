@@ -106,70 +106,71 @@ pub fn step_avx512(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], f
     cell(gates, h, c, first);
 }
 
-/// The AVX2 + FMA body of `y += W·x` for one weight format: four rows of W against the same
-/// loads of x, two accumulators a row (even and odd blocks of eight columns), so that eight FMA
-/// chains hide the FMA's latency. `$load` widens the eight weights at a pointer into a register,
-/// `$one` one weight (the columns past the last block); returns the first row it left to the
-/// caller (fewer than four remain). A macro, not a generic function: the loads must compile
-/// inside the caller's `target_feature` to be inlined.
-macro_rules! avx2_rows_of_four {
-    ($w:expr, $x:expr, $y:expr, $load:expr, $one:expr) => {{
-        let (w, x, y) = ($w, $x, $y);
-        let (k, rows) = (x.len(), y.len());
-        let body = k / 16 * 16;
-        let mut r = 0;
-        // SAFETY: every load reads 8 weights or floats at offset < body ≤ k inside a row of
-        // `w` or `x`.
-        unsafe {
-            while r + 4 <= rows {
-                let row = |i: usize| w.as_ptr().add((r + i) * k);
-                let rows4 = [row(0), row(1), row(2), row(3)];
-                let mut a = [[_mm256_setzero_ps(); 2]; 4];
-                let mut c = 0;
-                while c < body {
-                    let x0 = _mm256_loadu_ps(x.as_ptr().add(c));
-                    let x1 = _mm256_loadu_ps(x.as_ptr().add(c + 8));
-                    for (acc, p) in a.iter_mut().zip(&rows4) {
-                        acc[0] = _mm256_fmadd_ps($load(p.add(c)), x0, acc[0]);
-                        acc[1] = _mm256_fmadd_ps($load(p.add(c + 8)), x1, acc[1]);
-                    }
-                    c += 16;
-                }
-                for (i, acc) in a.iter().enumerate() {
-                    let v = _mm256_add_ps(acc[0], acc[1]);
-                    let h = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-                    let pair = _mm_add_ps(h, _mm_movehl_ps(h, h));
-                    let sum = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
-                    let tail: f32 = (body..k).map(|c| $one(*row(i).add(c)) * x[c]).sum();
-                    y[r + i] += sum + tail;
-                }
-                r += 4;
-            }
-        }
-        r
-    }};
-}
-
-/// `y += W·x` with AVX2 + FMA ([`avx2_rows_of_four`]); the last rows through the portable code.
+/// `y += W·x` with AVX2 + FMA: four rows of W against the same loads of x, two accumulators a
+/// row (even and odd blocks of eight columns), so that eight FMA chains hide the FMA's latency;
+/// the columns past the last block and the last rows (fewer than four) through scalar code.
 #[target_feature(enable = "avx2,fma")]
 pub fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
-    // SAFETY: the macro loads only inside the rows of `w`
-    let load = |p: *const f32| unsafe { _mm256_loadu_ps(p) };
-    let r = avx2_rows_of_four!(w, x, &mut *y, load, |v: f32| v);
-    super::matvec_portable(&w[r * x.len()..], x, &mut y[r..]);
+    let (k, rows) = (x.len(), y.len());
+    let body = k / 16 * 16;
+    let mut r = 0;
+    // SAFETY: every load reads 8 floats at offset < body ≤ k inside a row of `w` or `x`.
+    unsafe {
+        while r + 4 <= rows {
+            let row = |i: usize| w.as_ptr().add((r + i) * k);
+            let rows4 = [row(0), row(1), row(2), row(3)];
+            let mut a = [[_mm256_setzero_ps(); 2]; 4];
+            let mut c = 0;
+            while c < body {
+                let x0 = _mm256_loadu_ps(x.as_ptr().add(c));
+                let x1 = _mm256_loadu_ps(x.as_ptr().add(c + 8));
+                for (acc, p) in a.iter_mut().zip(&rows4) {
+                    acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c)), x0, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c + 8)), x1, acc[1]);
+                }
+                c += 16;
+            }
+            for (i, acc) in a.iter().enumerate() {
+                let v = _mm256_add_ps(acc[0], acc[1]);
+                let h = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+                let pair = _mm_add_ps(h, _mm_movehl_ps(h, h));
+                let sum = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+                let tail: f32 = (body..k).map(|c| *row(i).add(c) * x[c]).sum();
+                y[r + i] += sum + tail;
+            }
+            r += 4;
+        }
+    }
+    super::matvec_portable(&w[r * k..], x, &mut y[r..]);
 }
 
-/// [`matvec_avx2`] over half-precision `W` (F16C widens eight weights a load): half the
-/// bytes streamed from the cache.
+/// `y += W·x` over half-precision `W` packed by [`super::to_half`], column by column: per block
+/// of 64 rows, each x broadcast against the block's column (F16C widens eight weights a load)
+/// into eight register-held sums.
 #[target_feature(enable = "avx2,fma,f16c")]
 pub fn matvec_avx2_f16(w: &[u16], x: &[f32], y: &mut [f32]) {
-    let half = |v: u16| half::f16::from_bits(v).to_f32();
-    // SAFETY: the macro loads only inside the rows of `w`
-    let load = |p: *const u16| unsafe { _mm256_cvtph_ps(_mm_loadu_si128(p as *const __m128i)) };
-    let r = avx2_rows_of_four!(w, x, &mut *y, load, half);
+    const B: usize = super::HALF_BLOCK;
     let k = x.len();
-    for (yr, wr) in y[r..].iter_mut().zip(w[r * k..].chunks_exact(k)) {
-        *yr += wr.iter().zip(x).map(|(&w, &x)| half(w) * x).sum::<f32>();
+    for (b, yb) in y.chunks_mut(B).enumerate() {
+        let block = &w[b * B * k..][..B * k];
+        let mut acc = [_mm256_setzero_ps(); B / 8];
+        for (c, &xc) in x.iter().enumerate() {
+            let xv = _mm256_set1_ps(xc);
+            let col = block[c * B..][..B].as_ptr();
+            for (j, a) in acc.iter_mut().enumerate() {
+                // SAFETY: eight weights at 8·j < B inside the block's column
+                let wv = unsafe { _mm256_cvtph_ps(_mm_loadu_si128(col.add(8 * j).cast())) };
+                *a = _mm256_fmadd_ps(wv, xv, *a);
+            }
+        }
+        let mut sums = [0.0f32; B];
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: eight floats at 8·j < B
+            unsafe { _mm256_storeu_ps(sums.as_mut_ptr().add(8 * j), *a) };
+        }
+        for (yi, s) in yb.iter_mut().zip(&sums) {
+            *yi += s;
+        }
     }
 }
 

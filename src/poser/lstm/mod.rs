@@ -153,7 +153,7 @@ impl LstmLayer {
         let mut out = vec![0.0f32; t_len * b * hid];
         with_data(&xp, |xp| {
             with_data(&self.w_hh, |w| {
-                let half = Recurrent::half_on(isa).then(|| self.half_hh.half(w));
+                let half = Recurrent::half_on(isa).then(|| self.half_hh.half(w, hid));
                 let w = half
                     .as_deref()
                     .map_or(Recurrent::F32(w), |h| Recurrent::F16(h));
