@@ -40,8 +40,8 @@ pub fn smooth_channels(
 
 /// Gaussian smoothing with `weights` (odd length, centred) over time of columns `cols` of a
 /// row-major (frames × width) array `src`, into the same columns of `dst`; its other columns stay
-/// as they are. Row by row, so the columns vectorise; only the rows within the radius of an end
-/// pay for the reflection.
+/// as they are. Row by row, each in blocks of columns whose sums stay in registers over all the
+/// taps (no store per tap); only the rows within the radius of an end pay for the reflection.
 pub fn smooth_rows(
     weights: &[f32],
     src: &[f32],
@@ -84,21 +84,53 @@ fn smooth_rows_lanes(
     );
     let n = src.len() / width.max(1);
     let r = weights.len() / 2;
+    let mut rows = Vec::with_capacity(weights.len());
     for (f, out) in dst.chunks_exact_mut(width).enumerate() {
-        let out = &mut out[cols.clone()];
-        out.fill(0.0);
-        let interior = f >= r && f + r < n;
-        for (k, &w) in weights.iter().enumerate() {
-            let row = if interior {
+        rows.clear();
+        rows.extend((0..weights.len()).map(|k| {
+            let row = if f >= r && f + r < n {
                 f + k - r
             } else {
                 reflect(f as isize + k as isize - r as isize, n)
             };
-            for (o, v) in out.iter_mut().zip(&src[row * width..][cols.clone()]) {
-                *o += w * v;
-            }
+            row * width
+        }));
+        // blocks of columns whose sums stay in registers over all the taps; the last block of
+        // eight ends at the range's end, overlapping the one before (same sums, written twice)
+        let mut c = cols.start;
+        while c + 64 <= cols.end {
+            smooth_block::<64>(weights, &rows, src, c, &mut out[c..c + 64]);
+            c += 64;
+        }
+        while c < cols.end && cols.len() >= 8 {
+            let b = c.min(cols.end - 8);
+            smooth_block::<8>(weights, &rows, src, b, &mut out[b..b + 8]);
+            c = b + 8;
+        }
+        for c in c..cols.end {
+            smooth_block::<1>(weights, &rows, src, c, &mut out[c..c + 1]);
         }
     }
+}
+
+/// `N` columns from `col` of one output row: `Σ_k weights[k]·src[rows[k] + col…]`, each sum
+/// in tap order.
+#[inline(always)]
+fn smooth_block<const N: usize>(
+    weights: &[f32],
+    rows: &[usize],
+    src: &[f32],
+    col: usize,
+    out: &mut [f32],
+) {
+    let mut acc = [0.0f32; N];
+    for (&w, &row) in weights.iter().zip(rows) {
+        let v = &src[row + col..][..N];
+        for j in 0..N {
+            acc[j] += w * v[j];
+        }
+    }
+    out.copy_from_slice(&acc);
 }
 
 #[cfg(test)]
@@ -138,7 +170,7 @@ mod tests {
     }
 
     #[test]
-    fn the_avx2_build_smooths_exactly_as_the_portable_one() {
+    fn the_avx2_build_and_the_column_blocks_smooth_exactly_as_the_plain_loop() {
         let (frames, width) = (40usize, 151usize);
         let src: Vec<f32> = (0..frames * width)
             .map(|i| (i as f32 * 0.61).sin())
@@ -146,6 +178,19 @@ mod tests {
         let w = gaussian_weights(6.0);
         let mut portable = src.clone();
         smooth_rows_lanes(&w, &src, &mut portable, width, 6..144);
+        // the blocks of columns (64, 8, an overlapping 8) sum each value as the plain loop does
+        let mut plain = src.clone();
+        for f in 0..frames {
+            for c in 6..144 {
+                let mut sum = 0.0f32;
+                for (k, &wk) in w.iter().enumerate() {
+                    let row = reflect(f as isize + k as isize - (w.len() / 2) as isize, frames);
+                    sum += wk * src[row * width + c];
+                }
+                plain[f * width + c] = sum;
+            }
+        }
+        assert_eq!(portable, plain, "the plain loop's sums, bit for bit");
         #[cfg(target_arch = "x86_64")]
         if crate::poser::kernels::Isa::available().contains(&crate::poser::kernels::Isa::Avx2) {
             let mut avx2 = src.clone();
