@@ -12,7 +12,7 @@ use super::config::MOTION_DIM;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::model::LoadedModel;
-use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet};
+use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
 use super::sampler::{Guide, SampleSettings, X0Model, sample};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::body::motion::{MODEL_FPS, Motion};
@@ -59,10 +59,10 @@ pub enum PoseError {
     Candle(#[from] candle_core::Error),
 }
 
+/// The denoiser on one window: its condition and history enter once, in the prefix.
 struct WindowModel<'a> {
     net: &'a PoserNet,
-    cond: &'a Tensor,
-    history: &'a Tensor,
+    prefix: WindowPrefix,
 }
 
 impl X0Model for WindowModel<'_> {
@@ -70,7 +70,7 @@ impl X0Model for WindowModel<'_> {
         let steps = Tensor::new(&[step as u32], x_t.device())?;
         self.net
             .denoiser
-            .forward(x_t, self.cond, self.history, &steps, false)
+            .forward_with_prefix(&self.prefix, x_t, &steps)
     }
 }
 
@@ -184,8 +184,7 @@ impl Poser {
         );
         let model = WindowModel {
             net: self.net(),
-            cond: &cond,
-            history: &history,
+            prefix: self.net().denoiser.window_prefix(&cond, &history)?,
         };
         let x0 = sample(
             &model,

@@ -3,7 +3,7 @@
 //! so exported reference checkpoints load by name. All tensors are time-major: (T, B, features).
 
 use super::config::{Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, MOTION_DIM, PoserConfig};
-use super::kernels::{Isa, PackCache};
+use super::kernels::{Cached, Isa, PackCache};
 use super::lstm::{Lstm, project_tensor};
 use super::rotations::rot6d_to_matrix;
 use candle_core::{D, DType, Device, Module, Result, Tensor};
@@ -127,6 +127,20 @@ pub struct Denoiser {
     pub(super) pose_final: Linear,
     pub(super) history_token: Tensor,
     timestep_table: Tensor,
+    /// `W_ih·W_pose` of the LSTM's first layer and the pose embedding, for [`WindowPrefix`].
+    pose_into_lstm: Cached<Tensor>,
+}
+
+/// What all the sampling steps of one window share in the denoiser: the condition's and the
+/// history's parts of the first LSTM layer's pre-activations. Everything between those inputs and
+/// that layer is linear, and only `x_t` and the step token e_t change from step to step, so a
+/// step then needs only `(W_ih·W_pose)·x_t` and `W_ih·e_t` before the recurrence: of a 201-token
+/// step's embeddings and first input projection (67 M multiply-adds), 26 M remain.
+pub struct WindowPrefix {
+    /// `W_ih·(W_cond·c + b_cond + b_pose) + b_ih + b_hh`: (T, B, 4H).
+    frames: Tensor,
+    /// `W_ih·(W_hist·h + b_hist + history_token) + b_ih + b_hh`: (H, B, 4H).
+    history: Tensor,
 }
 
 impl Denoiser {
@@ -158,7 +172,70 @@ impl Denoiser {
                 },
             )?,
             timestep_table: Tensor::from_vec(table, (cfg.diffusion_steps.max(1), d), vb.device())?,
+            pose_into_lstm: Cached::default(),
         })
+    }
+
+    /// The window's shared part of every sampling step ([`WindowPrefix`]): `cond` (T, B, 154),
+    /// `history` (H, B, 151). Inference only.
+    pub fn window_prefix(&self, cond: &Tensor, history: &Tensor) -> Result<WindowPrefix> {
+        let first = &self.lstm.layers[0];
+        let isa = Isa::best();
+        let hist = self
+            .history_embedding
+            .apply(history, false)?
+            .broadcast_add(&self.history_token)?;
+        let pose_bias = self.pose_embedding.0.bias().expect("linear layers have biases");
+        let frames = self
+            .cond_embedding
+            .apply(cond, false)?
+            .broadcast_add(pose_bias)?;
+        Ok(WindowPrefix {
+            frames: first.project(&frames, isa)?,
+            history: first.project(&hist, isa)?,
+        })
+    }
+
+    /// [`Self::forward`] (out of training) from the window's [`WindowPrefix`].
+    pub fn forward_with_prefix(
+        &self,
+        prefix: &WindowPrefix,
+        x_t: &Tensor,
+        steps: &Tensor,
+    ) -> Result<Tensor> {
+        let (t_len, b, _) = x_t.dims3()?;
+        let first = &self.lstm.layers[0];
+        let isa = Isa::best();
+        let e_t = self.step_embedding(steps, false)?.unsqueeze(0)?;
+        let step_token = first.project(&e_t, isa)?;
+        let w_e = e_t.squeeze(0)?.matmul(&first.w_ih.t()?)?.unsqueeze(0)?;
+        let fused = self.pose_into_lstm.get_or_make(
+            |_| true,
+            || {
+                first
+                    .w_ih
+                    .matmul(self.pose_embedding.0.weight())
+                    .expect("W_ih·W_pose: the layers' shapes fit")
+            },
+        );
+        let pose = x_t
+            .reshape((t_len * b, MOTION_DIM))?
+            .matmul(&fused.t()?)?
+            .reshape((t_len, b, ()))?;
+        let pre = Tensor::cat(
+            &[
+                step_token,
+                prefix.history.broadcast_add(&w_e)?,
+                (&prefix.frames + pose)?.broadcast_add(&w_e)?,
+            ],
+            0,
+        )?;
+        let out = self
+            .lstm
+            .forward_from(1, &first.recur(&pre, isa)?, false)?;
+        let n = out.dim(0)?;
+        self.pose_final
+            .apply(&out.narrow(0, n - t_len, t_len)?, false)
     }
 
     /// The diffusion-step token e_t of each of `steps` (B,) u32 → (B, d).
@@ -335,6 +412,30 @@ mod tests {
             assert!((pe[512 + i] - want1[i]).abs() < 1e-6);
             assert!((pe[20 * 512 + i] - want20[i]).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_step_from_the_window_prefix_is_the_plain_step() -> Result<()> {
+        let dev = Device::Cpu;
+        let cfg = PoserConfig::tiny();
+        let vm = candle_nn::VarMap::new();
+        let net = PoserNet::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), &cfg)?;
+        let d = &net.denoiser;
+        for b in [1usize, 2] {
+            let x = Tensor::randn(0f32, 1.0, (9, b, MOTION_DIM), &dev)?;
+            let c = Tensor::randn(0f32, 1.0, (9, b, COND_DIM), &dev)?;
+            let h = Tensor::randn(0f32, 1.0, (cfg.history, b, MOTION_DIM), &dev)?;
+            let prefix = d.window_prefix(&c, &h)?;
+            for step in [0u32, 4, 9] {
+                let steps = Tensor::new(vec![step; b], &dev)?;
+                let plain = d.forward(&x, &c, &h, &steps, false)?;
+                let cached = d.forward_with_prefix(&prefix, &x, &steps)?;
+                // the same sums, split and reassociated: f32 rounding of values of order one
+                let diff = (plain - cached)?.abs()?.max_all()?.to_scalar::<f32>()?;
+                assert!(diff < 1e-5, "batch {b}, step {step}: differs by {diff}");
+            }
+        }
+        Ok(())
     }
 
     #[test]

@@ -233,7 +233,7 @@ impl<T> Default for Cached<T> {
 
 impl<T> Cached<T> {
     /// The copy, made by `make` when there is none of the current weights or `fits` refuses it.
-    fn get_or_make(&self, fits: impl Fn(&T) -> bool, make: impl FnOnce() -> T) -> Arc<T> {
+    pub fn get_or_make(&self, fits: impl Fn(&T) -> bool, make: impl FnOnce() -> T) -> Arc<T> {
         let generation = WEIGHTS_GENERATION.load(Ordering::SeqCst);
         let mut cached = self.0.lock().expect("weight cache");
         match &*cached {

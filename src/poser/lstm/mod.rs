@@ -69,8 +69,13 @@ impl Lstm {
     /// `x`: (T, B, input), time-major, zero initial state. Returns the last layer's h: (T, B, H).
     /// Out of training (`train` false) the result carries no gradient.
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.forward_from(0, x, train)
+    }
+
+    /// [`Self::forward`] from layer `first` on, `x` being its input.
+    pub fn forward_from(&self, first: usize, x: &Tensor, train: bool) -> Result<Tensor> {
         let mut h = x.clone();
-        for (l, layer) in self.layers.iter().enumerate() {
+        for (l, layer) in self.layers.iter().enumerate().skip(first) {
             if l > 0 && train && self.dropout > 0.0 {
                 h = candle_nn::ops::dropout(&h, self.dropout)?;
             }
@@ -143,13 +148,23 @@ impl LstmLayer {
 
     /// The inference path on the `isa` kernel: no graph, nothing saved.
     pub fn infer(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
-        let (t_len, b, _) = x.dims3()?;
-        let hid = self.hidden;
+        self.recur(&self.project(x, isa)?, isa)
+    }
+
+    /// The inference path's input projection `x·W_ihᵀ + b_ih + b_hh`: (T, B, in) → (T, B, 4H).
+    pub fn project(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
         let bias = (&self.b_ih + &self.b_hh)?;
-        let xp = match project_tensor(isa, &self.packed_ih, &self.w_ih, &bias, x)? {
-            Some(xp) => xp,
-            None => self.input_projection(x)?,
-        };
+        match project_tensor(isa, &self.packed_ih, &self.w_ih, &bias, x)? {
+            Some(xp) => Ok(xp),
+            None => self.input_projection(x),
+        }
+    }
+
+    /// The inference path's recurrence over pre-activations `xp` (T, B, 4H) from
+    /// [`Self::project`] (or made otherwise): h (T, B, H).
+    pub fn recur(&self, xp: &Tensor, isa: Isa) -> Result<Tensor> {
+        let (t_len, b, _) = xp.dims3()?;
+        let hid = self.hidden;
         let mut out = vec![0.0f32; t_len * b * hid];
         with_data(&xp, |xp| {
             with_data(&self.w_hh, |w| {
@@ -171,7 +186,7 @@ impl LstmLayer {
                 Ok(())
             })
         })?;
-        Tensor::from_vec(out, (t_len, b, hid), x.device())
+        Tensor::from_vec(out, (t_len, b, hid), xp.device())
     }
 }
 
