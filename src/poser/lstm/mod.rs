@@ -129,9 +129,9 @@ impl LstmLayer {
             .reshape((t, b, 4 * self.hidden))
     }
 
-    /// The training path: `x·W_ihᵀ` as one GEMM, then the fused recurrence, which adds the
-    /// biases itself and takes `W_hh` and their sum as one `[W_hh | b]` matrix: the (T·B, 4H)
-    /// pre-activations then pass no bias or reshape nodes of the graph, each of which would cost
+    /// The training path: the whole layer as one fused op ([`recurrence`]), which projects the
+    /// input itself, adds the biases itself and takes `W_hh` and their sum as one `[W_hh | b]`
+    /// matrix: the (T·B, 4H) pre-activations are no node of the graph, each of which would cost
     /// the backward pass a zeroed gradient of that size and an add.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.train_forward(x, Isa::best())
@@ -140,10 +140,10 @@ impl LstmLayer {
     /// [`Self::forward`] with the gate math on `isa`.
     fn train_forward(&self, x: &Tensor, isa: Isa) -> Result<Tensor> {
         let (t, b, inp) = x.dims3()?;
-        let xp = x.reshape((t * b, inp))?.matmul(&self.w_ih.t()?)?;
+        let x = x.contiguous()?.reshape((t * b, inp))?;
         let bias = (&self.b_ih + &self.b_hh)?.unsqueeze(1)?;
         let w_and_bias = Tensor::cat(&[&self.w_hh, &bias], 1)?;
-        xp.apply_op2(&w_and_bias, Recurrence::new(self.hidden, b, isa))
+        x.apply_op3(&self.w_ih, &w_and_bias, Recurrence::new(self.hidden, b, isa))
     }
 
     /// The inference path on the `isa` kernel: no graph, nothing saved.

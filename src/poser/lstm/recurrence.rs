@@ -1,10 +1,13 @@
-//! The training path's LSTM recurrence as one candle op: per step one `h·W_hhᵀ` GEMM and the
-//! gate math in place, keeping the gates and cell states for the backward pass (BPTT), which runs
-//! one GEMM per step for `∂h` and a single GEMM over all steps for `∂W_hh`.
+//! The training path's LSTM layer as one candle op: the input projection `x·W_ihᵀ` as one GEMM
+//! straight into the gates, then per step one `h·W_hhᵀ` GEMM and the gate math in place, keeping
+//! the gates and cell states for the backward pass (BPTT), which runs one GEMM per step for `∂h`,
+//! a single GEMM over all steps for `∂W_hh`, and one each for `∂x` and `∂W_ih`. The (T·B, 4H)
+//! pre-activations are never a tensor of the graph: their gradient is not zero-filled, summed
+//! into, nor copied, which for the compact denoiser is 52 MB a layer each way.
 
 use super::{contiguous, with_data};
 use crate::poser::kernels::{Isa, sigmoid, tanh};
-use candle_core::{CpuStorage, CustomOp2, Device, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 fn gemm_parallelism(work: usize) -> gemm::Parallelism {
@@ -82,8 +85,8 @@ struct Saved {
     gates: Vec<f32>,
 }
 
-/// The fused recurrence: input `x·W_ihᵀ` (T·B, 4H) contiguous, `[W_hh | b]` (4H, H + 1) with
-/// `b = b_ih + b_hh`; output h (T, B, H).
+/// The fused layer: input x (T·B, in) and `W_ih` (4H, in) contiguous, `[W_hh | b]` (4H, H + 1)
+/// with `b = b_ih + b_hh`; output h (T, B, H).
 pub(super) struct Recurrence {
     hidden: usize,
     batch: usize,
@@ -234,7 +237,7 @@ mod x86 {
 /// Batch rows per parallel job of the gate math: fewer are not worth a hand-off.
 const ROWS_PER_JOB: usize = 8;
 
-impl CustomOp2 for Recurrence {
+impl CustomOp3 for Recurrence {
     fn name(&self) -> &'static str {
         "lstm-recurrence"
     }
@@ -245,19 +248,25 @@ impl CustomOp2 for Recurrence {
         l1: &Layout,
         s2: &CpuStorage,
         l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (rows, g4) = l1.shape().dims2()?;
+        let (rows, inp) = l1.shape().dims2()?;
         let (hid, b) = (self.hidden, self.batch);
-        if g4 != 4 * hid || l2.shape().dims2()? != (4 * hid, hid + 1) || rows % b != 0 {
+        let g4 = 4 * hid;
+        if l2.shape().dims2()? != (g4, inp) || l3.shape().dims2()? != (g4, hid + 1) || rows % b != 0
+        {
             candle_core::bail!(
-                "lstm recurrence: shapes {:?} and {:?} for hidden {hid}, batch {b}",
+                "lstm recurrence: shapes {:?}, {:?} and {:?} for hidden {hid}, batch {b}",
                 l1.shape(),
-                l2.shape()
+                l2.shape(),
+                l3.shape()
             );
         }
         let t_len = rows / b;
-        let xp = contiguous(s1, l1, "input projection")?;
-        let wb = contiguous(s2, l2, "[w_hh | b]")?;
+        let x = contiguous(s1, l1, "input")?;
+        let w_ih = contiguous(s2, l2, "w_ih")?;
+        let wb = contiguous(s3, l3, "[w_hh | b]")?;
         // W_hh as the first H columns of each row of [W_hh | b]
         let w_hh = Mat {
             data: wb,
@@ -267,7 +276,9 @@ impl CustomOp2 for Recurrence {
         let mut h = vec![0.0f32; t_len * b * hid];
         let mut c = vec![0.0f32; t_len * b * hid];
         // pre-activations x·W_ihᵀ + b, turned into activations in place
-        let mut gates = xp.to_vec();
+        let mut gates = vec![0.0f32; rows * g4];
+        let w_ih = Mat::rows(w_ih, inp).t();
+        gemm_into(&mut gates, Mat::rows(x, inp), w_ih, rows, g4, inp, false);
         for row in gates.chunks_exact_mut(g4) {
             for (g, w) in row.iter_mut().zip(wb.chunks_exact(hid + 1)) {
                 *g += w[hid];
@@ -299,11 +310,12 @@ impl CustomOp2 for Recurrence {
 
     fn bwd(
         &self,
-        _xp: &Tensor,
+        x: &Tensor,
+        w_ih: &Tensor,
         w_and_bias: &Tensor,
         res: &Tensor,
         grad_res: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (t_len, b, hid) = res.dims3()?;
         let g4 = 4 * hid;
         let saved = self.saved.lock().expect("lstm state");
@@ -374,9 +386,23 @@ impl CustomOp2 for Recurrence {
             out[..hid].copy_from_slice(dw_row);
             out[hid] = d;
         }
+        // ∂x = ∂gates · W_ih and ∂W_ih = ∂gatesᵀ · x, over every row at once
+        let (rows, inp) = x.dims2()?;
+        let mut dx = vec![0.0f32; rows * inp];
+        let mut dw_ih = vec![0.0f32; g4 * inp];
+        let dg = Mat::rows(&dgates, g4);
+        with_data(w_ih, |w| {
+            gemm_into(&mut dx, dg, Mat::rows(w, inp), rows, inp, g4, false);
+            Ok(())
+        })?;
+        with_data(x, |xv| {
+            gemm_into(&mut dw_ih, dg.t(), Mat::rows(xv, inp), g4, inp, rows, false);
+            Ok(())
+        })?;
         let dev = Device::Cpu;
         Ok((
-            Some(Tensor::from_vec(dgates, (t_len * b, g4), &dev)?),
+            Some(Tensor::from_vec(dx, (rows, inp), &dev)?),
+            Some(Tensor::from_vec(dw_ih, (g4, inp), &dev)?),
             Some(Tensor::from_vec(dwb, (g4, hid + 1), &dev)?),
         ))
     }
