@@ -206,6 +206,14 @@ pub const DEMO_RECORDING: &str = "recordings/demo.mcap";
 
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Posing is batch 1: candle's pool for elementwise ops hands small tensors between threads
+    // and costs more than it shares (one recording: 0.78 ms/frame on two threads, 0.65 on one),
+    // and the evaluations run a clip per core besides. Training's large tensors keep the pool.
+    let trains = matches!(cli.command, Some(Command::Train(_) | Command::Bench(_)));
+    if !trains && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // SAFETY: no other thread has started yet.
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),

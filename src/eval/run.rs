@@ -66,9 +66,11 @@ pub fn evaluate_clips(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let mut rows: Vec<SequenceMetrics> = Vec::new();
-    let (mut secs, mut frames) = (0.0, 0usize);
-    for (i, (name, motion)) in pass.clips.iter().enumerate() {
+    // one clip per core, each on one thread: a batch-1 window gains nothing from a second
+    // thread (the pool's hand-offs cost more than they share: 0.78 against 0.65 ms/frame), and
+    // the clips are independent
+    let score = |i: usize| -> anyhow::Result<(SequenceMetrics, f64, usize)> {
+        let (name, motion) = &pass.clips[i];
         let rec = Recording::synthesized(
             motion,
             pass.noise,
@@ -77,24 +79,60 @@ pub fn evaluate_clips(
         );
         let start = std::time::Instant::now();
         let pred = predict(poser, &rec.frames, sample, pass.driver)?;
-        secs += start.elapsed().as_secs_f64();
-        frames += rec.frames.len();
-        rows.push(evaluate_sequence(
-            name,
-            &pred.motion,
-            motion,
-            Some(&rec.frames),
-            skel,
-            &sites,
-        ));
+        let secs = start.elapsed().as_secs_f64();
+        let row = evaluate_sequence(name, &pred.motion, motion, Some(&rec.frames), skel, &sites);
         bar.inc(1);
-    }
+        Ok((row, secs, rec.frames.len()))
+    };
+    let scored = on_each_core(pass.clips.len(), score)?;
+    let secs: f64 = scored.iter().map(|s| s.1).sum();
+    let frames: usize = scored.iter().map(|s| s.2).sum();
+    let rows: Vec<SequenceMetrics> = scored.into_iter().map(|s| s.0).collect();
     bar.finish_and_clear();
     Ok(EvalReport::new(
         settings,
         rows,
         Some(secs * 1000.0 / frames.max(1) as f64),
     ))
+}
+
+/// `f(0..n)` in order, the items shared out over one worker a core, each worker on a rayon pool
+/// of its own thread (so the work inside runs on one thread); the first error wins.
+fn on_each_core<T: Send>(
+    n: usize,
+    f: impl Fn(usize) -> anyhow::Result<T> + Sync,
+) -> anyhow::Result<Vec<T>> {
+    let workers = rayon::current_num_threads().clamp(1, n.max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::Mutex::new(Vec::with_capacity(n));
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                scope.spawn(|| -> anyhow::Result<()> {
+                    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+                    pool.install(|| loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if i >= n {
+                            return Ok(());
+                        }
+                        let item = f(i);
+                        let failed = item.is_err();
+                        done.lock().expect("results").push((i, item));
+                        if failed {
+                            next.store(n, std::sync::atomic::Ordering::Relaxed);
+                        }
+                    })
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join().map_err(|_| anyhow::anyhow!("an evaluation worker panicked"))??;
+        }
+        Ok(())
+    })?;
+    let mut done = done.into_inner().expect("results");
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, item)| item).collect()
 }
 
 /// Every `len / limit`-th clip, so a limited pass still spans the whole list.
