@@ -318,7 +318,7 @@ fn intro(s: &mut String, r: &Results, model: &LoadedModel) {
         format!(
             "Model `{}` ({} preset, {} epochs, {} steps of batch {}, {:.1} h of training on a two-core CPU, corpus `{}` sha256 `{}`). \
              Every clip's sensors are synthesized with the named noise model and seed 0 + clip index, so every row sees the same signals. \
-             Units: {}. Times are wall-clock on this machine, all threads.\n",
+             Units: {}. Times are per frame of each clip's wall-clock, the clips posed one per core, each on one thread.\n",
             model.info.name,
             model.info.config.preset,
             t.epochs,
