@@ -209,8 +209,8 @@ pub fn main() -> ExitCode {
     // Posing is batch 1: candle's pool for elementwise ops hands small tensors between threads
     // and costs more than it shares (one recording: 0.78 ms/frame on two threads, 0.65 on one),
     // and the evaluations run a clip per core besides. Training's large tensors keep the pool.
-    let trains = matches!(cli.command, Some(Command::Train(_) | Command::Bench(_)));
-    if !trains && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+    let keeps_pool = matches!(cli.command, Some(Command::Train(_) | Command::Bench(_)));
+    if !keeps_pool && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         // SAFETY: no other thread has started yet.
         unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
     }

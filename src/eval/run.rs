@@ -110,23 +110,26 @@ fn on_each_core<T: Send>(
             .map(|_| {
                 scope.spawn(|| -> anyhow::Result<()> {
                     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-                    pool.install(|| loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        if i >= n {
-                            return Ok(());
-                        }
-                        let item = f(i);
-                        let failed = item.is_err();
-                        done.lock().expect("results").push((i, item));
-                        if failed {
-                            next.store(n, std::sync::atomic::Ordering::Relaxed);
+                    pool.install(|| {
+                        loop {
+                            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                            if i >= n {
+                                return Ok(());
+                            }
+                            let item = f(i);
+                            let failed = item.is_err();
+                            done.lock().expect("results").push((i, item));
+                            if failed {
+                                next.store(n, std::sync::atomic::Ordering::Relaxed);
+                            }
                         }
                     })
                 })
             })
             .collect();
         for h in handles {
-            h.join().map_err(|_| anyhow::anyhow!("an evaluation worker panicked"))??;
+            h.join()
+                .map_err(|_| anyhow::anyhow!("an evaluation worker panicked"))??;
         }
         Ok(())
     })?;

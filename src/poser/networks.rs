@@ -185,7 +185,11 @@ impl Denoiser {
             .history_embedding
             .apply(history, false)?
             .broadcast_add(&self.history_token)?;
-        let pose_bias = self.pose_embedding.0.bias().expect("linear layers have biases");
+        let pose_bias = self
+            .pose_embedding
+            .0
+            .bias()
+            .expect("linear layers have biases");
         let frames = self
             .cond_embedding
             .apply(cond, false)?
@@ -207,8 +211,9 @@ impl Denoiser {
         let first = &self.lstm.layers[0];
         let isa = Isa::best();
         let e_t = self.step_embedding(steps, false)?.unsqueeze(0)?;
-        let step_token = first.project(&e_t, isa)?;
+        // W_ih·e_t, which every token's pre-activation adds; with the biases, the step token's
         let w_e = e_t.squeeze(0)?.matmul(&first.w_ih.t()?)?.unsqueeze(0)?;
+        let step_token = w_e.broadcast_add(&(&first.b_ih + &first.b_hh)?)?;
         let fused = self.pose_into_lstm.get_or_make(
             |_| true,
             || {
@@ -230,9 +235,7 @@ impl Denoiser {
             ],
             0,
         )?;
-        let out = self
-            .lstm
-            .forward_from(1, &first.recur(&pre, isa)?, false)?;
+        let out = self.lstm.forward_from(1, &first.recur(&pre, isa)?, false)?;
         let n = out.dim(0)?;
         self.pose_final
             .apply(&out.narrow(0, n - t_len, t_len)?, false)

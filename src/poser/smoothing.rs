@@ -83,49 +83,55 @@ fn smooth_rows_lanes(
         "smooth rows: shapes"
     );
     let n = src.len() / width.max(1);
-    let r = weights.len() / 2;
-    let mut rows = Vec::with_capacity(weights.len());
     for (f, out) in dst.chunks_exact_mut(width).enumerate() {
-        rows.clear();
-        rows.extend((0..weights.len()).map(|k| {
-            let row = if f >= r && f + r < n {
-                f + k - r
-            } else {
-                reflect(f as isize + k as isize - r as isize, n)
-            };
-            row * width
-        }));
+        let taps = Taps { f, n, width };
         // blocks of columns whose sums stay in registers over all the taps; the last block of
         // eight ends at the range's end, overlapping the one before (same sums, written twice)
         let mut c = cols.start;
         while c + 64 <= cols.end {
-            smooth_block::<64>(weights, &rows, src, c, &mut out[c..c + 64]);
+            smooth_block::<64>(weights, taps, src, c, &mut out[c..c + 64]);
             c += 64;
         }
         while c < cols.end && cols.len() >= 8 {
             let b = c.min(cols.end - 8);
-            smooth_block::<8>(weights, &rows, src, b, &mut out[b..b + 8]);
+            smooth_block::<8>(weights, taps, src, b, &mut out[b..b + 8]);
             c = b + 8;
         }
         for c in c..cols.end {
-            smooth_block::<1>(weights, &rows, src, c, &mut out[c..c + 1]);
+            smooth_block::<1>(weights, taps, src, c, &mut out[c..c + 1]);
         }
     }
 }
 
-/// `N` columns from `col` of one output row: `Σ_k weights[k]·src[rows[k] + col…]`, each sum
-/// in tap order.
+/// The rows one output row `f` of `n` reads, `width` floats apart.
+#[derive(Clone, Copy)]
+struct Taps {
+    f: usize,
+    n: usize,
+    width: usize,
+}
+
+/// `N` columns from `col` of one output row: `Σ_k weights[k]·src[row_k·width + col…]`, each
+/// sum in tap order; only the rows within the radius of an end reflect.
 #[inline(always)]
 fn smooth_block<const N: usize>(
     weights: &[f32],
-    rows: &[usize],
+    taps: Taps,
     src: &[f32],
     col: usize,
     out: &mut [f32],
 ) {
+    let Taps { f, n, width } = taps;
+    let r = weights.len() / 2;
+    let interior = f >= r && f + r < n;
     let mut acc = [0.0f32; N];
-    for (&w, &row) in weights.iter().zip(rows) {
-        let v = &src[row + col..][..N];
+    for (k, &w) in weights.iter().enumerate() {
+        let row = if interior {
+            f + k - r
+        } else {
+            reflect(f as isize + k as isize - r as isize, n)
+        };
+        let v = &src[row * width + col..][..N];
         for j in 0..N {
             acc[j] += w * v[j];
         }

@@ -108,7 +108,7 @@ impl Recurrent<'_> {
     fn fits(&self, rows: usize, cols: usize) -> bool {
         match self {
             Recurrent::F32(w) => w.len() == rows * cols,
-            Recurrent::F16(w) => w.len() == rows.div_ceil(HALF_BLOCK) * HALF_BLOCK * cols,
+            Recurrent::F16(w) => w.len() == half_len(rows, cols),
         }
     }
 }
@@ -116,14 +116,18 @@ impl Recurrent<'_> {
 /// Rows per block of the half-precision packing: eight AVX2 registers of sums.
 pub const HALF_BLOCK: usize = 64;
 
+/// Length of [`to_half`]'s packing of `rows` × `cols`: whole blocks of rows.
+fn half_len(rows: usize, cols: usize) -> usize {
+    rows.div_ceil(HALF_BLOCK) * HALF_BLOCK * cols
+}
+
 /// `w` (rows × `cols`, row-major) in half precision (IEEE binary16 bits, round to nearest),
 /// packed for the column-by-column product: blocks of [`HALF_BLOCK`] rows, each stored
 /// column-major (`[col][HALF_BLOCK]`), the last block zero-padded. The product then broadcasts
 /// one x per column into eight register-held sums a block: no horizontal sums, one load per
 /// eight weights, 30 % faster than row by row (measured at 1024 × 256).
 pub fn to_half(w: &[f32], cols: usize) -> Vec<u16> {
-    let rows = w.len() / cols.max(1);
-    let mut out = vec![0u16; rows.div_ceil(HALF_BLOCK) * HALF_BLOCK * cols];
+    let mut out = vec![0u16; half_len(w.len() / cols.max(1), cols)];
     for (r, row) in w.chunks_exact(cols).enumerate() {
         let block = &mut out[r / HALF_BLOCK * HALF_BLOCK * cols..];
         for (c, &v) in row.iter().enumerate() {
@@ -262,7 +266,7 @@ impl Cached<Packed> {
 impl Cached<Vec<u16>> {
     /// `w` (rows × `cols`) in half precision, packed by [`to_half`].
     pub fn half(&self, w: &[f32], cols: usize) -> Arc<Vec<u16>> {
-        let len = (w.len() / cols.max(1)).div_ceil(HALF_BLOCK) * HALF_BLOCK * cols;
+        let len = half_len(w.len() / cols.max(1), cols);
         self.get_or_make(|h| h.len() == len, || to_half(w, cols))
     }
 }

@@ -143,7 +143,11 @@ impl LstmLayer {
         let x = x.contiguous()?.reshape((t * b, inp))?;
         let bias = (&self.b_ih + &self.b_hh)?.unsqueeze(1)?;
         let w_and_bias = Tensor::cat(&[&self.w_hh, &bias], 1)?;
-        x.apply_op3(&self.w_ih, &w_and_bias, Recurrence::new(self.hidden, b, isa))
+        x.apply_op3(
+            &self.w_ih,
+            &w_and_bias,
+            Recurrence::new(self.hidden, b, isa),
+        )
     }
 
     /// The inference path on the `isa` kernel: no graph, nothing saved.
