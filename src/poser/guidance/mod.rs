@@ -23,7 +23,7 @@ use super::config::MOTION_DIM;
 use super::features::TRANSLATION;
 use super::kernels::Isa;
 use super::sampler::{Guide, SampleSettings};
-use super::smoothing::{gaussian_weights, smooth_rows};
+use super::smoothing::{Padded, gaussian_weights};
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
@@ -67,7 +67,7 @@ pub struct Guidance {
     /// The targets of each whole block of LANES frames, in the lane layout.
     blocks: Vec<lanes::Block>,
     /// The unsmoothed gradient, reused across calls.
-    scratch: std::sync::Mutex<Vec<f32>>,
+    scratch: std::sync::Mutex<Padded>,
 }
 
 /// How much each pair's distance is trusted: with `noise_aware`, in proportion to 1/σ² of the
@@ -212,6 +212,13 @@ impl Guidance {
                 )
             })
             .unzip();
+        // over one frame (the online driver's row) smoothing in time is the identity
+        let smoothing = if settings.guidance_sigma > 0.0 && frames.len() > 1 {
+            gaussian_weights(settings.guidance_sigma)
+        } else {
+            Vec::new()
+        };
+        let radius = smoothing.len() / 2;
         let mut guidance = Guidance {
             full_window: full_window.max(1),
             bones: std::array::from_fn(|j| skel.bone(j)),
@@ -226,15 +233,10 @@ impl Guidance {
             },
             orientations,
             orientation_mask,
-            // over one frame (the online driver's row) smoothing in time is the identity
-            smoothing: if settings.guidance_sigma > 0.0 && frames.len() > 1 {
-                gaussian_weights(settings.guidance_sigma)
-            } else {
-                Vec::new()
-            },
+            smoothing,
             orientation_weight,
             blocks: Vec::new(),
-            scratch: Default::default(),
+            scratch: std::sync::Mutex::new(Padded::new(MOTION_DIM, radius)),
         };
         guidance.blocks = lanes::Block::all(&guidance);
         Some(guidance)
@@ -374,12 +376,14 @@ impl Guidance {
             return;
         }
         let mut raw = self.scratch.lock().expect("guidance scratch");
-        raw.resize(x0.len(), 0.0);
-        frame_gradients(&mut raw);
+        frame_gradients(raw.frames_mut(self.measured.len()));
         // per-frame gradients follow per-frame errors; a correction smoothed over time fixes the
         // slowly varying pose error without adding jitter (the masked channels stay zero)
-        out.fill(0.0);
-        smooth_rows(&self.smoothing, &raw, out, MOTION_DIM, 6..TRANSLATION);
+        for row in out.chunks_exact_mut(MOTION_DIM) {
+            row[..6].fill(0.0);
+            row[TRANSLATION..].fill(0.0);
+        }
+        raw.smooth_into(&self.smoothing, out, 6..TRANSLATION);
     }
 }
 
