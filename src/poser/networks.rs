@@ -127,8 +127,9 @@ pub struct Denoiser {
     pub(super) pose_final: Linear,
     pub(super) history_token: Tensor,
     timestep_table: Tensor,
-    /// `W_ih·W_pose` of the LSTM's first layer and the pose embedding, for [`WindowPrefix`].
-    pose_into_lstm: Cached<Tensor>,
+    /// `W_ih·W_pose` of the LSTM's first layer and the pose embedding (no bias), for
+    /// [`WindowPrefix`].
+    pose_into_lstm: Cached<Linear>,
 }
 
 /// What all the sampling steps of one window share in the denoiser: the condition's and the
@@ -207,7 +208,7 @@ impl Denoiser {
         x_t: &Tensor,
         steps: &Tensor,
     ) -> Result<Tensor> {
-        let (t_len, b, _) = x_t.dims3()?;
+        let t_len = x_t.dim(0)?;
         let first = &self.lstm.layers[0];
         let isa = Isa::best();
         let e_t = self.step_embedding(steps, false)?.unsqueeze(0)?;
@@ -217,16 +218,17 @@ impl Denoiser {
         let fused = self.pose_into_lstm.get_or_make(
             |_| true,
             || {
-                first
+                let w = first
                     .w_ih
                     .matmul(self.pose_embedding.0.weight())
-                    .expect("W_ih·W_pose: the layers' shapes fit")
+                    .expect("W_ih·W_pose: the layers' shapes fit");
+                // its bias is in the prefix (b_pose) and the step token (b_ih + b_hh)
+                let rows = w.dim(0).expect("a matrix");
+                let zero = Tensor::zeros(rows, w.dtype(), w.device()).expect("a bias of zeros");
+                Linear(candle_nn::Linear::new(w, Some(zero)), PackCache::default())
             },
         );
-        let pose = x_t
-            .reshape((t_len * b, MOTION_DIM))?
-            .matmul(&fused.t()?)?
-            .reshape((t_len, b, ()))?;
+        let pose = fused.apply(x_t, false)?;
         let pre = Tensor::cat(
             &[
                 step_token,

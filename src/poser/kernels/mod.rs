@@ -66,7 +66,7 @@ impl Isa {
 
     /// Whether [`project`] has a kernel on this path (elsewhere candle's GEMM runs).
     pub fn projects(self) -> bool {
-        self == Isa::Avx512
+        self != Isa::Portable
     }
 
     pub fn name(self) -> &'static str {
@@ -271,7 +271,7 @@ impl Cached<Vec<u16>> {
     }
 }
 
-/// `y (rows × out) = x (rows × in) · Wᵀ + bias` with the AVX-512 kernel; only on a path that
+/// `y (rows × out) = x (rows × in) · Wᵀ + bias` with the AVX-512 or AVX2 kernel; only on a path that
 /// [`Isa::projects`].
 pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
     let rows = x.len() / w.inp.max(1);
@@ -279,11 +279,13 @@ pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
         x.len() == rows * w.inp && y.len() == rows * w.out && bias.len() == w.out,
         "projection: shapes"
     );
-    assert!(isa.projects(), "no projection kernel on {}", isa.name());
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: `Isa::Avx512` comes from `available()`, which checked the CPU.
-    unsafe {
-        x86::project_avx512(w, bias, x, y)
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::Avx512` and `Isa::Avx2` come from `available()`, which checked the CPU.
+        Isa::Avx512 => unsafe { x86::project_avx512(w, bias, x, y) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::project_avx2(w, bias, x, y) },
+        _ => panic!("no projection kernel on {}", isa.name()),
     }
 }
 

@@ -98,6 +98,80 @@ pub fn project_avx512(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32])
     }
 }
 
+/// Rows of `x` per register tile of [`project_avx2`]: 6 × 2 accumulators over half a packed
+/// block (16 outputs), the shape of a GEMM micro-kernel at this register width.
+const TILE_AVX2: usize = 6;
+
+/// `N` rows of x (starting at `x`, `k` apart) against half a packed block (`wb`: its first of
+/// 16 outputs, rows of the block `BLOCK` floats apart): the 16 results of each row, without bias.
+#[inline(always)]
+unsafe fn tile_avx2<const N: usize>(wb: *const f32, x: *const f32, k: usize) -> [[__m256; 2]; N] {
+    // SAFETY (caller): wb + kk·BLOCK holds 16 floats for kk < k and x holds N rows of k floats.
+    unsafe {
+        let mut acc = [[_mm256_setzero_ps(); 2]; N];
+        for kk in 0..k {
+            let p = wb.add(kk * super::BLOCK);
+            let wv = [_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8))];
+            for (t, row) in acc.iter_mut().enumerate() {
+                let xv = _mm256_set1_ps(*x.add(t * k + kk));
+                for (a, wv) in row.iter_mut().zip(&wv) {
+                    *a = _mm256_fmadd_ps(*wv, xv, *a);
+                }
+            }
+        }
+        acc
+    }
+}
+
+/// [`project_avx512`] at AVX2 width: each packed block as two halves of 16 outputs. The weights
+/// were packed once at load, where candle's GEMM packs them again on every call (a sixth of a
+/// 61-token denoiser step).
+#[target_feature(enable = "avx2,fma")]
+pub fn project_avx2(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
+    const HALF: usize = super::BLOCK / 2;
+    let (k, out) = (w.inp, w.out);
+    let rows = x.len() / k.max(1);
+    for b in 0..out.div_ceil(super::BLOCK) {
+        for half in 0..2 {
+            let first = b * super::BLOCK + half * HALF;
+            if first >= out {
+                break;
+            }
+            let cols = HALF.min(out - first);
+            let wb = w.data[b * k * super::BLOCK + half * HALF..].as_ptr();
+            let bb = &bias[first..][..cols];
+            let mut store = |r: usize, acc: &[__m256; 2]| {
+                let mut v = [0.0f32; HALF];
+                // SAFETY: two 8-float stores into a 16-float array.
+                unsafe {
+                    for (q, a) in acc.iter().enumerate() {
+                        _mm256_storeu_ps(v.as_mut_ptr().add(8 * q), *a);
+                    }
+                }
+                let dst = &mut y[r * out + first..][..cols];
+                for ((d, v), bv) in dst.iter_mut().zip(&v).zip(bb) {
+                    *d = v + bv;
+                }
+            };
+            let mut r = 0;
+            // SAFETY: rows r..r+N of x exist (r + N ≤ rows); the block holds k·BLOCK floats,
+            // so each of its k rows has 16 floats from the half's start.
+            while r + TILE_AVX2 <= rows {
+                let acc = unsafe { tile_avx2::<TILE_AVX2>(wb, x.as_ptr().add(r * k), k) };
+                for (t, a) in acc.iter().enumerate() {
+                    store(r + t, a);
+                }
+                r += TILE_AVX2;
+            }
+            while r < rows {
+                let acc = unsafe { tile_avx2::<1>(wb, x.as_ptr().add(r * k), k) };
+                store(r, &acc[0]);
+                r += 1;
+            }
+        }
+    }
+}
+
 #[target_feature(enable = "avx512f")]
 pub fn step_avx512(w: &[f32], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
     if !first {
