@@ -336,9 +336,17 @@ fn offline_drivers(
             lambda,
             ..poser.model.info.sampling.clone()
         };
-        let start = Instant::now();
-        poser.pose_sequence(frames, &s, Hooks::default())?;
-        let el = start.elapsed().as_secs_f64();
+        // a warm-up and the median of three: one pass over the demo is under a second, and a
+        // single pass swung by a third from run to run on a shared machine
+        let mut failed = None;
+        let el = time(3, || {
+            if let Err(e) = poser.pose_sequence(frames, &s, Hooks::default()) {
+                failed = Some(e);
+            }
+        });
+        if let Some(e) = failed {
+            return Err(e.into());
+        }
         push(
             &format!(
                 "offline {sampler}-{steps} {}",

@@ -32,8 +32,6 @@ use crate::signals::SensorFrame;
 use crate::signals::noise::UWB_PAIR_SIGMA;
 use crate::signals::normalize::root_relative;
 use glam::{Mat3, Vec3};
-use lanes::LANES;
-use rayon::prelude::*;
 
 mod lanes;
 
@@ -64,7 +62,7 @@ pub struct Guidance {
     smoothing: Vec<f32>,
     /// w_R, the weight of the orientation term.
     orientation_weight: f32,
-    /// The targets of each whole block of LANES frames, in the lane layout.
+    /// The targets of each block of `LANES` frames (a last, partial one too), in the lane layout.
     blocks: Vec<lanes::Block>,
     /// The unsmoothed gradient, reused across calls.
     scratch: std::sync::Mutex<Padded>,
@@ -339,37 +337,11 @@ impl Guidance {
             self.measured.len() * MOTION_DIM,
             "one x̂₀ row per frame"
         );
-        let isa = Isa::best();
-        // frames LANES at a time, one per SIMD lane; the last few one by one
-        let block = LANES * MOTION_DIM;
-        let one_block = |(b, (g, x)): (usize, (&mut [f32], &[f32]))| {
-            if x.len() == block {
-                self.frames(isa, b * LANES, x, g);
-            } else {
-                for (k, (g, x)) in g
-                    .chunks_mut(MOTION_DIM)
-                    .zip(x.chunks(MOTION_DIM))
-                    .enumerate()
-                {
-                    self.frame(b * LANES + k, x, Some(g));
-                }
-            }
-            g.iter_mut().for_each(|v| *v = -*v);
-        };
+        // on the calling thread: a second thread's hand-offs cost more than a window's frames
+        // (0.10-0.12 ms against 0.05 on one, 170 frames)
         let frame_gradients = |raw: &mut [f32]| {
-            // on one thread the pool's hand-off costs more than a window's frames
-            if rayon::current_num_threads() > 1 {
-                raw.par_chunks_mut(block)
-                    .zip(x0.par_chunks(block))
-                    .enumerate()
-                    .with_min_len(2)
-                    .for_each(one_block);
-            } else {
-                raw.chunks_mut(block)
-                    .zip(x0.chunks(block))
-                    .enumerate()
-                    .for_each(one_block);
-            }
+            self.frames(Isa::best(), x0, raw, None);
+            raw.iter_mut().for_each(|v| *v = -*v);
         };
         if self.smoothing.is_empty() {
             frame_gradients(out);

@@ -8,6 +8,7 @@ use crate::poser::rotations::rot6d_to_matrix;
 use crate::signals::synthesize;
 use candle_core::{D, Device, IndexOp, Result, Tensor, Var};
 use glam::Quat;
+use lanes::LANES;
 
 /// Settings with the gradient unsmoothed, so each frame's gradient is its own, and the plain
 /// distance term (the reference's loss).
@@ -238,6 +239,16 @@ fn noise_aware_weights_follow_the_noise_table_and_skip_held_samples() {
     }
 }
 
+/// `g` with every measured distance `by` metres longer (the lanes' targets made again).
+fn lengthened(g: Guidance, by: f32) -> Guidance {
+    let mut g = Guidance {
+        measured: g.measured.iter().map(|m| m.map(|d| d + by)).collect(),
+        ..g
+    };
+    g.blocks = lanes::Block::all(&g);
+    g
+}
+
 #[test]
 fn a_measured_distance_far_longer_than_the_pose_pulls_linearly() {
     let settings = SampleSettings {
@@ -246,15 +257,14 @@ fn a_measured_distance_far_longer_than_the_pose_pulls_linearly() {
     };
     let (aware, x0) = setup(2, 2, &settings);
     let (plain, _) = setup(2, 2, &unsmoothed(0.0));
-    let longer = |g: Guidance, by: f32| Guidance {
-        measured: g.measured.iter().map(|m| m.map(|d| d + by)).collect(),
-        ..g
-    };
     // past σ the loss grows linearly: from 0.5 m to 1 m it doubles, not quadruples
-    let (a1, a2) = (longer(aware, 0.5), longer(setup(2, 2, &settings).0, 1.0));
+    let (a1, a2) = (
+        lengthened(aware, 0.5),
+        lengthened(setup(2, 2, &settings).0, 1.0),
+    );
     let ratio = a2.loss(&x0) / a1.loss(&x0);
     assert!((1.8..2.2).contains(&ratio), "{ratio}");
-    let p = longer(plain, 1.0);
+    let p = lengthened(plain, 1.0);
     assert!(a2.loss(&x0) < 0.25 * p.loss(&x0));
     // and the reverse pass follows the linear branch
     let x = perturbed(&x0, 0.05, 9);
@@ -295,10 +305,7 @@ fn the_gradient_is_smoothed_over_time_as_the_smoothing_helper_does() {
 fn one_cm_too_long_everywhere_gives_the_notes_gradient_scale() {
     // L = 15/36 cm² when every pair is 1 cm long in every frame
     let (g, x0) = setup(5, 5, &unsmoothed(0.0));
-    let shorter = Guidance {
-        measured: g.measured.iter().map(|m| m.map(|d| d - 0.01)).collect(),
-        ..g
-    };
+    let shorter = lengthened(g, -0.01);
     let l = shorter.loss(&x0);
     assert!((l - 15.0 / 36.0).abs() < 1e-3, "{l}");
 }
@@ -342,33 +349,30 @@ fn frames_in_lanes_match_the_per_frame_pass_on_every_path() {
         noise_aware: true,
         ..unsmoothed(10.0)
     };
-    // masks that differ from lane to lane, and a measurement long enough to count as an outlier
-    let (g, x) = setup_with(2 * LANES, 170, &settings, |f| {
+    // masks that differ from lane to lane, a measurement long enough to count as an outlier, and
+    // a last group of three frames (run as a whole block whose other lanes weigh nothing)
+    let frames = 2 * LANES + 3;
+    let (g, x) = setup_with(frames, 170, &settings, |f| {
         f[3].uwb_valid[2] = false;
         f[9].uwb_valid[7] = false;
         f[5].imu_valid[1] = false;
         f[12].imu_valid[4] = false;
         f[6].dist[4] += 0.5;
+        f[17].uwb_valid[0] = false;
     });
     assert!(g.mask[3][2] == 0.0 && g.mask[9][7] == 0.0);
     assert!(!g.orientation_mask[5][1] && !g.orientation_mask[12][4]);
     let x = perturbed(&x, 0.3, 7);
     for isa in Isa::available() {
-        for n0 in [0, LANES] {
-            let rows = &x[n0 * MOTION_DIM..(n0 + LANES) * MOTION_DIM];
-            let mut got = vec![0.0; rows.len()];
-            let loss = g.frames(isa, n0, rows, &mut got);
-            for (l, (row, got)) in rows
-                .chunks(MOTION_DIM)
-                .zip(got.chunks(MOTION_DIM))
-                .enumerate()
-            {
-                let mut want = vec![0.0; MOTION_DIM];
-                let want_loss = g.frame(n0 + l, row, Some(&mut want));
-                // the same operations in the same order: the same numbers
-                assert_eq!(loss[l], want_loss, "{} frame {}", isa.name(), n0 + l);
-                assert_eq!(got, &want[..], "{} frame {}", isa.name(), n0 + l);
-            }
+        let mut got = vec![0.0; x.len()];
+        let mut loss = vec![0.0; frames];
+        g.frames(isa, &x, &mut got, Some(&mut loss));
+        for (n, (row, got)) in x.chunks(MOTION_DIM).zip(got.chunks(MOTION_DIM)).enumerate() {
+            let mut want = vec![0.0; MOTION_DIM];
+            let want_loss = g.frame(n, row, Some(&mut want));
+            // the same operations in the same order: the same numbers
+            assert_eq!(loss[n], want_loss, "{} frame {n}", isa.name());
+            assert_eq!(got, &want[..], "{} frame {n}", isa.name());
         }
     }
 }

@@ -248,9 +248,10 @@ pub(super) struct Block {
 }
 
 impl Block {
-    /// The blocks of every whole group of `LANES` frames of `g`.
+    /// The blocks of every group of `LANES` frames of `g`; the lanes of a last, partial group
+    /// that have no frame weigh nothing.
     pub(super) fn all(g: &Guidance) -> Vec<Block> {
-        (0..g.measured.len() / LANES)
+        (0..g.measured.len().div_ceil(LANES))
             .map(|b| Block::new(g, b * LANES))
             .collect()
     }
@@ -262,7 +263,7 @@ impl Block {
             orientations: [[[0.0; LANES]; 9]; ROOT_SENSOR],
             oriented: [[false; LANES]; ROOT_SENSOR],
         };
-        for l in 0..LANES {
+        for l in 0..LANES.min(g.measured.len() - n0) {
             let n = n0 + l;
             for k in 0..NUM_PAIRS {
                 block.weight[k][l] = g.mask[n][k];
@@ -320,35 +321,102 @@ impl<S: Simd> Targets<S> {
     }
 }
 
+/// The chain's arrays of one block, kept from block to block: each block writes the entries of
+/// the joints it reads before it reads them, so only the gradients' sums start again from zero
+/// (a fresh set of arrays a block was 40 KB of stores, a tenth of the pass).
+struct Chain<S: Simd> {
+    dec: [Decoded<S>; NUM_JOINTS],
+    g: [M<S>; NUM_JOINTS],
+    p: [V<S>; NUM_JOINTS],
+    dg: [M<S>; NUM_JOINTS],
+    dp: [V<S>; NUM_JOINTS],
+}
+
+impl<S: Simd> Chain<S> {
+    #[inline(always)]
+    fn new() -> Self {
+        Chain {
+            dec: [decode(V::zero(), V::zero()); NUM_JOINTS],
+            // the root's: at the origin with identity rotation, never written
+            g: [M::splat(Mat3::IDENTITY); NUM_JOINTS],
+            p: [V::zero(); NUM_JOINTS],
+            dg: [M::splat(Mat3::ZERO); NUM_JOINTS],
+            dp: [V::zero(); NUM_JOINTS],
+        }
+    }
+}
+
 impl Guidance {
-    /// The loss of frames `n0..n0 + LANES` at their x̂₀ rows `x` (LANES × 151) and `∂L/∂x` into
-    /// `grad` (the same layout), on the instruction-set path `isa`.
-    pub(super) fn frames(&self, isa: Isa, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
+    /// The loss of every frame at its x̂₀ rows `x` (frame-major rows of 151) into `loss` (one a
+    /// frame) and `∂L/∂x` into `grad` (the layout of `x`), `LANES` frames at a time on the
+    /// instruction-set path `isa`; a last group of fewer frames runs as a whole block whose
+    /// missing lanes repeat its last frame and weigh nothing.
+    pub(super) fn frames(&self, isa: Isa, x: &[f32], grad: &mut [f32], loss: Option<&mut [f32]>) {
+        assert!(
+            x.len() == self.measured.len() * MOTION_DIM && grad.len() == x.len(),
+            "lanes: shapes"
+        );
         #[cfg(target_arch = "x86_64")]
         if isa != Isa::Portable {
             // SAFETY: `isa` is a path `Isa::available` found, so the CPU has AVX2 and FMA.
-            return unsafe { self.frames_avx2(n0, x, grad) };
+            return unsafe { self.frames_avx2(x, grad, loss) };
         }
         let _ = isa;
-        self.frames_in::<Lanes>(n0, x, grad)
+        self.frames_on::<Lanes>(x, grad, loss)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    fn frames_avx2(&self, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
-        self.frames_in::<simd::Avx2>(n0, x, grad)
+    fn frames_avx2(&self, x: &[f32], grad: &mut [f32], loss: Option<&mut [f32]>) {
+        self.frames_on::<simd::Avx2>(x, grad, loss)
     }
 
     #[inline(always)]
-    fn frames_in<S: Simd>(&self, n0: usize, x: &[f32], grad: &mut [f32]) -> [f32; LANES] {
+    fn frames_on<S: Simd>(&self, x: &[f32], grad: &mut [f32], mut loss: Option<&mut [f32]>) {
+        let mut chain = Chain::<S>::new();
+        let block = LANES * MOTION_DIM;
+        for (b, (x, grad)) in x.chunks(block).zip(grad.chunks_mut(block)).enumerate() {
+            let n = b * LANES;
+            let frames = x.len() / MOTION_DIM;
+            let l = if frames == LANES {
+                self.frames_in(&mut chain, n, x, grad)
+            } else {
+                let (mut xs, mut gs) = ([0.0f32; LANES * MOTION_DIM], [0.0f32; LANES * MOTION_DIM]);
+                let last = &x[x.len() - MOTION_DIM..];
+                for (l, row) in xs.chunks_exact_mut(MOTION_DIM).enumerate() {
+                    row.copy_from_slice(
+                        x.get(l * MOTION_DIM..(l + 1) * MOTION_DIM).unwrap_or(last),
+                    );
+                }
+                let l = self.frames_in(&mut chain, n, &xs, &mut gs);
+                grad.copy_from_slice(&gs[..grad.len()]);
+                l
+            };
+            if let Some(loss) = loss.as_deref_mut() {
+                loss[b * LANES..][..frames].copy_from_slice(&l[..frames]);
+            }
+        }
+    }
+
+    /// One block of `LANES` frames from `n0` (a multiple of `LANES`): their losses, and
+    /// `∂L/∂x` into `grad`.
+    #[inline(always)]
+    fn frames_in<S: Simd>(
+        &self,
+        chain: &mut Chain<S>,
+        n0: usize,
+        x: &[f32],
+        grad: &mut [f32],
+    ) -> [f32; LANES] {
         assert!(x.len() == LANES * MOTION_DIM && grad.len() == x.len());
-        assert!(n0 % LANES == 0, "a block starts at a multiple of LANES");
         let target = Targets::<S>::load(&self.blocks[n0 / LANES]);
         let tw = self.full_window as f32;
         // forward: the chain from the root at the origin with identity rotation
-        let mut dec = [decode(V::zero(), V::zero()); NUM_JOINTS];
-        let mut g = [M::splat(Mat3::IDENTITY); NUM_JOINTS];
-        let mut p = [V::zero(); NUM_JOINTS];
+        let Chain { dec, g, p, dg, dp } = chain;
+        for &j in &self.needed {
+            dg[j] = M::splat(Mat3::ZERO);
+            dp[j] = V::zero();
+        }
         for &j in &self.needed[1..] {
             let par = PARENTS[j].expect("non-root");
             let d = decode(gather3(x, 6 * j), gather3(x, 6 * j + 3));
@@ -381,7 +449,6 @@ impl Guidance {
             d_site[i] = d_site[i].add(delta.scale(gd));
             d_site[j] = d_site[j].sub(delta.scale(gd));
         }
-        let mut dg = [M::splat(Mat3::ZERO); NUM_JOINTS];
         let wo = self.orientation_weight / tw;
         if wo != 0.0 {
             for s in 0..ROOT_SENSOR {
@@ -396,7 +463,6 @@ impl Guidance {
             }
         }
         // reverse: sites → joints → up the chain → each joint's 6D
-        let mut dp = [V::zero(); NUM_JOINTS];
         for (s, terms) in self.sites.iter().enumerate() {
             for &(j, w, off) in terms {
                 let wd = d_site[s].scale(S::splat(w));
