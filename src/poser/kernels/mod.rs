@@ -196,19 +196,25 @@ pub struct Packed {
 pub const BLOCK: usize = 32;
 
 impl Packed {
+    /// `w` (out × in, row-major) packed.
     pub fn new(w: &[f32], out: usize, inp: usize) -> Packed {
         assert_eq!(w.len(), out * inp, "packed weights: shape");
+        Packed::from_fn(out, inp, |o, i| w[o * inp + i])
+    }
+
+    /// The matrix whose element (o, i) is `w(o, i)` packed: a strided or transposed view
+    /// packs without a copy first.
+    pub fn from_fn(out: usize, inp: usize, w: impl Fn(usize, usize) -> f32) -> Packed {
         let blocks = out.div_ceil(BLOCK);
         let mut data = vec![0.0f32; blocks * inp * BLOCK];
         for b in 0..blocks {
             let rows = BLOCK.min(out - b * BLOCK);
-            let src = &w[b * BLOCK * inp..][..rows * inp];
             for (k, dst) in data[b * inp * BLOCK..][..inp * BLOCK]
                 .chunks_exact_mut(BLOCK)
                 .enumerate()
             {
                 for (i, d) in dst[..rows].iter_mut().enumerate() {
-                    *d = src[i * inp + k];
+                    *d = w(b * BLOCK + i, k);
                 }
             }
         }
@@ -274,9 +280,19 @@ impl Cached<Vec<u16>> {
 /// `y (rows × out) = x (rows × in) · Wᵀ + bias` with the AVX-512 or AVX2 kernel; only on a path that
 /// [`Isa::projects`].
 pub fn project(isa: Isa, w: &Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
+    assert!(bias.len() == w.out, "projection: bias");
+    project_on(isa, w, Some(bias), x, y)
+}
+
+/// `y += x · Wᵀ`, as [`project`] without a bias.
+pub fn project_add(isa: Isa, w: &Packed, x: &[f32], y: &mut [f32]) {
+    project_on(isa, w, None, x, y)
+}
+
+fn project_on(isa: Isa, w: &Packed, bias: Option<&[f32]>, x: &[f32], y: &mut [f32]) {
     let rows = x.len() / w.inp.max(1);
     assert!(
-        x.len() == rows * w.inp && y.len() == rows * w.out && bias.len() == w.out,
+        x.len() == rows * w.inp && y.len() == rows * w.out,
         "projection: shapes"
     );
     match isa {

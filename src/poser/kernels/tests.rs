@@ -4,29 +4,39 @@ use super::*;
 
 #[test]
 fn the_projection_kernel_matches_a_plain_product() {
-    // 70 outputs (a padded block), 9 inputs, 13 rows (a partial tile)
-    let (out, inp, rows) = (70usize, 9usize, 13usize);
+    // 70 outputs (a padded block), 9 inputs, every row count through two tiles and a tail
+    let (out, inp) = (70usize, 9usize);
     let w: Vec<f32> = (0..out * inp)
         .map(|i| ((i * 31 % 97) as f32 - 48.0) / 50.0)
         .collect();
-    let x: Vec<f32> = (0..rows * inp)
-        .map(|i| ((i * 17 % 23) as f32 - 11.0) / 7.0)
-        .collect();
     let bias: Vec<f32> = (0..out).map(|i| i as f32 / 10.0).collect();
-    let packed = Packed::new(&w, out, inp);
-    for isa in Isa::available() {
-        if !isa.projects() {
-            continue;
-        }
-        let mut y = vec![f32::NAN; rows * out];
-        project(isa, &packed, &bias, &x, &mut y);
-        for r in 0..rows {
-            for o in 0..out {
-                let want: f32 = bias[o]
-                    + (0..inp)
-                        .map(|k| x[r * inp + k] * w[o * inp + k])
-                        .sum::<f32>();
-                assert!((y[r * out + o] - want).abs() < 1e-5, "{isa:?} ({r}, {o})");
+    // packed from its transpose's view: the same matrix
+    let wt: Vec<f32> = (0..inp * out)
+        .map(|i| w[(i % out) * inp + i / out])
+        .collect();
+    let packed = Packed::from_fn(out, inp, |o, i| wt[i * out + o]);
+    for rows in 1..=25usize {
+        let x: Vec<f32> = (0..rows * inp)
+            .map(|i| ((i * 17 % 23) as f32 - 11.0) / 7.0)
+            .collect();
+        let product =
+            |r: usize, o: usize| -> f32 { (0..inp).map(|k| x[r * inp + k] * w[o * inp + k]).sum() };
+        for isa in Isa::available().into_iter().filter(|isa| isa.projects()) {
+            let mut y = vec![f32::NAN; rows * out];
+            project(isa, &packed, &bias, &x, &mut y);
+            // and added to what is there
+            let mut sum: Vec<f32> = (0..rows * out).map(|i| i as f32).collect();
+            project_add(isa, &packed, &x, &mut sum);
+            for r in 0..rows {
+                for o in 0..out {
+                    let (got, want) = (y[r * out + o], bias[o] + product(r, o));
+                    assert!((got - want).abs() < 1e-5, "{isa:?} {rows} rows ({r}, {o})");
+                    let (got, want) = (sum[r * out + o], (r * out + o) as f32 + product(r, o));
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "{isa:?} {rows} rows, added ({r}, {o})"
+                    );
+                }
             }
         }
     }

@@ -60,14 +60,16 @@ unsafe fn tile<const N: usize>(wb: *const f32, x: *const f32, k: usize) -> [[__m
     }
 }
 
+/// `y = x·Wᵀ + bias`, or `y += x·Wᵀ` without one, for [`super::project`].
 #[target_feature(enable = "avx512f")]
-pub fn project_avx512(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
+pub fn project_avx512(w: &super::Packed, bias: Option<&[f32]>, x: &[f32], y: &mut [f32]) {
     let (k, out) = (w.inp, w.out);
     let rows = x.len() / k.max(1);
     for b in 0..out.div_ceil(super::BLOCK) {
         let wb = w.data[b * k * super::BLOCK..][..k * super::BLOCK].as_ptr();
         let cols = super::BLOCK.min(out - b * super::BLOCK);
-        let bb = &bias[b * super::BLOCK..][..cols];
+        let bb = bias.map(|bias| &bias[b * super::BLOCK..][..cols]);
+        let y = &mut *y;
         let mut store = |r: usize, acc: &[__m512; 2]| {
             let mut v = [0.0f32; super::BLOCK];
             // SAFETY: two 16-float stores into a 32-float array.
@@ -76,24 +78,58 @@ pub fn project_avx512(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32])
                     _mm512_storeu_ps(v.as_mut_ptr().add(16 * q), *a);
                 }
             }
-            let dst = &mut y[r * out + b * super::BLOCK..][..cols];
-            for ((d, v), bv) in dst.iter_mut().zip(&v).zip(bb) {
-                *d = v + bv;
+            store_row(&mut y[r * out + b * super::BLOCK..][..cols], &v, bb);
+        };
+        // rows r..r + n as one tile: the rows past the last whole tile too, since one row at a
+        // time keeps two accumulators, a quarter of what hides the FMA's latency
+        // SAFETY: rows r..r+n of x exist (r + n ≤ rows) and the block holds k·32 floats.
+        let mut rows_from = |r: usize, n: usize| {
+            macro_rules! run {
+                ($n:literal) => {{
+                    let acc = unsafe { tile::<$n>(wb, x.as_ptr().add(r * k), k) };
+                    for (t, a) in acc.iter().enumerate() {
+                        store(r + t, a);
+                    }
+                }};
+            }
+            match n {
+                12 => run!(12),
+                1 => run!(1),
+                2 => run!(2),
+                3 => run!(3),
+                4 => run!(4),
+                5 => run!(5),
+                6 => run!(6),
+                7 => run!(7),
+                8 => run!(8),
+                9 => run!(9),
+                10 => run!(10),
+                11 => run!(11),
+                _ => unreachable!("at most a tile of rows"),
             }
         };
         let mut r = 0;
-        // SAFETY: rows r..r+N of x exist (r + N ≤ rows) and the block holds k·32 floats.
-        while r + TILE <= rows {
-            let acc = unsafe { tile::<TILE>(wb, x.as_ptr().add(r * k), k) };
-            for (t, a) in acc.iter().enumerate() {
-                store(r + t, a);
-            }
-            r += TILE;
-        }
         while r < rows {
-            let acc = unsafe { tile::<1>(wb, x.as_ptr().add(r * k), k) };
-            store(r, &acc[0]);
-            r += 1;
+            let n = TILE.min(rows - r);
+            rows_from(r, n);
+            r += n;
+        }
+    }
+}
+
+/// One row of a block's results into `dst`: plus the bias, or added to what is there.
+#[inline(always)]
+fn store_row(dst: &mut [f32], v: &[f32], bias: Option<&[f32]>) {
+    match bias {
+        Some(bias) => {
+            for ((d, v), b) in dst.iter_mut().zip(v).zip(bias) {
+                *d = v + b;
+            }
+        }
+        None => {
+            for (d, v) in dst.iter_mut().zip(v) {
+                *d += v;
+            }
         }
     }
 }
@@ -101,6 +137,9 @@ pub fn project_avx512(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32])
 /// Rows of `x` per register tile of [`project_avx2`]: 6 × 2 accumulators over half a packed
 /// block (16 outputs), the shape of a GEMM micro-kernel at this register width.
 const TILE_AVX2: usize = 6;
+
+// the projections' tile matches name each row count up to these
+const _: () = assert!(TILE == 12 && TILE_AVX2 == 6);
 
 /// `N` rows of x (starting at `x`, `k` apart) against half a packed block (`wb`: its first of
 /// 16 outputs, rows of the block `BLOCK` floats apart): the 16 results of each row, without bias.
@@ -127,7 +166,7 @@ unsafe fn tile_avx2<const N: usize>(wb: *const f32, x: *const f32, k: usize) -> 
 /// were packed once at load, where candle's GEMM packs them again on every call (a sixth of a
 /// 61-token denoiser step).
 #[target_feature(enable = "avx2,fma")]
-pub fn project_avx2(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
+pub fn project_avx2(w: &super::Packed, bias: Option<&[f32]>, x: &[f32], y: &mut [f32]) {
     const HALF: usize = super::BLOCK / 2;
     let (k, out) = (w.inp, w.out);
     let rows = x.len() / k.max(1);
@@ -139,7 +178,8 @@ pub fn project_avx2(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
             }
             let cols = HALF.min(out - first);
             let wb = w.data[b * k * super::BLOCK + half * HALF..].as_ptr();
-            let bb = &bias[first..][..cols];
+            let bb = bias.map(|bias| &bias[first..][..cols]);
+            let y = &mut *y;
             let mut store = |r: usize, acc: &[__m256; 2]| {
                 let mut v = [0.0f32; HALF];
                 // SAFETY: two 8-float stores into a 16-float array.
@@ -148,25 +188,34 @@ pub fn project_avx2(w: &super::Packed, bias: &[f32], x: &[f32], y: &mut [f32]) {
                         _mm256_storeu_ps(v.as_mut_ptr().add(8 * q), *a);
                     }
                 }
-                let dst = &mut y[r * out + first..][..cols];
-                for ((d, v), bv) in dst.iter_mut().zip(&v).zip(bb) {
-                    *d = v + bv;
+                store_row(&mut y[r * out + first..][..cols], &v, bb);
+            };
+            // SAFETY: rows r..r+n of x exist (r + n ≤ rows); the block holds k·BLOCK floats,
+            // so each of its k rows has 16 floats from the half's start.
+            let mut rows_from = |r: usize, n: usize| {
+                macro_rules! run {
+                    ($n:literal) => {{
+                        let acc = unsafe { tile_avx2::<$n>(wb, x.as_ptr().add(r * k), k) };
+                        for (t, a) in acc.iter().enumerate() {
+                            store(r + t, a);
+                        }
+                    }};
+                }
+                match n {
+                    6 => run!(6),
+                    1 => run!(1),
+                    2 => run!(2),
+                    3 => run!(3),
+                    4 => run!(4),
+                    5 => run!(5),
+                    _ => unreachable!("at most a tile of rows"),
                 }
             };
             let mut r = 0;
-            // SAFETY: rows r..r+N of x exist (r + N ≤ rows); the block holds k·BLOCK floats,
-            // so each of its k rows has 16 floats from the half's start.
-            while r + TILE_AVX2 <= rows {
-                let acc = unsafe { tile_avx2::<TILE_AVX2>(wb, x.as_ptr().add(r * k), k) };
-                for (t, a) in acc.iter().enumerate() {
-                    store(r + t, a);
-                }
-                r += TILE_AVX2;
-            }
             while r < rows {
-                let acc = unsafe { tile_avx2::<1>(wb, x.as_ptr().add(r * k), k) };
-                store(r, &acc[0]);
-                r += 1;
+                let n = TILE_AVX2.min(rows - r);
+                rows_from(r, n);
+                r += n;
             }
         }
     }

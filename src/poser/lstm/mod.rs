@@ -279,8 +279,17 @@ mod tests {
 
     #[test]
     fn fused_forward_and_backward_match_plain_ops() -> Result<()> {
+        // three threads: 20 rows run as three parts of the batch, 9 as two, 3 as one
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .expect("a pool");
+        pool.install(fused_matches_plain)
+    }
+
+    fn fused_matches_plain() -> Result<()> {
         let dev = Device::Cpu;
-        for (b, isa) in [3usize, 9]
+        for (b, isa) in [3usize, 9, 20]
             .into_iter()
             .flat_map(|b| Isa::available().into_iter().map(move |isa| (b, isa)))
         {

@@ -6,17 +6,50 @@
 //! into, nor copied, which for the compact denoiser is 52 MB a layer each way.
 
 use super::{contiguous, with_data};
-use crate::poser::kernels::{Isa, sigmoid, tanh};
+use crate::poser::kernels::{Isa, Packed, project, project_add, sigmoid, tanh};
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-fn gemm_parallelism(work: usize) -> gemm::Parallelism {
+/// A GEMM inside one thread's part of the batch.
+const NONE: gemm::Parallelism = gemm::Parallelism::None;
+
+/// A GEMM over every row of a layer: split across the pool's threads where it is worth it.
+fn shared(work: usize) -> gemm::Parallelism {
     let threads = rayon::current_num_threads();
     if threads > 1 && work > 1 << 20 {
         gemm::Parallelism::Rayon(threads)
     } else {
         gemm::Parallelism::None
     }
+}
+
+/// The rows of the batch each thread takes through every step of the recurrence: the sequences
+/// are independent, so the threads never wait for one another inside a layer (a GEMM per step
+/// split across them, then the gate math, waited twice a step, 200 steps a window).
+fn batch_parts(batch: usize) -> Vec<std::ops::Range<usize>> {
+    let n = rayon::current_num_threads()
+        .min(batch.div_ceil(ROWS_PER_JOB))
+        .max(1);
+    (0..n).map(|p| p * batch / n..(p + 1) * batch / n).collect()
+}
+
+/// A (T, B, `width`) array as each part's rows, step by step: `out[part][t]`.
+fn per_part<'a>(
+    data: &'a mut [f32],
+    width: usize,
+    batch: usize,
+    parts: &[std::ops::Range<usize>],
+) -> Vec<Vec<&'a mut [f32]>> {
+    let mut out: Vec<Vec<&mut [f32]>> = parts.iter().map(|_| Vec::new()).collect();
+    for step in data.chunks_exact_mut(batch * width) {
+        let mut rest = step;
+        for (part, rows) in out.iter_mut().zip(parts) {
+            let (mine, tail) = rest.split_at_mut(rows.len() * width);
+            part.push(mine);
+            rest = tail;
+        }
+    }
+    out
 }
 
 /// Row-major view of a matrix for [`gemm_into`]: element (r, c) at `ptr[r·rs + c·cs]`.
@@ -35,6 +68,9 @@ impl<'a> Mat<'a> {
             cs: 1,
         }
     }
+    fn at(&self, r: usize, c: usize) -> f32 {
+        self.data[r * self.rs as usize + c * self.cs as usize]
+    }
     fn t(self) -> Self {
         Mat {
             data: self.data,
@@ -44,8 +80,15 @@ impl<'a> Mat<'a> {
     }
 }
 
-/// `dst (m×n, row-major) = [dst +] a (m×k) · b (k×n)`.
-fn gemm_into(dst: &mut [f32], a: Mat, b: Mat, m: usize, n: usize, k: usize, accumulate: bool) {
+/// `dst (m×n, row-major) = [dst +] a (m×k) · b (k×n)`, on `par`'s threads.
+fn gemm_into(
+    dst: &mut [f32],
+    a: Mat,
+    b: Mat,
+    (m, n, k): (usize, usize, usize),
+    accumulate: bool,
+    par: gemm::Parallelism,
+) {
     assert!(dst.len() >= m * n);
     let reach = |x: Mat, r: usize, c: usize| {
         (r.saturating_sub(1) as isize * x.rs + c.saturating_sub(1) as isize * x.cs) as usize
@@ -72,7 +115,7 @@ fn gemm_into(dst: &mut [f32], a: Mat, b: Mat, m: usize, n: usize, k: usize, accu
             false,
             false,
             false,
-            gemm_parallelism(m * n * k),
+            par,
         )
     }
 }
@@ -278,32 +321,60 @@ impl CustomOp3 for Recurrence {
         // pre-activations x·W_ihᵀ + b, turned into activations in place
         let mut gates = vec![0.0f32; rows * g4];
         let w_ih = Mat::rows(w_ih, inp).t();
-        gemm_into(&mut gates, Mat::rows(x, inp), w_ih, rows, g4, inp, false);
+        let all = (rows, g4, inp);
+        gemm_into(
+            &mut gates,
+            Mat::rows(x, inp),
+            w_ih,
+            all,
+            false,
+            shared(rows * g4 * inp),
+        );
         for row in gates.chunks_exact_mut(g4) {
             for (g, w) in row.iter_mut().zip(wb.chunks_exact(hid + 1)) {
                 *g += w[hid];
             }
         }
-        for t in 0..t_len {
-            let (h_done, h_rest) = h.split_at_mut(t * b * hid);
-            let g = &mut gates[t * b * g4..][..b * g4];
-            if t > 0 {
-                let h_prev = &h_done[(t - 1) * b * hid..];
-                gemm_into(g, Mat::rows(h_prev, hid), w_hh.t(), b, g4, hid, true);
-            }
-            let (c_done, c_rest) = c.split_at_mut(t * b * hid);
-            let c_prev: Option<&[f32]> = (t > 0).then(|| &c_done[(t - 1) * b * hid..]);
-            h_rest[..b * hid]
-                .par_chunks_mut(hid)
-                .zip(c_rest[..b * hid].par_chunks_mut(hid))
-                .zip(g.par_chunks_mut(g4))
-                .enumerate()
-                .with_min_len(ROWS_PER_JOB)
-                .for_each(|(i, ((hr, cr), gr))| {
-                    let c_prev = c_prev.map(|p| &p[i * hid..][..hid]);
-                    cell_forward(self.isa, gr, c_prev, cr, hr);
-                });
-        }
+        // W_hh packed once for the projection kernel (a GEMM call packs it again each step)
+        let packed = self
+            .isa
+            .projects()
+            .then(|| Packed::from_fn(g4, hid, |o, i| w_hh.at(o, i)));
+        let parts = batch_parts(b);
+        let gates_of = per_part(&mut gates, g4, b, &parts);
+        let h_of = per_part(&mut h, hid, b, &parts);
+        let c_of = per_part(&mut c, hid, b, &parts);
+        let isa = self.isa;
+        gates_of
+            .into_par_iter()
+            .zip(h_of)
+            .zip(c_of)
+            .for_each(|((mut gates, mut h), mut c)| {
+                for t in 0..t_len {
+                    let (h_done, h_rest) = h.split_at_mut(t);
+                    let (c_done, c_rest) = c.split_at_mut(t);
+                    let (g, h_now, c_now) = (&mut *gates[t], &mut *h_rest[0], &mut *c_rest[0]);
+                    let n = h_now.len() / hid;
+                    let c_prev = c_done.last().map(|p| &**p);
+                    if let Some(h_prev) = h_done.last() {
+                        match &packed {
+                            Some(p) => project_add(isa, p, h_prev, g),
+                            None => {
+                                let shape = (n, g4, hid);
+                                gemm_into(g, Mat::rows(h_prev, hid), w_hh.t(), shape, true, NONE);
+                            }
+                        }
+                    }
+                    for (i, ((gr, hr), cr)) in g
+                        .chunks_exact_mut(g4)
+                        .zip(h_now.chunks_exact_mut(hid))
+                        .zip(c_now.chunks_exact_mut(hid))
+                        .enumerate()
+                    {
+                        cell_forward(isa, gr, c_prev.map(|p| &p[i * hid..][..hid]), cr, hr);
+                    }
+                }
+            });
         *self.saved.lock().expect("lstm state") = Saved { c, gates };
         Ok((CpuStorage::F32(h), Shape::from((t_len, b, hid))))
     }
@@ -331,28 +402,56 @@ impl CustomOp3 for Recurrence {
                 rs: hid as isize + 1,
                 cs: 1,
             };
+            // W_hhᵀ packed once for the projection kernel: ∂h_{t−1} = ∂gates_t · W_hh
+            let packed = self
+                .isa
+                .projects()
+                .then(|| Packed::from_fn(hid, g4, |o, i| w.at(i, o)));
+            let no_bias = vec![0.0f32; hid];
             with_data(grad_res, |grad| {
-                let mut dh_next = vec![0.0f32; b * hid];
-                let mut dc_next = vec![0.0f32; b * hid];
-                for t in (0..t_len).rev() {
-                    let dg = &mut dgates[t * b * g4..][..b * g4];
-                    dg.par_chunks_mut(g4)
-                        .zip(dh_next.par_chunks_mut(hid))
-                        .zip(dc_next.par_chunks_mut(hid))
-                        .enumerate()
-                        .with_min_len(ROWS_PER_JOB)
-                        .for_each(|(i, ((dgi, dh_n), dc_n))| {
-                            let base = (t * b + i) * hid;
-                            let cell = CellState {
-                                gates: &gates[(t * b + i) * g4..][..g4],
-                                c: &c[base..][..hid],
-                                c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
-                            };
-                            cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
-                        });
-                    // ∂h_{t−1} = ∂gates_t · W_hh   (B×4H)·(4H×H)
-                    gemm_into(&mut dh_next, Mat::rows(dg, g4), w, b, hid, g4, false);
-                }
+                let parts = batch_parts(b);
+                let dgates_of = per_part(&mut dgates, g4, b, &parts);
+                dgates_of
+                    .into_par_iter()
+                    .zip(parts.par_iter())
+                    .for_each(|(mut dgates, rows)| {
+                        let mut dh_next = vec![0.0f32; rows.len() * hid];
+                        let mut dc_next = vec![0.0f32; rows.len() * hid];
+                        for t in (0..t_len).rev() {
+                            let dg = &mut *dgates[t];
+                            for ((i, dgi), (dh_n, dc_n)) in
+                                rows.clone().zip(dg.chunks_exact_mut(g4)).zip(
+                                    dh_next
+                                        .chunks_exact_mut(hid)
+                                        .zip(dc_next.chunks_exact_mut(hid)),
+                                )
+                            {
+                                let base = (t * b + i) * hid;
+                                let cell = CellState {
+                                    gates: &gates[(t * b + i) * g4..][..g4],
+                                    c: &c[base..][..hid],
+                                    c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
+                                };
+                                cell_backward(
+                                    self.isa,
+                                    &cell,
+                                    &grad[base..][..hid],
+                                    dh_n,
+                                    dc_n,
+                                    dgi,
+                                );
+                            }
+                            // ∂h_{t−1} = ∂gates_t · W_hh   (rows×4H)·(4H×H)
+                            match &packed {
+                                Some(p) => project(self.isa, p, &no_bias, dg, &mut dh_next),
+                                None => {
+                                    let shape = (rows.len(), hid, g4);
+                                    let dg = Mat::rows(dg, g4);
+                                    gemm_into(&mut dh_next, dg, w, shape, false, NONE);
+                                }
+                            }
+                        }
+                    });
                 Ok(())
             })
         })?;
@@ -364,10 +463,9 @@ impl CustomOp3 for Recurrence {
                     &mut dw,
                     Mat::rows(&dgates[b * g4..], g4).t(),
                     Mat::rows(&h[..n * hid], hid),
-                    g4,
-                    hid,
-                    n,
+                    (g4, hid, n),
                     false,
+                    shared(g4 * hid * n),
                 );
                 Ok(())
             })?;
@@ -392,11 +490,27 @@ impl CustomOp3 for Recurrence {
         let mut dw_ih = vec![0.0f32; g4 * inp];
         let dg = Mat::rows(&dgates, g4);
         with_data(w_ih, |w| {
-            gemm_into(&mut dx, dg, Mat::rows(w, inp), rows, inp, g4, false);
+            let shape = (rows, inp, g4);
+            gemm_into(
+                &mut dx,
+                dg,
+                Mat::rows(w, inp),
+                shape,
+                false,
+                shared(rows * inp * g4),
+            );
             Ok(())
         })?;
         with_data(x, |xv| {
-            gemm_into(&mut dw_ih, dg.t(), Mat::rows(xv, inp), g4, inp, rows, false);
+            let shape = (g4, inp, rows);
+            gemm_into(
+                &mut dw_ih,
+                dg.t(),
+                Mat::rows(xv, inp),
+                shape,
+                false,
+                shared(g4 * inp * rows),
+            );
             Ok(())
         })?;
         let dev = Device::Cpu;
