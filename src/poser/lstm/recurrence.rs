@@ -280,6 +280,64 @@ mod x86 {
 /// Batch rows per parallel job of the gate math: fewer are not worth a hand-off.
 const ROWS_PER_JOB: usize = 8;
 
+impl Recurrence {
+    /// BPTT through the time loop: `∂L/∂gates` (T, B, 4H) from the output's gradient `grad`
+    /// (T, B, H), `[W_hh | b]` as `wb` and the forward pass's `saved` state; each thread takes
+    /// its rows of the batch through every step, as forward.
+    fn gates_backward(&self, saved: &Saved, wb: &[f32], grad: &[f32], t_len: usize) -> Vec<f32> {
+        let (hid, b) = (self.hidden, self.batch);
+        let g4 = 4 * hid;
+        let (c, gates) = (&saved.c, &saved.gates);
+        let w = Mat {
+            data: wb,
+            rs: hid as isize + 1,
+            cs: 1,
+        };
+        // W_hhᵀ packed once for the projection kernel: ∂h_{t−1} = ∂gates_t · W_hh
+        let packed = self
+            .isa
+            .projects()
+            .then(|| Packed::from_fn(hid, g4, |o, i| w.at(i, o)));
+        let no_bias = vec![0.0f32; hid];
+        let mut dgates = vec![0.0f32; t_len * b * g4];
+        let parts = batch_parts(b);
+        let dgates_of = per_part(&mut dgates, g4, b, &parts);
+        dgates_of
+            .into_par_iter()
+            .zip(parts.par_iter())
+            .for_each(|(mut dgates, rows)| {
+                let mut dh_next = vec![0.0f32; rows.len() * hid];
+                let mut dc_next = vec![0.0f32; rows.len() * hid];
+                for t in (0..t_len).rev() {
+                    let dg = &mut *dgates[t];
+                    let next = dh_next
+                        .chunks_exact_mut(hid)
+                        .zip(dc_next.chunks_exact_mut(hid));
+                    for ((i, dgi), (dh_n, dc_n)) in
+                        rows.clone().zip(dg.chunks_exact_mut(g4)).zip(next)
+                    {
+                        let base = (t * b + i) * hid;
+                        let cell = CellState {
+                            gates: &gates[(t * b + i) * g4..][..g4],
+                            c: &c[base..][..hid],
+                            c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
+                        };
+                        cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
+                    }
+                    // ∂h_{t−1} = ∂gates_t · W_hh   (rows×4H)·(4H×H)
+                    match &packed {
+                        Some(p) => project(self.isa, p, &no_bias, dg, &mut dh_next),
+                        None => {
+                            let shape = (rows.len(), hid, g4);
+                            gemm_into(&mut dh_next, Mat::rows(dg, g4), w, shape, false, NONE);
+                        }
+                    }
+                }
+            });
+        dgates
+    }
+}
+
 impl CustomOp3 for Recurrence {
     fn name(&self) -> &'static str {
         "lstm-recurrence"
@@ -390,71 +448,15 @@ impl CustomOp3 for Recurrence {
         let (t_len, b, hid) = res.dims3()?;
         let g4 = 4 * hid;
         let saved = self.saved.lock().expect("lstm state");
-        let (c, gates) = (&saved.c, &saved.gates);
-        if c.len() != t_len * b * hid {
+        if saved.c.len() != t_len * b * hid {
             candle_core::bail!("lstm recurrence: backward without a saved forward pass");
         }
-        let mut dgates = vec![0.0f32; t_len * b * g4];
-        let mut dw = vec![0.0f32; g4 * hid];
-        with_data(w_and_bias, |wb| {
-            let w = Mat {
-                data: wb,
-                rs: hid as isize + 1,
-                cs: 1,
-            };
-            // W_hhᵀ packed once for the projection kernel: ∂h_{t−1} = ∂gates_t · W_hh
-            let packed = self
-                .isa
-                .projects()
-                .then(|| Packed::from_fn(hid, g4, |o, i| w.at(i, o)));
-            let no_bias = vec![0.0f32; hid];
+        let dgates = with_data(w_and_bias, |wb| {
             with_data(grad_res, |grad| {
-                let parts = batch_parts(b);
-                let dgates_of = per_part(&mut dgates, g4, b, &parts);
-                dgates_of
-                    .into_par_iter()
-                    .zip(parts.par_iter())
-                    .for_each(|(mut dgates, rows)| {
-                        let mut dh_next = vec![0.0f32; rows.len() * hid];
-                        let mut dc_next = vec![0.0f32; rows.len() * hid];
-                        for t in (0..t_len).rev() {
-                            let dg = &mut *dgates[t];
-                            for ((i, dgi), (dh_n, dc_n)) in
-                                rows.clone().zip(dg.chunks_exact_mut(g4)).zip(
-                                    dh_next
-                                        .chunks_exact_mut(hid)
-                                        .zip(dc_next.chunks_exact_mut(hid)),
-                                )
-                            {
-                                let base = (t * b + i) * hid;
-                                let cell = CellState {
-                                    gates: &gates[(t * b + i) * g4..][..g4],
-                                    c: &c[base..][..hid],
-                                    c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
-                                };
-                                cell_backward(
-                                    self.isa,
-                                    &cell,
-                                    &grad[base..][..hid],
-                                    dh_n,
-                                    dc_n,
-                                    dgi,
-                                );
-                            }
-                            // ∂h_{t−1} = ∂gates_t · W_hh   (rows×4H)·(4H×H)
-                            match &packed {
-                                Some(p) => project(self.isa, p, &no_bias, dg, &mut dh_next),
-                                None => {
-                                    let shape = (rows.len(), hid, g4);
-                                    let dg = Mat::rows(dg, g4);
-                                    gemm_into(&mut dh_next, dg, w, shape, false, NONE);
-                                }
-                            }
-                        }
-                    });
-                Ok(())
+                Ok(self.gates_backward(&saved, wb, grad, t_len))
             })
         })?;
+        let mut dw = vec![0.0f32; g4 * hid];
         // ∂W_hh = Σ_t ∂gates_tᵀ · h_{t−1}: one (4H × (T−1)B) · ((T−1)B × H) GEMM
         if t_len > 1 {
             let n = (t_len - 1) * b;
