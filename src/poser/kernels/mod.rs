@@ -94,7 +94,7 @@ impl Recurrent<'_> {
     /// (`ULTRAPOSE_HALF_WEIGHTS=0` keeps them f32).
     pub fn half_on(isa: Isa) -> bool {
         static F16C: OnceLock<bool> = OnceLock::new();
-        isa == Isa::Avx2
+        matches!(isa, Isa::Avx2 | Isa::Avx512)
             && *F16C.get_or_init(|| {
                 #[cfg(target_arch = "x86_64")]
                 let has = std::arch::is_x86_feature_detected!("f16c");
@@ -163,6 +163,10 @@ pub fn lstm_step(
         #[cfg(target_arch = "x86_64")]
         (Isa::Avx2, Recurrent::F16(w)) if Recurrent::half_on(isa) => unsafe {
             x86::step_avx2_f16(w, gates, h, c, first)
+        },
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx512, Recurrent::F16(w)) if Recurrent::half_on(isa) => unsafe {
+            x86::step_avx512_f16(w, gates, h, c, first)
         },
         (_, Recurrent::F32(w)) => portable_step(w, gates, h, c, first),
         (_, Recurrent::F16(_)) => panic!("half-precision weights on the {} path", isa.name()),

@@ -78,53 +78,59 @@ fn fast_exp_is_exp_to_single_precision() {
 
 #[test]
 fn half_precision_weights_give_the_step_to_their_rounding() {
-    if !Recurrent::half_on(Isa::Avx2) {
+    let paths: Vec<Isa> = Isa::available()
+        .into_iter()
+        .filter(|&isa| Recurrent::half_on(isa))
+        .collect();
+    if paths.is_empty() {
         eprintln!("skipped: this CPU has no F16C (or ULTRAPOSE_HALF_WEIGHTS=0)");
         return;
     }
-    // 256 columns as the compact model's (with a tail of rows and columns besides)
-    for hid in [256, 13] {
-        let w: Vec<f32> = (0..4 * hid * hid)
-            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 800.0)
-            .collect();
-        let h0: Vec<f32> = (0..hid)
-            .map(|i| ((i * 7 % 23) as f32 - 11.0) / 11.0)
-            .collect();
-        let g0: Vec<f32> = (0..4 * hid)
-            .map(|i| ((i * 13 % 29) as f32 - 14.0) / 9.0)
-            .collect();
-        let c0: Vec<f32> = (0..hid).map(|i| (i as f32 - 3.0) / (hid as f32)).collect();
-        let run = |w: Recurrent| {
-            let (mut g, mut h, mut c) = (g0.clone(), h0.clone(), c0.clone());
-            lstm_step(Isa::Avx2, w, &mut g, &mut h, &mut c, false);
-            (h, c)
-        };
-        let (want_h, want_c) = run(Recurrent::F32(&w));
-        let half = to_half(&w, hid);
-        let (h, c) = run(Recurrent::F16(&half));
-        // each weight rounds by at most 2⁻¹¹ of itself: the pre-activations move by at most
-        // 2⁻¹¹ Σ|w·h|, and the gates pass that on at slope ≤ 1
-        let bound = (0..4 * hid)
-            .map(|r| {
-                (0..hid)
-                    .map(|k| (w[r * hid + k] * h0[k]).abs())
-                    .sum::<f32>()
-            })
-            .fold(0.0f32, f32::max)
-            / 2048.0;
-        for j in 0..hid {
-            assert!(
-                (h[j] - want_h[j]).abs() <= 2.0 * bound,
-                "h[{j}] {} vs {}",
-                h[j],
-                want_h[j]
-            );
-            assert!(
-                (c[j] - want_c[j]).abs() <= 2.0 * bound,
-                "c[{j}] {} vs {}",
-                c[j],
-                want_c[j]
-            );
+    for isa in paths {
+        // 256 columns as the compact model's (with a tail of rows and columns besides)
+        for hid in [256, 13] {
+            let w: Vec<f32> = (0..4 * hid * hid)
+                .map(|i| ((i * 37 % 101) as f32 - 50.0) / 800.0)
+                .collect();
+            let h0: Vec<f32> = (0..hid)
+                .map(|i| ((i * 7 % 23) as f32 - 11.0) / 11.0)
+                .collect();
+            let g0: Vec<f32> = (0..4 * hid)
+                .map(|i| ((i * 13 % 29) as f32 - 14.0) / 9.0)
+                .collect();
+            let c0: Vec<f32> = (0..hid).map(|i| (i as f32 - 3.0) / (hid as f32)).collect();
+            let run = |w: Recurrent| {
+                let (mut g, mut h, mut c) = (g0.clone(), h0.clone(), c0.clone());
+                lstm_step(isa, w, &mut g, &mut h, &mut c, false);
+                (h, c)
+            };
+            let (want_h, want_c) = run(Recurrent::F32(&w));
+            let half = to_half(&w, hid);
+            let (h, c) = run(Recurrent::F16(&half));
+            // each weight rounds by at most 2⁻¹¹ of itself: the pre-activations move by at most
+            // 2⁻¹¹ Σ|w·h|, and the gates pass that on at slope ≤ 1
+            let bound = (0..4 * hid)
+                .map(|r| {
+                    (0..hid)
+                        .map(|k| (w[r * hid + k] * h0[k]).abs())
+                        .sum::<f32>()
+                })
+                .fold(0.0f32, f32::max)
+                / 2048.0;
+            for j in 0..hid {
+                assert!(
+                    (h[j] - want_h[j]).abs() <= 2.0 * bound,
+                    "h[{j}] {} vs {}",
+                    h[j],
+                    want_h[j]
+                );
+                assert!(
+                    (c[j] - want_c[j]).abs() <= 2.0 * bound,
+                    "c[{j}] {} vs {}",
+                    c[j],
+                    want_c[j]
+                );
+            }
         }
     }
 }

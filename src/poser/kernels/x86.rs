@@ -297,6 +297,61 @@ pub fn matvec_avx2_f16(w: &[u16], x: &[f32], y: &mut [f32]) {
     }
 }
 
+/// [`matvec_avx2_f16`] at AVX-512 width over the same packing: a block's 64 rows are four
+/// registers of sums, kept twice (even and odd columns) so that eight FMA chains hide the FMA's
+/// latency.
+#[target_feature(enable = "avx512f")]
+pub fn matvec_avx512_f16(w: &[u16], x: &[f32], y: &mut [f32]) {
+    const B: usize = super::HALF_BLOCK;
+    const R: usize = B / 16;
+    let k = x.len();
+    for (b, yb) in y.chunks_mut(B).enumerate() {
+        let block = &w[b * B * k..][..B * k];
+        let (mut even, mut odd) = ([_mm512_setzero_ps(); R], [_mm512_setzero_ps(); R]);
+        let column = |c: usize, j: usize| {
+            // SAFETY: sixteen weights at 16·j < B inside column c of the block
+            unsafe { _mm512_cvtph_ps(_mm256_loadu_si256(block[c * B + 16 * j..].as_ptr().cast())) }
+        };
+        let mut c = 0;
+        while c + 2 <= k {
+            let (x0, x1) = (_mm512_set1_ps(x[c]), _mm512_set1_ps(x[c + 1]));
+            for j in 0..R {
+                even[j] = _mm512_fmadd_ps(column(c, j), x0, even[j]);
+                odd[j] = _mm512_fmadd_ps(column(c + 1, j), x1, odd[j]);
+            }
+            c += 2;
+        }
+        if c < k {
+            let x0 = _mm512_set1_ps(x[c]);
+            for j in 0..R {
+                even[j] = _mm512_fmadd_ps(column(c, j), x0, even[j]);
+            }
+        }
+        let mut sums = [0.0f32; B];
+        for j in 0..R {
+            // SAFETY: sixteen floats at 16·j < B
+            unsafe {
+                _mm512_storeu_ps(
+                    sums.as_mut_ptr().add(16 * j),
+                    _mm512_add_ps(even[j], odd[j]),
+                )
+            };
+        }
+        for (yi, s) in yb.iter_mut().zip(&sums) {
+            *yi += s;
+        }
+    }
+}
+
+/// The AVX-512 step over half-precision weights.
+#[target_feature(enable = "avx512f")]
+pub fn step_avx512_f16(w: &[u16], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
+    if !first {
+        matvec_avx512_f16(w, h, gates);
+    }
+    cell(gates, h, c, first);
+}
+
 /// The AVX2 step over half-precision weights.
 #[target_feature(enable = "avx2,fma,f16c")]
 pub fn step_avx2_f16(w: &[u16], gates: &mut [f32], h: &mut [f32], c: &mut [f32], first: bool) {
