@@ -281,10 +281,17 @@ mod x86 {
 const ROWS_PER_JOB: usize = 8;
 
 impl Recurrence {
-    /// BPTT through the time loop: `∂L/∂gates` (T, B, 4H) from the output's gradient `grad`
+    /// BPTT through the time loop: `∂L/∂gates` (T, B, 4H) and its sum over all rows (the
+    /// bias's gradient) from the output's gradient `grad`
     /// (T, B, H), `[W_hh | b]` as `wb` and the forward pass's `saved` state; each thread takes
     /// its rows of the batch through every step, as forward.
-    fn gates_backward(&self, saved: &Saved, wb: &[f32], grad: &[f32], t_len: usize) -> Vec<f32> {
+    fn gates_backward(
+        &self,
+        saved: &Saved,
+        wb: &[f32],
+        grad: &[f32],
+        t_len: usize,
+    ) -> (Vec<f32>, Vec<f32>) {
         let (hid, b) = (self.hidden, self.batch);
         let g4 = 4 * hid;
         let (c, gates) = (&saved.c, &saved.gates);
@@ -302,10 +309,11 @@ impl Recurrence {
         let mut dgates = vec![0.0f32; t_len * b * g4];
         let parts = batch_parts(b);
         let dgates_of = per_part(&mut dgates, g4, b, &parts);
-        dgates_of
+        let db = dgates_of
             .into_par_iter()
             .zip(parts.par_iter())
-            .for_each(|(mut dgates, rows)| {
+            .map(|(mut dgates, rows)| {
+                let mut db = vec![0.0f32; g4];
                 let mut dh_next = vec![0.0f32; rows.len() * hid];
                 let mut dc_next = vec![0.0f32; rows.len() * hid];
                 for t in (0..t_len).rev() {
@@ -323,6 +331,7 @@ impl Recurrence {
                             c_prev: (t > 0).then(|| &c[base - b * hid..][..hid]),
                         };
                         cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
+                        db.iter_mut().zip(&*dgi).for_each(|(s, d)| *s += d);
                     }
                     // ∂h_{t−1} = ∂gates_t · W_hh   (rows×4H)·(4H×H)
                     match &packed {
@@ -333,8 +342,16 @@ impl Recurrence {
                         }
                     }
                 }
-            });
-        dgates
+                db
+            })
+            .reduce(
+                || vec![0.0f32; g4],
+                |mut a, b| {
+                    a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
+                    a
+                },
+            );
+        (dgates, db)
     }
 }
 
@@ -388,11 +405,7 @@ impl CustomOp3 for Recurrence {
             false,
             shared(rows * g4 * inp),
         );
-        for row in gates.chunks_exact_mut(g4) {
-            for (g, w) in row.iter_mut().zip(wb.chunks_exact(hid + 1)) {
-                *g += w[hid];
-            }
-        }
+        let bias: Vec<f32> = wb.chunks_exact(hid + 1).map(|w| w[hid]).collect();
         // W_hh packed once for the projection kernel (a GEMM call packs it again each step)
         let packed = self
             .isa
@@ -414,6 +427,10 @@ impl CustomOp3 for Recurrence {
                     let (g, h_now, c_now) = (&mut *gates[t], &mut *h_rest[0], &mut *c_rest[0]);
                     let n = h_now.len() / hid;
                     let c_prev = c_done.last().map(|p| &**p);
+                    // the bias here, on each thread's rows while they are in cache
+                    for row in g.chunks_exact_mut(g4) {
+                        row.iter_mut().zip(&bias).for_each(|(g, b)| *g += b);
+                    }
                     if let Some(h_prev) = h_done.last() {
                         match &packed {
                             Some(p) => project_add(isa, p, h_prev, g),
@@ -451,7 +468,7 @@ impl CustomOp3 for Recurrence {
         if saved.c.len() != t_len * b * hid {
             candle_core::bail!("lstm recurrence: backward without a saved forward pass");
         }
-        let dgates = with_data(w_and_bias, |wb| {
+        let (dgates, db) = with_data(w_and_bias, |wb| {
             with_data(grad_res, |grad| {
                 Ok(self.gates_backward(&saved, wb, grad, t_len))
             })
@@ -472,11 +489,7 @@ impl CustomOp3 for Recurrence {
                 Ok(())
             })?;
         }
-        // [∂W_hh | ∂b], ∂b = Σ over every row of ∂gates
-        let mut db = vec![0.0f32; g4];
-        for row in dgates.chunks_exact(g4) {
-            db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
-        }
+        // [∂W_hh | ∂b]
         let mut dwb = vec![0.0f32; g4 * (hid + 1)];
         for ((out, dw_row), d) in dwb
             .chunks_exact_mut(hid + 1)
