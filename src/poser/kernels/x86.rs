@@ -35,6 +35,24 @@ pub fn matvec_avx512(w: &[f32], x: &[f32], y: &mut [f32]) {
     super::matvec_portable(&w[r * k..], x, &mut y[r..]);
 }
 
+/// Rows `r..r + n` of x as one register tile of `n` rows (`$tile::<n>`), stored by `$store`:
+/// the rows past the last whole tile too, since one row at a time keeps two accumulators, a
+/// quarter of what hides the FMA's latency.
+macro_rules! tile_rows {
+    ($tile:ident, $wb:expr, $x:expr, $k:expr, $r:expr, $n:expr, $store:ident; $($count:literal)*) => {
+        match $n {
+            $($count => {
+                // SAFETY (caller): rows r..r + n of x exist and the block holds what the tile reads.
+                let acc = unsafe { $tile::<$count>($wb, $x.as_ptr().add($r * $k), $k) };
+                for (t, a) in acc.iter().enumerate() {
+                    $store($r + t, a);
+                }
+            })*
+            _ => unreachable!("at most a tile of rows"),
+        }
+    };
+}
+
 /// Rows of `x` per register tile of [`project_avx512`]: 12 × 2 accumulators.
 const TILE: usize = 12;
 
@@ -69,7 +87,6 @@ pub fn project_avx512(w: &super::Packed, bias: Option<&[f32]>, x: &[f32], y: &mu
         let wb = w.data[b * k * super::BLOCK..][..k * super::BLOCK].as_ptr();
         let cols = super::BLOCK.min(out - b * super::BLOCK);
         let bb = bias.map(|bias| &bias[b * super::BLOCK..][..cols]);
-        let y = &mut *y;
         let mut store = |r: usize, acc: &[__m512; 2]| {
             let mut v = [0.0f32; super::BLOCK];
             // SAFETY: two 16-float stores into a 32-float array.
@@ -80,38 +97,11 @@ pub fn project_avx512(w: &super::Packed, bias: Option<&[f32]>, x: &[f32], y: &mu
             }
             store_row(&mut y[r * out + b * super::BLOCK..][..cols], &v, bb);
         };
-        // rows r..r + n as one tile: the rows past the last whole tile too, since one row at a
-        // time keeps two accumulators, a quarter of what hides the FMA's latency
         // SAFETY: rows r..r+n of x exist (r + n ≤ rows) and the block holds k·32 floats.
-        let mut rows_from = |r: usize, n: usize| {
-            macro_rules! run {
-                ($n:literal) => {{
-                    let acc = unsafe { tile::<$n>(wb, x.as_ptr().add(r * k), k) };
-                    for (t, a) in acc.iter().enumerate() {
-                        store(r + t, a);
-                    }
-                }};
-            }
-            match n {
-                12 => run!(12),
-                1 => run!(1),
-                2 => run!(2),
-                3 => run!(3),
-                4 => run!(4),
-                5 => run!(5),
-                6 => run!(6),
-                7 => run!(7),
-                8 => run!(8),
-                9 => run!(9),
-                10 => run!(10),
-                11 => run!(11),
-                _ => unreachable!("at most a tile of rows"),
-            }
-        };
         let mut r = 0;
         while r < rows {
             let n = TILE.min(rows - r);
-            rows_from(r, n);
+            tile_rows!(tile, wb, x, k, r, n, store; 1 2 3 4 5 6 7 8 9 10 11 12);
             r += n;
         }
     }
@@ -138,7 +128,7 @@ fn store_row(dst: &mut [f32], v: &[f32], bias: Option<&[f32]>) {
 /// block (16 outputs), the shape of a GEMM micro-kernel at this register width.
 const TILE_AVX2: usize = 6;
 
-// the projections' tile matches name each row count up to these
+// the projections' `tile_rows!` name each row count up to these
 const _: () = assert!(TILE == 12 && TILE_AVX2 == 6);
 
 /// `N` rows of x (starting at `x`, `k` apart) against half a packed block (`wb`: its first of
@@ -179,7 +169,6 @@ pub fn project_avx2(w: &super::Packed, bias: Option<&[f32]>, x: &[f32], y: &mut 
             let cols = HALF.min(out - first);
             let wb = w.data[b * k * super::BLOCK + half * HALF..].as_ptr();
             let bb = bias.map(|bias| &bias[first..][..cols]);
-            let y = &mut *y;
             let mut store = |r: usize, acc: &[__m256; 2]| {
                 let mut v = [0.0f32; HALF];
                 // SAFETY: two 8-float stores into a 16-float array.
@@ -192,29 +181,10 @@ pub fn project_avx2(w: &super::Packed, bias: Option<&[f32]>, x: &[f32], y: &mut 
             };
             // SAFETY: rows r..r+n of x exist (r + n ≤ rows); the block holds k·BLOCK floats,
             // so each of its k rows has 16 floats from the half's start.
-            let mut rows_from = |r: usize, n: usize| {
-                macro_rules! run {
-                    ($n:literal) => {{
-                        let acc = unsafe { tile_avx2::<$n>(wb, x.as_ptr().add(r * k), k) };
-                        for (t, a) in acc.iter().enumerate() {
-                            store(r + t, a);
-                        }
-                    }};
-                }
-                match n {
-                    6 => run!(6),
-                    1 => run!(1),
-                    2 => run!(2),
-                    3 => run!(3),
-                    4 => run!(4),
-                    5 => run!(5),
-                    _ => unreachable!("at most a tile of rows"),
-                }
-            };
             let mut r = 0;
             while r < rows {
                 let n = TILE_AVX2.min(rows - r);
-                rows_from(r, n);
+                tile_rows!(tile_avx2, wb, x, k, r, n, store; 1 2 3 4 5 6);
                 r += n;
             }
         }
