@@ -79,8 +79,8 @@ impl Isa {
 }
 
 /// The recurrent weights `W_hh` (4H × H) as a path reads them: f32 row-major on every path, or
-/// half precision on the AVX2 path where the CPU has F16C ([`Recurrent::half_on`]), packed by
-/// [`to_half`]. At batch 1 the step streams W_hh from the cache each token; the compact
+/// half precision on the AVX2 and AVX-512 paths where the CPU has F16C ([`Recurrent::half_on`]),
+/// packed by [`to_half`]. At batch 1 the step streams W_hh from the cache each token; the compact
 /// denoiser's 1 MB a layer does not fit a laptop's 512 KB L2, its half-precision copy (converted
 /// once at load, 2⁻¹¹ relative rounding) nearly does, and the product then runs 1.6× faster.
 #[derive(Clone, Copy)]

@@ -6,22 +6,9 @@
 //! into, nor copied, which for the compact denoiser is 52 MB a layer each way.
 
 use super::{contiguous, with_data};
-use crate::poser::kernels::{Isa, Packed, project, project_add, sigmoid, tanh};
+use crate::poser::kernels::{Isa, Packed, project_add, sigmoid, tanh};
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
-
-/// A GEMM inside one thread's part of the batch.
-const NONE: gemm::Parallelism = gemm::Parallelism::None;
-
-/// A GEMM over every row of a layer: split across the pool's threads where it is worth it.
-fn shared(work: usize) -> gemm::Parallelism {
-    let threads = rayon::current_num_threads();
-    if threads > 1 && work > 1 << 20 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    }
-}
 
 /// The rows of the batch each thread takes through every step of the recurrence: the sequences
 /// are independent, so the threads never wait for one another inside a layer (a GEMM per step
@@ -80,15 +67,29 @@ impl<'a> Mat<'a> {
     }
 }
 
-/// `dst (m×n, row-major) = [dst +] a (m×k) · b (k×n)`, on `par`'s threads.
+/// Whether a GEMM runs on the pool's threads (one over every row of a layer, where it is worth
+/// it) or on the calling one (inside one thread's part of the batch).
+#[derive(Clone, Copy, PartialEq)]
+enum Threads {
+    Pool,
+    Caller,
+}
+
+/// `dst (m×n, row-major) = [dst +] a (m×k) · b (k×n)`.
 fn gemm_into(
     dst: &mut [f32],
     a: Mat,
     b: Mat,
     (m, n, k): (usize, usize, usize),
     accumulate: bool,
-    par: gemm::Parallelism,
+    threads: Threads,
 ) {
+    let pool = rayon::current_num_threads();
+    let par = if threads == Threads::Pool && pool > 1 && m * n * k > 1 << 20 {
+        gemm::Parallelism::Rayon(pool)
+    } else {
+        gemm::Parallelism::None
+    };
     assert!(dst.len() >= m * n);
     let reach = |x: Mat, r: usize, c: usize| {
         (r.saturating_sub(1) as isize * x.rs + c.saturating_sub(1) as isize * x.cs) as usize
@@ -117,6 +118,48 @@ fn gemm_into(
             false,
             par,
         )
+    }
+}
+
+/// A step's product with the recurrent weights, `y (rows × out) [+]= x (rows × in) · Mᵀ` for a
+/// view `M` (out × in) of `[W_hh | b]`: on the projection kernel with `M` packed once a pass where
+/// the path has one (a GEMM call packs it again every step), else a GEMM on the calling thread.
+struct StepProduct<'a> {
+    m: Mat<'a>,
+    out: usize,
+    inp: usize,
+    isa: Isa,
+    packed: Option<Packed>,
+}
+
+impl<'a> StepProduct<'a> {
+    fn new(isa: Isa, m: Mat<'a>, out: usize, inp: usize) -> Self {
+        let packed = isa
+            .projects()
+            .then(|| Packed::from_fn(out, inp, |o, i| m.at(o, i)));
+        StepProduct {
+            m,
+            out,
+            inp,
+            isa,
+            packed,
+        }
+    }
+
+    fn apply(&self, x: &[f32], y: &mut [f32], accumulate: bool) {
+        match &self.packed {
+            Some(p) => {
+                if !accumulate {
+                    y.fill(0.0);
+                }
+                project_add(self.isa, p, x, y)
+            }
+            None => {
+                let shape = (x.len() / self.inp, self.out, self.inp);
+                let x = Mat::rows(x, self.inp);
+                gemm_into(y, x, self.m.t(), shape, accumulate, Threads::Caller)
+            }
+        }
     }
 }
 
@@ -277,7 +320,7 @@ mod x86 {
     }
 }
 
-/// Batch rows per parallel job of the gate math: fewer are not worth a hand-off.
+/// The fewest batch rows a thread takes through the time loop: fewer are not worth a thread.
 const ROWS_PER_JOB: usize = 8;
 
 impl Recurrence {
@@ -300,12 +343,8 @@ impl Recurrence {
             rs: hid as isize + 1,
             cs: 1,
         };
-        // W_hhᵀ packed once for the projection kernel: ∂h_{t−1} = ∂gates_t · W_hh
-        let packed = self
-            .isa
-            .projects()
-            .then(|| Packed::from_fn(hid, g4, |o, i| w.at(i, o)));
-        let no_bias = vec![0.0f32; hid];
+        // ∂h_{t−1} = ∂gates_t · W_hh: the product with M = W_hhᵀ
+        let product = StepProduct::new(self.isa, w.t(), hid, g4);
         let mut dgates = vec![0.0f32; t_len * b * g4];
         let parts = batch_parts(b);
         let dgates_of = per_part(&mut dgates, g4, b, &parts);
@@ -333,14 +372,7 @@ impl Recurrence {
                         cell_backward(self.isa, &cell, &grad[base..][..hid], dh_n, dc_n, dgi);
                         db.iter_mut().zip(&*dgi).for_each(|(s, d)| *s += d);
                     }
-                    // ∂h_{t−1} = ∂gates_t · W_hh   (rows×4H)·(4H×H)
-                    match &packed {
-                        Some(p) => project(self.isa, p, &no_bias, dg, &mut dh_next),
-                        None => {
-                            let shape = (rows.len(), hid, g4);
-                            gemm_into(&mut dh_next, Mat::rows(dg, g4), w, shape, false, NONE);
-                        }
-                    }
+                    product.apply(dg, &mut dh_next, false);
                 }
                 db
             })
@@ -403,14 +435,10 @@ impl CustomOp3 for Recurrence {
             w_ih,
             all,
             false,
-            shared(rows * g4 * inp),
+            Threads::Pool,
         );
         let bias: Vec<f32> = wb.chunks_exact(hid + 1).map(|w| w[hid]).collect();
-        // W_hh packed once for the projection kernel (a GEMM call packs it again each step)
-        let packed = self
-            .isa
-            .projects()
-            .then(|| Packed::from_fn(g4, hid, |o, i| w_hh.at(o, i)));
+        let product = StepProduct::new(self.isa, w_hh, g4, hid);
         let parts = batch_parts(b);
         let gates_of = per_part(&mut gates, g4, b, &parts);
         let h_of = per_part(&mut h, hid, b, &parts);
@@ -425,20 +453,13 @@ impl CustomOp3 for Recurrence {
                     let (h_done, h_rest) = h.split_at_mut(t);
                     let (c_done, c_rest) = c.split_at_mut(t);
                     let (g, h_now, c_now) = (&mut *gates[t], &mut *h_rest[0], &mut *c_rest[0]);
-                    let n = h_now.len() / hid;
                     let c_prev = c_done.last().map(|p| &**p);
                     // the bias here, on each thread's rows while they are in cache
                     for row in g.chunks_exact_mut(g4) {
                         row.iter_mut().zip(&bias).for_each(|(g, b)| *g += b);
                     }
                     if let Some(h_prev) = h_done.last() {
-                        match &packed {
-                            Some(p) => project_add(isa, p, h_prev, g),
-                            None => {
-                                let shape = (n, g4, hid);
-                                gemm_into(g, Mat::rows(h_prev, hid), w_hh.t(), shape, true, NONE);
-                            }
-                        }
+                        product.apply(h_prev, g, true);
                     }
                     for (i, ((gr, hr), cr)) in g
                         .chunks_exact_mut(g4)
@@ -484,7 +505,7 @@ impl CustomOp3 for Recurrence {
                     Mat::rows(&h[..n * hid], hid),
                     (g4, hid, n),
                     false,
-                    shared(g4 * hid * n),
+                    Threads::Pool,
                 );
                 Ok(())
             })?;
@@ -506,14 +527,7 @@ impl CustomOp3 for Recurrence {
         let dg = Mat::rows(&dgates, g4);
         with_data(w_ih, |w| {
             let shape = (rows, inp, g4);
-            gemm_into(
-                &mut dx,
-                dg,
-                Mat::rows(w, inp),
-                shape,
-                false,
-                shared(rows * inp * g4),
-            );
+            gemm_into(&mut dx, dg, Mat::rows(w, inp), shape, false, Threads::Pool);
             Ok(())
         })?;
         with_data(x, |xv| {
@@ -524,7 +538,7 @@ impl CustomOp3 for Recurrence {
                 Mat::rows(xv, inp),
                 shape,
                 false,
-                shared(g4 * inp * rows),
+                Threads::Pool,
             );
             Ok(())
         })?;
