@@ -1,9 +1,10 @@
-//! What `info`, `metrics` and `eval` print on the bundled demo and a fixture clip: moving code
-//! behind the commands must not change what users read. `info` and `metrics` read stored values
-//! and must print the same bytes; `eval` runs the poser, whose kernels differ by CPU (summation
-//! order), so its figures may differ in their last digit, and its time per frame differs from run
-//! to run. After a deliberate change of the output, write the new files with the commands in
-//! `tests/data/cli/README.md`.
+//! What `info`, `metrics` and `eval` print on the bundled demo and a fixture clip, and the
+//! results report written from its JSON: moving code behind the commands must not change what
+//! users read. `info`, `metrics` and the report read stored values and must give the same bytes;
+//! `eval` runs the poser, whose kernels differ by CPU (summation order), so its figures may
+//! differ in their last digit, and its time per frame differs from run to run. After a deliberate
+//! change of the output, write the new files with the commands in `tests/data/cli/README.md`
+//! (the report: the command at the top of `docs/results.md`).
 
 mod common;
 
@@ -68,4 +69,27 @@ fn info_metrics_and_eval_print_what_they_printed() {
             }
         }
     }
+}
+
+/// `docs/results.md` is what its JSON says: written again from `docs/results.json` and the bench
+/// reports, without the models or the corpus it was measured with, it is the same bytes.
+#[test]
+fn the_results_report_is_written_again_from_its_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results.md");
+    stdout(&[
+        "results",
+        "--from-json",
+        "docs/results.json",
+        "--bench",
+        "docs/bench-1-thread.json",
+        "docs/bench-2-threads.json",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    assert_eq!(
+        std::fs::read_to_string(&out).unwrap(),
+        std::fs::read_to_string(root.join("docs/results.md")).unwrap()
+    );
 }

@@ -35,7 +35,8 @@ pub(super) struct ResultsArgs {
     /// new `--bench` files).
     #[arg(long, conflicts_with = "corpus")]
     pub(super) from_json: Option<PathBuf>,
-    /// Ablation models trained with the same budget (`ultrapose train --ablation …`).
+    /// Ablation models trained with the same budget (`ultrapose train --ablation …`), and the
+    /// regressor baseline (`--objective regression`).
     #[arg(long, num_args = 1..)]
     pub(super) ablations: Vec<PathBuf>,
     /// `ultrapose bench --json` files to include.
@@ -127,8 +128,7 @@ pub(super) fn results(a: ResultsArgs) -> anyhow::Result<()> {
                 .join(" "),
         })?,
     };
-    let model = crate::poser::model::LoadedModel::load(&a.model)?;
-    std::fs::write(&a.out, crate::results::markdown(&r, &model, &benches))
+    std::fs::write(&a.out, crate::results::markdown(&r, &benches))
         .with_context(|| format!("writing {}", a.out.display()))?;
     if let Some(j) = &a.json {
         std::fs::write(j, serde_json::to_string_pretty(&r)? + "\n")

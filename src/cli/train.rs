@@ -40,6 +40,10 @@ pub(super) struct TrainArgs {
     /// Rotation Estimator, or without UWB at all (imu-only).
     #[arg(long, value_enum, default_value = "full")]
     pub(super) ablation: crate::poser::Ablation,
+    /// `regression`: the same network trained as a deterministic regressor (x_t always zero),
+    /// the baseline that says whether the diffusion objective or the budget limits the model.
+    #[arg(long, value_enum, default_value = "diffusion")]
+    pub(super) objective: crate::poser::Objective,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -67,7 +71,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
     let mut model = match &args.resume {
         Some(dir) => LoadedModel::load(dir)?,
         None => {
-            let cfg = crate::poser::PoserConfig::preset(&args.config)
+            let mut cfg = crate::poser::PoserConfig::preset(&args.config)
                 .with_context(|| {
                     format!(
                         "unknown --config '{}' (expected compact, paper or tiny)",
@@ -75,7 +79,13 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
                     )
                 })?
                 .with_ablation(args.ablation);
-            LoadedModel::init(&name, cfg, crate::poser::sampler::SampleSettings::default())?
+            cfg.objective = args.objective;
+            let mut sampling = crate::poser::sampler::SampleSettings::default();
+            if cfg.regression_step().is_some() {
+                // every step of a chain would give the regressor's same answer
+                sampling.steps = 1;
+            }
+            LoadedModel::init(&name, cfg, sampling)?
         }
     };
     prepare_run_dir(&args.out, args.resume.as_deref())?;
@@ -107,14 +117,24 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         if clips.is_empty() {
             return Ok(None);
         }
-        let r = crate::eval::run::score_checkpoint(dir, &clips)?;
+        let r = crate::eval::run::score_checkpoint(dir, &clips, false)?;
+        let alone = crate::eval::run::score_checkpoint(dir, &clips, true)?.mean;
         println!(
-            "          validation sample: JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm",
+            "          validation sample: JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm; network alone JPE {:.2} cm, SIP {:.2}°",
             r.mean.jpe_cm,
             r.mean.sip_deg,
-            r.mean.uwb_violation_mean_cm.unwrap_or(0.0)
+            r.mean.uwb_violation_mean_cm.unwrap_or(0.0),
+            alone.jpe_cm,
+            alone.sip_deg
         );
-        Ok(Some(serde_json::to_value(&r.mean)?))
+        // the learning curve of the network on its own, beside the guided one
+        let mut scores = serde_json::to_value(&r.mean)?;
+        scores["network_alone"] = serde_json::json!({
+            "jpe_cm": alone.jpe_cm,
+            "sip_deg": alone.sip_deg,
+            "angle_deg": alone.angle_deg,
+        });
+        Ok(Some(scores))
     };
     let source = WindowSource::new(&corpus.motions, Some(&weights), &model, &settings)?;
     let val_source = (!val_motions.is_empty())

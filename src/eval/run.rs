@@ -156,13 +156,17 @@ pub fn checkpoint_clips(motions: &[crate::body::Motion]) -> Vec<(String, crate::
 }
 
 /// Scores the checkpoint in `dir` on `clips` as `ultrapose eval` would: clean synthesized
-/// sensors, the offline driver, the model's own sampling settings.
+/// sensors, the offline driver, the model's own sampling settings (or its network alone).
 pub fn score_checkpoint(
     dir: &std::path::Path,
     clips: &[(String, crate::body::Motion)],
+    network_alone: bool,
 ) -> anyhow::Result<EvalReport> {
     let model = crate::poser::model::LoadedModel::load(dir)?;
-    let settings = model.info.sampling.clone();
+    let settings = match network_alone {
+        true => model.info.sampling.network_alone(),
+        false => model.info.sampling.clone(),
+    };
     let poser = Poser::new(model);
     let pass = EvalPass {
         clips,

@@ -33,6 +33,10 @@ pub struct PoserConfig {
     /// condition unoriented.
     #[serde(default = "yes")]
     pub use_rotation_estimator: bool,
+    /// What the denoiser learns: the paper's diffusion model, or the deterministic regressor
+    /// baseline of the same size.
+    #[serde(default)]
+    pub objective: Objective,
 }
 
 fn yes() -> bool {
@@ -46,6 +50,18 @@ pub enum Ablation {
     NoSpl,
     NoRotationEstimator,
     ImuOnly,
+}
+
+/// What the denoiser is trained to do.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Objective {
+    /// Predict x̂₀ from a noisy x_t at a diffusion step (the paper's model).
+    #[default]
+    Diffusion,
+    /// Predict the motion from the condition and history alone: the network sees x_t = 0 at a
+    /// fixed step token, so one pass is the answer (issue 17's same-size regressor baseline).
+    Regression,
 }
 
 impl PoserConfig {
@@ -65,6 +81,7 @@ impl PoserConfig {
             use_uwb: true,
             use_spl: true,
             use_rotation_estimator: true,
+            objective: Objective::Diffusion,
         }
     }
 
@@ -105,6 +122,12 @@ impl PoserConfig {
         self.use_spl = self.use_uwb && ablation != Ablation::NoSpl;
         self.use_rotation_estimator = self.use_spl && ablation != Ablation::NoRotationEstimator;
         self
+    }
+
+    /// For a regressor, the one step token its denoiser ever sees (the chain's noisiest, where
+    /// x_t says nothing about x₀); its x_t is then always zero. `None` for a diffusion model.
+    pub fn regression_step(&self) -> Option<usize> {
+        (self.objective == Objective::Regression).then(|| self.diffusion_steps.max(1) - 1)
     }
 
     /// Which variant this configuration is.

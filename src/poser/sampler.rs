@@ -67,6 +67,17 @@ fn default_orientation_weight() -> f32 {
 }
 
 impl SampleSettings {
+    /// The same sampler with the network on its own: no guidance, no refinement, no
+    /// orientation term.
+    pub fn network_alone(&self) -> Self {
+        SampleSettings {
+            lambda: 0.0,
+            refine_steps: 0,
+            orientation_weight: 0.0,
+            ..self.clone()
+        }
+    }
+
     /// One line for status panels and event logs.
     pub fn summary(&self) -> String {
         format!(

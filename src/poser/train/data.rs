@@ -39,6 +39,7 @@ fn time_warped(clip: &Motion, start: usize, frames: usize, speed: f32) -> Option
 }
 
 /// One batch, time-major, as plain arrays.
+#[derive(Clone)]
 pub struct Batch {
     pub b: usize,
     pub x0: Vec<f32>,

@@ -72,21 +72,16 @@ pub fn batch_loss(
     let x_imu = Tensor::from_slice(&batch.x_imu, (w, b, IMU_DIM), &dev)?;
     let layout = Tensor::from_slice(&batch.layout, (w, b, LAYOUT_DIM), &dev)?;
     let betas = Tensor::zeros((w, b, BETA_DIM), DType::F32, &dev)?;
-    let steps = Tensor::from_slice(&batch.steps, b, &dev)?;
-    let sa: Vec<f32> = batch
-        .steps
-        .iter()
-        .map(|&t| schedule.alpha_bar[t as usize].sqrt() as f32)
-        .collect();
-    let sb: Vec<f32> = batch
-        .steps
-        .iter()
-        .map(|&t| (1.0 - schedule.alpha_bar[t as usize]).sqrt() as f32)
-        .collect();
-    let sa = Tensor::from_vec(sa, (1, b, 1), &dev)?;
-    let sb = Tensor::from_vec(sb, (1, b, 1), &dev)?;
-    // q(x_t | x₀) = N(√ᾱ_t x₀, (1 − ᾱ_t) I)
-    let x_t = (x0.broadcast_mul(&sa)? + eps.broadcast_mul(&sb)?)?;
+    let (x_t, steps) = match cfg.regression_step() {
+        Some(step) => (
+            x0.zeros_like()?,
+            Tensor::from_vec(vec![step as u32; b], b, &dev)?,
+        ),
+        None => (
+            q_sample(schedule, &x0, &eps, &batch.steps)?,
+            Tensor::from_slice(&batch.steps, b, &dev)?,
+        ),
+    };
     let cond = model.net.condition(&x_imu, &layout, &betas, train)?;
     let pred = model
         .net
@@ -133,6 +128,21 @@ pub fn batch_loss(
     Ok((total, losses))
 }
 
+/// q(x_t | x₀) = N(√ᾱ_t x₀, (1 − ᾱ_t) I), each batch item at its own step.
+fn q_sample(schedule: &Schedule, x0: &Tensor, eps: &Tensor, steps: &[u32]) -> Result<Tensor> {
+    let b = steps.len();
+    let per_item = |f: &dyn Fn(f64) -> f64| {
+        let v: Vec<f32> = steps
+            .iter()
+            .map(|&t| f(schedule.alpha_bar[t as usize]) as f32)
+            .collect();
+        Tensor::from_vec(v, (1, b, 1), x0.device())
+    };
+    let sa = per_item(&|ab| ab.sqrt())?;
+    let sb = per_item(&|ab| (1.0 - ab).sqrt())?;
+    x0.broadcast_mul(&sa)? + eps.broadcast_mul(&sb)?
+}
+
 /// Deterministic validation batches (clean, unaugmented, fixed noise and steps).
 pub fn validation_batches(source: &WindowSource, count: usize, batch: usize) -> Vec<Batch> {
     let mut rng = StdRng::seed_from_u64(1234);
@@ -152,4 +162,58 @@ pub fn validation_loss(
         sum += batch_loss(model, schedule, b, false, with_velocity)?.1;
     }
     Ok(sum / batches.len().max(1) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::poser::config::{Objective, PoserConfig};
+    use rand::Rng;
+
+    /// A batch of random numbers in the shapes of `cfg`'s windows.
+    fn random_batch(cfg: &PoserConfig, b: usize, rng: &mut StdRng) -> Batch {
+        let mut v = |n: usize| {
+            (0..n)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect::<Vec<f32>>()
+        };
+        let (w, h) = (cfg.window, cfg.history);
+        Batch {
+            b,
+            x0: v(w * b * MOTION_DIM),
+            history: v(h * b * MOTION_DIM),
+            x_imu: v(w * b * IMU_DIM),
+            layout: v(w * b * LAYOUT_DIM),
+            steps: Vec::new(),
+            noise: v(w * b * MOTION_DIM),
+        }
+    }
+
+    #[test]
+    fn a_regressor_learns_from_the_condition_alone_and_a_diffusion_model_from_x_t() -> Result<()> {
+        let mut rng = StdRng::seed_from_u64(3);
+        for objective in [Objective::Regression, Objective::Diffusion] {
+            let cfg = PoserConfig {
+                objective,
+                ..PoserConfig::tiny()
+            };
+            let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
+            let schedule = Schedule::sqrt(cfg.diffusion_steps);
+            let mut batch = random_batch(&cfg, 2, &mut rng);
+            batch.steps = vec![1, 8];
+            let (_, a) = batch_loss(&model, &schedule, &batch, false, true)?;
+            // other noise at other steps: the same regression, another denoising problem
+            let mut other = batch.clone();
+            other.steps = vec![5, 0];
+            other.noise.iter_mut().for_each(|n| *n = -*n * 0.5);
+            let (_, b) = batch_loss(&model, &schedule, &other, false, true)?;
+            let same = (a.total - b.total).abs() < 1e-6;
+            assert_eq!(
+                same,
+                objective == Objective::Regression,
+                "{objective:?}: {a:?} vs {b:?}"
+            );
+        }
+        Ok(())
+    }
 }
