@@ -148,8 +148,9 @@ pub struct SamplingArgs {
     /// Weight of the IMU-orientation term of the guidance (0: UWB distances only).
     #[arg(long)]
     pub orientation_weight: Option<f32>,
-    /// Noise-aware distance term (true or false): each pair weighed by its expected noise, held
-    /// samples not counted again, measured distances far longer than the pose taken as outliers.
+    /// Noise-aware guidance (true or false): each pair weighed by its expected noise, held
+    /// samples not counted again, measured distances far longer than the pose taken as outliers,
+    /// the orientation term weighed down by the orientations' per-frame noise (read off them).
     #[arg(long)]
     pub noise_aware: Option<bool>,
 }

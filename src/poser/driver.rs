@@ -20,6 +20,7 @@ use crate::body::sensors::{NUM_SENSORS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
+use crate::signals::estimate::OrientationNoise;
 use candle_core::{DType, Device, Result, Tensor};
 use glam::{Quat, Vec3};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -184,7 +185,7 @@ impl Poser {
             &self.sites,
             frames,
             self.net().config.use_uwb,
-            settings,
+            &settings.for_orientation_noise(OrientationNoise::of(frames)),
             self.net().config.window,
         );
         let model = WindowModel {

@@ -27,6 +27,7 @@ use crate::body::sensors::NUM_SENSORS;
 use crate::body::sensors::site_distances;
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
+use crate::signals::estimate::OrientationNoise;
 use candle_core::{Device, Result, Tensor};
 use glam::Vec3;
 use std::cell::RefCell;
@@ -145,6 +146,8 @@ pub struct OnlinePoser<'a> {
     root_offset: [f32; 3],
     /// The lookahead's smoothing weights (the offline driver's final smoothing).
     weights: Vec<f32>,
+    /// The orientations' per-frame noise over the last seconds (the noise-aware guidance).
+    orientation_noise: OrientationNoise,
     /// With a lookahead k: the last 2k + 1 rows before smoothing, with their layouts.
     recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>, [Vec3; NUM_SENSORS])>,
 }
@@ -159,6 +162,7 @@ impl<'a> OnlinePoser<'a> {
             history: VecDeque::new(),
             poses: Smoother::new(settings.smoothing, 0..TRANSLATION),
             last_distances: None,
+            orientation_noise: OrientationNoise::default(),
             count: 0,
             correction: Smoother::new(CORRECTION_SMOOTHING, 0..MOTION_DIM),
             root_offset: [0.0; 3],
@@ -221,6 +225,7 @@ impl<'a> OnlinePoser<'a> {
         let start = std::time::Instant::now();
         let cfg = &self.poser.model.net.config;
         let (f, _) = frame.sanitized();
+        self.orientation_noise.push(&f);
         let predicted = self.last_distances.filter(|_| f.valid_pairs() < 15);
         let inp = inputs(
             std::slice::from_ref(&f),
@@ -251,7 +256,7 @@ impl<'a> OnlinePoser<'a> {
             &self.poser.sites,
             std::slice::from_ref(&f),
             cfg.use_uwb,
-            &settings,
+            &settings.for_orientation_noise(self.orientation_noise.sigma()),
             cfg.window,
         );
         let model = RowModel {

@@ -44,8 +44,9 @@ pub struct SampleSettings {
     /// Weight of the IMU-orientation term of the guidance loss (0: distances only, as the paper).
     #[serde(default = "default_orientation_weight")]
     pub orientation_weight: f32,
-    /// Noise-aware distance term: each pair weighed by its expected noise, held samples not
-    /// counted again, a measured distance far longer than the pose taken as an outlier.
+    /// Noise-aware guidance: each pair weighed by its expected noise, held samples not counted
+    /// again, a measured distance far longer than the pose taken as an outlier, and the
+    /// orientation term weighed by the orientations' noise ([`Self::for_orientation_noise`]).
     #[serde(default = "default_noise_aware")]
     pub noise_aware: bool,
 }
@@ -66,7 +67,29 @@ fn default_orientation_weight() -> f32 {
     10.0
 }
 
+/// The pose error (rad per axis) the orientation term is there to fix. The noise-aware term
+/// trusts orientations of per-frame noise σ by σ_T² / (σ_T² + σ²) of w_R: all of it for clean
+/// sensors, 31 % at `uip`'s 0.15 rad.
+pub const ORIENTATION_TRUST_SIGMA: f32 = 0.1;
+
 impl SampleSettings {
+    /// These settings for orientations whose per-frame noise is `sigma` (rad per axis, as
+    /// `signals::estimate` reads it off the window): noise-aware, the orientation term counts
+    /// in inverse proportion to its expected error, the network's plus the sensors'.
+    pub fn for_orientation_noise(&self, sigma: Option<f32>) -> Self {
+        let trust = match (self.noise_aware, sigma) {
+            (true, Some(s)) => {
+                let t2 = ORIENTATION_TRUST_SIGMA * ORIENTATION_TRUST_SIGMA;
+                t2 / (t2 + s * s)
+            }
+            _ => 1.0,
+        };
+        SampleSettings {
+            orientation_weight: self.orientation_weight * trust,
+            ..self.clone()
+        }
+    }
+
     /// The same sampler with the network on its own: no guidance, no refinement, no
     /// orientation term.
     pub fn network_alone(&self) -> Self {
@@ -287,6 +310,21 @@ mod tests {
 
     fn scalar(t: &Tensor) -> f32 {
         t.flatten_all().unwrap().to_vec1::<f32>().unwrap()[0]
+    }
+
+    #[test]
+    fn noisy_orientations_weigh_less_only_in_the_noise_aware_term() {
+        let s = SampleSettings::default();
+        let w = |s: &SampleSettings, sigma| s.for_orientation_noise(sigma).orientation_weight;
+        // uip's 0.15 rad against the 0.1 rad the term is there to fix: 0.01 / 0.0325 of w_R
+        assert!((w(&s, Some(0.15)) - 10.0 * 0.01 / 0.0325).abs() < 1e-4);
+        assert!((w(&s, Some(0.001)) - 10.0).abs() < 1e-2);
+        assert_eq!(w(&s, None), 10.0);
+        let plain = SampleSettings {
+            noise_aware: false,
+            ..s
+        };
+        assert_eq!(w(&plain, Some(0.15)), 10.0);
     }
 
     #[test]

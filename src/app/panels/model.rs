@@ -80,7 +80,7 @@ impl ModelPanel {
                 .text("guidance smoothing σ (frames)"),
         );
         ui.checkbox(&mut s.noise_aware, "noise-aware distances")
-            .on_hover_text("each pair weighed by its expected noise (σ of the UIP table), held samples not counted again, a measured distance far longer than the pose taken as an outlier");
+            .on_hover_text("each pair weighed by its expected noise (σ of the UIP table), held samples not counted again, a measured distance far longer than the pose taken as an outlier; the orientation term weighed down by the orientations' per-frame noise, read off the signals");
         ui.add(egui::DragValue::new(&mut s.seed).prefix("seed "));
         let changed = *s != before;
         ui.horizontal(|ui| {
