@@ -44,6 +44,10 @@ pub(super) struct TrainArgs {
     /// the baseline that says whether the diffusion objective or the budget limits the model.
     #[arg(long, value_enum, default_value = "diffusion")]
     pub(super) objective: crate::poser::Objective,
+    /// Weight of the global-rotation loss (L1 of the joints' rotations in the world, beside the
+    /// paper's L1 of the local ones); 0: the paper's losses only.
+    #[arg(long)]
+    pub(super) global_rotation_weight: Option<f64>,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -168,6 +172,9 @@ pub(super) fn apply_train_args(
     }
     if let Some(s) = args.seed {
         settings.seed = s;
+    }
+    if let Some(w) = args.global_rotation_weight {
+        settings.global_rotation_weight = w;
     }
 }
 
