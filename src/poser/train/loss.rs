@@ -202,18 +202,30 @@ pub fn validation_batches(source: &WindowSource, count: usize, batch: usize) -> 
         .collect()
 }
 
+/// The mean losses over `batches` (every loss `settings` trains with, the velocity too);
+/// `None` without batches.
 pub fn validation_loss(
     model: &LoadedModel,
     schedule: &Schedule,
     batches: &[Batch],
-    with_velocity: bool,
-    w_global: f64,
-) -> Result<Losses> {
+    settings: &super::TrainSettings,
+) -> Result<Option<Losses>> {
+    if batches.is_empty() {
+        return Ok(None);
+    }
     let mut sum = Losses::default();
     for b in batches {
-        sum += batch_loss(model, schedule, b, false, with_velocity, w_global)?.1;
+        sum += batch_loss(
+            model,
+            schedule,
+            b,
+            false,
+            true,
+            settings.global_rotation_weight,
+        )?
+        .1;
     }
-    Ok(sum / batches.len().max(1) as f32)
+    Ok(Some(sum / batches.len() as f32))
 }
 
 #[cfg(test)]

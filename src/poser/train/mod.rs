@@ -264,17 +264,7 @@ pub fn train(
         };
         let train_avg = epoch_steps.run(model, &mut adam, &rx, &mut state)?;
         let secs = started.elapsed().as_secs_f64();
-        let val = if val_batches.is_empty() {
-            None
-        } else {
-            Some(validation_loss(
-                model,
-                &schedule,
-                &val_batches,
-                true,
-                settings.global_rotation_weight,
-            )?)
-        };
+        let val = validation_loss(model, &schedule, &val_batches, settings)?;
         state.epoch += 1;
         state.seconds += secs;
         if let Some(v) = &val {
