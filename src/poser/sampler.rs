@@ -134,8 +134,9 @@ impl Default for SampleSettings {
         SampleSettings {
             sampler: Sampler::Ddim,
             steps: 10,
-            // chosen on the validation split (docs/results.md); the reference's 500 diverges here
-            lambda: 5.0,
+            // chosen on the validation split with the noise-aware term (docs/method.md); the
+            // reference's 500 diverges here
+            lambda: 20.0,
             guided_max_step: 20,
             seed: 0,
             guidance_sigma: default_guidance_sigma(),

@@ -35,6 +35,14 @@ use glam::{Mat3, Vec3};
 
 mod lanes;
 
+/// Where a measured distance exceeds the pose's by more than this share of its pair's σ, the
+/// excess counts linearly (Huber's loss on that side). UWB errors lengthen ranges (the `uip`
+/// noise is positive-only, NLOS and body shadowing add path, real DWM1001 ranges read 4–10 cm
+/// long), so a range longer than the pose is weak evidence and a shorter one strong: a tenth of σ
+/// (0.45–1.35 cm) against a whole σ took the validation split from 3.63 to 3.46 cm clean (at
+/// λ 20), from 7.31 to 5.89 under `uip` and from 15.76 to 14.08 under `nlos` (docs/method.md).
+pub const OUTLIER_BAND: f32 = 0.1;
+
 /// Norms below this are clamped in the 6D decoding (as the tensor decoder does).
 const NORM_FLOOR: f32 = 1e-8;
 
@@ -225,7 +233,7 @@ impl Guidance {
             measured: frames.iter().map(|f| f.dist).collect(),
             mask: distance_weights(frames, use_distances, settings.noise_aware),
             outlier_from: if settings.noise_aware {
-                UWB_PAIR_SIGMA
+                UWB_PAIR_SIGMA.map(|s| s * OUTLIER_BAND)
             } else {
                 [f32::INFINITY; NUM_PAIRS]
             },
