@@ -182,7 +182,13 @@ impl Evaluator {
             driver: crate::poser::frame_driver::Driver::pick(online, 0),
             progress: false,
         };
-        let report = evaluate_clips(poser, sample, &pass, serde_json::to_value(sample)?)?;
+        let mut report = evaluate_clips(poser, sample, &pass, serde_json::to_value(sample)?)?;
+        // per clip the JSON keeps the metrics, the mean keeps the joint-by-joint figures too
+        // (per clip they would make it ten times the size)
+        for r in &mut report.rows {
+            r.joint_cm.clear();
+            r.joint_deg.clear();
+        }
         println!(
             "{label:<34} {noise:<6} {:>3} clips  JPE {:6.2} cm  SIP {:6.2}°  jitter {:6.3}  UWB violation {:6.2} cm  {:7.2} ms/frame",
             clips.len(),
