@@ -424,8 +424,7 @@ fn training_step(
     let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
     let batch = src.batch(ts.batch, &mut rng, true);
     let mut step = || -> anyhow::Result<()> {
-        // the paper's losses, as the PyTorch twin's step
-        let (loss, _) = batch_loss(&train_model, &sched, &batch, true, true, 0.0)?;
+        let (loss, _) = batch_loss(&train_model, &sched, &batch, true, true)?;
         adam.update(&loss.backward()?, 5.0)?;
         Ok(())
     };

@@ -44,10 +44,6 @@ pub(super) struct TrainArgs {
     /// the baseline that says whether the diffusion objective or the budget limits the model.
     #[arg(long, value_enum, default_value = "diffusion")]
     pub(super) objective: crate::poser::Objective,
-    /// Weight of the global-rotation loss (L1 of the joints' rotations in the world, beside the
-    /// paper's L1 of the local ones); 0: the paper's losses only.
-    #[arg(long)]
-    pub(super) global_rotation_weight: Option<f64>,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -121,8 +117,8 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         if clips.is_empty() {
             return Ok(None);
         }
-        let r = crate::eval::run::score_checkpoint(dir, &clips, false)?;
-        let alone = crate::eval::run::score_checkpoint(dir, &clips, true)?.mean;
+        let (r, alone) = crate::eval::run::score_checkpoint(dir, &clips)?;
+        let alone = alone.mean;
         println!(
             "          validation sample: JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm; network alone JPE {:.2} cm, SIP {:.2}°",
             r.mean.jpe_cm,
@@ -133,11 +129,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         );
         // the learning curve of the network on its own, beside the guided one
         let mut scores = serde_json::to_value(&r.mean)?;
-        scores["network_alone"] = serde_json::json!({
-            "jpe_cm": alone.jpe_cm,
-            "sip_deg": alone.sip_deg,
-            "angle_deg": alone.angle_deg,
-        });
+        scores["network_alone"] = serde_json::to_value(&alone)?;
         Ok(Some(scores))
     };
     let source = WindowSource::new(&corpus.motions, Some(&weights), &model, &settings)?;
@@ -172,9 +164,6 @@ pub(super) fn apply_train_args(
     }
     if let Some(s) = args.seed {
         settings.seed = s;
-    }
-    if let Some(w) = args.global_rotation_weight {
-        settings.global_rotation_weight = w;
     }
 }
 

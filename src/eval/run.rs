@@ -156,17 +156,13 @@ pub fn checkpoint_clips(motions: &[crate::body::Motion]) -> Vec<(String, crate::
 }
 
 /// Scores the checkpoint in `dir` on `clips` as `ultrapose eval` would: clean synthesized
-/// sensors, the offline driver, the model's own sampling settings (or its network alone).
+/// sensors, the offline driver, the model's own sampling settings; then its network alone.
 pub fn score_checkpoint(
     dir: &std::path::Path,
     clips: &[(String, crate::body::Motion)],
-    network_alone: bool,
-) -> anyhow::Result<EvalReport> {
+) -> anyhow::Result<(EvalReport, EvalReport)> {
     let model = crate::poser::model::LoadedModel::load(dir)?;
-    let settings = match network_alone {
-        true => model.info.sampling.network_alone(),
-        false => model.info.sampling.clone(),
-    };
+    let guided = model.info.sampling.clone();
     let poser = Poser::new(model);
     let pass = EvalPass {
         clips,
@@ -175,5 +171,6 @@ pub fn score_checkpoint(
         driver: crate::poser::frame_driver::Driver::Offline,
         progress: false,
     };
-    evaluate_clips(&poser, &settings, &pass, serde_json::Value::Null)
+    let score = |s: &SampleSettings| evaluate_clips(&poser, s, &pass, serde_json::Value::Null);
+    Ok((score(&guided)?, score(&guided.network_alone())?))
 }

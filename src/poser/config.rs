@@ -60,7 +60,7 @@ pub enum Objective {
     #[default]
     Diffusion,
     /// Predict the motion from the condition and history alone: the network sees x_t = 0 at a
-    /// fixed step token, so one pass is the answer (issue 17's same-size regressor baseline).
+    /// fixed step token, so one pass is the answer (the same-size baseline of docs/method.md).
     Regression,
 }
 

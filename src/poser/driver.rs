@@ -68,11 +68,6 @@ struct WindowModel<'a> {
 
 impl X0Model for WindowModel<'_> {
     fn predict_x0(&self, x_t: &Tensor, step: usize) -> Result<Tensor> {
-        // a regressor sees no chain: zero in place of x_t, its one step token
-        let (x_t, step) = match self.net.config.regression_step() {
-            Some(s) => (&x_t.zeros_like()?, s),
-            None => (x_t, step),
-        };
         let steps = Tensor::new(&[step as u32], x_t.device())?;
         self.net
             .denoiser

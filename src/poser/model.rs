@@ -23,9 +23,6 @@ pub struct TrainingRecord {
     pub noise: String,
     #[serde(default)]
     pub sampling: String,
-    /// The losses and their weights (empty: the paper's, before this was recorded).
-    #[serde(default)]
-    pub losses: String,
     pub epochs: usize,
     pub steps: usize,
     pub batch: usize,

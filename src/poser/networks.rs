@@ -130,6 +130,10 @@ pub struct Denoiser {
     /// `W_ih·W_pose` of the LSTM's first layer and the pose embedding (no bias), for
     /// [`WindowPrefix`].
     pose_into_lstm: Cached<Linear>,
+    /// A regressor's one step token ([`PoserConfig::regression_step`]): it then sees that token
+    /// and x_t = 0 whatever the sampler or the training step asks, so every chain gives its one
+    /// answer.
+    pub(super) regression_step: Option<u32>,
 }
 
 /// What all the sampling steps of one window share in the denoiser: the condition's and the
@@ -174,6 +178,7 @@ impl Denoiser {
             )?,
             timestep_table: Tensor::from_vec(table, (cfg.diffusion_steps.max(1), d), vb.device())?,
             pose_into_lstm: Cached::default(),
+            regression_step: cfg.regression_step().map(|s| s as u32),
         })
     }
 
@@ -211,6 +216,7 @@ impl Denoiser {
         let t_len = x_t.dim(0)?;
         let first = &self.lstm.layers[0];
         let isa = Isa::best();
+        let x_t = &self.chain_input(x_t)?;
         let e_t = self.step_embedding(steps, false)?.unsqueeze(0)?;
         // W_ih·e_t, which every token's pre-activation adds; with the biases, the step token's
         let w_e = e_t.squeeze(0)?.matmul(&first.w_ih.t()?)?.unsqueeze(0)?;
@@ -243,8 +249,21 @@ impl Denoiser {
             .apply(&out.narrow(0, n - t_len, t_len)?, false)
     }
 
-    /// The diffusion-step token e_t of each of `steps` (B,) u32 → (B, d).
+    /// What the network sees of the chain's `x_t`: itself, or zero for a regressor.
+    fn chain_input(&self, x_t: &Tensor) -> Result<Tensor> {
+        match self.regression_step {
+            Some(_) => x_t.zeros_like(),
+            None => Ok(x_t.clone()),
+        }
+    }
+
+    /// The diffusion-step token e_t of each of `steps` (B,) u32 → (B, d) (a regressor's one
+    /// token for every step).
     pub fn step_embedding(&self, steps: &Tensor, train: bool) -> Result<Tensor> {
+        let steps = match self.regression_step {
+            Some(s) => &Tensor::full(s, steps.dims(), steps.device())?,
+            None => steps,
+        };
         let pe = self.timestep_table.index_select(steps, 0)?;
         self.time_embed.1.apply(
             &candle_nn::ops::silu(&self.time_embed.0.apply(&pe, train)?)?,
@@ -262,6 +281,7 @@ impl Denoiser {
         train: bool,
     ) -> Result<Tensor> {
         let t_len = x_t.dim(0)?;
+        let x_t = &self.chain_input(x_t)?;
         let e_t = self.step_embedding(steps, train)?.unsqueeze(0)?;
         let hist = self
             .history_embedding

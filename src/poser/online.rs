@@ -106,16 +106,11 @@ struct RowModel<'a> {
     net: &'a FrameNet,
     cond: &'a FrameCondition,
     steps: RefCell<&'a mut [ChainStep]>,
-    /// A regressor's denoiser: x_t enters as zero.
-    regression: bool,
 }
 
 impl X0Model for RowModel<'_> {
     fn predict_x0(&self, x_t: &Tensor, step: usize) -> Result<Tensor> {
-        let x = match self.regression {
-            true => vec![0.0; x_t.elem_count()],
-            false => x_t.flatten_all()?.to_vec1::<f32>()?,
-        };
+        let x = x_t.flatten_all()?.to_vec1::<f32>()?;
         let mut steps = self.steps.borrow_mut();
         let Some(s) = steps.iter_mut().find(|s| s.timestep == step) else {
             candle_core::bail!("online driver: no window state for diffusion step {step}");
@@ -190,11 +185,7 @@ impl<'a> OnlinePoser<'a> {
         let (history, anchor) = self.poser.history(&previous)?;
         let history = history.flatten_all()?.to_vec1::<f32>()?;
         let timesteps = schedule(&self.settings.sample, cfg.diffusion_steps).timesteps;
-        // a regressor's every step is its one step token (`RowModel` gives it x_t = 0)
-        let ids: Vec<u32> = timesteps
-            .iter()
-            .map(|&t| cfg.regression_step().unwrap_or(t) as u32)
-            .collect();
+        let ids: Vec<u32> = timesteps.iter().map(|&t| t as u32).collect();
         let e = self
             .poser
             .model
@@ -263,7 +254,6 @@ impl<'a> OnlinePoser<'a> {
             net: &self.net,
             cond: &cond,
             steps: RefCell::new(&mut window.steps),
-            regression: cfg.regression_step().is_some(),
         };
         // the reverse chain over this frame's row; its refinement follows, smoothed
         let chain = SampleSettings {

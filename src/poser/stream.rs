@@ -147,6 +147,8 @@ struct DenoiserRows {
     pose_final: Dense,
     history_token: Vec<f32>,
     latent: usize,
+    /// A regressor's: x_t enters as zero ([`super::networks::Denoiser`]'s `regression_step`).
+    regression: bool,
 }
 
 /// Both networks of a model, one frame at a time.
@@ -194,6 +196,7 @@ impl FrameNet {
                 pose_final: Dense::new(&d.pose_final)?,
                 history_token: values(&d.history_token)?,
                 latent: net.config.latent,
+                regression: d.regression_step.is_some(),
             },
             isa: Isa::best(),
         })
@@ -266,6 +269,11 @@ impl FrameNet {
     ) {
         let d = &self.denoiser;
         let token = state.input(d.latent);
+        let x_t = if d.regression {
+            &[0.0; MOTION_DIM][..]
+        } else {
+            x_t
+        };
         d.pose_embedding.apply(self.isa, x_t, token);
         for ((t, c), e) in token.iter_mut().zip(&cond.embedded).zip(e_t) {
             *t += c + e;

@@ -65,7 +65,7 @@ fn other_reports(s: &mut String) {
 
 /// The title, how the report was made and the model it is of.
 fn intro(s: &mut String, r: &Results) {
-    let m = &r.model;
+    let (m, t) = (&r.model.info, &r.model.info.training);
     w(s, "# ultrapose results\n".into());
     w(
         s,
@@ -82,13 +82,13 @@ fn intro(s: &mut String, r: &Results) {
              \"Network alone\" is the same sampler with λ 0: no guidance, no refinement, no orientation term. \
              Units: {}. Times are per frame of each clip's wall-clock, the clips posed one per core, each on one thread.\n",
             m.name,
-            m.preset,
-            m.epochs,
-            m.steps,
-            m.batch,
-            m.hours,
-            m.corpus,
-            &m.corpus_sha256.get(..12).unwrap_or(""),
+            m.config.preset,
+            t.epochs,
+            t.steps,
+            t.batch,
+            t.seconds / 3600.0,
+            t.corpus,
+            &t.corpus_sha256.get(..12).unwrap_or(""),
             crate::eval::report::UNITS
         ),
     );
@@ -186,7 +186,7 @@ fn samplers(s: &mut String, r: &Results) {
         s,
         format!(
             "Same model and guidance, refined with {} steps; the online driver samples the same windows one frame at a time, emits each frame's pose at once (no lookahead) and refines it with as many.\n",
-            r.model.sampling.refine_steps,
+            r.model.info.sampling.refine_steps,
         ),
     );
     s.push_str(HEADER);
@@ -202,7 +202,7 @@ fn guidance_weight(s: &mut String, r: &Results) {
     for run in &r.lambda {
         row(s, &run.label, run);
     }
-    let base_lambda = r.model.sampling.lambda;
+    let base_lambda = r.model.info.sampling.lambda;
     for noise in ["clean", "uip"] {
         let find = |l: f32| {
             r.lambda
@@ -246,12 +246,16 @@ fn ablations(s: &mut String, r: &Results) {
         "| model | epochs | steps | training h |\n|---|---|---|---|".into(),
     );
     for a in &r.ablations {
-        let m = &a.model;
+        let t = &a.model.info.training;
         w(
             s,
             format!(
                 "| `{}` ({}) | {} | {} | {:.2} |",
-                m.dir, m.variant, m.epochs, m.steps, m.hours
+                a.model.dir,
+                a.model.variant(),
+                t.epochs,
+                t.steps,
+                t.seconds / 3600.0
             ),
         );
     }
@@ -263,7 +267,7 @@ fn ablations(s: &mut String, r: &Results) {
     let jpe = |variant: &str, noise: &str, alone: bool| {
         r.ablations
             .iter()
-            .filter(|a| a.model.variant == variant)
+            .filter(|a| a.model.variant() == variant)
             .flat_map(|a| &a.runs)
             .find(|x| x.noise == noise && is_network_alone(x) == alone)
             .map(|x| x.report.mean.jpe_cm)

@@ -6,7 +6,7 @@
 use crate::body::Motion;
 use crate::eval::{EvalPass, EvalReport, evaluate_clips};
 use crate::poser::driver::Poser;
-use crate::poser::model::LoadedModel;
+use crate::poser::model::{LoadedModel, ModelInfo};
 use crate::poser::sampler::{SampleSettings, Sampler};
 use crate::poser::{Ablation, Objective};
 use crate::signals::NoiseModel;
@@ -91,55 +91,42 @@ fn by_dataset(report: &EvalReport, datasets: &[String]) -> Vec<DatasetMean> {
         .collect()
 }
 
-#[derive(Serialize, Deserialize, Default)]
+#[derive(Serialize, Deserialize)]
 pub struct Results {
     pub command: String,
     pub git_commit: String,
     pub threads: usize,
-    pub model: ModelSummary,
+    pub model: ReportedModel,
     pub validation: Vec<Run>,
     pub samplers: Vec<Run>,
     pub lambda: Vec<Run>,
     pub ablations: Vec<Ablated>,
 }
 
-/// What the report says of a model: enough to write it again from the JSON alone.
-#[derive(Serialize, Deserialize, Default)]
-pub struct ModelSummary {
+/// A model as the report names it: where it lies and its `config.json`, so the report can be
+/// written again from the JSON alone.
+#[derive(Serialize, Deserialize)]
+pub struct ReportedModel {
     pub dir: String,
-    pub name: String,
-    /// The ablation (`Full`, `NoSpl`, …), or `Regressor` for the full model trained by regression.
-    pub variant: String,
-    pub preset: String,
-    pub epochs: usize,
-    pub steps: usize,
-    pub batch: usize,
-    pub hours: f64,
-    pub corpus: String,
-    pub corpus_sha256: String,
-    pub sampling: SampleSettings,
+    pub info: ModelInfo,
 }
 
-impl ModelSummary {
+impl ReportedModel {
     fn of(dir: &Path, m: &LoadedModel) -> Self {
-        let (t, cfg) = (&m.info.training, &m.info.config);
-        let variant = match (cfg.objective, cfg.ablation()) {
+        ReportedModel {
+            dir: dir.display().to_string(),
+            info: m.info.clone(),
+        }
+    }
+
+    /// The ablation (`Full`, `NoSpl`, …), or `Regressor` for the full model trained by
+    /// regression.
+    pub fn variant(&self) -> String {
+        let cfg = &self.info.config;
+        match (cfg.objective, cfg.ablation()) {
             (Objective::Diffusion, a) => format!("{a:?}"),
             (Objective::Regression, Ablation::Full) => "Regressor".into(),
             (Objective::Regression, a) => format!("{a:?} regressor"),
-        };
-        ModelSummary {
-            dir: dir.display().to_string(),
-            name: m.info.name.clone(),
-            variant,
-            preset: cfg.preset.clone(),
-            epochs: t.epochs,
-            steps: t.steps,
-            batch: t.batch,
-            hours: t.seconds / 3600.0,
-            corpus: t.corpus.clone(),
-            corpus_sha256: t.corpus_sha256.clone(),
-            sampling: m.info.sampling.clone(),
         }
     }
 }
@@ -147,7 +134,7 @@ impl ModelSummary {
 /// One ablation model and its rows: the network alone and guided, clean and `uip`.
 #[derive(Serialize, Deserialize)]
 pub struct Ablated {
-    pub model: ModelSummary,
+    pub model: ReportedModel,
     pub runs: Vec<Run>,
 }
 
@@ -240,8 +227,11 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
         command: opts.command.clone(),
         git_commit: crate::provenance::git_commit(),
         threads: rayon::current_num_threads(),
-        model: ModelSummary::of(&opts.model, &poser.model),
-        ..Default::default()
+        model: ReportedModel::of(&opts.model, &poser.model),
+        validation: Vec::new(),
+        samplers: Vec::new(),
+        lambda: Vec::new(),
+        ablations: Vec::new(),
     };
     let guided_label = format!("{} (λ {})", sampler_label(&base), base.lambda);
     let alone_label = format!("{}, network alone", sampler_label(&base));
@@ -299,13 +289,10 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
     }
     for dir in &opts.ablations {
         let model = LoadedModel::load(dir)?;
-        let summary = ModelSummary::of(dir, &model);
-        // the shipped settings; a regressor's one step is its whole chain
+        let reported = ReportedModel::of(dir, &model);
+        // the shipped settings at each model's own step count (a regressor's chain is one step)
         let guided = SampleSettings {
-            steps: match model.info.config.regression_step() {
-                Some(_) => 1,
-                None => base.steps,
-            },
+            steps: model.info.sampling.steps,
             ..base.clone()
         };
         let p = Poser::new(model);
@@ -315,12 +302,12 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
             ("guided", guided),
         ] {
             for noise in ["clean", "uip"] {
-                let label = format!("{}, {how}", summary.variant);
+                let label = format!("{}, {how}", reported.variant());
                 runs.push(ev.run(&p, &label, noise, &settings, opts.limit, false)?);
             }
         }
         out.ablations.push(Ablated {
-            model: summary,
+            model: reported,
             runs,
         });
     }

@@ -16,13 +16,22 @@ const CHI2_3_MEDIAN: f32 = 2.366;
 const CAPACITY: usize = 3600;
 /// Fewer second differences than this say nothing.
 const MIN_SAMPLES: usize = 30;
+/// Second differences between two medians: a stream's noise changes over seconds, so the
+/// median (a sort of up to [`CAPACITY`] values) is taken once a 60 Hz second of six sensors,
+/// not every frame.
+const REFRESH: usize = 360;
 
 /// A running estimate of the per-frame orientation noise over the last frames pushed.
 #[derive(Clone, Debug, Default)]
 pub struct OrientationNoise {
-    /// Per sensor: its last two valid orientations, the newest last.
-    last: [Vec<Quat>; NUM_SENSORS],
+    /// Per sensor: its last valid orientation and its turn since the valid one before.
+    last: [Option<Quat>; NUM_SENSORS],
+    turn: [Option<Quat>; NUM_SENSORS],
     squared_angles: VecDeque<f32>,
+    /// Second differences since the last median, the median's σ, and its sort's buffer.
+    since: usize,
+    sigma: Option<f32>,
+    scratch: Vec<f32>,
 }
 
 impl OrientationNoise {
@@ -30,40 +39,53 @@ impl OrientationNoise {
     pub fn of(frames: &[SensorFrame]) -> Option<f32> {
         let mut est = OrientationNoise::default();
         frames.iter().for_each(|f| est.push(f));
-        est.sigma()
+        est.refresh();
+        est.sigma
     }
 
     pub fn push(&mut self, f: &SensorFrame) {
-        for (s, last) in self.last.iter_mut().enumerate() {
+        for s in 0..NUM_SENSORS {
             if !f.imu_valid[s] {
                 // a gap: the next difference would span it
-                last.clear();
+                (self.last[s], self.turn[s]) = (None, None);
                 continue;
             }
             let q = f.ori[s];
-            if let [a, b] = last[..] {
-                // (q b⁻¹)(b a⁻¹)⁻¹: this frame's turn against the frame before's
-                let d = (q * b.inverse()) * (b * a.inverse()).inverse();
+            let turn = self.last[s].map(|p| q * p.inverse());
+            if let (Some(t), Some(before)) = (turn, self.turn[s]) {
+                // this frame's turn against the frame before's
+                let d = t * before.inverse();
                 let angle = 2.0 * d.w.abs().min(1.0).acos();
                 if self.squared_angles.len() == CAPACITY {
                     self.squared_angles.pop_front();
                 }
                 self.squared_angles.push_back(angle * angle);
-                last.remove(0);
+                self.since += 1;
             }
-            last.push(q);
+            (self.last[s], self.turn[s]) = (Some(q), turn);
+        }
+        if self.since >= REFRESH || (self.sigma.is_none() && self.since > 0) {
+            self.refresh();
         }
     }
 
-    /// σ (rad per axis) of the per-frame orientation noise; `None` until enough frames.
+    /// σ (rad per axis) of the per-frame orientation noise, as of the last median; `None` until
+    /// enough frames.
     pub fn sigma(&self) -> Option<f32> {
+        self.sigma
+    }
+
+    /// The median of the kept second differences, as σ.
+    fn refresh(&mut self) {
+        self.since = 0;
         if self.squared_angles.len() < MIN_SAMPLES {
-            return None;
+            return;
         }
-        let mut v: Vec<f32> = self.squared_angles.iter().copied().collect();
-        let mid = v.len() / 2;
-        let (_, median, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
-        Some((*median / (6.0 * CHI2_3_MEDIAN)).sqrt())
+        self.scratch.clear();
+        self.scratch.extend(self.squared_angles.iter());
+        let mid = self.scratch.len() / 2;
+        let (_, median, _) = self.scratch.select_nth_unstable_by(mid, f32::total_cmp);
+        self.sigma = Some((*median / (6.0 * CHI2_3_MEDIAN)).sqrt());
     }
 }
 

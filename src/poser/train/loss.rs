@@ -1,5 +1,5 @@
-//! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity), our
-//! optional global-rotation loss, and the validation loss.
+//! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity) and
+//! the validation loss.
 
 use crate::poser::config::{IMU_DIM, MOTION_DIM};
 use crate::poser::features::{CONTACT, TRANSLATION};
@@ -28,9 +28,6 @@ pub struct Losses {
     pub rot6d: f32,
     pub contact: f32,
     pub velocity: f32,
-    /// L1 of the joints' global rotations (0 where the term is off).
-    #[serde(default)]
-    pub global_rotation: f32,
 }
 
 impl std::ops::AddAssign for Losses {
@@ -41,7 +38,6 @@ impl std::ops::AddAssign for Losses {
         self.rot6d += o.rot6d;
         self.contact += o.contact;
         self.velocity += o.velocity;
-        self.global_rotation += o.global_rotation;
     }
 }
 
@@ -55,20 +51,17 @@ impl std::ops::Div<f32> for Losses {
             rot6d: self.rot6d / n,
             contact: self.contact / n,
             velocity: self.velocity / n,
-            global_rotation: self.global_rotation / n,
         }
     }
 }
 
-/// Forward pass and losses of one batch; `w_global`: the weight of the global-rotation loss
-/// (0: the paper's losses only).
+/// Forward pass and losses of one batch.
 pub fn batch_loss(
     model: &LoadedModel,
     schedule: &Schedule,
     batch: &Batch,
     train: bool,
     with_velocity: bool,
-    w_global: f64,
 ) -> Result<(Tensor, Losses)> {
     let cfg = &model.info.config;
     let dev = Device::Cpu;
@@ -79,16 +72,9 @@ pub fn batch_loss(
     let x_imu = Tensor::from_slice(&batch.x_imu, (w, b, IMU_DIM), &dev)?;
     let layout = Tensor::from_slice(&batch.layout, (w, b, LAYOUT_DIM), &dev)?;
     let betas = Tensor::zeros((w, b, BETA_DIM), DType::F32, &dev)?;
-    let (x_t, steps) = match cfg.regression_step() {
-        Some(step) => (
-            x0.zeros_like()?,
-            Tensor::from_vec(vec![step as u32; b], b, &dev)?,
-        ),
-        None => (
-            q_sample(schedule, &x0, &eps, &batch.steps)?,
-            Tensor::from_slice(&batch.steps, b, &dev)?,
-        ),
-    };
+    let steps = Tensor::from_slice(&batch.steps, b, &dev)?;
+    // (a regressor's denoiser sees neither: `Denoiser::regression_step`)
+    let x_t = q_sample(schedule, &x0, &eps, &batch.steps)?;
     let cond = model.net.condition(&x_imu, &layout, &betas, train)?;
     let pred = model
         .net
@@ -123,13 +109,6 @@ pub fn batch_loss(
     if with_velocity {
         total = (total + (&velocity * W_VELOCITY)?)?;
     }
-    let global_rotation = if w_global > 0.0 {
-        let g = global_rotation_loss(&pred, &x0)?;
-        total = (total + (&g * w_global)?)?;
-        g.to_scalar::<f32>()?
-    } else {
-        0.0
-    };
     let s = |t: &Tensor| t.to_scalar::<f32>();
     let losses = Losses {
         total: s(&total)?,
@@ -138,45 +117,8 @@ pub fn batch_loss(
         rot6d: s(&rot6d)?,
         contact: s(&contact)?,
         velocity: s(&velocity)?,
-        global_rotation,
     };
     Ok((total, losses))
-}
-
-/// `a·b` of two batches of 3×3 matrices (N, 3, 3) as broadcast products: candle's batched
-/// matmul runs one GEMM call per 3×3 product.
-fn matmul3(a: &Tensor, b: &Tensor) -> Result<Tensor> {
-    a.unsqueeze(3)?.broadcast_mul(&b.unsqueeze(1)?)?.sum(2)
-}
-
-/// Every joint's global rotation from the local 6D rotations of motion rows `x` (…, 151):
-/// (rows, 24, 3, 3), down the kinematic chain.
-fn global_rotations(x: &Tensor) -> Result<Tensor> {
-    use crate::body::skeleton::{NUM_JOINTS, PARENTS};
-    let rows = x.elem_count() / MOTION_DIM;
-    let local = crate::poser::rotations::rot6d_to_matrix(
-        &x.narrow(D::Minus1, 0, TRANSLATION)?
-            .reshape((rows, NUM_JOINTS, 6))?,
-    )?;
-    let mut global: Vec<Tensor> = Vec::with_capacity(NUM_JOINTS);
-    for j in 0..NUM_JOINTS {
-        let r = local.narrow(1, j, 1)?.squeeze(1)?;
-        global.push(match PARENTS[j] {
-            Some(p) => matmul3(&global[p], &r)?,
-            None => r,
-        });
-    }
-    Tensor::stack(&global, 1)
-}
-
-/// L1 between the global rotations of the predicted and the true motion. The 6D loss compares
-/// local rotations, so where the network gets an unmeasured parent (hip, spine) wrong it pays
-/// for posing the measured child right; this term pays for the child's pose in the world, which
-/// its sensor measures.
-fn global_rotation_loss(pred: &Tensor, x0: &Tensor) -> Result<Tensor> {
-    (global_rotations(pred)? - global_rotations(x0)?)?
-        .abs()?
-        .mean_all()
 }
 
 /// q(x_t | x₀) = N(√ᾱ_t x₀, (1 − ᾱ_t) I), each batch item at its own step.
@@ -202,28 +144,18 @@ pub fn validation_batches(source: &WindowSource, count: usize, batch: usize) -> 
         .collect()
 }
 
-/// The mean losses over `batches` (every loss `settings` trains with, the velocity too);
-/// `None` without batches.
+/// The mean losses over `batches` (the velocity's too); `None` without batches.
 pub fn validation_loss(
     model: &LoadedModel,
     schedule: &Schedule,
     batches: &[Batch],
-    settings: &super::TrainSettings,
 ) -> Result<Option<Losses>> {
     if batches.is_empty() {
         return Ok(None);
     }
     let mut sum = Losses::default();
     for b in batches {
-        sum += batch_loss(
-            model,
-            schedule,
-            b,
-            false,
-            true,
-            settings.global_rotation_weight,
-        )?
-        .1;
+        sum += batch_loss(model, schedule, b, false, true)?.1;
     }
     Ok(Some(sum / batches.len() as f32))
 }
@@ -254,39 +186,6 @@ mod tests {
     }
 
     #[test]
-    fn global_rotations_are_the_local_ones_composed_down_the_chain() -> Result<()> {
-        use crate::body::rotation::rot6d_to_quat;
-        use crate::body::skeleton::{NUM_JOINTS, PARENTS};
-        let mut rng = StdRng::seed_from_u64(5);
-        let rows: Vec<f32> = (0..2 * MOTION_DIM)
-            .map(|_| rng.random_range(-1.0..1.0))
-            .collect();
-        let got = global_rotations(&Tensor::from_slice(
-            &rows,
-            (2, 1, MOTION_DIM),
-            &Device::Cpu,
-        )?)?
-        .flatten_all()?
-        .to_vec1::<f32>()?;
-        for (r, row) in rows.chunks_exact(MOTION_DIM).enumerate() {
-            let mut global = [glam::Quat::IDENTITY; NUM_JOINTS];
-            for j in 0..NUM_JOINTS {
-                let local = rot6d_to_quat(&row[6 * j..6 * j + 6]);
-                global[j] = PARENTS[j].map_or(local, |p| global[p] * local);
-                let want = glam::Mat3::from_quat(global[j]);
-                for c in 0..3 {
-                    for k in 0..3 {
-                        // (row-major rows of the tensor, glam's columns)
-                        let g = got[((r * NUM_JOINTS + j) * 3 + k) * 3 + c];
-                        assert!((g - want.col(c)[k]).abs() < 1e-4, "row {r} joint {j}");
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    #[test]
     fn a_regressor_learns_from_the_condition_alone_and_a_diffusion_model_from_x_t() -> Result<()> {
         let mut rng = StdRng::seed_from_u64(3);
         for objective in [Objective::Regression, Objective::Diffusion] {
@@ -298,12 +197,12 @@ mod tests {
             let schedule = Schedule::sqrt(cfg.diffusion_steps);
             let mut batch = random_batch(&cfg, 2, &mut rng);
             batch.steps = vec![1, 8];
-            let (_, a) = batch_loss(&model, &schedule, &batch, false, true, 1.0)?;
+            let (_, a) = batch_loss(&model, &schedule, &batch, false, true)?;
             // other noise at other steps: the same regression, another denoising problem
             let mut other = batch.clone();
             other.steps = vec![5, 0];
             other.noise.iter_mut().for_each(|n| *n = -*n * 0.5);
-            let (_, b) = batch_loss(&model, &schedule, &other, false, true, 1.0)?;
+            let (_, b) = batch_loss(&model, &schedule, &other, false, true)?;
             let same = (a.total - b.total).abs() < 1e-6;
             assert_eq!(
                 same,

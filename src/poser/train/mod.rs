@@ -34,10 +34,6 @@ pub struct TrainSettings {
     pub lr_decay: f64,
     pub grad_clip: f64,
     pub velocity_loss_from_epoch: usize,
-    /// Weight of the global-rotation loss (L1 of the joints' rotations in the world; 0: the
-    /// paper's losses only).
-    #[serde(default)]
-    pub global_rotation_weight: f64,
     /// Share of windows synthesized without noise; the rest get `uip`, plus `nlos` and
     /// `dropout` each with probability ½.
     pub clean_fraction: f64,
@@ -81,14 +77,6 @@ impl TrainingRecord {
             "windows drawn with square-root balancing of the datasets (cmu, bandai); {:.0}% of the synthesized ones played 1/{f}–{f}× as fast",
             data::TIME_WARP_SHARE * 100.0,
             f = data::TIME_WARP_MAX
-        );
-        self.losses = format!(
-            "the paper's: diffusion {W_DIFFUSION}, translation {W_TRANSLATION}, 6D L1 {W_ROT6D}, contact {W_CONTACT}, velocity {W_VELOCITY} from epoch {}{}",
-            settings.velocity_loss_from_epoch,
-            match settings.global_rotation_weight {
-                0.0 => String::new(),
-                w => format!("; global-rotation L1 {w}"),
-            }
         );
         self.noise = format!(
             "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB",
@@ -141,7 +129,6 @@ impl Default for TrainSettings {
             lr_decay: 0.33,
             grad_clip: 5.0,
             velocity_loss_from_epoch: 10,
-            global_rotation_weight: 0.0,
             clean_fraction: 0.6,
             uwb_outage_fraction: 0.05,
             seed: 17,
@@ -258,13 +245,12 @@ pub fn train(
             steps: steps_per_epoch,
             tokens_per_step,
             with_velocity: epoch >= settings.velocity_loss_from_epoch,
-            w_global: settings.global_rotation_weight,
             grad_clip: settings.grad_clip,
             label: format!("{}/{}", epoch + 1, settings.epochs),
         };
         let train_avg = epoch_steps.run(model, &mut adam, &rx, &mut state)?;
         let secs = started.elapsed().as_secs_f64();
-        let val = validation_loss(model, &schedule, &val_batches, settings)?;
+        let val = validation_loss(model, &schedule, &val_batches)?;
         state.epoch += 1;
         state.seconds += secs;
         if let Some(v) = &val {
@@ -314,7 +300,6 @@ struct EpochSteps<'a> {
     steps: usize,
     tokens_per_step: usize,
     with_velocity: bool,
-    w_global: f64,
     grad_clip: f64,
     label: String,
 }
@@ -339,14 +324,7 @@ impl EpochSteps<'_> {
         let mut sum = Losses::default();
         for i in 0..self.steps {
             let batch = batches.recv()?;
-            let (loss, l) = batch_loss(
-                model,
-                self.schedule,
-                &batch,
-                true,
-                self.with_velocity,
-                self.w_global,
-            )?;
+            let (loss, l) = batch_loss(model, self.schedule, &batch, true, self.with_velocity)?;
             adam.update(&loss.backward()?, self.grad_clip)?;
             sum += l;
             state.step += 1;
