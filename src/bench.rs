@@ -296,7 +296,16 @@ fn kernels(
         "ms",
         format!("{w} frames, batch 1, with the layout's orientation"),
     );
-    if let Some(g) = Guidance::new(&skel, &sites, &frames[..w], true, &model.info.sampling, w) {
+    let rotations = model.net.config.joint_rotations;
+    if let Some(g) = Guidance::new(
+        &skel,
+        &sites,
+        &frames[..w],
+        true,
+        &model.info.sampling,
+        w,
+        rotations,
+    ) {
         let xv = x.flatten_all()?.to_vec1::<f32>()?;
         let mut out = vec![0.0f32; xv.len()];
         let t = time(200, || g.gradient(&xv, &mut out));

@@ -44,6 +44,10 @@ pub(super) struct TrainArgs {
     /// the baseline that says whether the diffusion objective or the budget limits the model.
     #[arg(long, value_enum, default_value = "diffusion")]
     pub(super) objective: crate::poser::Objective,
+    /// The frame of the joint rotations the network predicts: local (SMPL's, the reference's)
+    /// or root-relative (TransPose's: a sensor's bone is its measured orientation).
+    #[arg(long, value_enum, default_value = "local")]
+    pub(super) joint_rotations: crate::poser::JointRotations,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -80,6 +84,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
                 })?
                 .with_ablation(args.ablation);
             cfg.objective = args.objective;
+            cfg.joint_rotations = args.joint_rotations;
             let mut sampling = crate::poser::sampler::SampleSettings::default();
             if cfg.regression_step().is_some() {
                 // every step of a chain would give the regressor's same answer

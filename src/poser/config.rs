@@ -37,6 +37,10 @@ pub struct PoserConfig {
     /// baseline of the same size.
     #[serde(default)]
     pub objective: Objective,
+    /// The frame of x₀'s joint rotations: each joint's own, relative to its parent (SMPL's pose,
+    /// the reference's), or relative to the root (TransPose's).
+    #[serde(default)]
+    pub joint_rotations: JointRotations,
 }
 
 fn yes() -> bool {
@@ -64,6 +68,18 @@ pub enum Objective {
     Regression,
 }
 
+/// What x₀'s rows 1–23 hold (row 0 is the root's global orientation either way).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum JointRotations {
+    /// Each joint's rotation relative to its parent.
+    #[default]
+    Local,
+    /// Each joint's rotation in the root's frame, W₀⁻¹W_j. A sensor's bone is then the
+    /// measured root-relative orientation itself, not a product with its unmeasured parents'.
+    RootRelative,
+}
+
 impl PoserConfig {
     /// The paper's sizes: latent 512, denoiser LSTM 2×512, Rotation Estimator LSTM 3×512.
     pub fn paper() -> Self {
@@ -82,6 +98,7 @@ impl PoserConfig {
             use_spl: true,
             use_rotation_estimator: true,
             objective: Objective::Diffusion,
+            joint_rotations: JointRotations::Local,
         }
     }
 

@@ -182,6 +182,7 @@ impl Poser {
             self.net().config.use_uwb,
             &settings.for_orientation_noise(OrientationNoise::of(frames)),
             self.net().config.window,
+            self.net().config.joint_rotations,
         );
         let model = WindowModel {
             net: self.net(),
@@ -442,7 +443,8 @@ impl<'a> SequencePoser<'a> {
                         .sum();
                 }
             }
-            let (local_rot, root, contacts) = decode_frame(&row, Vec3::ZERO);
+            let rotations = self.poser.net().config.joint_rotations;
+            let (local_rot, root, contacts) = decode_frame(&row, Vec3::ZERO, rotations);
             out.push(PosedFrame {
                 frame: f,
                 pose: FramePose {

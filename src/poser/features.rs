@@ -4,16 +4,17 @@
 //!   (row-major 3×3 each; the root's is global) and the full 6×6 UWB matrix row-major (metres, zero
 //!   diagonal, zero where a pair is invalid).
 //! * layout (36): the resolved canonical MDS layout then its mirrored candidate, point-major.
-//! * motion x₀ (151): 24 local joint rotations in 6D (joint 0 = global root orientation), the root
+//! * motion x₀ (151): 24 joint rotations in 6D (joint 0 = global root orientation; the others
+//!   local or root-relative, the model's [`JointRotations`]), the root
 //!   translation (x, z relative to the window's anchor frame, y = height above the floor), and four
 //!   foot-contact values for joints 7, 10, 8, 11.
 
-use super::config::{IMU_DIM, MOTION_DIM};
+use super::config::{IMU_DIM, JointRotations, MOTION_DIM};
 use super::networks::LAYOUT_DIM;
 use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS};
-use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS};
+use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, PARENTS};
 use crate::layout::LayoutPair;
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
@@ -83,16 +84,43 @@ pub fn contact_labels(poses: &[Pose]) -> Vec<[f32; 4]> {
     out
 }
 
-/// x₀ of one frame: rotations, root relative to `anchor` in x and z, and contacts.
+/// Local rotations → root-relative ones (joint 0 keeps its global orientation): G_j = G_p L_j
+/// down the tree, the root's own frame the identity.
+fn root_relative_rotations(local: &[Quat; NUM_JOINTS]) -> [Quat; NUM_JOINTS] {
+    let mut g = [Quat::IDENTITY; NUM_JOINTS];
+    for j in 1..NUM_JOINTS {
+        let p = PARENTS[j].expect("non-root");
+        g[j] = if p == 0 { local[j] } else { g[p] * local[j] };
+    }
+    g[0] = local[0];
+    g
+}
+
+/// The inverse of [`root_relative_rotations`]: L_j = G_p⁻¹ G_j.
+fn local_rotations(g: &[Quat; NUM_JOINTS]) -> [Quat; NUM_JOINTS] {
+    std::array::from_fn(|j| match PARENTS[j] {
+        None => g[0],
+        Some(0) => g[j],
+        Some(p) => (g[p].conjugate() * g[j]).normalize(),
+    })
+}
+
+/// x₀ of one frame: rotations in the model's frame, root relative to `anchor` in x and z, and
+/// contacts.
 pub fn encode_frame(
     local: &[Quat; NUM_JOINTS],
     root: Vec3,
     anchor: Vec3,
     contact: [f32; 4],
+    rotations: JointRotations,
 ) -> [f32; MOTION_DIM] {
     let mut x = [0.0f32; MOTION_DIM];
+    let rot = match rotations {
+        JointRotations::Local => *local,
+        JointRotations::RootRelative => root_relative_rotations(local),
+    };
     for j in 0..NUM_JOINTS {
-        x[6 * j..6 * j + 6].copy_from_slice(&quat_to_6d(local[j]));
+        x[6 * j..6 * j + 6].copy_from_slice(&quat_to_6d(rot[j]));
     }
     x[TRANSLATION] = root.x - anchor.x;
     x[TRANSLATION + 1] = root.y;
@@ -101,9 +129,17 @@ pub fn encode_frame(
     x
 }
 
-/// Inverse of [`encode_frame`]: rotations (Gram–Schmidt), absolute root, contact logits.
-pub fn decode_frame(x: &[f32], anchor: Vec3) -> ([Quat; NUM_JOINTS], Vec3, [f32; 4]) {
+/// Inverse of [`encode_frame`]: local rotations (Gram–Schmidt), absolute root, contact logits.
+pub fn decode_frame(
+    x: &[f32],
+    anchor: Vec3,
+    rotations: JointRotations,
+) -> ([Quat; NUM_JOINTS], Vec3, [f32; 4]) {
     let rot = std::array::from_fn(|j| rot6d_to_quat(&x[6 * j..6 * j + 6]));
+    let rot = match rotations {
+        JointRotations::Local => rot,
+        JointRotations::RootRelative => local_rotations(&rot),
+    };
     let root = Vec3::new(
         x[TRANSLATION] + anchor.x,
         x[TRANSLATION + 1],
@@ -127,13 +163,44 @@ mod tests {
             std::array::from_fn(|j| Quat::from_scaled_axis(Vec3::new(0.1 * j as f32, -0.3, 0.2)));
         let root = Vec3::new(1.5, 0.93, -2.0);
         let anchor = Vec3::new(1.0, 0.5, -1.0);
-        let x = encode_frame(&local, root, anchor, [1.0, 0.0, 1.0, 0.0]);
-        assert_eq!(x[TRANSLATION..TRANSLATION + 3], [0.5, 0.93, -1.0]);
-        let (r, p, c) = decode_frame(&x, anchor);
-        assert!((p - root).length() < 1e-6);
-        assert_eq!(c, [1.0, 0.0, 1.0, 0.0]);
-        for j in 0..NUM_JOINTS {
-            assert!(angle_between(r[j], local[j]) < 1e-3);
+        for rotations in [JointRotations::Local, JointRotations::RootRelative] {
+            let x = encode_frame(&local, root, anchor, [1.0, 0.0, 1.0, 0.0], rotations);
+            assert_eq!(x[TRANSLATION..TRANSLATION + 3], [0.5, 0.93, -1.0]);
+            let (r, p, c) = decode_frame(&x, anchor, rotations);
+            assert!((p - root).length() < 1e-6);
+            assert_eq!(c, [1.0, 0.0, 1.0, 0.0]);
+            for j in 0..NUM_JOINTS {
+                assert!(
+                    angle_between(r[j], local[j]) < 1e-3,
+                    "{rotations:?} joint {j}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn root_relative_rows_of_the_sensor_bones_are_their_root_relative_orientations() {
+        let local: [Quat; NUM_JOINTS] =
+            std::array::from_fn(|j| Quat::from_scaled_axis(Vec3::new(0.2, 0.05 * j as f32, -0.1)));
+        let pose = crate::body::forward_kinematics(
+            crate::body::skeleton::Skeleton::smpl_male(),
+            &local,
+            Vec3::ZERO,
+        );
+        let x = encode_frame(
+            &local,
+            Vec3::ZERO,
+            Vec3::ZERO,
+            [0.0; 4],
+            JointRotations::RootRelative,
+        );
+        for j in crate::body::sensors::SENSOR_JOINTS {
+            let want = pose.global_rot[0].conjugate() * pose.global_rot[j];
+            let got = rot6d_to_quat(&x[6 * j..6 * j + 6]);
+            assert!(
+                angle_between(got, if j == 0 { local[0] } else { want }) < 1e-3,
+                "joint {j}"
+            );
         }
     }
 

@@ -9,7 +9,7 @@ pub mod networks;
 pub mod rotations;
 pub mod schedule;
 
-pub use config::{Ablation, Objective, PoserConfig};
+pub use config::{Ablation, JointRotations, Objective, PoserConfig};
 pub mod driver;
 pub mod features;
 pub mod frame_driver;

@@ -16,7 +16,7 @@
 //! exponential smoothers ([`Smoother`]); and where a new window's first row lands off the trajectory before it,
 //! the root blends over from one to the other instead of stepping.
 
-use super::config::MOTION_DIM;
+use super::config::{JointRotations, MOTION_DIM};
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
@@ -249,6 +249,7 @@ impl<'a> OnlinePoser<'a> {
             cfg.use_uwb,
             &settings.for_orientation_noise(self.orientation_noise.sigma()),
             cfg.window,
+            cfg.joint_rotations,
         );
         let model = RowModel {
             net: &self.net,
@@ -298,14 +299,20 @@ impl<'a> OnlinePoser<'a> {
         }
         self.count += 1;
         // the newest pose fills the pairs the next frame misses
-        let (local_rot, root, _) = decode_frame(&row, Vec3::ZERO);
+        let (local_rot, root, _) = decode_frame(&row, Vec3::ZERO, cfg.joint_rotations);
         let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
         self.last_distances = Some(site_distances(&self.poser.sites.positions(&pose)));
         let k = self.settings.lookahead;
         if k == 0 {
             self.poses.apply(&mut row);
             let frame = self.count - 1;
-            return Ok(Some(emit(frame, &row, (inp.pairs[0], oriented), start)));
+            return Ok(Some(emit(
+                frame,
+                &row,
+                (inp.pairs[0], oriented),
+                cfg.joint_rotations,
+                start,
+            )));
         }
         self.recent.push_back((row, inp.pairs[0], oriented));
         if self.recent.len() > 2 * k + 1 {
@@ -349,7 +356,8 @@ impl<'a> OnlinePoser<'a> {
         for (x, s) in row.iter_mut().zip(sum) {
             *x = s / total;
         }
-        emit(centre, &row, (layout, oriented), start)
+        let rotations = self.poser.model.net.config.joint_rotations;
+        emit(centre, &row, (layout, oriented), rotations, start)
     }
 
     /// How far a window's first row (absolute root) lands from where the rows before it were
@@ -368,15 +376,16 @@ impl<'a> OnlinePoser<'a> {
     }
 }
 
-/// The posed frame of a row, with its layouts (canonical pair, oriented) and the time since
-/// `start`.
+/// The posed frame of a row (rotations in the model's frame), with its layouts (canonical pair,
+/// oriented) and the time since `start`.
 fn emit(
     frame: usize,
     row: &[f32; MOTION_DIM],
     (layout, oriented): (Option<LayoutPair>, [Vec3; NUM_SENSORS]),
+    rotations: JointRotations,
     start: std::time::Instant,
 ) -> PosedFrame {
-    let (local_rot, root, contacts) = decode_frame(row, Vec3::ZERO);
+    let (local_rot, root, contacts) = decode_frame(row, Vec3::ZERO, rotations);
     PosedFrame {
         frame,
         pose: FramePose {

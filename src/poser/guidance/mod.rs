@@ -19,7 +19,7 @@
 //! calls it a few hundred times per window. The tests check it against candle autograd of the
 //! same loss written with tensor ops, and against finite differences.
 
-use super::config::MOTION_DIM;
+use super::config::{JointRotations, MOTION_DIM};
 use super::features::TRANSLATION;
 use super::kernels::Isa;
 use super::sampler::{Guide, SampleSettings};
@@ -51,6 +51,9 @@ pub struct Guidance {
     full_window: usize,
     /// Rest bone vector (from the parent) per joint.
     bones: [Vec3; NUM_JOINTS],
+    /// x̂₀'s rows are root-relative rotations (a joint's frame is its row's), not local ones
+    /// (a joint's frame is its parent's times its row's).
+    root_relative: bool,
     /// Joints on the way from the root to any joint that carries a sensor, in tree order, root
     /// first.
     needed: Vec<usize>,
@@ -178,6 +181,7 @@ impl Guidance {
         use_distances: bool,
         settings: &SampleSettings,
         full_window: usize,
+        rotations: JointRotations,
     ) -> Option<Self> {
         let orientation_weight = settings.orientation_weight;
         let has_pairs = use_distances && frames.iter().any(|f| f.valid_pairs() > 0);
@@ -228,6 +232,7 @@ impl Guidance {
         let mut guidance = Guidance {
             full_window: full_window.max(1),
             bones: std::array::from_fn(|j| skel.bone(j)),
+            root_relative: rotations == JointRotations::RootRelative,
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
             sites: site_terms,
             measured: frames.iter().map(|f| f.dist).collect(),
@@ -260,7 +265,11 @@ impl Guidance {
             let par = PARENTS[j].expect("non-root");
             let d = decode(&x[6 * j..6 * j + 6]);
             p[j] = p[par] + g[par] * self.bones[j];
-            g[j] = g[par] * d.m;
+            g[j] = if self.root_relative {
+                d.m
+            } else {
+                g[par] * d.m
+            };
             dec[j] = Some(d);
         }
         let site: [Vec3; NUM_SENSORS] = std::array::from_fn(|s| {
@@ -320,11 +329,17 @@ impl Guidance {
         for &j in self.needed[1..].iter().rev() {
             let par = PARENTS[j].expect("non-root");
             let d = dec[j].as_ref().expect("decoded on the way down");
-            // p_j = p_par + G_par b_j,  G_j = G_par R_j
+            // p_j = p_par + G_par b_j,  G_j = G_par R_j (local rows) or R_j (root-relative)
             let dpj = dp[j];
             dp[par] += dpj;
-            dg[par] += outer(dpj, self.bones[j]) + dg[j] * d.m.transpose();
-            decode_backward(d, g[par].transpose() * dg[j], &mut grad[6 * j..6 * j + 6]);
+            dg[par] += outer(dpj, self.bones[j]);
+            let dm = if self.root_relative {
+                dg[j]
+            } else {
+                dg[par] += dg[j] * d.m.transpose();
+                g[par].transpose() * dg[j]
+            };
+            decode_backward(d, dm, &mut grad[6 * j..6 * j + 6]);
         }
         loss
     }

@@ -33,6 +33,17 @@ fn setup_with(
     settings: &SampleSettings,
     edit: impl FnOnce(&mut [SensorFrame]),
 ) -> (Guidance, Vec<f32>) {
+    setup_in(JointRotations::Local, t, full_window, settings, edit)
+}
+
+/// [`setup_with`] for x̂₀ rows in the frame `rotations`.
+fn setup_in(
+    rotations: JointRotations,
+    t: usize,
+    full_window: usize,
+    settings: &SampleSettings,
+    edit: impl FnOnce(&mut [SensorFrame]),
+) -> (Guidance, Vec<f32>) {
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
     let rots: Vec<[Quat; NUM_JOINTS]> = (0..t)
@@ -45,9 +56,18 @@ fn setup_with(
     let m = Motion::new(60.0, rots, vec![Vec3::new(0.0, 0.9, 0.0); t]);
     let mut frames = synthesize(&m, skel, &sites);
     edit(&mut frames);
-    let g = Guidance::new(skel, &sites, &frames, true, settings, full_window).unwrap();
+    let g = Guidance::new(
+        skel,
+        &sites,
+        &frames,
+        true,
+        settings,
+        full_window,
+        rotations,
+    )
+    .unwrap();
     let x = (0..t)
-        .flat_map(|f| encode_frame(&m.local_rot[f], m.root[f], Vec3::ZERO, [0.0; 4]))
+        .flat_map(|f| encode_frame(&m.local_rot[f], m.root[f], Vec3::ZERO, [0.0; 4], rotations))
         .collect();
     (g, x)
 }
@@ -92,7 +112,12 @@ fn autograd_gradient(g: &Guidance, x: &[f32]) -> Result<(f64, Vec<f32>)> {
         let par = PARENTS[j].unwrap();
         let gp = gl[par].clone().unwrap();
         pl[j] = Some((pl[par].as_ref().unwrap() + apply(&gp, &vec3(g.bones[j])?.unsqueeze(0)?)?)?);
-        gl[j] = Some(gp.matmul(&rot.i((.., j))?.contiguous()?)?);
+        let own = rot.i((.., j))?.contiguous()?;
+        gl[j] = Some(if g.root_relative {
+            own
+        } else {
+            gp.matmul(&own)?
+        });
     }
     let mut sites = Vec::new();
     for terms in &g.sites {
@@ -144,17 +169,21 @@ fn autograd_gradient(g: &Guidance, x: &[f32]) -> Result<(f64, Vec<f32>)> {
     Ok((l.to_scalar::<f32>()? as f64, dx))
 }
 
+const BOTH: [JointRotations; 2] = [JointRotations::Local, JointRotations::RootRelative];
+
 #[test]
 fn a_perfect_x0_needs_no_guidance() {
-    let (g, x0) = setup(4, 4, &unsmoothed(10.0));
-    assert!(g.loss(&x0) < 1e-6);
-    assert!(gradient(&g, &x0).iter().all(|v| v.abs() < 1e-3));
+    for rotations in BOTH {
+        let (g, x0) = setup_in(rotations, 4, 4, &unsmoothed(10.0), |_| {});
+        assert!(g.loss(&x0) < 1e-6, "{rotations:?}");
+        assert!(gradient(&g, &x0).iter().all(|v| v.abs() < 1e-3));
+    }
 }
 
 #[test]
 fn reverse_pass_matches_candle_autograd() -> Result<()> {
-    for (w, seed) in [(10.0, 1), (0.0, 2)] {
-        let (g, x0) = setup(5, 7, &unsmoothed(w));
+    for (rotations, w, seed) in BOTH.into_iter().flat_map(|r| [(r, 10.0, 1), (r, 0.0, 2)]) {
+        let (g, x0) = setup_in(rotations, 5, 7, &unsmoothed(w), |_| {});
         let x = perturbed(&x0, 0.1, seed);
         let (l, want) = autograd_gradient(&g, &x)?;
         assert!(
@@ -173,7 +202,7 @@ fn reverse_pass_matches_candle_autograd() -> Result<()> {
             };
             assert!(
                 (a - b).abs() < 1e-4 * scale,
-                "index {i}: {a} vs autograd {b}"
+                "{rotations:?} index {i}: {a} vs autograd {b}"
             );
         }
     }
@@ -182,7 +211,13 @@ fn reverse_pass_matches_candle_autograd() -> Result<()> {
 
 #[test]
 fn gradient_matches_finite_differences() {
-    let (g, x0) = setup(3, 3, &unsmoothed(10.0));
+    for rotations in BOTH {
+        gradient_matches_finite_differences_in(rotations);
+    }
+}
+
+fn gradient_matches_finite_differences_in(rotations: JointRotations) {
+    let (g, x0) = setup_in(rotations, 3, 3, &unsmoothed(10.0), |_| {});
     let noisy = perturbed(&x0, 0.05, 3);
     let grad = gradient(&g, &noisy);
     let h = 1e-3f32;
@@ -202,7 +237,7 @@ fn gradient_matches_finite_differences() {
         let want = if idx % MOTION_DIM < 6 { 0.0 } else { fd };
         assert!(
             (grad[idx] as f64 - want).abs() < 2e-2 * want.abs().max(1.0),
-            "index {idx}: reverse pass {} vs fd {fd}",
+            "{rotations:?} index {idx}: reverse pass {} vs fd {fd}",
             grad[idx]
         );
     }
@@ -228,7 +263,16 @@ fn noise_aware_weights_follow_the_noise_table_and_skip_held_samples() {
         .collect();
     // frame 1 holds frame 0's distances, as 20 Hz UWB in a 60 Hz stream does
     frames[1].dist = frames[0].dist;
-    let g = Guidance::new(skel, &sites, &frames, true, &settings, 3).unwrap();
+    let g = Guidance::new(
+        skel,
+        &sites,
+        &frames,
+        true,
+        &settings,
+        3,
+        JointRotations::Local,
+    )
+    .unwrap();
     let w = &g.mask;
     assert!((w[0].iter().sum::<f32>() / NUM_PAIRS as f32 - 1.0).abs() < 1e-5);
     for k in 0..NUM_PAIRS {
@@ -331,13 +375,29 @@ fn without_distances_the_orientations_still_guide() {
     for f in frames.iter_mut() {
         f.imu_valid = [true; NUM_SENSORS];
     }
-    let none = Guidance::new(skel, &sites, &frames, true, &unsmoothed(0.0), 2);
+    let none = Guidance::new(
+        skel,
+        &sites,
+        &frames,
+        true,
+        &unsmoothed(0.0),
+        2,
+        JointRotations::Local,
+    );
     assert!(
         none.is_none(),
         "no pair and no orientation term: nothing guides"
     );
-    let g =
-        Guidance::new(skel, &sites, &frames, false, &unsmoothed(10.0), 2).expect("orientations");
+    let g = Guidance::new(
+        skel,
+        &sites,
+        &frames,
+        false,
+        &unsmoothed(10.0),
+        2,
+        JointRotations::Local,
+    )
+    .expect("orientations");
     // identity orientations measured, a bent pose predicted: the gradient unbends it
     assert!(g.loss(&x0) > 0.1);
     assert!(gradient(&g, &x0).iter().any(|v| v.abs() > 1e-3));
@@ -352,17 +412,23 @@ fn frames_in_lanes_match_the_per_frame_pass_on_every_path() {
     // masks that differ from lane to lane, a measurement long enough to count as an outlier, and
     // a last group of three frames (run as a whole block whose other lanes weigh nothing)
     let frames = 2 * LANES + 3;
-    let (g, x) = setup_with(frames, 170, &settings, |f| {
-        f[3].uwb_valid[2] = false;
-        f[9].uwb_valid[7] = false;
-        f[5].imu_valid[1] = false;
-        f[12].imu_valid[4] = false;
-        f[6].dist[4] += 0.5;
-        f[17].uwb_valid[0] = false;
-    });
+    for rotations in BOTH {
+        let (g, x) = setup_in(rotations, frames, 170, &settings, |f| {
+            f[3].uwb_valid[2] = false;
+            f[9].uwb_valid[7] = false;
+            f[5].imu_valid[1] = false;
+            f[12].imu_valid[4] = false;
+            f[6].dist[4] += 0.5;
+            f[17].uwb_valid[0] = false;
+        });
+        lanes_match_the_per_frame_pass(&g, &x, frames);
+    }
+}
+
+fn lanes_match_the_per_frame_pass(g: &Guidance, x: &[f32], frames: usize) {
     assert!(g.mask[3][2] == 0.0 && g.mask[9][7] == 0.0);
     assert!(!g.orientation_mask[5][1] && !g.orientation_mask[12][4]);
-    let x = perturbed(&x, 0.3, 7);
+    let x = perturbed(x, 0.3, 7);
     for isa in Isa::available() {
         let mut got = vec![0.0; x.len()];
         let mut loss = vec![0.0; frames];

@@ -6,7 +6,7 @@ use crate::body::sensors::SensorSites;
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
-use crate::poser::config::{IMU_DIM, MOTION_DIM};
+use crate::poser::config::{IMU_DIM, JointRotations, MOTION_DIM};
 use crate::poser::features::{self, encode_frame};
 use crate::poser::model::LoadedModel;
 use crate::poser::networks::LAYOUT_DIM;
@@ -63,6 +63,7 @@ pub struct WindowSource {
     history: usize,
     diffusion_steps: usize,
     use_uwb: bool,
+    joint_rotations: JointRotations,
     clean_fraction: f64,
     uwb_outage_fraction: f64,
 }
@@ -148,6 +149,7 @@ impl WindowSource {
             history: cfg.history,
             diffusion_steps: cfg.diffusion_steps,
             use_uwb: cfg.use_uwb,
+            joint_rotations: cfg.joint_rotations,
             clean_fraction: settings.clean_fraction,
             uwb_outage_fraction: settings.uwb_outage_fraction,
         })
@@ -302,7 +304,13 @@ impl WindowSource {
             m.root[h]
         };
         for n in 0..total {
-            let row = encode_frame(&m.local_rot[n], m.root[n], anchor, contacts[n]);
+            let row = encode_frame(
+                &m.local_rot[n],
+                m.root[n],
+                anchor,
+                contacts[n],
+                self.joint_rotations,
+            );
             if n < h {
                 if autoregressive {
                     batch.history[(n * b + item) * MOTION_DIM..][..MOTION_DIM]

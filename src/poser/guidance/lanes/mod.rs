@@ -421,7 +421,11 @@ impl Guidance {
             let par = PARENTS[j].expect("non-root");
             let d = decode(gather3(x, 6 * j), gather3(x, 6 * j + 3));
             p[j] = p[par].add(g[par].apply(V::splat(self.bones[j])));
-            g[j] = g[par].mat(d.m);
+            g[j] = if self.root_relative {
+                d.m
+            } else {
+                g[par].mat(d.m)
+            };
             dec[j] = d;
         }
         let mut site = [V::zero(); NUM_SENSORS];
@@ -476,9 +480,14 @@ impl Guidance {
             let d = &dec[j];
             let dpj = dp[j];
             dp[par] = dp[par].add(dpj);
-            let up = M::outer(dpj, V::splat(self.bones[j])).add(dg[j].mat(d.m.transpose()));
-            dg[par] = dg[par].add(up);
-            let (da, db) = decode_backward(d, g[par].transpose().mat(dg[j]));
+            dg[par] = dg[par].add(M::outer(dpj, V::splat(self.bones[j])));
+            let dm = if self.root_relative {
+                dg[j]
+            } else {
+                dg[par] = dg[par].add(dg[j].mat(d.m.transpose()));
+                g[par].transpose().mat(dg[j])
+            };
+            let (da, db) = decode_backward(d, dm);
             let parts = [
                 da.x.to_array(),
                 da.y.to_array(),
