@@ -48,6 +48,10 @@ pub(super) struct TrainArgs {
     /// or root-relative (TransPose's: a sensor's bone is its measured orientation).
     #[arg(long, value_enum, default_value = "local")]
     pub(super) joint_rotations: crate::poser::JointRotations,
+    /// With root-relative rotations: the sensors' bones are predicted as corrections to their
+    /// measured orientations (a skip connection around the denoiser).
+    #[arg(long)]
+    pub(super) sensor_skip: bool,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -85,6 +89,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
                 .with_ablation(args.ablation);
             cfg.objective = args.objective;
             cfg.joint_rotations = args.joint_rotations;
+            cfg.sensor_skip = args.sensor_skip;
             let mut sampling = crate::poser::sampler::SampleSettings::default();
             if cfg.regression_step().is_some() {
                 // every step of a chain would give the regressor's same answer

@@ -41,6 +41,11 @@ pub struct PoserConfig {
     /// the reference's), or relative to the root (TransPose's).
     #[serde(default)]
     pub joint_rotations: JointRotations,
+    /// With root-relative rotations: x̂₀'s rows of the sensors' bones and the root are their
+    /// measured orientations (from the condition) plus what the denoiser adds, a skip connection
+    /// around the network, so it learns corrections to what the sensors say, not to copy them.
+    #[serde(default)]
+    pub sensor_skip: bool,
 }
 
 fn yes() -> bool {
@@ -99,6 +104,7 @@ impl PoserConfig {
             use_rotation_estimator: true,
             objective: Objective::Diffusion,
             joint_rotations: JointRotations::Local,
+            sensor_skip: false,
         }
     }
 

@@ -13,7 +13,7 @@ use super::config::{IMU_DIM, JointRotations, MOTION_DIM};
 use super::networks::LAYOUT_DIM;
 use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
-use crate::body::sensors::{NUM_SENSORS, PAIRS};
+use crate::body::sensors::{NUM_SENSORS, PAIRS, SENSOR_JOINTS};
 use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, PARENTS};
 use crate::layout::LayoutPair;
 use crate::signals::SensorFrame;
@@ -62,6 +62,19 @@ pub fn layout_features(layout: Option<&LayoutPair>) -> [f32; LAYOUT_DIM] {
         }
     }
     x
+}
+
+/// What [`PoserConfig::sensor_skip`](super::PoserConfig) adds to x̂₀ from a condition row
+/// (its x_imu part): each sensor's measured orientation (root-relative; the root's global) as
+/// its bone's 6D row, zero where the sensor has no data and in every other channel.
+pub fn add_measured_rows(cond: &[f32], x0: &mut [f32]) {
+    for (s, &j) in SENSOR_JOINTS.iter().enumerate() {
+        let m = &cond[18 + 9 * s..18 + 9 * s + 9];
+        // 6D = the first two columns of the row-major 3×3
+        for (k, i) in [0, 3, 6, 1, 4, 7].into_iter().enumerate() {
+            x0[6 * j + k] += m[i];
+        }
+    }
 }
 
 /// Contact labels from global joint positions: 1 where the joint moved less than

@@ -2,7 +2,10 @@
 //! denoiser. Weight names follow the reference's state dict (`model.*`, `init_rot_err_estimator.*`)
 //! so exported reference checkpoints load by name. All tensors are time-major: (T, B, features).
 
-use super::config::{Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, MOTION_DIM, PoserConfig};
+use super::config::{
+    Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, JointRotations, MOTION_DIM, PoserConfig,
+};
+use super::features::add_measured_rows;
 use super::kernels::{Cached, Isa, PackCache};
 use super::lstm::{Lstm, project_tensor};
 use super::rotations::rot6d_to_matrix;
@@ -134,6 +137,9 @@ pub struct Denoiser {
     /// and x_t = 0 whatever the sampler or the training step asks, so every chain gives its one
     /// answer.
     pub(super) regression_step: Option<u32>,
+    /// [`PoserConfig::sensor_skip`]'s fixed map from a condition row to the measured rows it
+    /// adds to x̂₀ (154 × 151, `features::add_measured_rows` of each unit row).
+    sensor_skip: Option<Tensor>,
 }
 
 /// What all the sampling steps of one window share in the denoiser: the condition's and the
@@ -146,6 +152,8 @@ pub struct WindowPrefix {
     frames: Tensor,
     /// `W_ih·(W_hist·h + b_hist + history_token) + b_ih + b_hh`: (H, B, 4H).
     history: Tensor,
+    /// The measured rows the sensor skip adds to every step's x̂₀: (T, B, 151).
+    skip: Option<Tensor>,
 }
 
 impl Denoiser {
@@ -179,7 +187,17 @@ impl Denoiser {
             timestep_table: Tensor::from_vec(table, (cfg.diffusion_steps.max(1), d), vb.device())?,
             pose_into_lstm: Cached::default(),
             regression_step: cfg.regression_step().map(|s| s as u32),
+            sensor_skip: sensor_skip_map(cfg, vb.device())?,
         })
+    }
+
+    /// x̂₀ from the network's output and the window's condition: the sensor skip's measured
+    /// rows added, where the model has it.
+    fn with_skip(&self, out: Tensor, cond: &Tensor) -> Result<Tensor> {
+        match &self.sensor_skip {
+            Some(s) => out + cond.broadcast_matmul(s)?,
+            None => Ok(out),
+        }
     }
 
     /// The window's shared part of every sampling step ([`WindowPrefix`]): `cond` (T, B, 154),
@@ -203,6 +221,10 @@ impl Denoiser {
         Ok(WindowPrefix {
             frames: first.project(&frames, isa)?,
             history: first.project(&hist, isa)?,
+            skip: match &self.sensor_skip {
+                Some(s) => Some(cond.broadcast_matmul(s)?),
+                None => None,
+            },
         })
     }
 
@@ -245,8 +267,13 @@ impl Denoiser {
         )?;
         let out = self.lstm.forward_from(1, &first.recur(&pre, isa)?, false)?;
         let n = out.dim(0)?;
-        self.pose_final
-            .apply(&out.narrow(0, n - t_len, t_len)?, false)
+        let x0 = self
+            .pose_final
+            .apply(&out.narrow(0, n - t_len, t_len)?, false)?;
+        match &prefix.skip {
+            Some(skip) => x0 + skip,
+            None => Ok(x0),
+        }
     }
 
     /// What the network sees of the chain's `x_t`: itself, or zero for a regressor.
@@ -294,9 +321,29 @@ impl Denoiser {
         let tokens = Tensor::cat(&[e_t, hist, frames], 0)?;
         let out = self.lstm.forward(&tokens, train)?;
         let n = out.dim(0)?;
-        self.pose_final
-            .apply(&out.narrow(0, n - t_len, t_len)?, train)
+        let x0 = self
+            .pose_final
+            .apply(&out.narrow(0, n - t_len, t_len)?, train)?;
+        self.with_skip(x0, cond)
     }
+}
+
+/// The sensor skip's map (154 × 151), or `None` without it; an error for local rotations,
+/// whose rows are not what the sensors measure.
+fn sensor_skip_map(cfg: &PoserConfig, dev: &Device) -> Result<Option<Tensor>> {
+    if !cfg.sensor_skip {
+        return Ok(None);
+    }
+    if cfg.joint_rotations != JointRotations::RootRelative {
+        candle_core::bail!("sensor_skip needs root-relative joint rotations");
+    }
+    let mut map = vec![0.0f32; COND_DIM * MOTION_DIM];
+    for (c, row) in map.chunks_exact_mut(MOTION_DIM).enumerate() {
+        let mut unit = [0.0f32; COND_DIM];
+        unit[c] = 1.0;
+        add_measured_rows(&unit, row);
+    }
+    Ok(Some(Tensor::from_vec(map, (COND_DIM, MOTION_DIM), dev)?))
 }
 
 /// Both networks of one model.
@@ -441,8 +488,67 @@ mod tests {
 
     #[test]
     fn a_step_from_the_window_prefix_is_the_plain_step() -> Result<()> {
+        let skip = PoserConfig {
+            joint_rotations: JointRotations::RootRelative,
+            sensor_skip: true,
+            ..PoserConfig::tiny()
+        };
+        for cfg in [PoserConfig::tiny(), skip] {
+            a_step_from_the_window_prefix_is_the_plain_step_of(cfg)?;
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn the_sensor_skip_adds_the_measured_orientations_to_their_bones_rows() -> Result<()> {
         let dev = Device::Cpu;
-        let cfg = PoserConfig::tiny();
+        let cfg = PoserConfig {
+            joint_rotations: JointRotations::RootRelative,
+            sensor_skip: true,
+            ..PoserConfig::tiny()
+        };
+        let vm = candle_nn::VarMap::new();
+        let net = PoserNet::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), &cfg)?;
+        let plain = PoserNet::new(
+            VarBuilder::from_varmap(&vm, DType::F32, &dev),
+            &PoserConfig {
+                sensor_skip: false,
+                ..cfg.clone()
+            },
+        )?;
+        let x = Tensor::randn(0f32, 1.0, (3, 1, MOTION_DIM), &dev)?;
+        let c = Tensor::randn(0f32, 1.0, (3, 1, COND_DIM), &dev)?;
+        let h = Tensor::zeros((cfg.history, 1, MOTION_DIM), DType::F32, &dev)?;
+        let steps = Tensor::new(&[2u32], &dev)?;
+        let with = net.denoiser.forward(&x, &c, &h, &steps, false)?;
+        let without = plain.denoiser.forward(&x, &c, &h, &steps, false)?;
+        let added = (with - without)?.flatten_to(1)?.to_vec2::<f32>()?;
+        let cond = c.flatten_to(1)?.to_vec2::<f32>()?;
+        // the left elbow (joint 18) carries the left wrist sensor (0): its 6D row is the first
+        // two columns of the row-major orientation at x_imu[18..27]
+        let m = &cond[1][18..27];
+        let want = [m[0], m[3], m[6], m[1], m[4], m[7]];
+        for (k, w) in want.iter().enumerate() {
+            assert!((added[1][6 * 18 + k] - w).abs() < 1e-5);
+        }
+        // the hips and the translation are the network's alone
+        assert!(added[1][6..18].iter().all(|v| v.abs() < 1e-6));
+        assert!(added[1][144..].iter().all(|v| v.abs() < 1e-6));
+        assert!(
+            PoserNet::new(
+                VarBuilder::from_varmap(&vm, DType::F32, &dev),
+                &PoserConfig {
+                    joint_rotations: JointRotations::Local,
+                    ..cfg
+                }
+            )
+            .is_err()
+        );
+        Ok(())
+    }
+
+    fn a_step_from_the_window_prefix_is_the_plain_step_of(cfg: PoserConfig) -> Result<()> {
+        let dev = Device::Cpu;
         let vm = candle_nn::VarMap::new();
         let net = PoserNet::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), &cfg)?;
         let d = &net.denoiser;

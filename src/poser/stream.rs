@@ -8,6 +8,7 @@
 //! candle forward passes of [`super::networks`].
 
 use super::config::{Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, MOTION_DIM};
+use super::features::add_measured_rows;
 use super::kernels::{self, Isa};
 use super::lstm::Lstm;
 use super::networks::{BETA_DIM, LAYOUT_DIM, Linear, PoserNet};
@@ -149,6 +150,8 @@ struct DenoiserRows {
     latent: usize,
     /// A regressor's: x_t enters as zero ([`super::networks::Denoiser`]'s `regression_step`).
     regression: bool,
+    /// [`super::PoserConfig::sensor_skip`]: the measured rows are added to x̂₀.
+    sensor_skip: bool,
 }
 
 /// Both networks of a model, one frame at a time.
@@ -197,6 +200,7 @@ impl FrameNet {
                 history_token: values(&d.history_token)?,
                 latent: net.config.latent,
                 regression: d.regression_step.is_some(),
+                sensor_skip: net.config.sensor_skip,
             },
             isa: Isa::best(),
         })
@@ -280,6 +284,9 @@ impl FrameNet {
         }
         let h = d.lstm.step(self.isa, state);
         d.pose_final.apply(self.isa, h, x0);
+        if d.sensor_skip {
+            add_measured_rows(&cond.cond, x0);
+        }
     }
 }
 
@@ -314,8 +321,11 @@ mod tests {
     }
 
     fn net(ablation: Ablation) -> Result<PoserNet> {
+        net_of(PoserConfig::tiny().with_ablation(ablation))
+    }
+
+    fn net_of(cfg: PoserConfig) -> Result<PoserNet> {
         let vm = candle_nn::VarMap::new();
-        let cfg = PoserConfig::tiny().with_ablation(ablation);
         PoserNet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &cfg)
     }
 
@@ -362,8 +372,17 @@ mod tests {
 
     #[test]
     fn frame_by_frame_denoising_matches_the_window_pass() -> Result<()> {
+        frame_by_frame_denoising_matches_the_window_pass_of(net(Ablation::Full)?)?;
+        // with the sensor skip, both paths add the same measured rows
+        frame_by_frame_denoising_matches_the_window_pass_of(net_of(PoserConfig {
+            joint_rotations: crate::poser::JointRotations::RootRelative,
+            sensor_skip: true,
+            ..PoserConfig::tiny()
+        })?)
+    }
+
+    fn frame_by_frame_denoising_matches_the_window_pass_of(net: PoserNet) -> Result<()> {
         let dev = Device::Cpu;
-        let net = net(Ablation::Full)?;
         let cfg = &net.config;
         let t = 7;
         let (x_imu, layout) = inputs(t)?;
