@@ -2,7 +2,7 @@
 //! their sensors synthesized with the noise mix, as plain arrays a batch at a time.
 
 use crate::body::motion::Motion;
-use crate::body::sensors::SensorSites;
+use crate::body::sensors::{ROOT_SENSOR, SensorSites};
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
@@ -66,6 +66,7 @@ pub struct WindowSource {
     joint_rotations: JointRotations,
     clean_fraction: f64,
     uwb_outage_fraction: f64,
+    missing_sensor_fraction: f64,
 }
 
 /// Square-root balancing of datasets: each dataset's share of the windows is proportional to the
@@ -152,6 +153,7 @@ impl WindowSource {
             joint_rotations: cfg.joint_rotations,
             clean_fraction: settings.clean_fraction,
             uwb_outage_fraction: settings.uwb_outage_fraction,
+            missing_sensor_fraction: settings.missing_sensor_fraction,
         })
     }
 
@@ -244,7 +246,7 @@ impl WindowSource {
             }
             .apply(&mut frames, &poses, &sites, rng.random());
         } else if augment {
-            let noise = if rng.random_bool(self.clean_fraction) {
+            let mut noise = if rng.random_bool(self.clean_fraction) {
                 NoiseModel::clean()
             } else {
                 let mut kinds = vec![NoiseKind::Uip];
@@ -256,6 +258,10 @@ impl WindowSource {
                 }
                 NoiseModel { kinds }
             };
+            if rng.random_bool(self.missing_sensor_fraction) {
+                let s = rng.random_range(0..ROOT_SENSOR) as u8;
+                noise.kinds.push(NoiseKind::Without(s));
+            }
             if !noise.is_clean() {
                 let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
                 noise.apply(&mut frames, &poses, &sites, rng.random());
@@ -348,5 +354,42 @@ mod tests {
         assert!((slow.root[39].x - 0.01 * 0.8 * 39.0).abs() < 1e-5);
         // 40 frames at 1.25× need 50 source frames: from frame 60 they are not there
         assert!(time_warped(&clip, 60, 40, 1.25).is_none());
+    }
+
+    #[test]
+    fn a_missing_sensor_leaves_its_imu_and_its_pairs_out_of_the_condition() {
+        use crate::body::sensors::{NUM_SENSORS, PAIRS};
+        use crate::poser::features::UWB_OFFSET;
+        let cfg = crate::poser::PoserConfig::tiny();
+        let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
+        let n = cfg.history + cfg.window + 2 * ACC_MARGIN + 5;
+        let rots = (0..n)
+            .map(|i| std::array::from_fn(|j| Quat::from_rotation_x(0.01 * (i + j) as f32)))
+            .collect();
+        let clip = Motion::new(60.0, rots, vec![Vec3::new(0.0, 0.9, 0.0); n]);
+        let settings = TrainSettings {
+            missing_sensor_fraction: 1.0,
+            uwb_outage_fraction: 0.0,
+            ..TrainSettings::default()
+        };
+        let src = WindowSource::new(&[clip], None, &model, &settings).unwrap();
+        let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(3);
+        let batch = src.batch(8, &mut rng, true);
+        for item in 0..8 {
+            // frame 0 of the window: which sensors have an orientation (never all zeros)
+            let x = &batch.x_imu[item * IMU_DIM..(item + 1) * IMU_DIM];
+            let worn: Vec<bool> = (0..NUM_SENSORS)
+                .map(|s| x[18 + 9 * s..27 + 9 * s].iter().any(|v| *v != 0.0))
+                .collect();
+            let missing: Vec<usize> = (0..NUM_SENSORS).filter(|&s| !worn[s]).collect();
+            assert_eq!(missing.len(), 1, "item {item}: {worn:?}");
+            assert_ne!(missing[0], ROOT_SENSOR);
+            for &(i, j) in PAIRS
+                .iter()
+                .filter(|p| p.0 == missing[0] || p.1 == missing[0])
+            {
+                assert_eq!(x[UWB_OFFSET + 6 * i + j], 0.0, "item {item}: pair {i}-{j}");
+            }
+        }
     }
 }

@@ -40,6 +40,11 @@ pub struct TrainSettings {
     /// Share of windows whose UWB is entirely missing, so the model learns to pose from the IMUs
     /// alone when ranging fails.
     pub uwb_outage_fraction: f64,
+    /// Share of synthesized windows with one sensor other than the pelvis not worn (its IMU
+    /// and its pairs missing), so a partial set still poses that bone from the others (with the
+    /// sensor skip there is no measurement to correct).
+    #[serde(default)]
+    pub missing_sensor_fraction: f64,
     pub seed: u64,
     /// Steps per epoch; 0 = corpus frames / (window × batch).
     pub steps_per_epoch: usize,
@@ -79,10 +84,11 @@ impl TrainingRecord {
             f = data::TIME_WARP_MAX
         );
         self.noise = format!(
-            "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB",
+            "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB, {:.0}% without one sensor",
             settings.clean_fraction * 100.0,
             (1.0 - settings.clean_fraction) * 100.0,
-            settings.uwb_outage_fraction * 100.0
+            settings.uwb_outage_fraction * 100.0,
+            settings.missing_sensor_fraction * 100.0
         );
         self.git_commit = crate::provenance::git_commit();
         Ok(())
@@ -131,6 +137,7 @@ impl Default for TrainSettings {
             velocity_loss_from_epoch: 10,
             clean_fraction: 0.6,
             uwb_outage_fraction: 0.05,
+            missing_sensor_fraction: 0.1,
             seed: 17,
             steps_per_epoch: 0,
         }
