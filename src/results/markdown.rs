@@ -2,6 +2,7 @@
 //! the measured runs alone (so `ultrapose results --from-json` writes the same bytes again).
 
 use super::{Results, Run, is_network_alone};
+use crate::poser::JointRotations;
 use std::fmt::Write;
 
 fn row(s: &mut String, label: &str, r: &Run) {
@@ -77,12 +78,21 @@ fn intro(s: &mut String, r: &Results) {
     w(
         s,
         format!(
-            "Model `{}` ({} preset, {} epochs, {} steps of batch {}, {:.1} h of training on a two-core CPU, corpus `{}` sha256 `{}`). \
+            "Model `{}` ({} preset, {} joint rotations{}, {} epochs, {} steps of batch {}, {:.1} h of training on a two-core CPU, corpus `{}` sha256 `{}`). \
              Every clip's sensors are synthesized with the named noise model and seed 0 + clip index, so every row sees the same signals. \
              \"Network alone\" is the same sampler with λ 0: no guidance, no refinement, no orientation term. \
              Units: {}. Times are per frame of each clip's wall-clock, the clips posed one per core, each on one thread.\n",
             m.name,
             m.config.preset,
+            match m.config.joint_rotations {
+                JointRotations::Local => "local",
+                JointRotations::RootRelative => "root-relative",
+            },
+            if m.config.sensor_skip {
+                " with the sensor skip"
+            } else {
+                ""
+            },
             t.epochs,
             t.steps,
             t.batch,

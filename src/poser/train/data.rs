@@ -30,7 +30,9 @@ pub(super) const TIME_WARP_MAX: f32 = 1.25;
 /// `frames` frames of `clip` from `start` played `speed` times as fast (resampled: slerp and
 /// lerp), or `None` where the clip ends too soon.
 fn time_warped(clip: &Motion, start: usize, frames: usize, speed: f32) -> Option<Motion> {
-    let source = ((frames - 1) as f32 * speed).ceil() as usize + 1;
+    // one source frame more than the span needs: where (frames − 1)·speed rounds to a whole
+    // number, the resampler's own rounding of fps / speed can otherwise give a frame too few
+    let source = ((frames - 1) as f32 * speed).ceil() as usize + 2;
     (start + source <= clip.len()).then(|| {
         let mut m = resample(&clip.slice(start..start + source), clip.fps / speed);
         m.fps = clip.fps;
@@ -352,8 +354,27 @@ mod tests {
         }
         let slow = time_warped(&clip, 0, 40, 0.8).expect("fits");
         assert!((slow.root[39].x - 0.01 * 0.8 * 39.0).abs() < 1e-5);
-        // 40 frames at 1.25× need 50 source frames: from frame 60 they are not there
+        // 40 frames at 1.25× need 50 source frames (and one spare): from frame 60 they are not
+        // there
         assert!(time_warped(&clip, 60, 40, 1.25).is_none());
+        assert!(time_warped(&clip, 49, 40, 1.25).is_some());
+    }
+
+    #[test]
+    fn a_time_warped_window_has_its_length_at_every_speed() {
+        let n = 400;
+        let clip = Motion::new(
+            60.0,
+            vec![[Quat::IDENTITY; NUM_JOINTS]; n],
+            vec![Vec3::ZERO; n],
+        );
+        let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(5);
+        for _ in 0..20_000 {
+            let speed = (rng.random_range(-1.0..1.0f32) * TIME_WARP_MAX.ln()).exp();
+            if let Some(m) = time_warped(&clip, 0, 208, speed) {
+                assert_eq!(m.len(), 208, "speed {speed}");
+            }
+        }
     }
 
     #[test]
