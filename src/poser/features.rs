@@ -9,7 +9,7 @@
 //!   translation (x, z relative to the window's anchor frame, y = height above the floor), and four
 //!   foot-contact values for joints 7, 10, 8, 11.
 
-use super::config::{IMU_DIM, JointRotations, MOTION_DIM};
+use super::config::{COND_DIM, IMU_DIM, JointRotations, MOTION_DIM};
 use super::networks::LAYOUT_DIM;
 use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
@@ -75,6 +75,18 @@ pub fn add_measured_rows(cond: &[f32], x0: &mut [f32]) {
             x0[6 * j + k] += m[i];
         }
     }
+}
+
+/// [`add_measured_rows`] as a matrix (COND_DIM × MOTION_DIM, row-major): a condition row times
+/// it is what the rows gain.
+pub fn measured_rows_map() -> Vec<f32> {
+    let mut map = vec![0.0f32; COND_DIM * MOTION_DIM];
+    for (c, row) in map.chunks_exact_mut(MOTION_DIM).enumerate() {
+        let mut unit = [0.0f32; COND_DIM];
+        unit[c] = 1.0;
+        add_measured_rows(&unit, row);
+    }
+    map
 }
 
 /// Contact labels from global joint positions: 1 where the joint moved less than

@@ -5,7 +5,7 @@
 use super::config::{
     Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, JointRotations, MOTION_DIM, PoserConfig,
 };
-use super::features::add_measured_rows;
+use super::features::measured_rows_map;
 use super::kernels::{Cached, Isa, PackCache};
 use super::lstm::{Lstm, project_tensor};
 use super::rotations::rot6d_to_matrix;
@@ -138,7 +138,7 @@ pub struct Denoiser {
     /// answer.
     pub(super) regression_step: Option<u32>,
     /// [`PoserConfig::sensor_skip`]'s fixed map from a condition row to the measured rows it
-    /// adds to x̂₀ (154 × 151, `features::add_measured_rows` of each unit row).
+    /// adds to x̂₀ (154 × 151).
     sensor_skip: Option<Tensor>,
 }
 
@@ -337,12 +337,7 @@ fn sensor_skip_map(cfg: &PoserConfig, dev: &Device) -> Result<Option<Tensor>> {
     if cfg.joint_rotations != JointRotations::RootRelative {
         candle_core::bail!("sensor_skip needs root-relative joint rotations");
     }
-    let mut map = vec![0.0f32; COND_DIM * MOTION_DIM];
-    for (c, row) in map.chunks_exact_mut(MOTION_DIM).enumerate() {
-        let mut unit = [0.0f32; COND_DIM];
-        unit[c] = 1.0;
-        add_measured_rows(&unit, row);
-    }
+    let map = measured_rows_map();
     Ok(Some(Tensor::from_vec(map, (COND_DIM, MOTION_DIM), dev)?))
 }
 
