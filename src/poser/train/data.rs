@@ -202,6 +202,28 @@ impl WindowSource {
         batch
     }
 
+    /// The noise of one synthesized training window: clean or `uip` (with `nlos` and `dropout`
+    /// each with p = ½), and now and then without one sensor other than the pelvis.
+    fn synthesized_noise(&self, rng: &mut StdRng) -> NoiseModel {
+        let mut noise = if rng.random_bool(self.clean_fraction) {
+            NoiseModel::clean()
+        } else {
+            let mut kinds = vec![NoiseKind::Uip];
+            if rng.random_bool(0.5) {
+                kinds.push(NoiseKind::Nlos);
+            }
+            if rng.random_bool(0.5) {
+                kinds.push(NoiseKind::Dropout);
+            }
+            NoiseModel { kinds }
+        };
+        if rng.random_bool(self.missing_sensor_fraction) {
+            let s = rng.random_range(0..ROOT_SENSOR) as u8;
+            noise.kinds.push(NoiseKind::Without(s));
+        }
+        noise
+    }
+
     fn fill_item(
         &self,
         batch: &mut Batch,
@@ -248,22 +270,7 @@ impl WindowSource {
             }
             .apply(&mut frames, &poses, &sites, rng.random());
         } else if augment {
-            let mut noise = if rng.random_bool(self.clean_fraction) {
-                NoiseModel::clean()
-            } else {
-                let mut kinds = vec![NoiseKind::Uip];
-                if rng.random_bool(0.5) {
-                    kinds.push(NoiseKind::Nlos);
-                }
-                if rng.random_bool(0.5) {
-                    kinds.push(NoiseKind::Dropout);
-                }
-                NoiseModel { kinds }
-            };
-            if rng.random_bool(self.missing_sensor_fraction) {
-                let s = rng.random_range(0..ROOT_SENSOR) as u8;
-                noise.kinds.push(NoiseKind::Without(s));
-            }
+            let noise = self.synthesized_noise(rng);
             if !noise.is_clean() {
                 let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
                 noise.apply(&mut frames, &poses, &sites, rng.random());
