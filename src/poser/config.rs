@@ -6,6 +6,9 @@ use serde::{Deserialize, Serialize};
 pub const MOTION_DIM: usize = 151;
 pub const COND_DIM: usize = 154;
 pub const IMU_DIM: usize = 108;
+/// Width of the layout input: 12 points (layout and mirrored candidate) × 3.
+pub const LAYOUT_DIM: usize = 36;
+pub const BETA_DIM: usize = 10;
 pub const ESTIMATOR_OUT: usize = 24;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

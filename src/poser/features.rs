@@ -9,8 +9,7 @@
 //!   translation (x, z relative to the window's anchor frame, y = height above the floor), and four
 //!   foot-contact values for joints 7, 10, 8, 11.
 
-use super::config::{COND_DIM, IMU_DIM, JointRotations, MOTION_DIM};
-use super::networks::LAYOUT_DIM;
+use super::config::{COND_DIM, IMU_DIM, JointRotations, LAYOUT_DIM, MOTION_DIM};
 use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS, SENSOR_JOINTS};

@@ -5,6 +5,7 @@
 use super::config::{
     Ablation, COND_DIM, ESTIMATOR_OUT, IMU_DIM, JointRotations, MOTION_DIM, PoserConfig,
 };
+pub use super::config::{BETA_DIM, LAYOUT_DIM};
 use super::features::measured_rows_map;
 use super::kernels::{Cached, Isa, PackCache};
 use super::lstm::{Lstm, project_tensor};
@@ -51,10 +52,6 @@ impl Module for Linear {
         y.reshape(out_dims)
     }
 }
-
-/// Width of the layout input: 12 points (layout and mirrored candidate) × 3.
-pub const LAYOUT_DIM: usize = 36;
-pub const BETA_DIM: usize = 10;
 
 /// `Linear → ReLU → Dropout → LSTM → Linear`: a rotation (6D) and per-sensor residuals that
 /// orient the canonical MDS layout and its mirror.
