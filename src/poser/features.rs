@@ -113,8 +113,7 @@ pub fn contact_labels(poses: &[Pose]) -> Vec<[f32; 4]> {
 fn root_relative_rotations(local: &[Quat; NUM_JOINTS]) -> [Quat; NUM_JOINTS] {
     let mut g = [Quat::IDENTITY; NUM_JOINTS];
     for j in 1..NUM_JOINTS {
-        let p = PARENTS[j].expect("non-root");
-        g[j] = if p == 0 { local[j] } else { g[p] * local[j] };
+        g[j] = g[PARENTS[j].expect("non-root")] * local[j];
     }
     g[0] = local[0];
     g
