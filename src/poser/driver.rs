@@ -129,6 +129,12 @@ impl Poser {
         &self.model.net
     }
 
+    /// A sampled row (rotations in the model's [`JointRotations`](super::JointRotations), root
+    /// absolute) as local rotations, root and contact logits.
+    pub(super) fn decode(&self, row: &[f32]) -> ([Quat; NUM_JOINTS], Vec3, [f32; 4]) {
+        decode_frame(row, Vec3::ZERO, self.net().config.joint_rotations)
+    }
+
     fn device(&self) -> Device {
         Device::Cpu
     }
@@ -443,8 +449,7 @@ impl<'a> SequencePoser<'a> {
                         .sum();
                 }
             }
-            let rotations = self.poser.net().config.joint_rotations;
-            let (local_rot, root, contacts) = decode_frame(&row, Vec3::ZERO, rotations);
+            let (local_rot, root, contacts) = self.poser.decode(&row);
             out.push(PosedFrame {
                 frame: f,
                 pose: FramePose {

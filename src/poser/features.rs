@@ -21,6 +21,8 @@ use glam::{Quat, Vec3};
 
 pub const TRANSLATION: usize = 144;
 pub const CONTACT: usize = 147;
+/// Where x_imu's orientations (six row-major 3×3) and its UWB matrix start.
+pub const ORIENTATION_OFFSET: usize = 18;
 pub const UWB_OFFSET: usize = 72;
 
 /// A foot joint is in contact when it moves less than this per frame (metres).
@@ -37,7 +39,7 @@ pub fn imu_features(f: &SensorFrame, use_uwb: bool) -> [f32; IMU_DIM] {
         x[3 * s..3 * s + 3].copy_from_slice(&rel.acc[s].to_array());
         for r in 0..3 {
             for c in 0..3 {
-                x[18 + 9 * s + 3 * r + c] = rel.ori[s].col(c)[r];
+                x[ORIENTATION_OFFSET + 9 * s + 3 * r + c] = rel.ori[s].col(c)[r];
             }
         }
     }
@@ -68,7 +70,7 @@ pub fn layout_features(layout: Option<&LayoutPair>) -> [f32; LAYOUT_DIM] {
 /// its bone's 6D row, zero where the sensor has no data and in every other channel.
 pub fn add_measured_rows(cond: &[f32], x0: &mut [f32]) {
     for (s, &j) in SENSOR_JOINTS.iter().enumerate() {
-        let m = &cond[18 + 9 * s..18 + 9 * s + 9];
+        let m = &cond[ORIENTATION_OFFSET + 9 * s..][..9];
         // 6D = the first two columns of the row-major 3×3
         for (k, i) in [0, 3, 6, 1, 4, 7].into_iter().enumerate() {
             x0[6 * j + k] += m[i];

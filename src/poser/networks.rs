@@ -188,13 +188,13 @@ impl Denoiser {
         })
     }
 
-    /// x̂₀ from the network's output and the window's condition: the sensor skip's measured
-    /// rows added, where the model has it.
-    fn with_skip(&self, out: Tensor, cond: &Tensor) -> Result<Tensor> {
-        match &self.sensor_skip {
-            Some(s) => out + cond.broadcast_matmul(s)?,
-            None => Ok(out),
-        }
+    /// What the sensor skip adds to x̂₀ for the condition `cond` (T, B, 154): its measured rows
+    /// (T, B, 151); `None` without the skip.
+    fn measured_rows(&self, cond: &Tensor) -> Result<Option<Tensor>> {
+        self.sensor_skip
+            .as_ref()
+            .map(|s| cond.broadcast_matmul(s))
+            .transpose()
     }
 
     /// The window's shared part of every sampling step ([`WindowPrefix`]): `cond` (T, B, 154),
@@ -218,10 +218,7 @@ impl Denoiser {
         Ok(WindowPrefix {
             frames: first.project(&frames, isa)?,
             history: first.project(&hist, isa)?,
-            skip: match &self.sensor_skip {
-                Some(s) => Some(cond.broadcast_matmul(s)?),
-                None => None,
-            },
+            skip: self.measured_rows(cond)?,
         })
     }
 
@@ -267,10 +264,7 @@ impl Denoiser {
         let x0 = self
             .pose_final
             .apply(&out.narrow(0, n - t_len, t_len)?, false)?;
-        match &prefix.skip {
-            Some(skip) => x0 + skip,
-            None => Ok(x0),
-        }
+        with_rows(x0, prefix.skip.as_ref())
     }
 
     /// What the network sees of the chain's `x_t`: itself, or zero for a regressor.
@@ -321,7 +315,15 @@ impl Denoiser {
         let x0 = self
             .pose_final
             .apply(&out.narrow(0, n - t_len, t_len)?, train)?;
-        self.with_skip(x0, cond)
+        with_rows(x0, self.measured_rows(cond)?.as_ref())
+    }
+}
+
+/// The network's x̂₀ plus the sensor skip's measured rows, where it has them.
+fn with_rows(x0: Tensor, measured: Option<&Tensor>) -> Result<Tensor> {
+    match measured {
+        Some(m) => x0 + m,
+        None => Ok(x0),
     }
 }
 

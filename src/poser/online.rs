@@ -16,9 +16,9 @@
 //! exponential smoothers ([`Smoother`]); and where a new window's first row lands off the trajectory before it,
 //! the root blends over from one to the other instead of stepping.
 
-use super::config::{JointRotations, MOTION_DIM};
+use super::config::MOTION_DIM;
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
-use super::features::{CONTACT, TRANSLATION, decode_frame};
+use super::features::{CONTACT, TRANSLATION};
 use super::guidance::Guidance;
 use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
@@ -299,7 +299,7 @@ impl<'a> OnlinePoser<'a> {
         }
         self.count += 1;
         // the newest pose fills the pairs the next frame misses
-        let (local_rot, root, _) = decode_frame(&row, Vec3::ZERO, cfg.joint_rotations);
+        let (local_rot, root, _) = self.poser.decode(&row);
         let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
         self.last_distances = Some(site_distances(&self.poser.sites.positions(&pose)));
         let k = self.settings.lookahead;
@@ -307,10 +307,10 @@ impl<'a> OnlinePoser<'a> {
             self.poses.apply(&mut row);
             let frame = self.count - 1;
             return Ok(Some(emit(
+                self.poser,
                 frame,
                 &row,
                 (inp.pairs[0], oriented),
-                cfg.joint_rotations,
                 start,
             )));
         }
@@ -356,8 +356,7 @@ impl<'a> OnlinePoser<'a> {
         for (x, s) in row.iter_mut().zip(sum) {
             *x = s / total;
         }
-        let rotations = self.poser.model.net.config.joint_rotations;
-        emit(centre, &row, (layout, oriented), rotations, start)
+        emit(self.poser, centre, &row, (layout, oriented), start)
     }
 
     /// How far a window's first row (absolute root) lands from where the rows before it were
@@ -376,16 +375,16 @@ impl<'a> OnlinePoser<'a> {
     }
 }
 
-/// The posed frame of a row (rotations in the model's frame), with its layouts (canonical pair,
-/// oriented) and the time since `start`.
+/// The posed frame of `poser`'s row, with its layouts (canonical pair, oriented) and the time
+/// since `start`.
 fn emit(
+    poser: &Poser,
     frame: usize,
     row: &[f32; MOTION_DIM],
     (layout, oriented): (Option<LayoutPair>, [Vec3; NUM_SENSORS]),
-    rotations: JointRotations,
     start: std::time::Instant,
 ) -> PosedFrame {
-    let (local_rot, root, contacts) = decode_frame(row, Vec3::ZERO, rotations);
+    let (local_rot, root, contacts) = poser.decode(row);
     PosedFrame {
         frame,
         pose: FramePose {

@@ -387,7 +387,7 @@ mod tests {
     #[test]
     fn a_missing_sensor_leaves_its_imu_and_its_pairs_out_of_the_condition() {
         use crate::body::sensors::{NUM_SENSORS, PAIRS};
-        use crate::poser::features::UWB_OFFSET;
+        use crate::poser::features::{ORIENTATION_OFFSET, UWB_OFFSET};
         let cfg = crate::poser::PoserConfig::tiny();
         let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
         let n = cfg.history + cfg.window + 2 * ACC_MARGIN + 5;
@@ -407,7 +407,11 @@ mod tests {
             // frame 0 of the window: which sensors have an orientation (never all zeros)
             let x = &batch.x_imu[item * IMU_DIM..(item + 1) * IMU_DIM];
             let worn: Vec<bool> = (0..NUM_SENSORS)
-                .map(|s| x[18 + 9 * s..27 + 9 * s].iter().any(|v| *v != 0.0))
+                .map(|s| {
+                    x[ORIENTATION_OFFSET + 9 * s..][..9]
+                        .iter()
+                        .any(|v| *v != 0.0)
+                })
                 .collect();
             let missing: Vec<usize> = (0..NUM_SENSORS).filter(|&s| !worn[s]).collect();
             assert_eq!(missing.len(), 1, "item {item}: {worn:?}");
