@@ -111,6 +111,41 @@ fn hdm05_asf_amc_jog() {
 }
 
 #[test]
+fn hdm05_squats_bend_the_knees_about_their_hinge() {
+    // a knee bends about its rest x axis (4-6° off it on average in the CMU and Bandai-Namco
+    // clips); with the thighs' twist aligned over every frame of a squat (their outward roll
+    // counted as zero twist) HDM05's squatting knees bent 10-57° off it, 34° on average; now
+    // 4-14°
+    let Some(dir) = corpus("hdm05/asfamc/squat1Reps") else {
+        return;
+    };
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
+        .collect();
+    files.sort();
+    let mut worst = 0.0f32;
+    for file in files.iter() {
+        let m = import(file, &ImportOptions::default()).unwrap().motion;
+        let off_axis: f32 = m
+            .local_rot
+            .iter()
+            .flat_map(|r| [r[joint::L_KNEE], r[joint::R_KNEE]])
+            .map(|q| (q * Vec3::X).angle_between(Vec3::X).to_degrees())
+            .sum::<f32>()
+            / (2 * m.len()) as f32;
+        eprintln!(
+            "{}: knees {off_axis:.1}° off their hinge axis",
+            file.display()
+        );
+        worst = worst.max(off_axis);
+    }
+    assert!(worst < 15.0, "worst clip {worst:.1}°");
+}
+
+#[test]
 fn iclone_bvh_walk() {
     check_walk(&fixture("cmu/bvh_iclone/06/06_01.bvh.gz"), None, 1.0);
 }

@@ -55,14 +55,19 @@ pub fn yaw(angle: f32) -> Quat {
 
 /// Average of rotations that lie close together (Markley's eigenvector method).
 pub fn mean_rotation(quats: impl IntoIterator<Item = Quat>) -> Quat {
+    weighted_mean_rotation(quats.into_iter().map(|q| (q, 1.0)))
+}
+
+/// [`mean_rotation`] with a weight per rotation (Markley's weighted form).
+pub fn weighted_mean_rotation(quats: impl IntoIterator<Item = (Quat, f32)>) -> Quat {
     let mut m = nalgebra::Matrix4::<f64>::zeros();
     let mut n = 0usize;
-    for q in quats {
+    for (q, w) in quats {
         let v = nalgebra::Vector4::new(q.x as f64, q.y as f64, q.z as f64, q.w as f64);
-        m += v * v.transpose();
+        m += v * v.transpose() * w as f64;
         n += 1;
     }
-    if n == 0 {
+    if n == 0 || m.iter().all(|v| *v == 0.0) {
         return Quat::IDENTITY;
     }
     let eig = nalgebra::SymmetricEigen::new(m);
@@ -142,6 +147,19 @@ mod tests {
         // q and −q are the same rotation: the sign of an input must not matter
         let m = mean_rotation([c * d, -(c * d.inverse()), -c]);
         assert!(angle_between(m, c) < 1e-3);
+    }
+
+    #[test]
+    fn weights_pull_the_mean_toward_the_heavier_rotations() {
+        let (a, b) = (Quat::from_rotation_y(0.0), Quat::from_rotation_y(0.4));
+        let m = weighted_mean_rotation([(a, 3.0), (-b, 1.0)]);
+        // Markley's mean of two rotations weighed 3 : 1 lies about a quarter of the way (0.099)
+        assert!(
+            (angle_between(m, a) - 0.1).abs() < 2e-3,
+            "{}",
+            angle_between(m, a)
+        );
+        assert_eq!(weighted_mean_rotation([(b, 0.0)]), Quat::IDENTITY);
     }
 
     #[test]

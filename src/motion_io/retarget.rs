@@ -4,15 +4,16 @@
 //! directions), so the pose's shape is the source's whatever the proportions. The twist about
 //! each bone, which positions cannot tell, comes from the source joint's own rotation after a
 //! constant rest alignment: the one that makes the bone's twist relative to its parent zero on
-//! average over the clip. That alignment needs no rest pose, which matters because several rigs
-//! (Bandai-Namco, iClone) have a zero pose that is no posture at all. The pelvis and the chest are
-//! fit to two directions each (up the spine, across the hips / shoulders); the SMPL spine joints
-//! are placed along the source spine at SMPL's proportions.
+//! average over the clip's frames where the bone is near its rest direction (far from it, a
+//! twist-free swing is no anatomical zero). That alignment needs no rest pose, which matters
+//! because several rigs (Bandai-Namco, iClone) have a zero pose that is no posture at all. The
+//! pelvis and the chest are fit to two directions each (up the spine, across the hips /
+//! shoulders); the SMPL spine joints are placed along the source spine at SMPL's proportions.
 
 use super::source::SourceClip;
 use crate::body::fk::{forward_kinematics, global_to_local};
 use crate::body::motion::Motion;
-use crate::body::rotation::mean_rotation;
+use crate::body::rotation::{angle_between, mean_rotation, weighted_mean_rotation};
 use crate::body::skeleton::{
     ANKLE_HEIGHT, FOOT_HEIGHT, JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton, joint,
 };
@@ -433,8 +434,15 @@ fn global_rotations(
             }
             continue;
         };
-        let alignment =
-            mean_rotation((0..nf).map(|f| src.rot(f, k).inverse() * swing_only(f, &global[f])));
+        let alignment = twist_alignment((0..nf).map(|f| {
+            let swung = swing_only(f, &global[f]);
+            let swing = if has_dir[j] {
+                angle_between(swung, global[f][parent])
+            } else {
+                0.0
+            };
+            (src.rot(f, k).inverse() * swung, swing)
+        }));
         for (f, g) in global.iter_mut().enumerate() {
             let r = src.rot(f, k) * alignment;
             g[j] = if has_dir[j] {
@@ -445,6 +453,27 @@ fn global_rotations(
         }
     }
     global
+}
+
+/// Frames whose bone is swung this far (rad) from its parent's rest direction count e⁻¹ as much
+/// in the twist alignment as an unswung one: the swing-only frame is a bone's zero twist near its
+/// rest direction and drifts from it far away (a squatting thigh's outward roll would otherwise
+/// count as zero twist, and its knee then bends 34° off its hinge axis).
+const ALIGNMENT_SWING: f32 = 0.7;
+
+/// The constant alignment of a source joint from (source-to-swing-only rotation, swing angle)
+/// per frame: their mean, weighed toward the frames near the rest direction; the plain mean
+/// where fewer than one frame's worth of weight is near it (arms that never reach the rest
+/// T-pose).
+fn twist_alignment(frames: impl Iterator<Item = (Quat, f32)>) -> Quat {
+    let frames: Vec<(Quat, f32)> = frames
+        .map(|(q, swing)| (q, (-(swing / ALIGNMENT_SWING).powi(2)).exp()))
+        .collect();
+    if frames.iter().map(|f| f.1).sum::<f32>() >= 1.0 {
+        weighted_mean_rotation(frames)
+    } else {
+        mean_rotation(frames.into_iter().map(|f| f.0))
+    }
 }
 
 /// How far the SMPL bones' directions are from the source's, mean and worst bone.
