@@ -146,6 +146,59 @@ fn hdm05_squats_bend_the_knees_about_their_hinge() {
 }
 
 #[test]
+fn hdm05_elbows_bend_about_the_smpl_elbow_axis() {
+    // HDM05's elbows are exact hinges; positions leave the upper arm's twist open, and aligned to
+    // zero twist on average it put each clip's elbow hinge elsewhere around the arm (0-103° off
+    // SMPL's, 21° on average, in these clips); turned so the elbow bends about SMPL's axis, every
+    // bent frame does
+    let Some(root) = corpus("hdm05/asfamc") else {
+        return;
+    };
+    let skel = Skeleton::smpl_male();
+    let rest = skel.rest_joints();
+    for class in [
+        "throwBasketball",
+        "grabHighR",
+        "rotateArmsBothBackward1Reps",
+    ] {
+        let mut files: Vec<_> = std::fs::read_dir(root.join(class))
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
+            .collect();
+        files.sort();
+        for file in files.iter().step_by(4) {
+            let m = import(file, &ImportOptions::default()).unwrap().motion;
+            for (shoulder, elbow, wrist) in [
+                (joint::L_SHOULDER, joint::L_ELBOW, joint::L_WRIST),
+                (joint::R_SHOULDER, joint::R_ELBOW, joint::R_WRIST),
+            ] {
+                let bone = (rest[elbow] - rest[shoulder]).normalize();
+                let forearm = (rest[wrist] - rest[elbow]).normalize();
+                let hinge = bone.cross(Vec3::Z).normalize();
+                let off: Vec<f32> = m
+                    .local_rot
+                    .iter()
+                    .map(|r| bone.cross(r[elbow] * forearm))
+                    .filter(|n| n.length() > 0.5)
+                    .map(|n| n.angle_between(hinge).to_degrees())
+                    .collect();
+                if off.len() < 20 {
+                    continue;
+                }
+                let mean = off.iter().sum::<f32>() / off.len() as f32;
+                eprintln!(
+                    "{}: elbow {elbow} bends {mean:.1}° off SMPL's axis",
+                    file.display()
+                );
+                assert!(mean < 10.0, "{}: elbow {elbow} {mean:.1}°", file.display());
+            }
+        }
+    }
+}
+
+#[test]
 fn iclone_bvh_walk() {
     check_walk(&fixture("cmu/bvh_iclone/06/06_01.bvh.gz"), None, 1.0);
 }

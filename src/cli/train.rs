@@ -71,6 +71,10 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
     };
     let mut settings = TrainSettings::default();
     apply_train_args(&args, &mut settings);
+    if args.resume.as_ref().is_some_and(|r| *r != args.out) {
+        // a new run from trained weights needs no warm-up before the velocity loss
+        settings.velocity_loss_from_epoch = 0;
+    }
     let name = args
         .out
         .file_name()

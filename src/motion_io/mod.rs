@@ -10,6 +10,7 @@ pub mod resample;
 pub mod retarget;
 pub mod source;
 pub mod torch_pt;
+mod twist;
 
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::npz::NpzError;

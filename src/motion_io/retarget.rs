@@ -11,9 +11,10 @@
 //! shoulders); the SMPL spine joints are placed along the source spine at SMPL's proportions.
 
 use super::source::SourceClip;
+use super::twist::{hinge_twists, twist_alignment};
 use crate::body::fk::{forward_kinematics, global_to_local};
 use crate::body::motion::Motion;
-use crate::body::rotation::{angle_between, mean_rotation, weighted_mean_rotation};
+use crate::body::rotation::angle_between;
 use crate::body::skeleton::{
     ANKLE_HEIGHT, FOOT_HEIGHT, JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton, joint,
 };
@@ -455,27 +456,6 @@ fn global_rotations(
     global
 }
 
-/// Frames whose bone is swung this far (rad) from its parent's rest direction count e⁻¹ as much
-/// in the twist alignment as an unswung one: the swing-only frame is a bone's zero twist near its
-/// rest direction and drifts from it far away (a squatting thigh's outward roll would otherwise
-/// count as zero twist, and its knee then bends 34° off its hinge axis).
-const ALIGNMENT_SWING: f32 = 0.7;
-
-/// The constant alignment of a source joint from (source-to-swing-only rotation, swing angle)
-/// per frame: their mean, weighed toward the frames near the rest direction; the plain mean
-/// where fewer than one frame's worth of weight is near it (arms that never reach the rest
-/// T-pose).
-fn twist_alignment(frames: impl Iterator<Item = (Quat, f32)>) -> Quat {
-    let frames: Vec<(Quat, f32)> = frames
-        .map(|(q, swing)| (q, (-(swing / ALIGNMENT_SWING).powi(2)).exp()))
-        .collect();
-    if frames.iter().map(|f| f.1).sum::<f32>() >= 1.0 {
-        weighted_mean_rotation(frames)
-    } else {
-        mean_rotation(frames.into_iter().map(|f| f.0))
-    }
-}
-
 /// How far the SMPL bones' directions are from the source's, mean and worst bone.
 fn quality(
     motion: &Motion,
@@ -528,7 +508,8 @@ pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retarge
     }
     let src = source(clip, rig, skel)?;
     let (targets, available) = targets(&src, skel);
-    let global = global_rotations(&src, &targets, &available, &skel.rest_joints());
+    let mut global = global_rotations(&src, &targets, &available, &skel.rest_joints());
+    hinge_twists(&mut global, &skel.rest_joints());
     let local: Vec<[Quat; NUM_JOINTS]> = global.iter().map(global_to_local).collect();
     let root: Vec<Vec3> = targets.iter().map(|t| t[0]).collect();
     let mut motion = Motion::new(clip.fps, local, root);
