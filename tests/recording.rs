@@ -86,6 +86,7 @@ fn sample_recording(n: usize) -> Recording {
                 refine_steps: 3,
                 orientation_weight: 7.5,
                 noise_aware: true,
+                hinge_weight: 2.5,
             },
             driver: "offline".into(),
             inference_ms: (0..n).map(|i| i as f32 * 0.25).collect(),
@@ -116,6 +117,7 @@ fn sample_recording(n: usize) -> Recording {
                 refine_steps: 10,
                 orientation_weight: 7.5,
                 noise_aware: false,
+                hinge_weight: 0.0,
             },
         }],
         receive_ns: (0..n)

@@ -81,6 +81,29 @@ pub const MIRROR: [usize; NUM_JOINTS] = [
     0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20, 23, 22,
 ];
 
+/// The hinge joints: (limb joint, its hinge child, the child's child, the way the child flexes in
+/// the rest pose): thighs over knees that bend backwards, upper arms over elbows that bend
+/// forwards. A child bends about `(bone × flexion)` of its limb's rest frame.
+pub const HINGES: [(usize, usize, usize, Vec3); 4] = [
+    (joint::L_HIP, joint::L_KNEE, joint::L_ANKLE, Vec3::NEG_Z),
+    (joint::R_HIP, joint::R_KNEE, joint::R_ANKLE, Vec3::NEG_Z),
+    (joint::L_SHOULDER, joint::L_ELBOW, joint::L_WRIST, Vec3::Z),
+    (joint::R_SHOULDER, joint::R_ELBOW, joint::R_WRIST, Vec3::Z),
+];
+
+/// A hinge's axis in its limb's rest frame and its child's bone direction, both unit, from the
+/// rest joints.
+pub fn hinge_axes(
+    rest: &[Vec3; NUM_JOINTS],
+    (j, c, end, flexion): (usize, usize, usize, Vec3),
+) -> (Vec3, Vec3) {
+    let bone = (rest[c] - rest[j]).normalize();
+    (
+        bone.cross(flexion).normalize(),
+        (rest[end] - rest[c]).normalize(),
+    )
+}
+
 /// Foot joints whose contact the poser predicts (L_ankle, L_foot, R_ankle, R_foot).
 pub const CONTACT_JOINTS: [usize; 4] = [7, 10, 8, 11];
 

@@ -153,6 +153,10 @@ pub struct SamplingArgs {
     /// the orientation term weighed down by the orientations' per-frame noise (read off them).
     #[arg(long)]
     pub noise_aware: Option<bool>,
+    /// Weight of the guidance's hinge prior (0: none): knees and elbows bend about one axis, so
+    /// the measured shanks and forearms fix the thighs' and upper arms' twist.
+    #[arg(long)]
+    pub hinge_weight: Option<f32>,
 }
 
 impl SamplingArgs {
@@ -197,6 +201,9 @@ impl SamplingArgs {
         }
         if let Some(v) = self.noise_aware {
             s.noise_aware = v;
+        }
+        if let Some(v) = self.hinge_weight {
+            s.hinge_weight = v;
         }
         s
     }

@@ -3,7 +3,7 @@
 //! elbow bend about SMPL's hinge axis.
 
 use crate::body::rotation::{mean_rotation, weighted_mean_rotation};
-use crate::body::skeleton::{NUM_JOINTS, joint};
+use crate::body::skeleton::{HINGES, NUM_JOINTS, hinge_axes};
 use glam::{Quat, Vec3};
 
 /// Frames whose bone is swung this far (rad) from its parent's rest direction count e⁻¹ as much
@@ -27,15 +27,6 @@ pub(super) fn twist_alignment(frames: impl Iterator<Item = (Quat, f32)>) -> Quat
     }
 }
 
-/// (Limb joint, its hinge child, the child's child, the way the hinge flexes in the rest pose):
-/// thighs over knees that bend backwards, upper arms over elbows that bend forwards.
-const HINGES: [(usize, usize, usize, Vec3); 4] = [
-    (joint::L_HIP, joint::L_KNEE, joint::L_ANKLE, Vec3::NEG_Z),
-    (joint::R_HIP, joint::R_KNEE, joint::R_ANKLE, Vec3::NEG_Z),
-    (joint::L_SHOULDER, joint::L_ELBOW, joint::L_WRIST, Vec3::Z),
-    (joint::R_SHOULDER, joint::R_ELBOW, joint::R_WRIST, Vec3::Z),
-];
-
 /// The mean bend (sin of the angle) under which a clip's knee or elbow does not say where its
 /// hinge is.
 const MIN_HINGE_BEND: f32 = 0.1;
@@ -46,10 +37,10 @@ const MIN_HINGE_BEND: f32 = 0.1;
 /// upper arm (12-23° from clip to clip of one HDM05 actor, whose elbows are exact hinges, and
 /// over 100° in some). The child's own rotation is kept, so the sensors measure the same.
 pub(super) fn hinge_twists(global: &mut [[Quat; NUM_JOINTS]], rest: &[Vec3; NUM_JOINTS]) {
-    for (j, c, end, flexion) in HINGES {
+    for limb in HINGES {
+        let (j, c) = (limb.0, limb.1);
         let bone = (rest[c] - rest[j]).normalize();
-        let child_bone = (rest[end] - rest[c]).normalize();
-        let hinge = bone.cross(flexion).normalize();
+        let (hinge, child_bone) = hinge_axes(rest, limb);
         // the bend plane's normal in the limb's frame, as long as the sine of the bend
         let normal: Vec3 = global
             .iter()

@@ -49,6 +49,11 @@ pub struct SampleSettings {
     /// orientation term weighed by the orientations' noise ([`Self::for_orientation_noise`]).
     #[serde(default = "default_noise_aware")]
     pub noise_aware: bool,
+    /// Weight of the guidance's hinge prior (0: none): knees and elbows bend about one axis of
+    /// the limb above them, which fixes the thighs' and upper arms' twist from the measured
+    /// shanks and forearms.
+    #[serde(default)]
+    pub hinge_weight: f32,
 }
 
 fn default_noise_aware() -> bool {
@@ -97,6 +102,7 @@ impl SampleSettings {
             lambda: 0.0,
             refine_steps: 0,
             orientation_weight: 0.0,
+            hinge_weight: 0.0,
             ..self.clone()
         }
     }
@@ -104,13 +110,14 @@ impl SampleSettings {
     /// One line for status panels and event logs.
     pub fn summary(&self) -> String {
         format!(
-            "{} {} steps, λ {}, guided steps ≤ {}, refine {}, orientation weight {}, σ {}, seed {}{}",
+            "{} {} steps, λ {}, guided steps ≤ {}, refine {}, orientation weight {}, hinge weight {}, σ {}, seed {}{}",
             self.sampler,
             self.steps,
             self.lambda,
             self.guided_max_step,
             self.refine_steps,
             self.orientation_weight,
+            self.hinge_weight,
             self.guidance_sigma,
             self.seed,
             if self.noise_aware {
@@ -143,6 +150,7 @@ impl Default for SampleSettings {
             refine_steps: default_refine_steps(),
             orientation_weight: default_orientation_weight(),
             noise_aware: default_noise_aware(),
+            hinge_weight: 0.0,
         }
     }
 }

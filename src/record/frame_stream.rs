@@ -449,5 +449,6 @@ pub(super) fn sample_settings(s: &proto::PoseSettings) -> SampleSettings {
         refine_steps: s.refine_steps as usize,
         orientation_weight: s.orientation_weight,
         noise_aware: s.noise_aware,
+        hinge_weight: s.hinge_weight,
     }
 }

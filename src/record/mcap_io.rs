@@ -479,6 +479,7 @@ pub fn pose_settings(model: &str, driver: &str, s: &SampleSettings) -> proto::Po
         refine_steps: s.refine_steps as u32,
         orientation_weight: s.orientation_weight,
         noise_aware: s.noise_aware,
+        hinge_weight: s.hinge_weight,
     }
 }
 

@@ -6,8 +6,14 @@
 //! IMU-orientation term: the root-relative rotations G_s of the five non-root sensors' joints
 //! against the measured root-relative orientations R_s:
 //!
-//! `L = (1 / 36T_w) Σ_n Σ_{i<j valid} (100 d̂_ij − 100 d_ij)² + (w_R / T_w) Σ_n Σ_{s valid} ‖G_s − R_s‖²_F`,
+//! `L = (1 / 36T_w) Σ_n Σ_{i<j valid} (100 d̂_ij − 100 d_ij)² + (w_R / T_w) Σ_n Σ_{s valid} ‖G_s − R_s‖²_F`
+//! `  + (w_H / T_w) Σ_n Σ_{hinges p→c} ((G_p h_p) · (G_c b_c))²`,
 //! `g = −∂L/∂x̂₀`,
+//!
+//! and a hinge prior (the last sum): a knee or an elbow bends about one axis h_p of the limb
+//! above it (`skeleton::HINGES`), so its child's bone b_c stays in the plane normal to it. No
+//! sensor measures a thigh's or an upper arm's twist; with the prior, the measured shank or
+//! forearm fixes it (the ground truth's limbs are retargeted that way, `motion_io::twist`).
 //!
 //! with the root rotation, the translation and the contacts masked out of g (neither term
 //! depends on them). The sampler then shifts the step's mean by `λ·Σ_t·g`. The network takes the
@@ -27,7 +33,7 @@ use super::smoothing::{Padded, gaussian_weights};
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
-use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
+use crate::body::skeleton::{HINGES, NUM_JOINTS, PARENTS, Skeleton, hinge_axes};
 use crate::signals::SensorFrame;
 use crate::signals::noise::UWB_PAIR_SIGMA;
 use crate::signals::normalize::root_relative;
@@ -73,6 +79,10 @@ pub struct Guidance {
     smoothing: Vec<f32>,
     /// w_R, the weight of the orientation term.
     orientation_weight: f32,
+    /// w_H, the weight of the hinge prior, and per hinge: (limb joint, child, hinge axis in the
+    /// limb's rest frame, the child's bone).
+    hinge_weight: f32,
+    hinges: [(usize, usize, Vec3, Vec3); HINGES.len()],
     /// The targets of each block of `LANES` frames (a last, partial one too), in the lane layout.
     blocks: Vec<lanes::Block>,
     /// The unsmoothed gradient, reused across calls.
@@ -246,6 +256,11 @@ impl Guidance {
             orientation_mask,
             smoothing,
             orientation_weight,
+            hinge_weight: settings.hinge_weight,
+            hinges: HINGES.map(|h| {
+                let (axis, bone) = hinge_axes(skel.rest_joints(), h);
+                (h.0, h.1, axis, bone)
+            }),
             blocks: Vec::new(),
             scratch: std::sync::Mutex::new(Padded::new(MOTION_DIM, radius)),
         };
@@ -314,6 +329,17 @@ impl Guidance {
                             + diff.z_axis.length_squared());
                     dg[SENSOR_JOINTS[s]] += diff * (2.0 * wo);
                 }
+            }
+        }
+        let wh = self.hinge_weight / tw;
+        if wh != 0.0 {
+            for &(j, c, axis, bone) in &self.hinges {
+                let (h, d) = (g[j] * axis, g[c] * bone);
+                let s = h.dot(d);
+                loss += wh * (s * s);
+                let k = 2.0 * wh * s;
+                dg[j] += outer(d * k, axis);
+                dg[c] += outer(h * k, bone);
             }
         }
         let Some(grad) = grad else { return loss };

@@ -3,7 +3,7 @@
 use super::*;
 use crate::body::Motion;
 use crate::body::rotation::axis_angle_to_quat;
-use crate::poser::features::encode_frame;
+use crate::poser::features::{decode_frame, encode_frame};
 use crate::poser::rotations::rot6d_to_matrix;
 use crate::signals::synthesize;
 use candle_core::{D, Device, IndexOp, Result, Tensor, Var};
@@ -11,13 +11,22 @@ use glam::Quat;
 use lanes::LANES;
 
 /// Settings with the gradient unsmoothed, so each frame's gradient is its own, and the plain
-/// distance term (the reference's loss).
+/// distance term (the reference's loss), without the hinge prior.
 fn unsmoothed(orientation_weight: f32) -> SampleSettings {
     SampleSettings {
         orientation_weight,
         guidance_sigma: 0.0,
         noise_aware: false,
+        hinge_weight: 0.0,
         ..Default::default()
+    }
+}
+
+/// [`unsmoothed`] with the hinge prior at weight `w`.
+fn hinged(orientation_weight: f32, w: f32) -> SampleSettings {
+    SampleSettings {
+        hinge_weight: w,
+        ..unsmoothed(orientation_weight)
     }
 }
 
@@ -160,6 +169,12 @@ fn autograd_gradient(g: &Guidance, x: &[f32]) -> Result<(f64, Vec<f32>)> {
         .sqr()?
         .broadcast_mul(&Tensor::from_vec(ori_mask, (t, ROOT_SENSOR, 1, 1), &dev)?)?;
     l = (l + (e.sum_all()? * (g.orientation_weight as f64 / g.full_window as f64))?)?;
+    for &(j, c, axis, bone) in &g.hinges {
+        let h = apply(gl[j].as_ref().unwrap(), &vec3(axis)?.unsqueeze(0)?)?;
+        let d = apply(gl[c].as_ref().unwrap(), &vec3(bone)?.unsqueeze(0)?)?;
+        let s2 = (h * d)?.sum(D::Minus1)?.sqr()?.sum_all()?;
+        l = (l + (s2 * (g.hinge_weight as f64 / g.full_window as f64))?)?;
+    }
     let grads = l.backward()?;
     let dx = grads
         .get(var.as_tensor())
@@ -182,8 +197,11 @@ fn a_perfect_x0_needs_no_guidance() {
 
 #[test]
 fn reverse_pass_matches_candle_autograd() -> Result<()> {
-    for (rotations, w, seed) in BOTH.into_iter().flat_map(|r| [(r, 10.0, 1), (r, 0.0, 2)]) {
-        let (g, x0) = setup_in(rotations, 5, 7, &unsmoothed(w), |_| {});
+    let cases = BOTH
+        .into_iter()
+        .flat_map(|r| [(r, 10.0, 0.0, 1), (r, 0.0, 0.0, 2), (r, 10.0, 10.0, 3)]);
+    for (rotations, w, wh, seed) in cases {
+        let (g, x0) = setup_in(rotations, 5, 7, &hinged(w, wh), |_| {});
         let x = perturbed(&x0, 0.1, seed);
         let (l, want) = autograd_gradient(&g, &x)?;
         assert!(
@@ -217,7 +235,7 @@ fn gradient_matches_finite_differences() {
 }
 
 fn gradient_matches_finite_differences_in(rotations: JointRotations) {
-    let (g, x0) = setup_in(rotations, 3, 3, &unsmoothed(10.0), |_| {});
+    let (g, x0) = setup_in(rotations, 3, 3, &hinged(10.0, 10.0), |_| {});
     let noisy = perturbed(&x0, 0.05, 3);
     let grad = gradient(&g, &noisy);
     let h = 1e-3f32;
@@ -367,6 +385,45 @@ fn a_short_window_is_guided_per_frame_as_a_full_one() {
 }
 
 #[test]
+fn the_hinge_prior_costs_a_knee_or_elbow_bent_out_of_its_plane_only() {
+    let skel = Skeleton::smpl_male();
+    // every child's bone turned `off` out of the plane normal to its hinge axis, then bent by
+    // 1.1 rad about the axis: it leaves the plane by sin(off)
+    let bend = |x: &mut [f32], rotations, off: f32| {
+        for row in x.chunks_exact_mut(MOTION_DIM) {
+            let (mut local, root, contact) = decode_frame(row, Vec3::ZERO, rotations);
+            for limb in HINGES {
+                let (axis, bone) = hinge_axes(skel.rest_joints(), limb);
+                let in_plane = (bone - axis * axis.dot(bone)).normalize();
+                let out = in_plane * off.cos() + axis * off.sin();
+                local[limb.1] =
+                    Quat::from_axis_angle(axis, 1.1) * Quat::from_rotation_arc(bone, out);
+            }
+            row.copy_from_slice(&encode_frame(&local, root, Vec3::ZERO, contact, rotations));
+        }
+    };
+    for rotations in BOTH {
+        let (plain, mut x) = setup_in(rotations, 3, 3, &unsmoothed(0.0), |_| {});
+        let (prior, _) = setup_in(rotations, 3, 3, &hinged(0.0, 10.0), |_| {});
+        // the limbs above the hinges keep the setup's arbitrary pose: the prior reads the
+        // child's bone in the limb's own frame
+        bend(&mut x, rotations, 0.0);
+        assert!(
+            (prior.loss(&x) - plain.loss(&x)).abs() < 1e-4,
+            "{rotations:?}"
+        );
+        bend(&mut x, rotations, 0.3);
+        // w_H / T_w · sin² per hinge and frame
+        let want = 10.0 / 3.0 * (0.3f64.sin().powi(2)) * 4.0 * 3.0;
+        let got = prior.loss(&x) - plain.loss(&x);
+        assert!(
+            (got - want).abs() < 1e-3 * want,
+            "{rotations:?}: {got} vs {want}"
+        );
+    }
+}
+
+#[test]
 fn without_distances_the_orientations_still_guide() {
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
@@ -407,7 +464,7 @@ fn without_distances_the_orientations_still_guide() {
 fn frames_in_lanes_match_the_per_frame_pass_on_every_path() {
     let settings = SampleSettings {
         noise_aware: true,
-        ..unsmoothed(10.0)
+        ..hinged(10.0, 10.0)
     };
     // masks that differ from lane to lane, a measurement long enough to count as an outlier, and
     // a last group of three frames (run as a whole block whose other lanes weigh nothing)

@@ -466,6 +466,18 @@ impl Guidance {
                 dg[sj] = M::select(on, added, dg[sj]);
             }
         }
+        let wh = self.hinge_weight / tw;
+        if wh != 0.0 {
+            for &(j, c, axis, bone) in &self.hinges {
+                let (axis, bone) = (V::splat(axis), V::splat(bone));
+                let (h, d) = (g[j].apply(axis), g[c].apply(bone));
+                let s = h.dot(d);
+                loss = loss.add(S::splat(wh).mul(s.mul(s)));
+                let k = S::splat(2.0 * wh).mul(s);
+                dg[j] = dg[j].add(M::outer(d.scale(k), axis));
+                dg[c] = dg[c].add(M::outer(h.scale(k), bone));
+            }
+        }
         // reverse: sites → joints → up the chain → each joint's 6D
         for (s, terms) in self.sites.iter().enumerate() {
             for &(j, w, off) in terms {
