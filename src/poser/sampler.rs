@@ -52,7 +52,7 @@ pub struct SampleSettings {
     /// Weight of the guidance's hinge prior (0: none): knees and elbows bend about one axis of
     /// the limb above them, which fixes the thighs' and upper arms' twist from the measured
     /// shanks and forearms.
-    #[serde(default)]
+    #[serde(default = "default_hinge_weight")]
     pub hinge_weight: f32,
 }
 
@@ -69,6 +69,10 @@ fn default_refine_steps() -> usize {
 }
 
 fn default_orientation_weight() -> f32 {
+    10.0
+}
+
+fn default_hinge_weight() -> f32 {
     10.0
 }
 
@@ -150,7 +154,7 @@ impl Default for SampleSettings {
             refine_steps: default_refine_steps(),
             orientation_weight: default_orientation_weight(),
             noise_aware: default_noise_aware(),
-            hinge_weight: 0.0,
+            hinge_weight: default_hinge_weight(),
         }
     }
 }
