@@ -95,19 +95,24 @@ fn cmu_asf_amc_walk() {
     check_walk(&fixture("cmu/asfamc/02/02_01.amc.gz"), None, 1.5);
 }
 
+/// The AMC files of a folder, sorted.
+fn amc_files(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
+        .collect();
+    files.sort();
+    files
+}
+
 #[test]
 fn hdm05_asf_amc_jog() {
     let Some(dir) = corpus("hdm05/asfamc/jogLeftCircle4StepsRstart") else {
         return;
     };
-    let first = std::fs::read_dir(&dir)
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
-        .min()
-        .unwrap();
-    check_walk(&first, None, 1.0);
+    check_walk(&amc_files(&dir)[0], None, 1.0);
 }
 
 #[test]
@@ -119,15 +124,8 @@ fn hdm05_squats_bend_the_knees_about_their_hinge() {
     let Some(dir) = corpus("hdm05/asfamc/squat1Reps") else {
         return;
     };
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
-        .collect();
-    files.sort();
     let mut worst = 0.0f32;
-    for file in files.iter() {
+    for file in &amc_files(&dir) {
         let m = import(file, &ImportOptions::default()).unwrap().motion;
         let off_axis: f32 = m
             .local_rot
@@ -161,14 +159,7 @@ fn hdm05_elbows_bend_about_the_smpl_elbow_axis() {
         "grabHighR",
         "rotateArmsBothBackward1Reps",
     ] {
-        let mut files: Vec<_> = std::fs::read_dir(root.join(class))
-            .unwrap()
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| p.to_string_lossy().ends_with(".amc.gz"))
-            .collect();
-        files.sort();
-        for file in files.iter().step_by(4) {
+        for file in amc_files(&root.join(class)).iter().step_by(4) {
             let m = import(file, &ImportOptions::default()).unwrap().motion;
             for (shoulder, elbow, wrist) in [
                 (joint::L_SHOULDER, joint::L_ELBOW, joint::L_WRIST),
