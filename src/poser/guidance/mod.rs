@@ -10,15 +10,16 @@
 //! `  + (w_H / T_w) Σ_n Σ_{hinges p→c} ((G_p h_p) · (G_c b_c))²`,
 //! `g = −∂L/∂x̂₀`,
 //!
-//! and a hinge prior (the last sum): a knee or an elbow bends about one axis h_p of the limb
-//! above it (`skeleton::HINGES`), so its child's bone b_c stays in the plane normal to it. No
-//! sensor measures a thigh's or an upper arm's twist; with the prior, the measured shank or
-//! forearm fixes it (the ground truth's limbs are retargeted that way, `motion_io::twist`).
-//!
-//! with the root rotation, the translation and the contacts masked out of g (neither term
-//! depends on them). The sampler then shifts the step's mean by `λ·Σ_t·g`. The network takes the
+//! with the root rotation, the translation and the contacts masked out of g (no term depends on
+//! them). The sampler then shifts the step's mean by `λ·Σ_t·g`. The network takes the
 //! orientations as input but, on motion unlike its training data, poses the sensors' bones
 //! differently from what they measured; the term pulls them back.
+//!
+//! The last sum is a hinge prior: a knee or an elbow bends about one axis h_p of the limb above
+//! it (`skeleton::HINGES`), so its child's bone b_c stays in the plane normal to it. No sensor
+//! measures a thigh's or an upper arm's twist; with the prior, the measured shank or forearm
+//! fixes it whenever the joint is bent (the ground truth's limbs are retargeted that way,
+//! `motion_io::twist`).
 //!
 //! Each frame's loss depends on that frame's x̂₀ alone, so the reverse pass runs per frame on
 //! stack arrays (no autograd graph, no allocation): microseconds a frame, where the refinement
@@ -269,7 +270,7 @@ impl Guidance {
     }
 
     /// Frame `n`'s share of `L` at its x̂₀ row `x` (151); with `grad`, also writes `∂L/∂x` there
-    /// (zero on the channels neither term depends on).
+    /// (zero on the channels no term depends on).
     fn frame(&self, n: usize, x: &[f32], grad: Option<&mut [f32]>) -> f32 {
         let tw = self.full_window as f32;
         // forward: the chain from the root at the origin with identity rotation
