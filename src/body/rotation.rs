@@ -61,13 +61,12 @@ pub fn mean_rotation(quats: impl IntoIterator<Item = Quat>) -> Quat {
 /// [`mean_rotation`] with a weight per rotation (Markley's weighted form).
 pub fn weighted_mean_rotation(quats: impl IntoIterator<Item = (Quat, f32)>) -> Quat {
     let mut m = nalgebra::Matrix4::<f64>::zeros();
-    let mut n = 0usize;
     for (q, w) in quats {
         let v = nalgebra::Vector4::new(q.x as f64, q.y as f64, q.z as f64, q.w as f64);
         m += v * v.transpose() * w as f64;
-        n += 1;
     }
-    if n == 0 || m.iter().all(|v| *v == 0.0) {
+    // nothing (or no weight) to average
+    if m.iter().all(|v| *v == 0.0) {
         return Quat::IDENTITY;
     }
     let eig = nalgebra::SymmetricEigen::new(m);

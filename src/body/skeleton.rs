@@ -91,17 +91,18 @@ pub const HINGES: [(usize, usize, usize, Vec3); 4] = [
     (joint::R_SHOULDER, joint::R_ELBOW, joint::R_WRIST, Vec3::Z),
 ];
 
-/// A hinge's axis in its limb's rest frame and its child's bone direction, both unit, from the
-/// rest joints.
+/// A hinge's limb bone, its axis in the limb's rest frame and its child's bone, all unit, from
+/// the rest joints.
 pub fn hinge_axes(
     rest: &[Vec3; NUM_JOINTS],
     (j, c, end, flexion): (usize, usize, usize, Vec3),
-) -> (Vec3, Vec3) {
+) -> [Vec3; 3] {
     let bone = (rest[c] - rest[j]).normalize();
-    (
+    [
+        bone,
         bone.cross(flexion).normalize(),
         (rest[end] - rest[c]).normalize(),
-    )
+    ]
 }
 
 /// Foot joints whose contact the poser predicts (L_ankle, L_foot, R_ankle, R_foot).

@@ -435,14 +435,13 @@ fn global_rotations(
             }
             continue;
         };
+        // (without a direction the swing-only frame is the parent's: no swing)
         let alignment = twist_alignment((0..nf).map(|f| {
             let swung = swing_only(f, &global[f]);
-            let swing = if has_dir[j] {
-                angle_between(swung, global[f][parent])
-            } else {
-                0.0
-            };
-            (src.rot(f, k).inverse() * swung, swing)
+            (
+                src.rot(f, k).inverse() * swung,
+                angle_between(swung, global[f][parent]),
+            )
         }));
         for (f, g) in global.iter_mut().enumerate() {
             let r = src.rot(f, k) * alignment;

@@ -37,10 +37,8 @@ const MIN_HINGE_BEND: f32 = 0.1;
 /// upper arm (12-23° from clip to clip of one HDM05 actor, whose elbows are exact hinges, and
 /// over 100° in some). The child's own rotation is kept, so the sensors measure the same.
 pub(super) fn hinge_twists(global: &mut [[Quat; NUM_JOINTS]], rest: &[Vec3; NUM_JOINTS]) {
-    for limb in HINGES {
-        let (j, c) = (limb.0, limb.1);
-        let bone = (rest[c] - rest[j]).normalize();
-        let (hinge, child_bone) = hinge_axes(rest, limb);
+    for limb @ (j, c, _, _) in HINGES {
+        let [bone, hinge, child_bone] = hinge_axes(rest, limb);
         // the bend plane's normal in the limb's frame, as long as the sine of the bend
         let normal: Vec3 = global
             .iter()

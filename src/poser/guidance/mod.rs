@@ -259,8 +259,8 @@ impl Guidance {
             orientation_weight,
             hinge_weight: settings.hinge_weight,
             hinges: HINGES.map(|h| {
-                let (axis, bone) = hinge_axes(skel.rest_joints(), h);
-                (h.0, h.1, axis, bone)
+                let [_, axis, child_bone] = hinge_axes(skel.rest_joints(), h);
+                (h.0, h.1, axis, child_bone)
             }),
             blocks: Vec::new(),
             scratch: std::sync::Mutex::new(Padded::new(MOTION_DIM, radius)),

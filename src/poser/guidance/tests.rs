@@ -393,7 +393,7 @@ fn the_hinge_prior_costs_a_knee_or_elbow_bent_out_of_its_plane_only() {
         for row in x.chunks_exact_mut(MOTION_DIM) {
             let (mut local, root, contact) = decode_frame(row, Vec3::ZERO, rotations);
             for limb in HINGES {
-                let (axis, bone) = hinge_axes(skel.rest_joints(), limb);
+                let [_, axis, bone] = hinge_axes(skel.rest_joints(), limb);
                 let in_plane = (bone - axis * axis.dot(bone)).normalize();
                 let out = in_plane * off.cos() + axis * off.sin();
                 local[limb.1] =
