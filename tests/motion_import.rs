@@ -154,6 +154,7 @@ fn hdm05_elbows_bend_about_the_smpl_elbow_axis() {
     };
     let skel = Skeleton::smpl_male();
     let rest = skel.rest_joints();
+    let mut axis_in_forearm = [Vec::new(), Vec::new()];
     for class in [
         "throwBasketball",
         "grabHighR",
@@ -184,8 +185,22 @@ fn hdm05_elbows_bend_about_the_smpl_elbow_axis() {
                     file.display()
                 );
                 assert!(mean < 10.0, "{}: elbow {elbow} {mean:.1}°", file.display());
+                // nor does the forearm turn against the upper arm: the hinge axis sits at one
+                // place in the forearm's frame (aligned on its own, each clip's forearm sat
+                // turned about itself by a constant of the clip: up to 84° from the mean here)
+                let in_forearm: Vec3 = m.local_rot.iter().map(|r| r[elbow].inverse() * hinge).sum();
+                axis_in_forearm[elbow - joint::L_ELBOW].push(in_forearm.normalize());
             }
         }
+    }
+    for (arm, axes) in axis_in_forearm.iter().enumerate() {
+        let mean = axes.iter().sum::<Vec3>().normalize();
+        let spread = axes
+            .iter()
+            .map(|a| a.angle_between(mean).to_degrees())
+            .fold(0.0, f32::max);
+        eprintln!("arm {arm}: the hinge axis in the forearm, {spread:.1}° from clip to clip");
+        assert!(spread < 3.0, "arm {arm}: {spread:.1}°");
     }
 }
 

@@ -1,6 +1,6 @@
 //! The SMPL 24-joint kinematic tree and its rest skeleton.
 
-use glam::Vec3;
+use glam::{Quat, Vec3};
 use std::sync::OnceLock;
 
 pub const NUM_JOINTS: usize = 24;
@@ -91,18 +91,48 @@ pub const HINGES: [(usize, usize, usize, Vec3); 4] = [
     (joint::R_SHOULDER, joint::R_ELBOW, joint::R_WRIST, Vec3::Z),
 ];
 
-/// A hinge's limb bone, its axis in the limb's rest frame and its child's bone, all unit, from
-/// the rest joints.
-pub fn hinge_axes(
-    rest: &[Vec3; NUM_JOINTS],
-    (j, c, end, flexion): (usize, usize, usize, Vec3),
-) -> [Vec3; 3] {
-    let bone = (rest[c] - rest[j]).normalize();
-    [
-        bone,
-        bone.cross(flexion).normalize(),
-        (rest[end] - rest[c]).normalize(),
-    ]
+/// A hinge's directions, all unit, from the rest joints.
+#[derive(Clone, Copy, Debug)]
+pub struct HingeAxes {
+    /// The limb's bone (hip → knee, shoulder → elbow).
+    pub bone: Vec3,
+    /// The hinge axis, in the limb's rest frame.
+    pub axis: Vec3,
+    /// The child's bone (knee → ankle, elbow → wrist).
+    pub child_bone: Vec3,
+    /// The shortest swing of the child's rest bone into the plane normal to the axis: SMPL's
+    /// rest shanks and forearms sit 5-9° out of it, so a joint that only bends is this swing
+    /// and then the bend about the axis.
+    pub into_plane: Quat,
+    /// Where the axis lies in the child's rest frame when the joint only bends.
+    pub axis_in_child: Vec3,
+}
+
+impl HingeAxes {
+    pub fn new(
+        rest: &[Vec3; NUM_JOINTS],
+        (j, c, end, flexion): (usize, usize, usize, Vec3),
+    ) -> Self {
+        let bone = (rest[c] - rest[j]).normalize();
+        let axis = bone.cross(flexion).normalize();
+        let child_bone = (rest[end] - rest[c]).normalize();
+        let into_plane = Quat::from_rotation_arc(
+            child_bone,
+            (child_bone - axis * axis.dot(child_bone)).normalize(),
+        );
+        HingeAxes {
+            bone,
+            axis,
+            child_bone,
+            into_plane,
+            axis_in_child: into_plane.inverse() * axis,
+        }
+    }
+
+    /// The child's rotation in the limb's frame when the joint only bends, by `angle` (rad).
+    pub fn bent(&self, angle: f32) -> Quat {
+        Quat::from_axis_angle(self.axis, angle) * self.into_plane
+    }
 }
 
 /// Foot joints whose contact the poser predicts (L_ankle, L_foot, R_ankle, R_foot).

@@ -153,8 +153,8 @@ pub struct SamplingArgs {
     /// the orientation term weighed down by the orientations' per-frame noise (read off them).
     #[arg(long)]
     pub noise_aware: Option<bool>,
-    /// Weight of the guidance's hinge prior (0: none): knees and elbows bend about one axis, so
-    /// the measured shanks and forearms fix the thighs' and upper arms' twist.
+    /// Weight of the guidance's hinge prior (0: none): knees and elbows only bend, about one axis,
+    /// so the measured shanks and forearms fix the thighs' and upper arms' twist.
     #[arg(long)]
     pub hinge_weight: Option<f32>,
 }

@@ -1,9 +1,10 @@
 //! The training corpus: every clip of a manifest split, retargeted to SMPL at 60 Hz, in one
 //! versioned safetensors file with per-clip provenance.
 //!
-//! Layout (version 1): tensors `rotations` f32 (F, 24, 4) local joint quaternions as (w, x, y, z),
-//! `root` f32 (F, 3) root translation (m, Y-up), `clip_start` i64 (C + 1) first frame of each clip;
-//! header metadata `ultrapose_corpus` = JSON [`CorpusInfo`].
+//! Layout (version 2; version 1 had the old forearm and shank twists, `motion_io::twist`):
+//! tensors `rotations` f32 (F, 24, 4) local joint quaternions as (w, x, y, z), `root` f32 (F, 3)
+//! root translation (m, Y-up), `clip_start` i64 (C + 1) first frame of each clip; header metadata
+//! `ultrapose_corpus` = JSON [`CorpusInfo`].
 
 use super::{ImportOptions, import};
 use crate::body::motion::{MODEL_FPS, Motion};
@@ -15,7 +16,8 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-pub const CORPUS_VERSION: u32 = 1;
+/// Raised whenever the retargeting changes what a clip becomes, so a stale corpus is rebuilt.
+pub const CORPUS_VERSION: u32 = 2;
 
 /// Clips whose mean bone-direction error exceeds this are reported and left out. Matching
 /// directions bone by bone leaves only what proportions cannot express (the hips', collars' and

@@ -49,9 +49,9 @@ pub struct SampleSettings {
     /// orientation term weighed by the orientations' noise ([`Self::for_orientation_noise`]).
     #[serde(default = "default_noise_aware")]
     pub noise_aware: bool,
-    /// Weight of the guidance's hinge prior (0: none): knees and elbows bend about one axis of
-    /// the limb above them, which fixes the thighs' and upper arms' twist from the measured
-    /// shanks and forearms.
+    /// Weight of the guidance's hinge prior (0: none): knees and elbows only bend, about one axis
+    /// of the limb above them (no twist), which fixes the thighs' and upper arms' twist from the
+    /// measured shanks and forearms.
     #[serde(default = "default_hinge_weight")]
     pub hinge_weight: f32,
 }

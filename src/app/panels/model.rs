@@ -76,7 +76,7 @@ impl ModelPanel {
         ui.add(egui::Slider::new(&mut s.refine_steps, 0..=400).text("refine steps"));
         ui.add(egui::Slider::new(&mut s.orientation_weight, 0.0..=50.0).text("orientation weight"));
         ui.add(egui::Slider::new(&mut s.hinge_weight, 0.0..=50.0).text("hinge weight"))
-            .on_hover_text("knees and elbows bend about one axis: the measured shanks and forearms fix the thighs' and upper arms' twist");
+            .on_hover_text("knees and elbows only bend, about one axis: the measured shanks and forearms fix the thighs' and upper arms' twist");
         ui.add(
             egui::Slider::new(&mut s.guidance_sigma, 0.0..=12.0)
                 .text("guidance smoothing σ (frames)"),

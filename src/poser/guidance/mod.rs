@@ -7,7 +7,7 @@
 //! against the measured root-relative orientations R_s:
 //!
 //! `L = (1 / 36T_w) Σ_n Σ_{i<j valid} (100 d̂_ij − 100 d_ij)² + (w_R / T_w) Σ_n Σ_{s valid} ‖G_s − R_s‖²_F`
-//! `  + (w_H / T_w) Σ_n Σ_{hinges p→c} ((G_p h_p) · (G_c b_c))²`,
+//! `  + (w_H / T_w) Σ_n Σ_{hinges p→c} ‖G_c a_c − G_p h_p‖²`,
 //! `g = −∂L/∂x̂₀`,
 //!
 //! with the root rotation, the translation and the contacts masked out of g (no term depends on
@@ -15,11 +15,12 @@
 //! orientations as input but, on motion unlike its training data, poses the sensors' bones
 //! differently from what they measured; the term pulls them back.
 //!
-//! The last sum is a hinge prior: a knee or an elbow bends about one axis h_p of the limb above
-//! it (`skeleton::HINGES`), so its child's bone b_c stays in the plane normal to it. No sensor
-//! measures a thigh's or an upper arm's twist; with the prior, the measured shank or forearm
-//! fixes it whenever the joint is bent (the ground truth's limbs are retargeted that way,
-//! `motion_io::twist`).
+//! The last sum is a hinge prior: a knee or an elbow only bends, about one axis h_p of the limb
+//! above it (`skeleton::HINGES`), so the child keeps that axis at one place a_c of its own frame
+//! (`HingeAxes::axis_in_child`); a child that leaves its bend plane or twists about its bone
+//! moves it. No sensor measures a thigh's or an upper arm's twist; with the prior, the measured
+//! shank or forearm fixes it, bent or straight (the ground truth's limbs are retargeted that
+//! way, `motion_io::twist`).
 //!
 //! Each frame's loss depends on that frame's x̂₀ alone, so the reverse pass runs per frame on
 //! stack arrays (no autograd graph, no allocation): microseconds a frame, where the refinement
@@ -34,7 +35,7 @@ use super::smoothing::{Padded, gaussian_weights};
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
-use crate::body::skeleton::{HINGES, NUM_JOINTS, PARENTS, Skeleton, hinge_axes};
+use crate::body::skeleton::{HINGES, HingeAxes, NUM_JOINTS, PARENTS, Skeleton};
 use crate::signals::SensorFrame;
 use crate::signals::noise::UWB_PAIR_SIGMA;
 use crate::signals::normalize::root_relative;
@@ -81,7 +82,7 @@ pub struct Guidance {
     /// w_R, the weight of the orientation term.
     orientation_weight: f32,
     /// w_H, the weight of the hinge prior, and per hinge: (limb joint, child, hinge axis in the
-    /// limb's rest frame, the child's bone).
+    /// limb's rest frame, where a joint that only bends keeps it in the child's).
     hinge_weight: f32,
     hinges: [(usize, usize, Vec3, Vec3); HINGES.len()],
     /// The targets of each block of `LANES` frames (a last, partial one too), in the lane layout.
@@ -259,8 +260,8 @@ impl Guidance {
             orientation_weight,
             hinge_weight: settings.hinge_weight,
             hinges: HINGES.map(|h| {
-                let [_, axis, child_bone] = hinge_axes(skel.rest_joints(), h);
-                (h.0, h.1, axis, child_bone)
+                let axes = HingeAxes::new(skel.rest_joints(), h);
+                (h.0, h.1, axes.axis, axes.axis_in_child)
             }),
             blocks: Vec::new(),
             scratch: std::sync::Mutex::new(Padded::new(MOTION_DIM, radius)),
@@ -334,13 +335,12 @@ impl Guidance {
         }
         let wh = self.hinge_weight / tw;
         if wh != 0.0 {
-            for &(j, c, axis, bone) in &self.hinges {
-                let (h, d) = (g[j] * axis, g[c] * bone);
-                let s = h.dot(d);
-                loss += wh * (s * s);
-                let k = 2.0 * wh * s;
-                dg[j] += outer(d * k, axis);
-                dg[c] += outer(h * k, bone);
+            for &(j, c, axis, axis_in_child) in &self.hinges {
+                let e = g[c] * axis_in_child - g[j] * axis;
+                loss += wh * e.length_squared();
+                let k = 2.0 * wh;
+                dg[j] += outer(e * -k, axis);
+                dg[c] += outer(e * k, axis_in_child);
             }
         }
         let Some(grad) = grad else { return loss };

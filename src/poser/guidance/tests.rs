@@ -169,11 +169,11 @@ fn autograd_gradient(g: &Guidance, x: &[f32]) -> Result<(f64, Vec<f32>)> {
         .sqr()?
         .broadcast_mul(&Tensor::from_vec(ori_mask, (t, ROOT_SENSOR, 1, 1), &dev)?)?;
     l = (l + (e.sum_all()? * (g.orientation_weight as f64 / g.full_window as f64))?)?;
-    for &(j, c, axis, bone) in &g.hinges {
+    for &(j, c, axis, axis_in_child) in &g.hinges {
         let h = apply(gl[j].as_ref().unwrap(), &vec3(axis)?.unsqueeze(0)?)?;
-        let d = apply(gl[c].as_ref().unwrap(), &vec3(bone)?.unsqueeze(0)?)?;
-        let s2 = (h * d)?.sum(D::Minus1)?.sqr()?.sum_all()?;
-        l = (l + (s2 * (g.hinge_weight as f64 / g.full_window as f64))?)?;
+        let a = apply(gl[c].as_ref().unwrap(), &vec3(axis_in_child)?.unsqueeze(0)?)?;
+        let e2 = (a - h)?.sqr()?.sum_all()?;
+        l = (l + (e2 * (g.hinge_weight as f64 / g.full_window as f64))?)?;
     }
     let grads = l.backward()?;
     let dx = grads
@@ -385,41 +385,45 @@ fn a_short_window_is_guided_per_frame_as_a_full_one() {
 }
 
 #[test]
-fn the_hinge_prior_costs_a_knee_or_elbow_bent_out_of_its_plane_only() {
+fn the_hinge_prior_costs_a_knee_or_elbow_that_leaves_its_hinge_only() {
     let skel = Skeleton::smpl_male();
-    // every child's bone turned `off` out of the plane normal to its hinge axis, then bent by
-    // 1.1 rad about the axis: it leaves the plane by sin(off)
-    let bend = |x: &mut [f32], rotations, off: f32| {
+    // every knee and elbow bent by 1.1 rad about its axis, after `leave`, a turn by 0.3 rad
+    // about an axis normal to the hinge axis: out of the bend plane, or about the child's bone
+    let bend = |x: &mut [f32], rotations, leave: fn(&HingeAxes) -> Quat| {
         for row in x.chunks_exact_mut(MOTION_DIM) {
             let (mut local, root, contact) = decode_frame(row, Vec3::ZERO, rotations);
             for limb in HINGES {
-                let [_, axis, bone] = hinge_axes(skel.rest_joints(), limb);
-                let in_plane = (bone - axis * axis.dot(bone)).normalize();
-                let out = in_plane * off.cos() + axis * off.sin();
-                local[limb.1] =
-                    Quat::from_axis_angle(axis, 1.1) * Quat::from_rotation_arc(bone, out);
+                let axes = HingeAxes::new(skel.rest_joints(), limb);
+                local[limb.1] = axes.bent(1.1) * leave(&axes);
             }
             row.copy_from_slice(&encode_frame(&local, root, Vec3::ZERO, contact, rotations));
         }
     };
+    let out_of_plane: fn(&HingeAxes) -> Quat = |a| {
+        let across = a.axis_in_child.cross(a.child_bone).normalize();
+        Quat::from_axis_angle(across, 0.3)
+    };
+    let twisted: fn(&HingeAxes) -> Quat = |a| Quat::from_axis_angle(a.child_bone, 0.3);
     for rotations in BOTH {
         let (plain, mut x) = setup_in(rotations, 3, 3, &unsmoothed(0.0), |_| {});
         let (prior, _) = setup_in(rotations, 3, 3, &hinged(0.0, 10.0), |_| {});
         // the limbs above the hinges keep the setup's arbitrary pose: the prior reads the
-        // child's bone in the limb's own frame
-        bend(&mut x, rotations, 0.0);
+        // child's rotation in the limb's own frame
+        bend(&mut x, rotations, |_| Quat::IDENTITY);
         assert!(
             (prior.loss(&x) - plain.loss(&x)).abs() < 1e-4,
             "{rotations:?}"
         );
-        bend(&mut x, rotations, 0.3);
-        // w_H / T_w · sin² per hinge and frame
-        let want = 10.0 / 3.0 * (0.3f64.sin().powi(2)) * 4.0 * 3.0;
-        let got = prior.loss(&x) - plain.loss(&x);
-        assert!(
-            (got - want).abs() < 1e-3 * want,
-            "{rotations:?}: {got} vs {want}"
-        );
+        for leave in [out_of_plane, twisted] {
+            bend(&mut x, rotations, leave);
+            // w_H / T_w · |R a − a|² = 2 (1 − cos 0.3) per hinge and frame
+            let want = 10.0 / 3.0 * 2.0 * (1.0 - 0.3f64.cos()) * 4.0 * 3.0;
+            let got = prior.loss(&x) - plain.loss(&x);
+            assert!(
+                (got - want).abs() < 1e-3 * want,
+                "{rotations:?}: {got} vs {want}"
+            );
+        }
     }
 }
 

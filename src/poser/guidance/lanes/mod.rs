@@ -468,14 +468,12 @@ impl Guidance {
         }
         let wh = self.hinge_weight / tw;
         if wh != 0.0 {
-            for &(j, c, axis, bone) in &self.hinges {
-                let (axis, bone) = (V::splat(axis), V::splat(bone));
-                let (h, d) = (g[j].apply(axis), g[c].apply(bone));
-                let s = h.dot(d);
-                loss = loss.add(S::splat(wh).mul(s.mul(s)));
-                let k = S::splat(2.0 * wh).mul(s);
-                dg[j] = dg[j].add(M::outer(d.scale(k), axis));
-                dg[c] = dg[c].add(M::outer(h.scale(k), bone));
+            for &(j, c, axis, axis_in_child) in &self.hinges {
+                let (axis, axis_in_child) = (V::splat(axis), V::splat(axis_in_child));
+                let e = g[c].apply(axis_in_child).sub(g[j].apply(axis));
+                loss = loss.add(S::splat(wh).mul(e.dot(e)));
+                dg[j] = dg[j].add(M::outer(e.scale(S::splat(-2.0 * wh)), axis));
+                dg[c] = dg[c].add(M::outer(e.scale(S::splat(2.0 * wh)), axis_in_child));
             }
         }
         // reverse: sites → joints → up the chain → each joint's 6D
