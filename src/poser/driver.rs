@@ -181,12 +181,13 @@ impl Poser {
         let t = frames.len();
         let cond = self.condition(x_imu, layout, t)?;
         let (history, anchor) = self.history(previous)?;
+        let settings = &settings.for_orientation_noise(OrientationNoise::of(frames));
         let guide = Guidance::new(
             &self.skeleton,
             &self.sites,
             frames,
             self.net().config.use_uwb,
-            &settings.for_orientation_noise(OrientationNoise::of(frames)),
+            settings,
             self.net().config.window,
             self.net().config.joint_rotations,
         );

@@ -54,6 +54,11 @@ pub struct SampleSettings {
     /// measured shanks and forearms.
     #[serde(default = "default_hinge_weight")]
     pub hinge_weight: f32,
+    /// σ (frames) of the smoothing of the refinement's total correction: not a setting of its
+    /// own but [`CORRECTION_SIGMA`], widened for noisy orientations by
+    /// [`Self::for_orientation_noise`].
+    #[serde(skip, default = "default_correction_sigma")]
+    pub correction_sigma: f32,
 }
 
 fn default_noise_aware() -> bool {
@@ -76,6 +81,10 @@ fn default_hinge_weight() -> f32 {
     10.0
 }
 
+fn default_correction_sigma() -> f32 {
+    CORRECTION_SIGMA
+}
+
 /// The pose error (rad per axis) the orientation term is there to fix. The noise-aware term
 /// trusts orientations of per-frame noise σ by σ_T² / (σ_T² + σ²) of w_R: all of it for clean
 /// sensors, 31 % at `uip`'s 0.15 rad.
@@ -84,7 +93,10 @@ pub const ORIENTATION_TRUST_SIGMA: f32 = 0.1;
 impl SampleSettings {
     /// These settings for orientations whose per-frame noise is `sigma` (rad per axis, as
     /// `signals::estimate` reads it off the window): noise-aware, the orientation term counts
-    /// in inverse proportion to its expected error, the network's plus the sensors'.
+    /// in inverse proportion to its expected error, the network's plus the sensors', and the
+    /// refinement's correction is smoothed over 1/√trust as many frames (at `uip`'s 0.15 rad,
+    /// 7.2 against 4: the correction fits the orientations' noise less, jitter 0.296 → 0.268
+    /// km/s³ against the network's own 0.260, docs/method.md).
     pub fn for_orientation_noise(&self, sigma: Option<f32>) -> Self {
         let trust = match (self.noise_aware, sigma) {
             (true, Some(s)) => {
@@ -95,6 +107,7 @@ impl SampleSettings {
         };
         SampleSettings {
             orientation_weight: self.orientation_weight * trust,
+            correction_sigma: CORRECTION_SIGMA / trust.sqrt(),
             ..self.clone()
         }
     }
@@ -155,6 +168,7 @@ impl Default for SampleSettings {
             orientation_weight: default_orientation_weight(),
             noise_aware: default_noise_aware(),
             hinge_weight: default_hinge_weight(),
+            correction_sigma: CORRECTION_SIGMA,
         }
     }
 }
@@ -302,7 +316,7 @@ pub fn refine(
         *xi -= s;
     }
     let width = x.len() / frames.max(1);
-    smooth_channels(x, width, 0..width, CORRECTION_SIGMA);
+    smooth_channels(x, width, 0..width, settings.correction_sigma);
     for (xi, s) in x.iter_mut().zip(&start) {
         *xi += s;
     }

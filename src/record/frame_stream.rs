@@ -450,5 +450,6 @@ pub(super) fn sample_settings(s: &proto::PoseSettings) -> SampleSettings {
         orientation_weight: s.orientation_weight,
         noise_aware: s.noise_aware,
         hinge_weight: s.hinge_weight,
+        ..SampleSettings::default()
     }
 }
