@@ -87,6 +87,8 @@ fn sample_recording(n: usize) -> Recording {
                 orientation_weight: 7.5,
                 noise_aware: true,
                 hinge_weight: 2.5,
+                // derived from the signals, not recorded
+                ..SampleSettings::default()
             },
             driver: "offline".into(),
             inference_ms: (0..n).map(|i| i as f32 * 0.25).collect(),
@@ -118,6 +120,7 @@ fn sample_recording(n: usize) -> Recording {
                 orientation_weight: 7.5,
                 noise_aware: false,
                 hinge_weight: 0.0,
+                ..SampleSettings::default()
             },
         }],
         receive_ns: (0..n)
