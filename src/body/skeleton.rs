@@ -103,7 +103,7 @@ pub struct HingeAxes {
     /// The shortest swing of the child's rest bone into the plane normal to the axis: SMPL's
     /// rest shanks and forearms sit 5-9° out of it, so a joint that only bends is this swing
     /// and then the bend about the axis.
-    pub into_plane: Quat,
+    into_plane: Quat,
     /// Where the axis lies in the child's rest frame when the joint only bends.
     pub axis_in_child: Vec3,
 }

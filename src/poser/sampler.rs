@@ -343,15 +343,21 @@ mod tests {
     fn noisy_orientations_weigh_less_only_in_the_noise_aware_term() {
         let s = SampleSettings::default();
         let w = |s: &SampleSettings, sigma| s.for_orientation_noise(sigma).orientation_weight;
-        // uip's 0.15 rad against the 0.1 rad the term is there to fix: 0.01 / 0.0325 of w_R
+        let widths = |s: &SampleSettings, sigma| s.for_orientation_noise(sigma).correction_sigma;
+        // uip's 0.15 rad against the 0.1 rad the term is there to fix: 0.01 / 0.0325 of w_R,
+        // and the refinement's correction smoothed over √3.25 as many frames
         assert!((w(&s, Some(0.15)) - 10.0 * 0.01 / 0.0325).abs() < 1e-4);
+        assert!((widths(&s, Some(0.15)) - CORRECTION_SIGMA * 3.25f32.sqrt()).abs() < 1e-4);
         assert!((w(&s, Some(0.001)) - 10.0).abs() < 1e-2);
+        assert!((widths(&s, Some(0.001)) - CORRECTION_SIGMA).abs() < 1e-3);
         assert_eq!(w(&s, None), 10.0);
+        assert_eq!(widths(&s, None), CORRECTION_SIGMA);
         let plain = SampleSettings {
             noise_aware: false,
             ..s
         };
         assert_eq!(w(&plain, Some(0.15)), 10.0);
+        assert_eq!(widths(&plain, Some(0.15)), CORRECTION_SIGMA);
     }
 
     #[test]
