@@ -608,7 +608,7 @@ fn a_chosen_pair_shows_its_three_distances() {
     ));
 }
 
-/// Two runs of one recording (the shipped λ 5 prediction, then a λ 0 run): A, B and both, with
+/// Two runs of one recording (the demo's shipped λ 20 prediction, then a λ 0 run): A, B and both, with
 /// each run's curves in the plot strip.
 #[test]
 fn two_runs_are_shown_toggled_and_plotted() {
@@ -630,7 +630,7 @@ fn two_runs_are_shown_toggled_and_plotted() {
     h.key_press(egui::Key::B);
     h.run_steps(2);
     assert_eq!(h.state().state.view.runs, RunsShown::B);
-    assert_eq!(lambda(&h), Some(5.0), "B is the shipped run");
+    assert_eq!(lambda(&h), Some(20.0), "B is the shipped run");
     h.key_press(egui::Key::A);
     h.run_steps(2);
     assert_eq!(lambda(&h), Some(0.0));
