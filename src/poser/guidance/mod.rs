@@ -44,12 +44,20 @@ use glam::{Mat3, Vec3};
 mod lanes;
 
 /// Where a measured distance exceeds the pose's by more than this share of its pair's σ, the
-/// excess counts linearly (Huber's loss on that side). UWB errors lengthen ranges (the `uip`
+/// excess counts less than squared ([`OUTLIER_SCALE`]). UWB errors lengthen ranges (the `uip`
 /// noise is positive-only, NLOS and body shadowing add path, real DWM1001 ranges read 4–10 cm
 /// long), so a range longer than the pose is weak evidence and a shorter one strong: a tenth of σ
 /// (0.45–1.35 cm) against a whole σ took the validation split from 3.63 to 3.46 cm clean (at
 /// λ 20), from 7.31 to 5.89 under `uip` and from 15.76 to 14.08 under `nlos` (docs/method.md).
 pub const OUTLIER_BAND: f32 = 0.1;
+
+/// Past the band an outlier's pull fades: the loss grows as h (h + 2c u / (c + u)) for an excess
+/// u, its slope 2h at the band (Huber's) and a quarter of it at u = c, with c this many of its
+/// pair's σ; the loss is bounded. Body shadowing adds 5-30 cm to a pair for as long as the
+/// torso is in the way, and a pull that does not fade (Huber's) bent the pose toward it: all
+/// 202 validation clips under `nlos` went 13.03 cm guided against 9.52 alone; with c = 2σ
+/// 7.47, at 2.02 → 2.10 cm clean and 5.56 → 5.60 under `uip` (docs/method.md).
+pub const OUTLIER_SCALE: f32 = 2.0;
 
 /// Norms below this are clamped in the 6D decoding (as the tensor decoder does).
 const NORM_FLOOR: f32 = 1e-8;
@@ -71,8 +79,10 @@ pub struct Guidance {
     measured: Vec<[f32; NUM_PAIRS]>,
     mask: Vec<[f32; NUM_PAIRS]>,
     /// Per pair: how far (m) a measured distance may exceed the pose's before the excess counts
-    /// as an outlier (linearly, Huber's loss, rather than squared); infinite: never.
+    /// as an outlier (infinite: never), and the excess (m) at which an outlier's pull has fallen
+    /// to a quarter ([`OUTLIER_SCALE`]).
     outlier_from: [f32; NUM_PAIRS],
+    outlier_scale: [f32; NUM_PAIRS],
     /// Per frame: measured root-relative orientations of the five non-root sensors and whether
     /// each counts.
     orientations: Vec<[Mat3; ROOT_SENSOR]>,
@@ -249,6 +259,7 @@ impl Guidance {
             sites: site_terms,
             measured: frames.iter().map(|f| f.dist).collect(),
             mask: distance_weights(frames, use_distances, settings.noise_aware),
+            outlier_scale: UWB_PAIR_SIGMA.map(|s| s * OUTLIER_SCALE),
             outlier_from: if settings.noise_aware {
                 UWB_PAIR_SIGMA.map(|s| s * OUTLIER_BAND)
             } else {
@@ -308,11 +319,14 @@ impl Guidance {
             let e = d - self.measured[n][k];
             // UWB errors lengthen ranges (body shadowing, NLOS, the positive-only UIP noise):
             // a measurement far longer than the pose is more likely wrong than the pose
-            let h = self.outlier_from[k];
+            let (h, c) = (self.outlier_from[k], self.outlier_scale[k]);
             let (l, de) = if e >= -h {
                 (e * e, 2.0 * e)
             } else {
-                (h * (-2.0 * e - h), -2.0 * h)
+                // past the band by u: h (h + 2c u / (c + u)), slope 2h at the band, fading
+                let u = -e - h;
+                let cu = c + u;
+                (h * (h + 2.0 * c * u / cu), -2.0 * h * c * c / (cu * cu))
             };
             loss += dist_scale * self.mask[n][k] * l;
             let gd = dist_scale * self.mask[n][k] * de / d;

@@ -312,23 +312,39 @@ fn lengthened(g: Guidance, by: f32) -> Guidance {
 }
 
 #[test]
-fn a_measured_distance_far_longer_than_the_pose_pulls_linearly() {
+fn a_measured_distance_far_longer_than_the_pose_pulls_less_the_longer_it_is() {
     let settings = SampleSettings {
         noise_aware: true,
         ..unsmoothed(0.0)
     };
     let (aware, x0) = setup(2, 2, &settings);
     let (plain, _) = setup(2, 2, &unsmoothed(0.0));
-    // past σ the loss grows linearly: from 0.5 m to 1 m it doubles, not quadruples
-    let (a1, a2) = (
-        lengthened(aware, 0.5),
-        lengthened(setup(2, 2, &settings).0, 1.0),
-    );
-    let ratio = a2.loss(&x0) / a1.loss(&x0);
-    assert!((1.8..2.2).contains(&ratio), "{ratio}");
+    // per pair h (h + 2c u / (c + u)), u the excess past the band h: bounded, so from 0.5 m to
+    // 1 m longer it grows by less than a fifth, where the squared error quadruples
+    let at = |by: f32| lengthened(setup(2, 2, &settings).0, by).loss(&x0);
+    let want = |by: f32| {
+        let per_frame: f64 = (0..NUM_PAIRS)
+            .map(|k| {
+                let (h, c) = (aware.outlier_from[k] as f64, aware.outlier_scale[k] as f64);
+                let u = by as f64 - h;
+                aware.mask[0][k] as f64 * h * (h + 2.0 * c * u / (c + u))
+            })
+            .sum();
+        2.0 * per_frame * 1e4 / (36.0 * 2.0)
+    };
+    for by in [0.5, 1.0] {
+        assert!(
+            (at(by) - want(by)).abs() < 1e-3 * want(by),
+            "{} vs {}",
+            at(by),
+            want(by)
+        );
+    }
+    assert!(at(1.0) < 1.2 * at(0.5));
+    let a2 = lengthened(aware, 1.0);
     let p = lengthened(plain, 1.0);
-    assert!(a2.loss(&x0) < 0.25 * p.loss(&x0));
-    // and the reverse pass follows the linear branch
+    assert!(a2.loss(&x0) < 0.05 * p.loss(&x0));
+    // and the reverse pass follows the fading branch
     let x = perturbed(&x0, 0.05, 9);
     let grad = gradient(&a2, &x);
     let h = 1e-3f32;
