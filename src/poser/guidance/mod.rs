@@ -55,8 +55,8 @@ pub const OUTLIER_BAND: f32 = 0.1;
 /// u, its slope 2h at the band (Huber's) and a quarter of it at u = c, with c this many of its
 /// pair's σ; the loss is bounded. Body shadowing adds 5-30 cm to a pair for as long as the
 /// torso is in the way, and a pull that does not fade (Huber's) bent the pose toward it: all
-/// 202 validation clips under `nlos` went 13.03 cm guided against 9.52 alone; with c = 2σ
-/// 7.47, at 2.02 → 2.10 cm clean and 5.56 → 5.60 under `uip` (docs/method.md).
+/// 202 validation clips under `nlos` went 13.03 cm guided against 9.53 alone; with c = 2σ
+/// 7.46, at 2.02 → 2.10 cm clean and 5.56 → 5.60 under `uip` (docs/method.md).
 pub const OUTLIER_SCALE: f32 = 2.0;
 
 /// Norms below this are clamped in the 6D decoding (as the tensor decoder does).
