@@ -62,16 +62,14 @@ pub(super) fn hinge_twists(global: &mut [[Quat; NUM_JOINTS]], rest: &[Vec3; NUM_
             }
         }
         // a joint that only bends keeps the hinge axis at one place in the child's frame: the
-        // circular mean of the angle about the child's bone from there
-        let reference = hinge.axis_in_child;
+        // circular mean of the angle about the child's bone from there (that place is normal
+        // to the bone, so the axis's part along the bone counts in neither sum)
+        let at = hinge.axis_in_child;
         let (sin, cos) = global
             .iter()
-            .map(|g| {
-                let v = g[c].inverse() * g[j] * hinge.axis;
-                v - child_bone * child_bone.dot(v)
-            })
+            .map(|g| g[c].inverse() * g[j] * hinge.axis)
             .fold((0.0, 0.0), |(s, c), v| {
-                (s + child_bone.dot(reference.cross(v)), c + reference.dot(v))
+                (s + child_bone.dot(at.cross(v)), c + at.dot(v))
             });
         let untwist = Quat::from_axis_angle(child_bone, sin.atan2(cos));
         for g in global.iter_mut() {

@@ -323,10 +323,10 @@ impl Guidance {
             let (l, de) = if e >= -h {
                 (e * e, 2.0 * e)
             } else {
-                // past the band by u: h (h + 2c u / (c + u)), slope 2h at the band, fading
+                // past the band by u: h (h + 2c u / (c + u)), slope 2h (c / (c + u))²
                 let u = -e - h;
-                let cu = c + u;
-                (h * (h + 2.0 * c * u / cu), -2.0 * h * c * c / (cu * cu))
+                let r = c / (c + u);
+                (h * (h + 2.0 * u * r), -2.0 * h * (r * r))
             };
             loss += dist_scale * self.mask[n][k] * l;
             let gd = dist_scale * self.mask[n][k] * de / d;

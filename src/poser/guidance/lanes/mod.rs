@@ -444,12 +444,12 @@ impl Guidance {
             let e = d.sub(target.measured[k]);
             let (h, c) = (self.outlier_from[k], self.outlier_scale[k]);
             let inlier = e.ge(S::splat(-h));
-            // past the band, the fading pull of the per-frame pass (u = −e − h)
+            // past the band, the fading pull of the per-frame pass (u = −e − h, r = c / (c + u))
             let u = S::splat(0.0).sub(e).sub(S::splat(h));
-            let cu = S::splat(c).add(u);
-            let bounded = S::splat(h).mul(S::splat(h).add(S::splat(2.0 * c).mul(u).div(cu)));
+            let r = S::splat(c).div(S::splat(c).add(u));
+            let bounded = S::splat(h).mul(S::splat(h).add(S::splat(2.0).mul(u).mul(r)));
             let l2 = S::select(inlier, e.mul(e), bounded);
-            let fading = S::splat(-2.0 * h * c * c).div(cu.mul(cu));
+            let fading = S::splat(-2.0 * h).mul(r.mul(r));
             let de = S::select(inlier, S::splat(2.0).mul(e), fading);
             let scale = dist_scale.mul(target.weight[k]);
             loss = loss.add(scale.mul(l2));
