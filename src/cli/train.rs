@@ -52,11 +52,6 @@ pub(super) struct TrainArgs {
     /// measured orientations (a skip connection around the denoiser).
     #[arg(long)]
     pub(super) sensor_skip: bool,
-    /// Weight of a loss on the Rotation Estimator's oriented layout against where the sensors
-    /// are (relative to the pelvis sensor, in its frame); 0: the reference's estimator, trained
-    /// only through the denoiser's losses.
-    #[arg(long)]
-    pub(super) layout_loss: Option<f64>,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -183,9 +178,6 @@ pub(super) fn apply_train_args(
     }
     if let Some(s) = args.seed {
         settings.seed = s;
-    }
-    if let Some(w) = args.layout_loss {
-        settings.layout_loss = w;
     }
 }
 

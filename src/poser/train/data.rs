@@ -2,7 +2,7 @@
 //! their sensors synthesized with the noise mix, as plain arrays a batch at a time.
 
 use crate::body::motion::Motion;
-use crate::body::sensors::{NUM_SENSORS, ROOT_SENSOR, SensorSites};
+use crate::body::sensors::{ROOT_SENSOR, SensorSites};
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
@@ -40,9 +40,6 @@ fn time_warped(clip: &Motion, start: usize, frames: usize, speed: f32) -> Option
     })
 }
 
-/// Values per frame of [`Batch::layout_target`].
-pub const LAYOUT_TARGET_DIM: usize = 3 * NUM_SENSORS;
-
 /// One batch, time-major, as plain arrays.
 #[derive(Clone)]
 pub struct Batch {
@@ -51,9 +48,6 @@ pub struct Batch {
     pub history: Vec<f32>,
     pub x_imu: Vec<f32>,
     pub layout: Vec<f32>,
-    /// Where the sensors truly are, for the layout loss: each relative to the pelvis sensor in
-    /// its frame, `R_rootᵀ (p_s − p_root)`, coordinate-major per frame and item (3 × 6).
-    pub layout_target: Vec<f32>,
     pub steps: Vec<u32>,
     pub noise: Vec<f32>,
 }
@@ -193,7 +187,6 @@ impl WindowSource {
             history: vec![0.0; h * b * MOTION_DIM],
             x_imu: vec![0.0; w * b * IMU_DIM],
             layout: vec![0.0; w * b * LAYOUT_DIM],
-            layout_target: vec![0.0; w * b * LAYOUT_TARGET_DIM],
             steps: Vec::with_capacity(b),
             noise: (0..w * b * MOTION_DIM)
                 .map(|_| StandardNormal.sample(rng))
@@ -269,8 +262,6 @@ impl WindowSource {
         let poses = m.poses(&self.skel);
         let real = measured.is_some();
         let mut frames = measured.unwrap_or_else(|| synthesize(&m, &self.skel, &self.sites));
-        // the layout's truth is in the pelvis sensor's frame before any noise
-        let root_ori: Vec<Quat> = frames.iter().map(|f| f.ori[ROOT_SENSOR]).collect();
         if augment && real {
             // the paper's configuration for real data: noise on top of what was measured
             let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
@@ -303,7 +294,6 @@ impl WindowSource {
         }
         let frames = &frames[ACC_MARGIN..ACC_MARGIN + total];
         let poses = &poses[ACC_MARGIN..ACC_MARGIN + total];
-        let root_ori = &root_ori[ACC_MARGIN..ACC_MARGIN + total];
         let contacts = features::contact_labels(poses);
         let mut tracker = LayoutTracker::default();
         for (n, f) in frames.iter().enumerate() {
@@ -320,14 +310,6 @@ impl WindowSource {
             batch.x_imu[(t * b + item) * IMU_DIM..][..IMU_DIM].copy_from_slice(&xi);
             let la = features::layout_features(pair.as_ref());
             batch.layout[(t * b + item) * LAYOUT_DIM..][..LAYOUT_DIM].copy_from_slice(&la);
-            let truth = self.sites.positions(&poses[n]);
-            let target = &mut batch.layout_target[(t * b + item) * LAYOUT_TARGET_DIM..];
-            for (s, p) in truth.iter().enumerate() {
-                let v = root_ori[n].conjugate() * (*p - truth[ROOT_SENSOR]);
-                for c in 0..3 {
-                    target[c * NUM_SENSORS + s] = v[c];
-                }
-            }
         }
         let autoregressive = rng.random_bool(0.5);
         let m = m.slice(ACC_MARGIN..ACC_MARGIN + total);
@@ -441,54 +423,5 @@ mod tests {
                 assert_eq!(x[UWB_OFFSET + 6 * i + j], 0.0, "item {item}: pair {i}-{j}");
             }
         }
-    }
-
-    #[test]
-    fn the_layout_target_is_where_the_sensors_are_in_the_pelvis_sensors_frame() {
-        use crate::body::sensors::PAIRS;
-        use crate::poser::features::UWB_OFFSET;
-        let cfg = crate::poser::PoserConfig::tiny();
-        let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
-        let n = cfg.history + cfg.window + 2 * ACC_MARGIN + 5;
-        let rots = (0..n)
-            .map(|i| {
-                std::array::from_fn(|j| {
-                    Quat::from_scaled_axis(Vec3::new(0.02 * i as f32, 0.1 * j as f32, -0.05))
-                })
-            })
-            .collect();
-        let root = (0..n)
-            .map(|i| Vec3::new(0.01 * i as f32, 0.9, 0.0))
-            .collect();
-        let clip = Motion::new(60.0, rots, root);
-        let turned = clip.rotated(Quat::from_rotation_y(1.3));
-        let settings = TrainSettings::default();
-        let batch = |m: &Motion| {
-            let src = WindowSource::new(std::slice::from_ref(m), None, &model, &settings).unwrap();
-            src.batch(
-                2,
-                &mut <StdRng as rand::SeedableRng>::seed_from_u64(9),
-                false,
-            )
-        };
-        let (a, b) = (batch(&clip), batch(&turned));
-        for row in 0..cfg.window * 2 {
-            let t = &a.layout_target[row * LAYOUT_TARGET_DIM..][..LAYOUT_TARGET_DIM];
-            let at = |s: usize| Vec3::new(t[s], t[NUM_SENSORS + s], t[2 * NUM_SENSORS + s]);
-            // the pelvis at the origin, and the clean ranges between the others
-            assert!(at(ROOT_SENSOR).length() < 1e-6);
-            for &(i, j) in &PAIRS {
-                let measured = a.x_imu[row * IMU_DIM + UWB_OFFSET + 6 * i + j];
-                assert!((at(i).distance(at(j)) - measured).abs() < 1e-4, "{i}-{j}");
-            }
-        }
-        // a turn of the whole body leaves it in the pelvis sensor's frame where it was
-        let most = a
-            .layout_target
-            .iter()
-            .zip(&b.layout_target)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0f32, f32::max);
-        assert!(most < 1e-4, "{most}");
     }
 }

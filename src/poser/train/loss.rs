@@ -1,7 +1,6 @@
 //! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity) and
 //! the validation loss.
 
-use crate::body::sensors::NUM_SENSORS;
 use crate::poser::config::{IMU_DIM, MOTION_DIM};
 use crate::poser::features::{CONTACT, TRANSLATION};
 use crate::poser::model::LoadedModel;
@@ -20,16 +19,6 @@ pub const W_ROT6D: f64 = 1.0;
 pub const W_CONTACT: f64 = 0.1;
 pub const W_VELOCITY: f64 = 0.3;
 
-/// The loss terms a step counts beyond the paper's fixed ones.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct ExtraTerms {
-    /// The velocity loss (the paper starts it at epoch 10).
-    pub velocity: bool,
-    /// Weight of the layout loss on the Rotation Estimator's oriented layout (0: none, as the
-    /// reference, whose estimator learns only through the denoiser's losses).
-    pub layout: f64,
-}
-
 /// Loss terms of one batch.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
 pub struct Losses {
@@ -39,9 +28,6 @@ pub struct Losses {
     pub rot6d: f32,
     pub contact: f32,
     pub velocity: f32,
-    /// The layout loss (counted in `total` only with a weight): m² per coordinate.
-    #[serde(default)]
-    pub layout: f32,
 }
 
 impl std::ops::AddAssign for Losses {
@@ -52,7 +38,6 @@ impl std::ops::AddAssign for Losses {
         self.rot6d += o.rot6d;
         self.contact += o.contact;
         self.velocity += o.velocity;
-        self.layout += o.layout;
     }
 }
 
@@ -66,7 +51,6 @@ impl std::ops::Div<f32> for Losses {
             rot6d: self.rot6d / n,
             contact: self.contact / n,
             velocity: self.velocity / n,
-            layout: self.layout / n,
         }
     }
 }
@@ -77,7 +61,7 @@ pub fn batch_loss(
     schedule: &Schedule,
     batch: &Batch,
     train: bool,
-    extra: ExtraTerms,
+    with_velocity: bool,
 ) -> Result<(Tensor, Losses)> {
     let cfg = &model.info.config;
     let dev = Device::Cpu;
@@ -122,15 +106,8 @@ pub fn batch_loss(
         + (&translation * W_TRANSLATION)?
         + (&rot6d * W_ROT6D)?
         + (&contact * W_CONTACT)?)?;
-    if extra.velocity {
+    if with_velocity {
         total = (total + (&velocity * W_VELOCITY)?)?;
-    }
-    let layout = match &model.net.estimator {
-        Some(_) => Some(layout_loss(&cond, &batch.layout_target, (w, b))?),
-        None => None,
-    };
-    if let Some(l) = layout.as_ref().filter(|_| extra.layout > 0.0) {
-        total = (total + (l * extra.layout)?)?;
     }
     let s = |t: &Tensor| t.to_scalar::<f32>();
     let losses = Losses {
@@ -140,26 +117,8 @@ pub fn batch_loss(
         rot6d: s(&rot6d)?,
         contact: s(&contact)?,
         velocity: s(&velocity)?,
-        layout: layout.as_ref().map_or(Ok(0.0), s)?,
     };
     Ok((total, losses))
-}
-
-/// The layout loss: the mean squared distance of the Rotation Estimator's oriented layout
-/// from where the sensors are (`target`, relative to the pelvis sensor in its frame), for
-/// whichever of the two candidates is nearer in each frame: a reflection the tracker resolved
-/// the wrong way is the mirrored candidate's to match.
-fn layout_loss(cond: &Tensor, target: &[f32], (w, b): (usize, usize)) -> Result<Tensor> {
-    let oriented =
-        cond.narrow(D::Minus1, IMU_DIM, LAYOUT_DIM)?
-            .reshape((w, b, 3, 2 * NUM_SENSORS))?;
-    let target = Tensor::from_slice(target, (w, b, 3, NUM_SENSORS), cond.device())?;
-    let miss = |from: usize| -> Result<Tensor> {
-        (oriented.narrow(3, from, NUM_SENSORS)? - &target)?
-            .sqr()?
-            .mean((2, 3))
-    };
-    miss(0)?.minimum(&miss(NUM_SENSORS)?)?.mean_all()
 }
 
 /// q(x_t | x₀) = N(√ᾱ_t x₀, (1 − ᾱ_t) I), each batch item at its own step.
@@ -190,18 +149,13 @@ pub fn validation_loss(
     model: &LoadedModel,
     schedule: &Schedule,
     batches: &[Batch],
-    layout_weight: f64,
 ) -> Result<Option<Losses>> {
     if batches.is_empty() {
         return Ok(None);
     }
     let mut sum = Losses::default();
     for b in batches {
-        let extra = ExtraTerms {
-            velocity: true,
-            layout: layout_weight,
-        };
-        sum += batch_loss(model, schedule, b, false, extra)?.1;
+        sum += batch_loss(model, schedule, b, false, true)?.1;
     }
     Ok(Some(sum / batches.len() as f32))
 }
@@ -226,7 +180,6 @@ mod tests {
             history: v(h * b * MOTION_DIM),
             x_imu: v(w * b * IMU_DIM),
             layout: v(w * b * LAYOUT_DIM),
-            layout_target: v(w * b * super::super::data::LAYOUT_TARGET_DIM),
             steps: Vec::new(),
             noise: v(w * b * MOTION_DIM),
         }
@@ -244,12 +197,12 @@ mod tests {
             let schedule = Schedule::sqrt(cfg.diffusion_steps);
             let mut batch = random_batch(&cfg, 2, &mut rng);
             batch.steps = vec![1, 8];
-            let (_, a) = batch_loss(&model, &schedule, &batch, false, ExtraTerms::default())?;
+            let (_, a) = batch_loss(&model, &schedule, &batch, false, true)?;
             // other noise at other steps: the same regression, another denoising problem
             let mut other = batch.clone();
             other.steps = vec![5, 0];
             other.noise.iter_mut().for_each(|n| *n = -*n * 0.5);
-            let (_, b) = batch_loss(&model, &schedule, &other, false, ExtraTerms::default())?;
+            let (_, b) = batch_loss(&model, &schedule, &other, false, true)?;
             let same = (a.total - b.total).abs() < 1e-6;
             assert_eq!(
                 same,
@@ -257,44 +210,6 @@ mod tests {
                 "{objective:?}: {a:?} vs {b:?}"
             );
         }
-        Ok(())
-    }
-
-    #[test]
-    fn the_layout_loss_counts_the_nearer_candidate_and_only_with_a_weight() -> Result<()> {
-        let dev = Device::Cpu;
-        let (w, b) = (2, 1);
-        // P: every coordinate 0.5 from the target; P̄: exactly on it in frame 1 only
-        let target: Vec<f32> = (0..w * b * 18).map(|i| i as f32 * 0.01).collect();
-        let mut cond = vec![0.0f32; w * b * (IMU_DIM + LAYOUT_DIM + BETA_DIM)];
-        for f in 0..w {
-            for c in 0..3 {
-                for s in 0..NUM_SENSORS {
-                    let t = target[f * 18 + c * NUM_SENSORS + s];
-                    let row = &mut cond[f * (IMU_DIM + LAYOUT_DIM + BETA_DIM) + IMU_DIM..];
-                    row[c * 12 + s] = t + 0.5;
-                    row[c * 12 + NUM_SENSORS + s] = if f == 1 { t } else { t - 1.0 };
-                }
-            }
-        }
-        let cond = Tensor::from_vec(cond, (w, b, IMU_DIM + LAYOUT_DIM + BETA_DIM), &dev)?;
-        let l = layout_loss(&cond, &target, (w, b))?.to_scalar::<f32>()?;
-        assert!((l - 0.125).abs() < 1e-6, "{l}");
-
-        let mut rng = StdRng::seed_from_u64(4);
-        let cfg = PoserConfig::tiny();
-        let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
-        let schedule = Schedule::sqrt(cfg.diffusion_steps);
-        let mut batch = random_batch(&cfg, 2, &mut rng);
-        batch.steps = vec![1, 8];
-        let plain = batch_loss(&model, &schedule, &batch, false, ExtraTerms::default())?.1;
-        let weighted = ExtraTerms {
-            layout: 2.0,
-            ..Default::default()
-        };
-        let with = batch_loss(&model, &schedule, &batch, false, weighted)?.1;
-        assert!(plain.layout > 0.0 && plain.layout == with.layout);
-        assert!((with.total - plain.total - 2.0 * plain.layout).abs() < 1e-4);
         Ok(())
     }
 }

@@ -11,9 +11,9 @@ mod data;
 mod loss;
 mod optim;
 
-pub use data::{Batch, LAYOUT_TARGET_DIM, WindowSource, dataset_weights};
+pub use data::{Batch, WindowSource, dataset_weights};
 pub use loss::{
-    ExtraTerms, Losses, W_CONTACT, W_DIFFUSION, W_ROT6D, W_TRANSLATION, W_VELOCITY, batch_loss,
+    Losses, W_CONTACT, W_DIFFUSION, W_ROT6D, W_TRANSLATION, W_VELOCITY, batch_loss,
     validation_batches, validation_loss,
 };
 pub use optim::Adam;
@@ -48,10 +48,6 @@ pub struct TrainSettings {
     pub seed: u64,
     /// Steps per epoch; 0 = corpus frames / (window × batch).
     pub steps_per_epoch: usize,
-    /// Weight of the layout loss on the Rotation Estimator's output (0: none, the reference's
-    /// end-to-end estimator).
-    #[serde(default)]
-    pub layout_loss: f64,
 }
 
 impl TrainSettings {
@@ -144,7 +140,6 @@ impl Default for TrainSettings {
             missing_sensor_fraction: 0.1,
             seed: 17,
             steps_per_epoch: 0,
-            layout_loss: 0.0,
         }
     }
 }
@@ -256,16 +251,13 @@ pub fn train(
             schedule: &schedule,
             steps: steps_per_epoch,
             tokens_per_step,
-            extra: ExtraTerms {
-                velocity: epoch >= settings.velocity_loss_from_epoch,
-                layout: settings.layout_loss,
-            },
+            with_velocity: epoch >= settings.velocity_loss_from_epoch,
             grad_clip: settings.grad_clip,
             label: format!("{}/{}", epoch + 1, settings.epochs),
         };
         let train_avg = epoch_steps.run(model, &mut adam, &rx, &mut state)?;
         let secs = started.elapsed().as_secs_f64();
-        let val = validation_loss(model, &schedule, &val_batches, settings.layout_loss)?;
+        let val = validation_loss(model, &schedule, &val_batches)?;
         state.epoch += 1;
         state.seconds += secs;
         if let Some(v) = &val {
@@ -314,7 +306,7 @@ struct EpochSteps<'a> {
     schedule: &'a Schedule,
     steps: usize,
     tokens_per_step: usize,
-    extra: ExtraTerms,
+    with_velocity: bool,
     grad_clip: f64,
     label: String,
 }
@@ -339,7 +331,7 @@ impl EpochSteps<'_> {
         let mut sum = Losses::default();
         for i in 0..self.steps {
             let batch = batches.recv()?;
-            let (loss, l) = batch_loss(model, self.schedule, &batch, true, self.extra)?;
+            let (loss, l) = batch_loss(model, self.schedule, &batch, true, self.with_velocity)?;
             adam.update(&loss.backward()?, self.grad_clip)?;
             sum += l;
             state.step += 1;
