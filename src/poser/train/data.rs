@@ -27,99 +27,6 @@ const ACC_MARGIN: usize = 4;
 pub(super) const TIME_WARP_SHARE: f64 = 0.5;
 pub(super) const TIME_WARP_MAX: f32 = 1.25;
 
-/// Share of synthesized training windows whose posture is jittered, the joints it turns (the
-/// ball joints no sensor measures: hips, spine, neck, collars, shoulders) and the σ (rad per
-/// axis) of each one's turn at the window's start and of its change over the window: the
-/// validation people hold postures (squats, bends to the floor) the training people rarely do.
-pub(super) const POSTURE_JITTER_SHARE: f64 = 0.5;
-pub(super) const POSTURE_JITTER_SIGMA: f32 = 0.2;
-const POSTURE_JITTER_JOINTS: [usize; 10] = [1, 2, 3, 6, 9, 12, 13, 14, 16, 17];
-
-/// `m` with each of [`POSTURE_JITTER_JOINTS`] turned in its parent's frame by a rotation that
-/// drifts linearly over the window (`ω_j + (n / N) δ_j`, both drawn per axis from N(0, σ²)):
-/// smooth, so the synthesized accelerations stay those of a body that moves.
-fn posture_jittered(m: &Motion, rng: &mut StdRng) -> Motion {
-    let mut draw = || {
-        Vec3::from_array(std::array::from_fn(|_| {
-            let z: f32 = StandardNormal.sample(&mut *rng);
-            POSTURE_JITTER_SIGMA * z
-        }))
-    };
-    let turns: Vec<(usize, Vec3, Vec3)> = POSTURE_JITTER_JOINTS
-        .iter()
-        .map(|&j| (j, draw(), draw()))
-        .collect();
-    let mut out = m.clone();
-    let last = (m.len().max(2) - 1) as f32;
-    for (n, rot) in out.local_rot.iter_mut().enumerate() {
-        for &(j, start, drift) in &turns {
-            let turn = Quat::from_scaled_axis(start + drift * (n as f32 / last));
-            rot[j] = (rot[j] * turn).normalize();
-        }
-    }
-    out
-}
-
-/// Share of synthesized training windows that crouch or lean, and the largest of each angle
-/// (rad): the thighs raised toward the front, the shanks leaning forward, the torso leaning
-/// forward. The training split is walks, runs, waves and dances; people also squat, kneel and
-/// reach to the floor.
-pub(super) const CROUCH_SHARE: f64 = 0.25;
-const CROUCH_THIGH_MAX: f32 = 1.7;
-const CROUCH_SHANK_MAX: f32 = 0.5;
-const CROUCH_TORSO_MAX: f32 = 1.3;
-
-/// `m` crouching and leaning: every frame's hips, knees and ankles bent and its pelvis pitched
-/// forward by angles that ease in, ease out or hold over the window, the root moved so that
-/// the feet stay where they were (the lower foot on its height, the feet's middle on its spot).
-/// Angles about the body's left–right axis (SMPL's x), positive tipping a bone's top forward:
-/// a thigh raised by a above a torso leaning by p turns its hip by −(a + p), a shank leaning
-/// by s turns its knee by a + s, and the ankle by −s keeps the foot flat.
-fn crouched(m: &Motion, skel: &Skeleton, rng: &mut StdRng) -> Motion {
-    use crate::body::skeleton::joint;
-    let a_max = rng.random_range(0.0..CROUCH_THIGH_MAX);
-    let s_max = rng.random_range(0.0..CROUCH_SHANK_MAX) * a_max / CROUCH_THIGH_MAX;
-    let p_max = rng.random_range(0.0..CROUCH_TORSO_MAX);
-    // 0: hold, 1: ease in (crouch down), 2: ease out (rise)
-    let shape = rng.random_range(0..3);
-    let before = m.poses(skel);
-    let mut out = m.clone();
-    let last = (m.len().max(2) - 1) as f32;
-    let feet = [joint::L_ANKLE, joint::R_ANKLE, joint::L_FOOT, joint::R_FOOT];
-    let about_x = |angle: f32| Quat::from_rotation_x(angle);
-    for n in 0..m.len() {
-        let u = n as f32 / last;
-        let ease = u * u * (3.0 - 2.0 * u);
-        let k = match shape {
-            0 => 1.0,
-            1 => ease,
-            _ => 1.0 - ease,
-        };
-        let (a, s, p) = (a_max * k, s_max * k, p_max * k);
-        let rot = &mut out.local_rot[n];
-        rot[joint::PELVIS] = (rot[joint::PELVIS] * about_x(p)).normalize();
-        for (hip, knee, ankle) in [
-            (joint::L_HIP, joint::L_KNEE, joint::L_ANKLE),
-            (joint::R_HIP, joint::R_KNEE, joint::R_ANKLE),
-        ] {
-            rot[hip] = (about_x(-(a + p)) * rot[hip]).normalize();
-            rot[knee] = (about_x(a + s) * rot[knee]).normalize();
-            rot[ankle] = (about_x(-s) * rot[ankle]).normalize();
-        }
-        let after = out.pose(skel, n);
-        let lowest = |p: &crate::body::fk::Pose| {
-            feet.iter().map(|&j| p.joints[j].y).fold(f32::INFINITY, f32::min)
-        };
-        let middle = |p: &crate::body::fk::Pose| {
-            feet.iter().map(|&j| p.joints[j]).sum::<Vec3>() / feet.len() as f32
-        };
-        let mut shift = middle(&before[n]) - middle(&after);
-        shift.y = lowest(&before[n]) - lowest(&after);
-        out.root[n] += shift;
-    }
-    out
-}
-
 /// `frames` frames of `clip` from `start` played `speed` times as fast (resampled: slerp and
 /// lerp), or `None` where the clip ends too soon.
 fn time_warped(clip: &Motion, start: usize, frames: usize, speed: f32) -> Option<Motion> {
@@ -343,12 +250,6 @@ impl WindowSource {
             if measured.is_none() && rng.random_bool(0.5) {
                 m = m.mirrored();
             }
-            if measured.is_none() && rng.random_bool(CROUCH_SHARE) {
-                m = crouched(&m, &self.skel, rng);
-            }
-            if measured.is_none() && rng.random_bool(POSTURE_JITTER_SHARE) {
-                m = posture_jittered(&m, rng);
-            }
             let yaw = Quat::from_rotation_y(rng.random_range(0.0..std::f32::consts::TAU));
             m = m.rotated(yaw);
             for f in measured.iter_mut().flatten() {
@@ -522,65 +423,5 @@ mod tests {
                 assert_eq!(x[UWB_OFFSET + 6 * i + j], 0.0, "item {item}: pair {i}-{j}");
             }
         }
-    }
-
-    #[test]
-    fn a_jittered_posture_turns_only_the_unmeasured_ball_joints_and_smoothly() {
-        let n = 200;
-        let rots = (0..n)
-            .map(|i| std::array::from_fn(|j| Quat::from_rotation_x(0.01 * (i + j) as f32)))
-            .collect();
-        let clip = Motion::new(60.0, rots, vec![Vec3::new(0.0, 0.9, 0.0); n]);
-        let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(2);
-        let jittered = posture_jittered(&clip, &mut rng);
-        assert_eq!(jittered.root, clip.root);
-        let turn = |f: usize, j: usize| clip.local_rot[f][j].inverse() * jittered.local_rot[f][j];
-        for j in 0..NUM_JOINTS {
-            let angle = turn(0, j).angle_between(Quat::IDENTITY);
-            if POSTURE_JITTER_JOINTS.contains(&j) {
-                assert!(angle > 1e-3, "joint {j}");
-                // a drift over the window, no frame-to-frame shake
-                for f in 1..n {
-                    let step = turn(f - 1, j).angle_between(turn(f, j));
-                    assert!(step < 0.02, "joint {j} frame {f}: {step}");
-                }
-            } else {
-                assert!(angle < 1e-6, "joint {j}: {angle}");
-            }
-        }
-    }
-
-    #[test]
-    fn a_crouched_body_keeps_its_feet_where_they_were_and_lowers_its_pelvis() {
-        use crate::body::skeleton::joint;
-        let skel = Skeleton::smpl_male().clone();
-        let n = 120;
-        let clip = Motion::new(
-            60.0,
-            vec![[Quat::IDENTITY; NUM_JOINTS]; n],
-            vec![Vec3::new(0.3, 0.95, -0.2); n],
-        );
-        let feet = [joint::L_ANKLE, joint::R_ANKLE, joint::L_FOOT, joint::R_FOOT];
-        let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(11);
-        let mut deepest = 0.0f32;
-        for _ in 0..8 {
-            let crouch = crouched(&clip, &skel, &mut rng);
-            for f in 0..n {
-                let (a, b) = (clip.pose(&skel, f), crouch.pose(&skel, f));
-                let low = |p: &crate::body::fk::Pose| {
-                    feet.iter().map(|&j| p.joints[j].y).fold(f32::INFINITY, f32::min)
-                };
-                let mid = |p: &crate::body::fk::Pose| {
-                    feet.iter().map(|&j| p.joints[j]).sum::<Vec3>() / 4.0
-                };
-                assert!((low(&a) - low(&b)).abs() < 1e-4, "frame {f}");
-                let (ma, mb) = (mid(&a), mid(&b));
-                assert!((ma.x - mb.x).abs() < 1e-4 && (ma.z - mb.z).abs() < 1e-4);
-                // never higher than standing
-                assert!(b.joints[0].y <= a.joints[0].y + 1e-4, "frame {f}");
-                deepest = deepest.max(a.joints[0].y - b.joints[0].y);
-            }
-        }
-        assert!(deepest > 0.2, "{deepest}");
     }
 }

@@ -79,11 +79,8 @@ impl TrainingRecord {
             "same terms as the training data".into()
         };
         self.sampling = format!(
-            "windows drawn with square-root balancing of the datasets (cmu, bandai); of the synthesized ones {:.0}% played 1/{f}–{f}× as fast, {:.0}% crouching or leaning, {:.0}% with their posture jittered (σ {} rad)",
+            "windows drawn with square-root balancing of the datasets (cmu, bandai); {:.0}% of the synthesized ones played 1/{f}–{f}× as fast",
             data::TIME_WARP_SHARE * 100.0,
-            data::CROUCH_SHARE * 100.0,
-            data::POSTURE_JITTER_SHARE * 100.0,
-            data::POSTURE_JITTER_SIGMA,
             f = data::TIME_WARP_MAX
         );
         self.noise = format!(
