@@ -2,7 +2,7 @@
 //! `config.json` (sizes, sampling defaults, and how the model was trained).
 
 use super::config::PoserConfig;
-use super::networks::{PoserNet, RotationEstimator};
+use super::networks::PoserNet;
 use super::sampler::SampleSettings;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -56,12 +56,9 @@ fn err(dir: &Path, msg: impl std::fmt::Display) -> anyhow::Error {
 impl LoadedModel {
     /// A freshly initialised model.
     pub fn init(name: &str, config: PoserConfig, sampling: SampleSettings) -> anyhow::Result<Self> {
-        let mut varmap = VarMap::new();
+        let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
         let net = PoserNet::new(vb, &config)?;
-        if net.estimator.is_some() {
-            RotationEstimator::start_unturned(&mut varmap)?;
-        }
         Ok(LoadedModel {
             dir: PathBuf::new(),
             info: ModelInfo {

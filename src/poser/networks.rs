@@ -53,9 +53,6 @@ impl Module for Linear {
     }
 }
 
-/// The estimator's weight names' prefix (the reference's).
-const ESTIMATOR_PREFIX: &str = "init_rot_err_estimator";
-
 /// `Linear → ReLU → Dropout → LSTM → Linear`: a rotation (6D) and per-sensor residuals that
 /// orient the canonical MDS layout and its mirror.
 pub struct RotationEstimator {
@@ -80,34 +77,6 @@ impl RotationEstimator {
             linear2: linear(h, ESTIMATOR_OUT, vb.pp("linear2"))?,
             dropout: cfg.estimator_dropout,
         })
-    }
-
-    /// Sets a new estimator's last layer where it starts: weights zero and the identity's 6D as
-    /// bias, so it hands on the canonical layouts unturned and without residual, as without an
-    /// estimator, and learns from there. From PyTorch's random start (the reference's) it turns
-    /// the layout at random, a worse condition than none for its first thousands of steps.
-    pub fn start_unturned(varmap: &mut candle_nn::VarMap) -> Result<()> {
-        let name = |p: &str| format!("{ESTIMATOR_PREFIX}.linear2.{p}");
-        let weight = varmap
-            .data()
-            .lock()
-            .unwrap()
-            .get(&name("weight"))
-            .map(|v| v.as_tensor().zeros_like())
-            .transpose()?;
-        let Some(weight) = weight else {
-            candle_core::bail!("no {} to start", name("weight"));
-        };
-        let mut bias = vec![0.0f32; ESTIMATOR_OUT];
-        bias[0] = 1.0;
-        bias[4] = 1.0;
-        varmap.set_one(name("weight"), weight)?;
-        varmap.set_one(
-            name("bias"),
-            Tensor::from_vec(bias, ESTIMATOR_OUT, &Device::Cpu)?,
-        )?;
-        super::kernels::weights_changed();
-        Ok(())
     }
 
     /// `input`: (T, B, 154) = [x_imu | layout, mirror point-major | β] → (T, B, 24).
@@ -383,7 +352,10 @@ impl PoserNet {
         Ok(PoserNet {
             config: cfg.clone(),
             estimator: if cfg.ablation() == Ablation::Full {
-                Some(RotationEstimator::new(vb.pp(ESTIMATOR_PREFIX), cfg)?)
+                Some(RotationEstimator::new(
+                    vb.pp("init_rot_err_estimator"),
+                    cfg,
+                )?)
             } else {
                 None
             },
@@ -455,40 +427,6 @@ mod tests {
         assert_eq!(parameter_count(&PoserConfig::paper()).unwrap(), 11_436_207);
         let imu_only = PoserConfig::paper().with_ablation(Ablation::ImuOnly);
         assert_eq!(parameter_count(&imu_only).unwrap(), 5_040_791);
-    }
-
-    #[test]
-    fn a_new_rotation_estimator_hands_on_the_canonical_layouts_unturned() -> Result<()> {
-        let dev = Device::Cpu;
-        let (t, b) = (5, 2);
-        let model =
-            crate::poser::model::LoadedModel::init("t", PoserConfig::tiny(), Default::default())
-                .unwrap();
-        let x_imu = Tensor::randn(0f32, 1.0, (t, b, IMU_DIM), &dev)?;
-        let layout = Tensor::randn(0f32, 1.0, (t, b, LAYOUT_DIM), &dev)?;
-        let betas = Tensor::zeros((t, b, BETA_DIM), DType::F32, &dev)?;
-        let c = model.net.condition(&x_imu, &layout, &betas, false)?;
-        let oriented = c
-            .narrow(D::Minus1, IMU_DIM, LAYOUT_DIM)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        let points = layout.flatten_all()?.to_vec1::<f32>()?;
-        // the estimator's output is coordinate-major (3 × 12), the layouts point-major
-        for row in 0..t * b {
-            for p in 0..12 {
-                for k in 0..3 {
-                    let (got, want) = (
-                        oriented[row * 36 + 12 * k + p],
-                        points[row * 36 + 3 * p + k],
-                    );
-                    assert!(
-                        (got - want).abs() < 1e-5,
-                        "row {row} point {p}: {got} vs {want}"
-                    );
-                }
-            }
-        }
-        Ok(())
     }
 
     #[test]
