@@ -423,7 +423,7 @@ fn training_step(
     gt: &crate::body::Motion,
     push: &mut Push,
 ) -> anyhow::Result<()> {
-    use crate::poser::train::{Adam, TrainSettings, WindowSource, batch_loss};
+    use crate::poser::train::{Adam, LaterTerms, TrainSettings, WindowSource, batch_loss};
     use rand::SeedableRng;
     let ts = TrainSettings::default();
     let train_model = LoadedModel::init("bench", cfg.clone(), Default::default())?;
@@ -433,7 +433,11 @@ fn training_step(
     let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
     let batch = src.batch(ts.batch, &mut rng, true);
     let mut step = || -> anyhow::Result<()> {
-        let (loss, _) = batch_loss(&train_model, &sched, &batch, true, true)?;
+        let terms = LaterTerms {
+            velocity: true,
+            position_weight: ts.position_weight,
+        };
+        let (loss, _) = batch_loss(&train_model, &sched, &batch, true, terms)?;
         adam.update(&loss.backward()?, 5.0)?;
         Ok(())
     };

@@ -52,6 +52,10 @@ pub(super) struct TrainArgs {
     /// measured orientations (a skip connection around the denoiser).
     #[arg(long)]
     pub(super) sensor_skip: bool,
+    /// Weight of the joint-position loss (the mean distance in metres of the predicted joints
+    /// from the true ones, in the root's frame; 0: the paper's losses only).
+    #[arg(long)]
+    pub(super) position_weight: Option<f64>,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -178,6 +182,9 @@ pub(super) fn apply_train_args(
     }
     if let Some(s) = args.seed {
         settings.seed = s;
+    }
+    if let Some(w) = args.position_weight {
+        settings.position_weight = w;
     }
 }
 

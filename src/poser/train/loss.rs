@@ -1,5 +1,5 @@
-//! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity) and
-//! the validation loss.
+//! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity), our
+//! joint-position loss, and the validation loss.
 
 use crate::poser::config::{IMU_DIM, MOTION_DIM};
 use crate::poser::features::{CONTACT, TRANSLATION};
@@ -10,6 +10,7 @@ use candle_core::{D, DType, Device, Result, Tensor};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
+use super::joint_positions::joint_positions;
 use super::{Batch, WindowSource};
 
 /// Loss weights of the paper (and the reference configs).
@@ -28,6 +29,9 @@ pub struct Losses {
     pub rot6d: f32,
     pub contact: f32,
     pub velocity: f32,
+    /// Mean distance (m) of x̂₀'s joints from x₀'s, each in the root's frame.
+    #[serde(default)]
+    pub position: f32,
 }
 
 impl std::ops::AddAssign for Losses {
@@ -38,6 +42,7 @@ impl std::ops::AddAssign for Losses {
         self.rot6d += o.rot6d;
         self.contact += o.contact;
         self.velocity += o.velocity;
+        self.position += o.position;
     }
 }
 
@@ -51,8 +56,17 @@ impl std::ops::Div<f32> for Losses {
             rot6d: self.rot6d / n,
             contact: self.contact / n,
             velocity: self.velocity / n,
+            position: self.position / n,
         }
     }
+}
+
+/// Which of the terms after the paper's first four a run's total adds.
+#[derive(Clone, Copy, Debug)]
+pub struct LaterTerms {
+    pub velocity: bool,
+    /// Weight of the joint-position loss (0: the paper's losses only).
+    pub position_weight: f64,
 }
 
 /// Forward pass and losses of one batch.
@@ -61,7 +75,7 @@ pub fn batch_loss(
     schedule: &Schedule,
     batch: &Batch,
     train: bool,
-    with_velocity: bool,
+    terms: LaterTerms,
 ) -> Result<(Tensor, Losses)> {
     let cfg = &model.info.config;
     let dev = Device::Cpu;
@@ -102,12 +116,24 @@ pub fn batch_loss(
             * 60.0
     };
     let velocity = (speed(&tr_p)? - speed(&tr_g)?)?.sqr()?.mean_all()?;
+    // what the protocol's JPE measures: a wrong thigh or upper arm moves every joint below it,
+    // where the 6D loss counts it as one row of 24
+    let rotations = cfg.joint_rotations;
+    let position = ((joint_positions(&pred, rotations)? - joint_positions(&x0, rotations)?)?
+        .sqr()?
+        .sum(D::Minus1)?
+        + 1e-10)?
+        .sqrt()?
+        .mean_all()?;
     let mut total = ((&diffusion * W_DIFFUSION)?
         + (&translation * W_TRANSLATION)?
         + (&rot6d * W_ROT6D)?
         + (&contact * W_CONTACT)?)?;
-    if with_velocity {
+    if terms.velocity {
         total = (total + (&velocity * W_VELOCITY)?)?;
+    }
+    if terms.position_weight > 0.0 {
+        total = (total + (&position * terms.position_weight)?)?;
     }
     let s = |t: &Tensor| t.to_scalar::<f32>();
     let losses = Losses {
@@ -117,6 +143,7 @@ pub fn batch_loss(
         rot6d: s(&rot6d)?,
         contact: s(&contact)?,
         velocity: s(&velocity)?,
+        position: s(&position)?,
     };
     Ok((total, losses))
 }
@@ -144,18 +171,24 @@ pub fn validation_batches(source: &WindowSource, count: usize, batch: usize) -> 
         .collect()
 }
 
-/// The mean losses over `batches` (the velocity's too); `None` without batches.
+/// The mean losses over `batches` (the velocity's too, the position's at `position_weight`);
+/// `None` without batches.
 pub fn validation_loss(
     model: &LoadedModel,
     schedule: &Schedule,
     batches: &[Batch],
+    position_weight: f64,
 ) -> Result<Option<Losses>> {
     if batches.is_empty() {
         return Ok(None);
     }
+    let terms = LaterTerms {
+        velocity: true,
+        position_weight,
+    };
     let mut sum = Losses::default();
     for b in batches {
-        sum += batch_loss(model, schedule, b, false, true)?.1;
+        sum += batch_loss(model, schedule, b, false, terms)?.1;
     }
     Ok(Some(sum / batches.len() as f32))
 }
@@ -197,12 +230,16 @@ mod tests {
             let schedule = Schedule::sqrt(cfg.diffusion_steps);
             let mut batch = random_batch(&cfg, 2, &mut rng);
             batch.steps = vec![1, 8];
-            let (_, a) = batch_loss(&model, &schedule, &batch, false, true)?;
+            let terms = LaterTerms {
+                velocity: true,
+                position_weight: 1.0,
+            };
+            let (_, a) = batch_loss(&model, &schedule, &batch, false, terms)?;
             // other noise at other steps: the same regression, another denoising problem
             let mut other = batch.clone();
             other.steps = vec![5, 0];
             other.noise.iter_mut().for_each(|n| *n = -*n * 0.5);
-            let (_, b) = batch_loss(&model, &schedule, &other, false, true)?;
+            let (_, b) = batch_loss(&model, &schedule, &other, false, terms)?;
             let same = (a.total - b.total).abs() < 1e-6;
             assert_eq!(
                 same,

@@ -1,19 +1,20 @@
 //! Training: random 200-frame windows of the train corpus (30 history + 170 predicted frames),
 //! mirror and yaw augmentation, sensor synthesis with a mix of the noise models, and the paper's
-//! losses (diffusion 5, translation 5, 6D L1 1, foot contact 0.1, velocity 0.3 from epoch 10),
-//! Adam with L2 weight decay, global gradient clipping at 5 and step decay of the learning rate.
+//! losses (diffusion 5, translation 5, 6D L1 1, foot contact 0.1, velocity 0.3 from epoch 10)
+//! and, where a run asks for it, ours on joint positions; Adam with L2 weight decay, global gradient clipping at 5 and step decay of the learning rate.
 //!
 //! Each window is either autoregressive (p = ½: the first 30 frames, as ground truth, condition
 //! the rest) or not (zero history), matching the offline driver's first and later windows.
 //! The data of the next batch is built on a background thread while the current step runs.
 
 mod data;
+mod joint_positions;
 mod loss;
 mod optim;
 
 pub use data::{Batch, WindowSource, dataset_weights};
 pub use loss::{
-    Losses, W_CONTACT, W_DIFFUSION, W_ROT6D, W_TRANSLATION, W_VELOCITY, batch_loss,
+    LaterTerms, Losses, W_CONTACT, W_DIFFUSION, W_ROT6D, W_TRANSLATION, W_VELOCITY, batch_loss,
     validation_batches, validation_loss,
 };
 pub use optim::Adam;
@@ -34,6 +35,10 @@ pub struct TrainSettings {
     pub lr_decay: f64,
     pub grad_clip: f64,
     pub velocity_loss_from_epoch: usize,
+    /// Weight of the joint-position loss (mean joint distance in metres, root frame); 0 leaves
+    /// the paper's losses alone.
+    #[serde(default)]
+    pub position_weight: f64,
     /// Share of windows synthesized without noise; the rest get `uip`, plus `nlos` and
     /// `dropout` each with probability ½.
     pub clean_fraction: f64,
@@ -83,6 +88,12 @@ impl TrainingRecord {
             data::TIME_WARP_SHARE * 100.0,
             f = data::TIME_WARP_MAX
         );
+        if settings.position_weight > 0.0 {
+            self.sampling += &format!(
+                "; the joint-position loss at weight {}",
+                settings.position_weight
+            );
+        }
         self.noise = format!(
             "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB, {:.0}% without one sensor",
             settings.clean_fraction * 100.0,
@@ -135,6 +146,7 @@ impl Default for TrainSettings {
             lr_decay: 0.33,
             grad_clip: 5.0,
             velocity_loss_from_epoch: 10,
+            position_weight: 0.0,
             clean_fraction: 0.6,
             uwb_outage_fraction: 0.05,
             missing_sensor_fraction: 0.1,
@@ -251,13 +263,16 @@ pub fn train(
             schedule: &schedule,
             steps: steps_per_epoch,
             tokens_per_step,
-            with_velocity: epoch >= settings.velocity_loss_from_epoch,
+            terms: LaterTerms {
+                velocity: epoch >= settings.velocity_loss_from_epoch,
+                position_weight: settings.position_weight,
+            },
             grad_clip: settings.grad_clip,
             label: format!("{}/{}", epoch + 1, settings.epochs),
         };
         let train_avg = epoch_steps.run(model, &mut adam, &rx, &mut state)?;
         let secs = started.elapsed().as_secs_f64();
-        let val = validation_loss(model, &schedule, &val_batches)?;
+        let val = validation_loss(model, &schedule, &val_batches, settings.position_weight)?;
         state.epoch += 1;
         state.seconds += secs;
         if let Some(v) = &val {
@@ -306,7 +321,7 @@ struct EpochSteps<'a> {
     schedule: &'a Schedule,
     steps: usize,
     tokens_per_step: usize,
-    with_velocity: bool,
+    terms: LaterTerms,
     grad_clip: f64,
     label: String,
 }
@@ -331,7 +346,7 @@ impl EpochSteps<'_> {
         let mut sum = Losses::default();
         for i in 0..self.steps {
             let batch = batches.recv()?;
-            let (loss, l) = batch_loss(model, self.schedule, &batch, true, self.with_velocity)?;
+            let (loss, l) = batch_loss(model, self.schedule, &batch, true, self.terms)?;
             adam.update(&loss.backward()?, self.grad_clip)?;
             sum += l;
             state.step += 1;
