@@ -13,8 +13,9 @@
 //! each diffusion step acts on the frame alone; the refinement's correction is smoothed over the
 //! frames before ([`CORRECTION_SMOOTHING`]) instead of both sides; the final Gaussian smoothing
 //! becomes a causal smoother of the joint rotations ([`ONLINE_SMOOTHING`]), both two-stage
-//! exponential smoothers ([`Smoother`]); and where a new window's first row lands off the trajectory before it,
-//! the root blends over from one to the other instead of stepping.
+//! exponential smoothers ([`Smoother`]) whose lag grows by 1/√trust for noisy orientations, as the
+//! offline refinement's smoothing widens; and where a new window's first row lands off the
+//! trajectory before it, the root blends over from one to the other instead of stepping.
 
 use super::config::MOTION_DIM;
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
@@ -242,12 +243,16 @@ impl<'a> OnlinePoser<'a> {
         };
         // each frame is guided on its own: a distance held from the frame before is still the
         // newest evidence for it (the offline window counts each sample once)
+        // noisier orientations: both smoothers over 1/√trust as long, as the offline
+        // refinement smooths its correction
+        let sigma = self.orientation_noise.sigma();
+        let stretch = 1.0 / settings.orientation_trust(sigma).sqrt();
         let guide = Guidance::new(
             &self.poser.skeleton,
             &self.poser.sites,
             std::slice::from_ref(&f),
             cfg.use_uwb,
-            &settings.for_orientation_noise(self.orientation_noise.sigma()),
+            &settings.for_orientation_noise(sigma),
             cfg.window,
             cfg.joint_rotations,
         );
@@ -277,7 +282,7 @@ impl<'a> OnlinePoser<'a> {
             for (c, x) in correction.iter_mut().zip(&row) {
                 *c -= x;
             }
-            self.correction.apply(&mut correction);
+            self.correction.apply(&mut correction, stretch);
             for (x, c) in row.iter_mut().zip(&correction) {
                 *x += c;
             }
@@ -304,7 +309,7 @@ impl<'a> OnlinePoser<'a> {
         self.last_distances = Some(site_distances(&self.poser.sites.positions(&pose)));
         let k = self.settings.lookahead;
         if k == 0 {
-            self.poses.apply(&mut row);
+            self.poses.apply(&mut row, stretch);
             let frame = self.count - 1;
             return Ok(Some(emit(
                 self.poser,
@@ -417,9 +422,11 @@ impl Smoother {
         }
     }
 
-    /// Takes the next row and writes it smoothed; the first row passes as it is.
-    fn apply(&mut self, row: &mut [f32; MOTION_DIM]) {
-        let w = self.w;
+    /// Takes the next row and writes it smoothed, over `stretch` (≥ 1) times the design's lag;
+    /// the first row passes as it is.
+    fn apply(&mut self, row: &mut [f32; MOTION_DIM], stretch: f32) {
+        // (1 − w′)/w′ = stretch · (1 − w)/w
+        let w = self.w / (self.w + stretch * (1.0 - self.w));
         let [a, b] = self.stages.get_or_insert([*row, *row]);
         for c in self.channels.clone() {
             a[c] = w * row[c] + (1.0 - w) * a[c];
@@ -445,11 +452,31 @@ mod tests {
             row[0] = if n % 2 == 0 { 1.0 } else { -1.0 };
             row[1] = 0.7;
             row[2] = n as f32;
-            s.apply(&mut row);
+            s.apply(&mut row, 1.0);
             assert!((row[1] - 0.7).abs() < 1e-6 && row[2] == n as f32);
             last = row[0];
         }
         let design = (w / (2.0 - w)).powi(2);
         assert!((last.abs() - design).abs() < 1e-3, "{last} vs {design}");
+    }
+
+    #[test]
+    fn a_stretched_smoother_lags_a_ramp_by_the_stretch_times_the_design() {
+        let w = ONLINE_SMOOTHING;
+        for stretch in [1.0, 1.8] {
+            let mut s = Smoother::new(w, 0..1);
+            let mut lag = 0.0;
+            for n in 0..400 {
+                let mut row = [0.0f32; MOTION_DIM];
+                row[0] = n as f32;
+                s.apply(&mut row, stretch);
+                lag = n as f32 - row[0];
+            }
+            let design = stretch * 2.0 * (1.0 - w) / w;
+            assert!(
+                (lag - design).abs() < 1e-3,
+                "stretch {stretch}: lag {lag} vs {design}"
+            );
+        }
     }
 }

@@ -98,17 +98,23 @@ impl SampleSettings {
     /// 7.2 against 4: the correction fits the orientations' noise less, jitter 0.296 → 0.268
     /// km/s³ against the network's own 0.260, docs/method.md).
     pub fn for_orientation_noise(&self, sigma: Option<f32>) -> Self {
-        let trust = match (self.noise_aware, sigma) {
+        let trust = self.orientation_trust(sigma);
+        SampleSettings {
+            orientation_weight: self.orientation_weight * trust,
+            correction_sigma: CORRECTION_SIGMA / trust.sqrt(),
+            ..self.clone()
+        }
+    }
+
+    /// What share of the orientation term orientations of per-frame noise `sigma` get:
+    /// σ_T² / (σ_T² + σ²) when noise-aware, else all.
+    pub fn orientation_trust(&self, sigma: Option<f32>) -> f32 {
+        match (self.noise_aware, sigma) {
             (true, Some(s)) => {
                 let t2 = ORIENTATION_TRUST_SIGMA * ORIENTATION_TRUST_SIGMA;
                 t2 / (t2 + s * s)
             }
             _ => 1.0,
-        };
-        SampleSettings {
-            orientation_weight: self.orientation_weight * trust,
-            correction_sigma: CORRECTION_SIGMA / trust.sqrt(),
-            ..self.clone()
         }
     }
 
