@@ -105,9 +105,10 @@ fn replay_and_check(lookahead: usize) {
         rec.frames.len()
     );
     // accuracy: within 40 % of the online driver on the clean clip (about a tenth of the IMU
-    // packets are lost and their samples filled in: 2.95 against 2.23 cm here, 1.32×, 2.27
-    // against 1.72 with the lookahead; the model and demo before corpus version 2: 3.27 against
-    // 2.54 and 2.54 against 1.96)
+    // packets are lost and their samples filled in: 2.98 against 2.23 cm here, 1.34×, 2.31
+    // against 1.72 with the lookahead, the filled-in samples read as orientation noise and
+    // stretch the smoothers a little (2.95 and 2.27 before they did); the model and demo before
+    // corpus version 2: 3.27 against 2.54 and 2.54 against 1.96)
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
     let n = rec.frames.len().min(gt.len());
