@@ -7,6 +7,7 @@
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
 use crate::poser::config::JointRotations;
 use crate::poser::features::TRANSLATION;
+use crate::poser::rotations::rot6d_to_matrix;
 use candle_core::{D, Device, Result, Tensor};
 
 /// Joint positions (…, 24, 3) in metres of the motion rows `x` (…, 151) whose rotations are in
@@ -17,8 +18,8 @@ pub fn joint_positions(x: &Tensor, rotations: JointRotations) -> Result<Tensor> 
     let dev = x.device();
     let six_d = x
         .narrow(D::Minus1, 0, TRANSLATION)?
-        .reshape((n, NUM_JOINTS, 2, 3))?;
-    let rot = gram_schmidt(&six_d)?;
+        .reshape((n, NUM_JOINTS, 6))?;
+    let rot = rot6d_to_matrix(&six_d)?;
     // each joint's rotation in the root's frame; the root's own is the identity there
     let eye = Tensor::eye(3, x.dtype(), dev)?.broadcast_as((n, 1, 3, 3))?;
     let in_root_frame = match rotations {
@@ -45,35 +46,6 @@ pub fn joint_positions(x: &Tensor, rotations: JointRotations) -> Result<Tensor> 
     // a joint is the sum of the bones from the root to it
     let joints = ancestors.broadcast_matmul(&turned)?;
     joints.reshape([lead, vec![NUM_JOINTS, 3]].concat())
-}
-
-/// Rotation matrices (n, 24, 3, 3) of 6D rows (n, 24, 2, 3), as `rot6d_to_mat3` makes them: the
-/// first column the first vector normalized, the second the second made orthogonal to it.
-fn gram_schmidt(six_d: &Tensor) -> Result<Tensor> {
-    let unit = |v: &Tensor| -> Result<Tensor> {
-        v.broadcast_div(&(v.sqr()?.sum_keepdim(D::Minus1)? + 1e-12)?.sqrt()?)
-    };
-    let c0 = unit(&six_d.narrow(2, 0, 1)?.squeeze(2)?)?;
-    let b = six_d.narrow(2, 1, 1)?.squeeze(2)?;
-    let along = (&c0 * &b)?.sum_keepdim(D::Minus1)?;
-    let c1 = unit(&(&b - c0.broadcast_mul(&along)?)?)?;
-    let c2 = cross(&c0, &c1)?;
-    Tensor::stack(&[c0, c1, c2], D::Minus1)
-}
-
-/// a × b over the last dimension (3).
-fn cross(a: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let c = |t: &Tensor, i: usize| t.narrow(D::Minus1, i, 1);
-    let (a0, a1, a2) = (c(a, 0)?, c(a, 1)?, c(a, 2)?);
-    let (b0, b1, b2) = (c(b, 0)?, c(b, 1)?, c(b, 2)?);
-    Tensor::cat(
-        &[
-            ((&a1 * &b2)? - (&a2 * &b1)?)?,
-            ((&a2 * &b0)? - (&a0 * &b2)?)?,
-            ((&a0 * &b1)? - (&a1 * &b0)?)?,
-        ],
-        D::Minus1,
-    )
 }
 
 /// The mean-shape skeleton as tensors: each non-root joint's parent (23) u32, its rest bone
