@@ -241,12 +241,12 @@ impl<'a> OnlinePoser<'a> {
             seed: self.settings.sample.seed.wrapping_add(self.count as u64),
             ..self.settings.sample.clone()
         };
-        // each frame is guided on its own: a distance held from the frame before is still the
-        // newest evidence for it (the offline window counts each sample once)
         // noisier orientations: both smoothers over 1/√trust as long, as the offline
         // refinement smooths its correction
         let sigma = self.orientation_noise.sigma();
         let stretch = 1.0 / settings.orientation_trust(sigma).sqrt();
+        // each frame is guided on its own: a distance held from the frame before is still the
+        // newest evidence for it (the offline window counts each sample once)
         let guide = Guidance::new(
             &self.poser.skeleton,
             &self.poser.sites,

@@ -1,7 +1,8 @@
 //! Training: random 200-frame windows of the train corpus (30 history + 170 predicted frames),
 //! mirror and yaw augmentation, sensor synthesis with a mix of the noise models, and the paper's
 //! losses (diffusion 5, translation 5, 6D L1 1, foot contact 0.1, velocity 0.3 from epoch 10)
-//! and, where a run asks for it, ours on joint positions; Adam with L2 weight decay, global gradient clipping at 5 and step decay of the learning rate.
+//! and, where a run asks for it, ours on joint positions; Adam with L2 weight decay, global
+//! gradient clipping at 5 and step decay of the learning rate.
 //!
 //! Each window is either autoregressive (p = ½: the first 30 frames, as ground truth, condition
 //! the rest) or not (zero history), matching the offline driver's first and later windows.
