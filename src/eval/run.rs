@@ -27,12 +27,6 @@ pub fn predict(
         .iter()
         .map(|p| (p.pose.local_rot, p.pose.root))
         .unzip();
-    let mut roots: Vec<glam::Vec3> = roots;
-    if std::env::var("UP_CONTACT_ROOT").is_ok() {
-        let contacts: Vec<[f32; 4]> = posed.iter().map(|p| p.pose.contacts).collect();
-        let rots_v: &Vec<[glam::Quat; 24]> = &rots;
-        contact_roots(&mut roots, rots_v, &contacts, &poser.skeleton);
-    }
     Ok(Prediction {
         motion: Motion::new(crate::body::motion::MODEL_FPS, rots, roots),
         contacts: posed.iter().map(|p| p.pose.contacts).collect(),
@@ -41,64 +35,6 @@ pub fn predict(
         driver: name.into(),
         inference_ms: posed.iter().map(|p| p.pose.inference_ms).collect(),
     })
-}
-
-/// EXPERIMENT: root velocity from the feet in contact.
-fn contact_roots(
-    roots: &mut [glam::Vec3],
-    rots: &[[glam::Quat; 24]],
-    contacts: &[[f32; 4]],
-    skel: &Skeleton,
-) {
-    let gain: f32 = std::env::var("UP_CONTACT_ROOT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1.0);
-    let orig: Vec<glam::Vec3> = roots.to_vec();
-    for t in 1..roots.len() {
-        let net_step = orig[t] - orig[t - 1];
-        let guess = roots[t - 1] + net_step;
-        let a = crate::body::forward_kinematics(skel, &rots[t - 1], roots[t - 1]);
-        let b = crate::body::forward_kinematics(skel, &rots[t], guess);
-        // feet: (ankle, toe) of left [7, 10] and right [8, 11]; contacts in that order
-        let mut best = (0.0f32, glam::Vec3::ZERO);
-        for (k, (ankle, toe)) in [(7usize, 10usize), (8, 11)].into_iter().enumerate() {
-            let th: f32 = std::env::var("UP_CONTACT_TH")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(-1.0);
-            let c = contacts[t][2 * k]
-                .max(contacts[t][2 * k + 1])
-                .clamp(0.0, 1.0);
-            let c = if th >= 0.0 {
-                if c > th { 1.0 } else { 0.0 }
-            } else {
-                c
-            };
-            let d = 0.5 * ((b.joints[ankle] - a.joints[ankle]) + (b.joints[toe] - a.joints[toe]));
-            if c > best.0 {
-                best = (c, d);
-            }
-        }
-        let fix = -best.1 * best.0 * gain;
-        roots[t] = guess + glam::Vec3::new(fix.x, 0.0, fix.z);
-    }
-    let sm: f32 = std::env::var("UP_CONTACT_SM")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0.0);
-    if sm > 0.0 {
-        let mut off: Vec<f32> = roots
-            .iter()
-            .zip(&orig)
-            .flat_map(|(r, o)| [r.x - o.x, r.z - o.z])
-            .collect();
-        crate::poser::smoothing::smooth_channels(&mut off, 2, 0..2, sm);
-        for (t, r) in roots.iter_mut().enumerate() {
-            r.x = orig[t].x + off[2 * t];
-            r.z = orig[t].z + off[2 * t + 1];
-        }
-    }
 }
 
 /// One evaluation pass: which clips, which sensor noise, which driver.
