@@ -10,7 +10,7 @@ corpus=${1:-data/validation.corpus.safetensors}
 bin=target/release/ultrapose
 cargo build --release --quiet
 out=$(mktemp -d)
-models=(assets/models/udp-compact assets/models/udp-compact-skip)
+models=(assets/models/udp-compact assets/models/udp-compact-local)
 for m in "${models[@]}"; do
     name=$(basename "$m")
     echo "== $name" >&2

@@ -9,6 +9,7 @@
 //! network and not only from stitching.
 
 use super::config::MOTION_DIM;
+use super::contact_root::ContactRoot;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::model::LoadedModel;
@@ -328,6 +329,8 @@ pub struct SequencePoser<'a> {
     sampled_start: usize,
     emitted: usize,
     weights: Vec<f32>,
+    /// The root's steps from the feet in contact, over the emitted poses.
+    contact_root: ContactRoot,
     /// Frames that had no UWB pair at all, so the poser ran on the IMUs alone.
     pub imu_only_frames: usize,
 }
@@ -348,6 +351,7 @@ impl<'a> SequencePoser<'a> {
             sampled_start: 0,
             emitted: 0,
             weights: gaussian_weights(SMOOTHING_SIGMA),
+            contact_root: ContactRoot::default(),
             imu_only_frames: 0,
         }
     }
@@ -451,16 +455,19 @@ impl<'a> SequencePoser<'a> {
                 }
             }
             let (local_rot, root, contacts) = self.poser.decode(&row);
+            let mut pose = FramePose {
+                local_rot,
+                root,
+                contacts,
+                inference_ms: here.inference_ms,
+            };
+            let (layout, oriented) = (here.layout, here.oriented);
+            self.contact_root.apply(&self.poser.skeleton, &mut pose);
             out.push(PosedFrame {
                 frame: f,
-                pose: FramePose {
-                    local_rot,
-                    root,
-                    contacts,
-                    inference_ms: here.inference_ms,
-                },
-                layout: here.layout,
-                oriented: here.oriented,
+                pose,
+                layout,
+                oriented,
             });
             self.emitted += 1;
         }

@@ -3,6 +3,7 @@
 //! model files.
 
 pub mod config;
+pub mod contact_root;
 pub mod kernels;
 pub mod lstm;
 pub mod networks;

@@ -18,6 +18,7 @@
 //! trajectory before it, the root blends over from one to the other instead of stepping.
 
 use super::config::MOTION_DIM;
+use super::contact_root::ContactRoot;
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION};
 use super::guidance::Guidance;
@@ -146,6 +147,8 @@ pub struct OnlinePoser<'a> {
     orientation_noise: OrientationNoise,
     /// With a lookahead k: the last 2k + 1 rows before smoothing, with their layouts.
     recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>, [Vec3; NUM_SENSORS])>,
+    /// The root's steps from the feet in contact, over the emitted poses.
+    contact_root: ContactRoot,
 }
 
 impl<'a> OnlinePoser<'a> {
@@ -164,6 +167,7 @@ impl<'a> OnlinePoser<'a> {
             root_offset: [0.0; 3],
             weights: gaussian_weights(SMOOTHING_SIGMA),
             recent: VecDeque::new(),
+            contact_root: ContactRoot::default(),
             settings,
         })
     }
@@ -311,22 +315,24 @@ impl<'a> OnlinePoser<'a> {
         if k == 0 {
             self.poses.apply(&mut row, stretch);
             let frame = self.count - 1;
-            return Ok(Some(emit(
-                self.poser,
-                frame,
-                &row,
-                (inp.pairs[0], oriented),
-                start,
-            )));
+            let posed = emit(self.poser, frame, &row, (inp.pairs[0], oriented), start);
+            return Ok(Some(self.held(posed)));
         }
         self.recent.push_back((row, inp.pairs[0], oriented));
         if self.recent.len() > 2 * k + 1 {
             self.recent.pop_front();
         }
-        Ok(self
-            .count
-            .checked_sub(k + 1)
-            .map(|centre| self.centred(centre, start)))
+        Ok(match self.count.checked_sub(k + 1) {
+            Some(centre) => Some(self.held(self.centred(centre, start))),
+            None => None,
+        })
+    }
+
+    /// `posed` with its root on the path of the feet in contact ([`ContactRoot`]).
+    fn held(&mut self, mut posed: PosedFrame) -> PosedFrame {
+        self.contact_root
+            .apply(&self.poser.skeleton, &mut posed.pose);
+        posed
     }
 
     /// The poses still waiting for frames after them: the sequence has ended.
@@ -334,9 +340,11 @@ impl<'a> OnlinePoser<'a> {
         let start = std::time::Instant::now();
         let k = self.settings.lookahead;
         let first = self.count.saturating_sub(k);
-        let out = (first..self.count)
-            .map(|c| self.centred(c, start))
-            .collect();
+        let mut out = Vec::new();
+        for c in first..self.count {
+            let posed = self.centred(c, start);
+            out.push(self.held(posed));
+        }
         self.recent.clear();
         out
     }

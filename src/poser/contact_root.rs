@@ -1,0 +1,121 @@
+//! The root's step from the foot on the ground. The network predicts the root's translation and,
+//! beside it, which feet are in contact; a translation predicted frame by frame drifts, while a
+//! foot in contact does not move. So each emitted frame takes the network's root step, and where
+//! a foot is surely in contact, the step that keeps that foot where it was (x and z). The offset
+//! this adds to the network's path passes a causal smoother, so a contact that starts or ends
+//! does not show as a jerk. Both drivers run it on the poses they emit, in order.
+
+use super::driver::FramePose;
+use crate::body::forward_kinematics;
+use crate::body::skeleton::Skeleton;
+use glam::Vec3;
+
+/// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
+/// foot: on all 202 validation clips 0.95 left the least drift (0.9: TE@2m 0.396 against 0.383 m
+/// for the skip model; the value as a weight drifted more than no correction, docs/method.md).
+pub const CONTACT_THRESHOLD: f32 = 0.95;
+
+/// Weight of each stage of the two-stage exponential smoother of the offset (lag 18 frames).
+pub const OFFSET_SMOOTHING: f32 = 0.1;
+
+/// The (ankle, toe) joints of the left and right foot, whose contacts are `FramePose::contacts`
+/// 0–1 and 2–3 (`skeleton::CONTACT_JOINTS`).
+const FEET: [(usize, usize); 2] = [(7, 10), (8, 11)];
+
+/// The frame before, as the stage left it.
+#[derive(Clone, Copy, Debug)]
+struct Before {
+    /// The network's root.
+    network: Vec3,
+    /// The root with the foot's steps, before the offset's smoothing.
+    held: Vec3,
+    /// Each foot (mean of ankle and toe) of the held pose.
+    feet: [Vec3; 2],
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct ContactRoot {
+    before: Option<Before>,
+    /// The smoother's two stages of the offset from the network's root.
+    stages: [Vec3; 2],
+}
+
+impl ContactRoot {
+    /// Moves `pose.root` (the network's, of the frame after the last one applied) onto the path
+    /// the feet in contact make.
+    pub fn apply(&mut self, skel: &Skeleton, pose: &mut FramePose) {
+        let network = pose.root;
+        let guess = match self.before {
+            Some(b) => b.held + (network - b.network),
+            None => network,
+        };
+        let fk = forward_kinematics(skel, &pose.local_rot, guess);
+        let feet = FEET.map(|(ankle, toe)| 0.5 * (fk.joints[ankle] + fk.joints[toe]));
+        let mut held = guess;
+        if let Some(b) = self.before {
+            let sure = |k: usize| pose.contacts[2 * k].max(pose.contacts[2 * k + 1]);
+            let foot = (0..2)
+                .filter(|&k| sure(k) > CONTACT_THRESHOLD)
+                .max_by(|&i, &j| sure(i).total_cmp(&sure(j)));
+            if let Some(k) = foot {
+                let slip = feet[k] - b.feet[k];
+                held -= Vec3::new(slip.x, 0.0, slip.z);
+            }
+        }
+        let shift = held - guess;
+        self.before = Some(Before {
+            network,
+            held,
+            feet: feet.map(|f| f + shift),
+        });
+        let w = OFFSET_SMOOTHING;
+        let [a, b] = &mut self.stages;
+        *a = w * (held - network) + (1.0 - w) * *a;
+        *b = w * *a + (1.0 - w) * *b;
+        pose.root = network + Vec3::new(b.x, 0.0, b.z);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A standing pose whose root the network moves by `step` a frame, left foot in contact.
+    fn walking(step: Vec3, frames: usize) -> Vec<FramePose> {
+        (0..frames)
+            .map(|t| FramePose {
+                root: Vec3::new(0.0, 0.9, 0.0) + step * t as f32,
+                contacts: [1.0, 1.0, 0.0, 0.0],
+                ..Default::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_foot_in_contact_holds_the_root_and_an_uncertain_one_leaves_it() {
+        let skel = Skeleton::smpl_male();
+        // the network slides a standing pose 1 cm a frame: the foot in contact holds it
+        let mut stage = ContactRoot::default();
+        let mut last = Vec3::ZERO;
+        for mut p in walking(Vec3::new(0.01, 0.0, 0.0), 300) {
+            stage.apply(skel, &mut p);
+            last = p.root;
+        }
+        // 2.99 m of the network's slide; what remains is the smoother's lag, 18 frames of 1 cm
+        let lag = 2.0 * (1.0 - OFFSET_SMOOTHING) / OFFSET_SMOOTHING;
+        assert!(
+            (last.x - 0.01 * lag).abs() < 1e-3,
+            "held root moved {} m",
+            last.x
+        );
+        assert!((last.y - 0.9).abs() < 1e-6, "height is the network's");
+        // without a sure contact the network's path stands
+        let mut stage = ContactRoot::default();
+        for mut p in walking(Vec3::new(0.01, 0.0, 0.0), 50) {
+            p.contacts = [CONTACT_THRESHOLD, 0.5, 0.0, 0.0];
+            let want = p.root;
+            stage.apply(skel, &mut p);
+            assert!((p.root - want).length() < 1e-6);
+        }
+    }
+}
