@@ -5,10 +5,9 @@
 //! this adds to the network's path passes a causal smoother, so a contact that starts or ends
 //! does not show as a jerk. Both drivers run it on the poses they emit, in order.
 
-use super::driver::FramePose;
 use crate::body::forward_kinematics;
-use crate::body::skeleton::Skeleton;
-use glam::Vec3;
+use crate::body::skeleton::{NUM_JOINTS, Skeleton};
+use glam::{Quat, Vec3};
 
 /// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
 /// foot: on all 202 validation clips 0.95 left the least drift (0.9: TE@2m 0.396 against 0.383 m
@@ -18,7 +17,7 @@ pub const CONTACT_THRESHOLD: f32 = 0.95;
 /// Weight of each stage of the two-stage exponential smoother of the offset (lag 18 frames).
 pub const OFFSET_SMOOTHING: f32 = 0.1;
 
-/// The (ankle, toe) joints of the left and right foot, whose contacts are `FramePose::contacts`
+/// The (ankle, toe) joints of the left and right foot, whose contacts are a pose's contact values
 /// 0–1 and 2–3 (`skeleton::CONTACT_JOINTS`).
 const FEET: [(usize, usize); 2] = [(7, 10), (8, 11)];
 
@@ -41,19 +40,25 @@ pub struct ContactRoot {
 }
 
 impl ContactRoot {
-    /// Moves `pose.root` (the network's, of the frame after the last one applied) onto the path
-    /// the feet in contact make.
-    pub fn apply(&mut self, skel: &Skeleton, pose: &mut FramePose) {
-        let network = pose.root;
+    /// The root for the pose of the frame after the last one (`local_rot`, its contact values,
+    /// the network's `root`) on the path the feet in contact make.
+    pub fn apply(
+        &mut self,
+        skel: &Skeleton,
+        local_rot: &[Quat; NUM_JOINTS],
+        contacts: [f32; 4],
+        root: Vec3,
+    ) -> Vec3 {
+        let network = root;
         let guess = match self.before {
             Some(b) => b.held + (network - b.network),
             None => network,
         };
-        let fk = forward_kinematics(skel, &pose.local_rot, guess);
+        let fk = forward_kinematics(skel, local_rot, guess);
         let feet = FEET.map(|(ankle, toe)| 0.5 * (fk.joints[ankle] + fk.joints[toe]));
         let mut held = guess;
         if let Some(b) = self.before {
-            let sure = |k: usize| pose.contacts[2 * k].max(pose.contacts[2 * k + 1]);
+            let sure = |k: usize| contacts[2 * k].max(contacts[2 * k + 1]);
             let foot = (0..2)
                 .filter(|&k| sure(k) > CONTACT_THRESHOLD)
                 .max_by(|&i, &j| sure(i).total_cmp(&sure(j)));
@@ -72,7 +77,7 @@ impl ContactRoot {
         let [a, b] = &mut self.stages;
         *a = w * (held - network) + (1.0 - w) * *a;
         *b = w * *a + (1.0 - w) * *b;
-        pose.root = network + Vec3::new(b.x, 0.0, b.z);
+        network + Vec3::new(b.x, 0.0, b.z)
     }
 }
 
@@ -80,15 +85,11 @@ impl ContactRoot {
 mod tests {
     use super::*;
 
-    /// A standing pose whose root the network moves by `step` a frame, left foot in contact.
-    fn walking(step: Vec3, frames: usize) -> Vec<FramePose> {
-        (0..frames)
-            .map(|t| FramePose {
-                root: Vec3::new(0.0, 0.9, 0.0) + step * t as f32,
-                contacts: [1.0, 1.0, 0.0, 0.0],
-                ..Default::default()
-            })
-            .collect()
+    const STANDING: [Quat; NUM_JOINTS] = [Quat::IDENTITY; NUM_JOINTS];
+
+    /// The network's roots of a standing pose it moves by `step` a frame.
+    fn sliding(step: Vec3, frames: usize) -> impl Iterator<Item = Vec3> {
+        (0..frames).map(move |t| Vec3::new(0.0, 0.9, 0.0) + step * t as f32)
     }
 
     #[test]
@@ -97,9 +98,8 @@ mod tests {
         // the network slides a standing pose 1 cm a frame: the foot in contact holds it
         let mut stage = ContactRoot::default();
         let mut last = Vec3::ZERO;
-        for mut p in walking(Vec3::new(0.01, 0.0, 0.0), 300) {
-            stage.apply(skel, &mut p);
-            last = p.root;
+        for root in sliding(Vec3::new(0.01, 0.0, 0.0), 300) {
+            last = stage.apply(skel, &STANDING, [1.0, 1.0, 0.0, 0.0], root);
         }
         // 2.99 m of the network's slide; what remains is the smoother's lag, 18 frames of 1 cm
         let lag = 2.0 * (1.0 - OFFSET_SMOOTHING) / OFFSET_SMOOTHING;
@@ -111,11 +111,9 @@ mod tests {
         assert!((last.y - 0.9).abs() < 1e-6, "height is the network's");
         // without a sure contact the network's path stands
         let mut stage = ContactRoot::default();
-        for mut p in walking(Vec3::new(0.01, 0.0, 0.0), 50) {
-            p.contacts = [CONTACT_THRESHOLD, 0.5, 0.0, 0.0];
-            let want = p.root;
-            stage.apply(skel, &mut p);
-            assert!((p.root - want).length() < 1e-6);
+        for root in sliding(Vec3::new(0.01, 0.0, 0.0), 50) {
+            let held = stage.apply(skel, &STANDING, [CONTACT_THRESHOLD, 0.5, 0.0, 0.0], root);
+            assert!((held - root).length() < 1e-6);
         }
     }
 }

@@ -462,7 +462,12 @@ impl<'a> SequencePoser<'a> {
                 inference_ms: here.inference_ms,
             };
             let (layout, oriented) = (here.layout, here.oriented);
-            self.contact_root.apply(&self.poser.skeleton, &mut pose);
+            pose.root = self.contact_root.apply(
+                &self.poser.skeleton,
+                &pose.local_rot,
+                pose.contacts,
+                pose.root,
+            );
             out.push(PosedFrame {
                 frame: f,
                 pose,

@@ -330,8 +330,10 @@ impl<'a> OnlinePoser<'a> {
 
     /// `posed` with its root on the path of the feet in contact ([`ContactRoot`]).
     fn held(&mut self, mut posed: PosedFrame) -> PosedFrame {
-        self.contact_root
-            .apply(&self.poser.skeleton, &mut posed.pose);
+        let p = &mut posed.pose;
+        p.root = self
+            .contact_root
+            .apply(&self.poser.skeleton, &p.local_rot, p.contacts, p.root);
         posed
     }
 
