@@ -6,7 +6,7 @@
 //! does not show as a jerk. Both drivers run it on the poses they emit, in order.
 
 use crate::body::forward_kinematics;
-use crate::body::skeleton::{NUM_JOINTS, Skeleton};
+use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, Skeleton};
 use glam::{Quat, Vec3};
 
 /// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
@@ -17,9 +17,11 @@ pub const CONTACT_THRESHOLD: f32 = 0.95;
 /// Weight of each stage of the two-stage exponential smoother of the offset (lag 18 frames).
 pub const OFFSET_SMOOTHING: f32 = 0.1;
 
-/// The (ankle, toe) joints of the left and right foot, whose contacts are a pose's contact values
-/// 0–1 and 2–3 (`skeleton::CONTACT_JOINTS`).
-const FEET: [(usize, usize); 2] = [(7, 10), (8, 11)];
+/// The (ankle, toe) joints of the left and right foot: a pose's contact values 0–1 and 2–3.
+const FEET: [(usize, usize); 2] = [
+    (CONTACT_JOINTS[0], CONTACT_JOINTS[1]),
+    (CONTACT_JOINTS[2], CONTACT_JOINTS[3]),
+];
 
 /// The frame before, as the stage left it.
 #[derive(Clone, Copy, Debug)]

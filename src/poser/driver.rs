@@ -455,24 +455,19 @@ impl<'a> SequencePoser<'a> {
                 }
             }
             let (local_rot, root, contacts) = self.poser.decode(&row);
-            let mut pose = FramePose {
-                local_rot,
-                root,
-                contacts,
-                inference_ms: here.inference_ms,
-            };
-            let (layout, oriented) = (here.layout, here.oriented);
-            pose.root = self.contact_root.apply(
-                &self.poser.skeleton,
-                &pose.local_rot,
-                pose.contacts,
-                pose.root,
-            );
+            let root = self
+                .contact_root
+                .apply(&self.poser.skeleton, &local_rot, contacts, root);
             out.push(PosedFrame {
                 frame: f,
-                pose,
-                layout,
-                oriented,
+                pose: FramePose {
+                    local_rot,
+                    root,
+                    contacts,
+                    inference_ms: here.inference_ms,
+                },
+                layout: here.layout,
+                oriented: here.oriented,
             });
             self.emitted += 1;
         }

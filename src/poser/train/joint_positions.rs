@@ -36,7 +36,7 @@ pub fn joint_positions(x: &Tensor, rotations: JointRotations) -> Result<Tensor> 
             Tensor::stack(&g, 1)?
         }
     };
-    let (parents, bones, ancestors) = skeleton_tensors(dev)?;
+    let (parents, bones, ancestors) = skeleton_tensors();
     // bone j turned by its parent's rotation: (n, 23, 3, 3)·(23, 3, 1)
     let turned = in_root_frame
         .contiguous()?
@@ -48,9 +48,14 @@ pub fn joint_positions(x: &Tensor, rotations: JointRotations) -> Result<Tensor> 
     joints.reshape([lead, vec![NUM_JOINTS, 3]].concat())
 }
 
-/// The mean-shape skeleton as tensors: each non-root joint's parent (23) u32, its rest bone
-/// (23, 3, 1), and which bones lead to each joint (24, 23).
-fn skeleton_tensors(dev: &Device) -> Result<(Tensor, Tensor, Tensor)> {
+/// The mean-shape skeleton as (CPU) tensors, made once: each non-root joint's parent (23) u32, its
+/// rest bone (23, 3, 1), and which bones lead to each joint (24, 23).
+fn skeleton_tensors() -> &'static (Tensor, Tensor, Tensor) {
+    static TENSORS: std::sync::OnceLock<(Tensor, Tensor, Tensor)> = std::sync::OnceLock::new();
+    TENSORS.get_or_init(|| make_skeleton_tensors(&Device::Cpu).expect("small CPU tensors"))
+}
+
+fn make_skeleton_tensors(dev: &Device) -> Result<(Tensor, Tensor, Tensor)> {
     let skel = Skeleton::smpl_male();
     let parents: Vec<u32> = (1..NUM_JOINTS)
         .map(|j| PARENTS[j].expect("non-root") as u32)

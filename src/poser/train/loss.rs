@@ -29,7 +29,8 @@ pub struct Losses {
     pub rot6d: f32,
     pub contact: f32,
     pub velocity: f32,
-    /// Mean distance (m) of x̂₀'s joints from x₀'s, each in the root's frame.
+    /// Mean distance (m) of x̂₀'s joints from x₀'s, each in the root's frame (0 for training
+    /// steps that do not weigh it).
     #[serde(default)]
     pub position: f32,
 }
@@ -118,13 +119,14 @@ pub fn batch_loss(
     let velocity = (speed(&tr_p)? - speed(&tr_g)?)?.sqr()?.mean_all()?;
     // what the protocol's JPE measures: a wrong thigh or upper arm moves every joint below it,
     // where the 6D loss counts it as one row of 24
-    let rotations = cfg.joint_rotations;
-    let position = ((joint_positions(&pred, rotations)? - joint_positions(&x0, rotations)?)?
-        .sqr()?
-        .sum(D::Minus1)?
-        + 1e-10)?
-        .sqrt()?
-        .mean_all()?;
+    // (a training step that does not weigh it skips its forward kinematics; validation reports it)
+    let position = if terms.position_weight > 0.0 || !train {
+        let rotations = cfg.joint_rotations;
+        let d = (joint_positions(&pred, rotations)? - joint_positions(&x0, rotations)?)?;
+        Some(((d.sqr()?.sum(D::Minus1)? + 1e-10)?.sqrt()?).mean_all()?)
+    } else {
+        None
+    };
     let mut total = ((&diffusion * W_DIFFUSION)?
         + (&translation * W_TRANSLATION)?
         + (&rot6d * W_ROT6D)?
@@ -132,8 +134,8 @@ pub fn batch_loss(
     if terms.velocity {
         total = (total + (&velocity * W_VELOCITY)?)?;
     }
-    if terms.position_weight > 0.0 {
-        total = (total + (&position * terms.position_weight)?)?;
+    if let Some(p) = position.as_ref().filter(|_| terms.position_weight > 0.0) {
+        total = (total + (p * terms.position_weight)?)?;
     }
     let s = |t: &Tensor| t.to_scalar::<f32>();
     let losses = Losses {
@@ -143,7 +145,7 @@ pub fn batch_loss(
         rot6d: s(&rot6d)?,
         contact: s(&contact)?,
         velocity: s(&velocity)?,
-        position: s(&position)?,
+        position: position.as_ref().map_or(Ok(0.0), s)?,
     };
     Ok((total, losses))
 }
