@@ -436,6 +436,7 @@ fn training_step(
         let terms = LaterTerms {
             velocity: true,
             position_weight: ts.position_weight,
+            layout_weight: ts.layout_weight,
         };
         let (loss, _) = batch_loss(&train_model, &sched, &batch, true, terms)?;
         adam.update(&loss.backward()?, 5.0)?;

@@ -52,10 +52,19 @@ pub(super) struct TrainArgs {
     /// measured orientations (a skip connection around the denoiser).
     #[arg(long)]
     pub(super) sensor_skip: bool,
+    /// The canonical layouts enter the Rotation Estimator turned into the root's frame by the
+    /// body's fit (a new model, or a resumed one from here on).
+    #[arg(long)]
+    pub(super) body_fit_layout: bool,
     /// Weight of the joint-position loss (the mean distance in metres of the predicted joints
     /// from the true ones, in the root's frame; 0: the paper's losses only).
     #[arg(long)]
     pub(super) position_weight: Option<f64>,
+    /// Weight of the Rotation Estimator's layout loss (the mean distance in metres of its
+    /// oriented layout from the true sensor positions, in the root's frame; 0: it learns through
+    /// the denoiser only, as in the paper).
+    #[arg(long)]
+    pub(super) layout_weight: Option<f64>,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -106,6 +115,10 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             LoadedModel::init(&name, cfg, sampling)?
         }
     };
+    if args.body_fit_layout {
+        model.info.config.body_fit_layout = true;
+        model.net.config.body_fit_layout = true;
+    }
     prepare_run_dir(&args.out, args.resume.as_deref())?;
     model.info.name = name;
     model
@@ -185,6 +198,9 @@ pub(super) fn apply_train_args(
     }
     if let Some(w) = args.position_weight {
         settings.position_weight = w;
+    }
+    if let Some(w) = args.layout_weight {
+        settings.layout_weight = w;
     }
 }
 

@@ -2,6 +2,8 @@
 //! canonical frame, reflection tracking over time and the mirrored candidate. Pure functions on
 //! fixed-size arrays; nothing allocates per frame.
 
+pub mod body_fit;
+
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR};
 use glam::{Quat, Vec3};
 use nalgebra::{Matrix6, SymmetricEigen};

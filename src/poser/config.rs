@@ -49,6 +49,10 @@ pub struct PoserConfig {
     /// around the network, so it learns corrections to what the sensors say, not to copy them.
     #[serde(default)]
     pub sensor_skip: bool,
+    /// The canonical layouts enter the Rotation Estimator already turned into the root's frame
+    /// by the body's fit (`layout::body_fit`), so it corrects a rotation instead of finding one.
+    #[serde(default)]
+    pub body_fit_layout: bool,
 }
 
 fn yes() -> bool {
@@ -108,6 +112,7 @@ impl PoserConfig {
             objective: Objective::Diffusion,
             joint_rotations: JointRotations::Local,
             sensor_skip: false,
+            body_fit_layout: false,
         }
     }
 

@@ -8,7 +8,7 @@
 //! The model was trained that way (see `train`), so continuity across windows comes from the
 //! network and not only from stitching.
 
-use super::config::MOTION_DIM;
+use super::config::{MOTION_DIM, PoserConfig};
 use super::contact_root::ContactRoot;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
@@ -87,7 +87,7 @@ pub(super) struct Inputs {
 /// `frames` must be sanitized.
 pub(super) fn inputs(
     frames: &[SensorFrame],
-    use_uwb: bool,
+    cfg: &PoserConfig,
     tracker: &mut LayoutTracker,
     predicted: Option<&[f32; 15]>,
 ) -> Inputs {
@@ -99,8 +99,8 @@ pub(super) fn inputs(
     };
     for f in frames {
         out.x_imu
-            .extend_from_slice(&features::imu_features(&f, use_uwb));
-        let pair = if use_uwb {
+            .extend_from_slice(&features::imu_features(f, cfg.use_uwb));
+        let pair = if cfg.use_uwb {
             tracker.push(&f.dist, &f.uwb_valid, predicted).layouts
         } else {
             None
@@ -108,8 +108,10 @@ pub(super) fn inputs(
         if f.valid_pairs() == 0 {
             out.imu_only += 1;
         }
-        out.layout
-            .extend_from_slice(&features::layout_features(pair.as_ref()));
+        out.layout.extend_from_slice(&features::layout_features(
+            pair.as_ref(),
+            cfg.body_fit_layout.then_some(f),
+        ));
         out.pairs.push(pair);
     }
     out
@@ -361,12 +363,7 @@ impl<'a> SequencePoser<'a> {
         let cfg = &self.poser.net().config;
         // bad numbers are marked invalid here, before anything (guidance included) reads them
         let (f, _) = frame.sanitized();
-        let inp = inputs(
-            std::slice::from_ref(&f),
-            cfg.use_uwb,
-            &mut self.tracker,
-            None,
-        );
+        let inp = inputs(std::slice::from_ref(&f), cfg, &mut self.tracker, None);
         self.imu_only_frames += inp.imu_only;
         self.frames.push(f);
         self.x_imu.extend_from_slice(&inp.x_imu);

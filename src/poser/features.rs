@@ -12,9 +12,10 @@
 use super::config::{COND_DIM, IMU_DIM, JointRotations, LAYOUT_DIM, MOTION_DIM};
 use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
-use crate::body::sensors::{NUM_SENSORS, PAIRS, SENSOR_JOINTS};
+use crate::body::sensors::{NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
 use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, PARENTS};
 use crate::layout::LayoutPair;
+use crate::layout::body_fit::to_root_frame;
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
 use glam::{Quat, Vec3};
@@ -54,13 +55,46 @@ pub fn imu_features(f: &SensorFrame, use_uwb: bool) -> [f32; IMU_DIM] {
     x
 }
 
-pub fn layout_features(layout: Option<&LayoutPair>) -> [f32; LAYOUT_DIM] {
+/// The layout input from the canonical pair; with `body_fit`'s frame, both candidates turned into
+/// the root's frame by the body's fit first ([`PoserConfig::body_fit_layout`](super::PoserConfig)),
+/// the one the body fits better first: the reflection tracker only keeps the first frame's
+/// reflection, right or wrong (wrong in 37 % of the clean validation frames, and the fit's cost
+/// picks the right one in all of them: `cargo run --release --example body_fit`).
+pub fn layout_features(
+    layout: Option<&LayoutPair>,
+    body_fit: Option<&SensorFrame>,
+) -> [f32; LAYOUT_DIM] {
     let mut x = [0.0f32; LAYOUT_DIM];
     if let Some(l) = layout {
+        let (resolved, mirrored) = match body_fit {
+            Some(f) => {
+                let ori = root_relative(f).ori;
+                let (a, cost_a) = to_root_frame(&l.resolved, &ori, &f.imu_valid);
+                let (b, cost_b) = to_root_frame(&l.mirrored, &ori, &f.imu_valid);
+                if cost_b < cost_a { (b, a) } else { (a, b) }
+            }
+            None => (l.resolved, l.mirrored),
+        };
         for p in 0..NUM_SENSORS {
-            x[3 * p..3 * p + 3].copy_from_slice(&l.resolved[p].to_array());
-            x[18 + 3 * p..18 + 3 * p + 3].copy_from_slice(&l.mirrored[p].to_array());
+            x[3 * p..3 * p + 3].copy_from_slice(&resolved[p].to_array());
+            x[18 + 3 * p..18 + 3 * p + 3].copy_from_slice(&mirrored[p].to_array());
         }
+    }
+    x
+}
+
+/// Width of [`root_frame_sites`]: six points × 3.
+pub const SITES_DIM: usize = 3 * NUM_SENSORS;
+
+/// The sensors' positions `sites` of a posed body relative to the pelvis sensor, in the root's
+/// frame (the frame of x_imu's root-relative orientations), point-major: the layout the Rotation
+/// Estimator should give when the distances are exact and the reflection resolved.
+pub fn root_frame_sites(sites: &[Vec3; NUM_SENSORS], pose: &Pose) -> [f32; SITES_DIM] {
+    let to_root = pose.global_rot[0].inverse();
+    let mut x = [0.0f32; SITES_DIM];
+    for (p, site) in sites.iter().enumerate() {
+        let v = to_root * (*site - sites[ROOT_SENSOR]);
+        x[3 * p..3 * p + 3].copy_from_slice(&v.to_array());
     }
     x
 }
@@ -247,6 +281,84 @@ mod tests {
             imu_features(&f, false)[UWB_OFFSET..]
                 .iter()
                 .all(|v| *v == 0.0)
+        );
+    }
+
+    #[test]
+    fn root_frame_sites_do_not_move_when_the_body_turns() {
+        use crate::body::fk::forward_kinematics;
+        use crate::body::sensors::SensorSites;
+        use crate::body::skeleton::Skeleton;
+        let skel = Skeleton::smpl_male();
+        let sites = SensorSites::from_offsets(&skel);
+        let mut local = [Quat::IDENTITY; NUM_JOINTS];
+        local[1] = Quat::from_rotation_x(-0.6);
+        local[18] = Quat::from_rotation_y(0.9);
+        let at = |root_rot: Quat, root: Vec3| {
+            let mut l = local;
+            l[0] = root_rot;
+            let pose = forward_kinematics(&skel, &l, root);
+            root_frame_sites(&sites.positions(&pose), &pose)
+        };
+        let a = at(Quat::IDENTITY, Vec3::new(0.0, 0.9, 0.0));
+        let b = at(
+            Quat::from_euler(glam::EulerRot::YXZ, 2.0, 0.4, -0.3),
+            Vec3::new(3.0, 1.0, -2.0),
+        );
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-5, "{a:?} vs {b:?}");
+        }
+        // the pelvis sensor is the origin; the head sensor is above it in an upright body
+        assert_eq!(&a[3 * ROOT_SENSOR..][..3], &[0.0; 3]);
+        assert!(a[3 * 4 + 1] > 0.4, "{a:?}");
+    }
+
+    #[test]
+    fn with_the_body_fit_the_candidate_the_body_fits_comes_first() {
+        use crate::body::fk::forward_kinematics;
+        use crate::body::sensors::{SensorSites, orientations, site_distances};
+        use crate::body::skeleton::Skeleton;
+        use crate::layout::{canonicalize, mds, mirror_z};
+        let skel = Skeleton::smpl_male();
+        let sites = SensorSites::from_offsets(skel);
+        let mut local = [Quat::IDENTITY; NUM_JOINTS];
+        local[0] = Quat::from_rotation_y(2.2);
+        local[1] = Quat::from_rotation_x(-1.0); // a knee raised in front
+        local[17] = Quat::from_rotation_y(1.2); // the right arm forward
+        let pose = forward_kinematics(skel, &local, Vec3::new(0.0, 0.9, 0.0));
+        let at = sites.positions(&pose);
+        let mut f = SensorFrame::empty(0.0);
+        f.ori = orientations(&pose);
+        f.imu_valid = [true; NUM_SENSORS];
+        f.dist = site_distances(&at);
+        f.uwb_valid = [true; 15];
+        let d = f.distance_matrix();
+        let right = root_frame_sites(&at, &pose);
+        let error = |x: &[f32]| -> f32 {
+            (0..NUM_SENSORS)
+                .map(|p| Vec3::from_slice(&x[3 * p..]).distance(Vec3::from_slice(&right[3 * p..])))
+                .sum::<f32>()
+                / NUM_SENSORS as f32
+        };
+        // whichever reflection the tracker holds
+        let canonical = canonicalize(&mds(&d));
+        for resolved in [canonical, mirror_z(&canonical)] {
+            let pair = LayoutPair {
+                resolved,
+                mirrored: mirror_z(&resolved),
+            };
+            let x = layout_features(Some(&pair), Some(&f));
+            assert!(error(&x[..18]) < 0.05, "{}", error(&x[..18]));
+            assert!(error(&x[18..]) > 0.1, "{}", error(&x[18..]));
+        }
+        // without the fit the pair enters as it is
+        let pair = LayoutPair {
+            resolved: canonical,
+            mirrored: mirror_z(&canonical),
+        };
+        assert_eq!(
+            layout_features(Some(&pair), None)[..3],
+            canonical[0].to_array()
         );
     }
 }

@@ -225,7 +225,7 @@ impl<'a> OnlinePoser<'a> {
         let predicted = self.last_distances.filter(|_| f.valid_pairs() < 15);
         let inp = inputs(
             std::slice::from_ref(&f),
-            cfg.use_uwb,
+            cfg,
             &mut self.tracker,
             predicted.as_ref(),
         );

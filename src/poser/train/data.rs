@@ -7,7 +7,7 @@ use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
 use crate::poser::config::{IMU_DIM, JointRotations, MOTION_DIM};
-use crate::poser::features::{self, encode_frame};
+use crate::poser::features::{self, SITES_DIM, encode_frame};
 use crate::poser::model::LoadedModel;
 use crate::poser::networks::LAYOUT_DIM;
 use crate::signals::noise::{NoiseKind, NoiseModel};
@@ -48,6 +48,9 @@ pub struct Batch {
     pub history: Vec<f32>,
     pub x_imu: Vec<f32>,
     pub layout: Vec<f32>,
+    /// The six sensors' true positions relative to the pelvis sensor, in the root's frame
+    /// (point-major): what the Rotation Estimator's oriented layout should be.
+    pub sites: Vec<f32>,
     pub steps: Vec<u32>,
     pub noise: Vec<f32>,
 }
@@ -65,6 +68,7 @@ pub struct WindowSource {
     history: usize,
     diffusion_steps: usize,
     use_uwb: bool,
+    body_fit_layout: bool,
     joint_rotations: JointRotations,
     clean_fraction: f64,
     uwb_outage_fraction: f64,
@@ -152,6 +156,7 @@ impl WindowSource {
             history: cfg.history,
             diffusion_steps: cfg.diffusion_steps,
             use_uwb: cfg.use_uwb,
+            body_fit_layout: cfg.body_fit_layout,
             joint_rotations: cfg.joint_rotations,
             clean_fraction: settings.clean_fraction,
             uwb_outage_fraction: settings.uwb_outage_fraction,
@@ -187,6 +192,7 @@ impl WindowSource {
             history: vec![0.0; h * b * MOTION_DIM],
             x_imu: vec![0.0; w * b * IMU_DIM],
             layout: vec![0.0; w * b * LAYOUT_DIM],
+            sites: vec![0.0; w * b * SITES_DIM],
             steps: Vec::with_capacity(b),
             noise: (0..w * b * MOTION_DIM)
                 .map(|_| StandardNormal.sample(rng))
@@ -308,8 +314,10 @@ impl WindowSource {
             let t = n - h;
             let xi = features::imu_features(f, self.use_uwb);
             batch.x_imu[(t * b + item) * IMU_DIM..][..IMU_DIM].copy_from_slice(&xi);
-            let la = features::layout_features(pair.as_ref());
+            let la = features::layout_features(pair.as_ref(), self.body_fit_layout.then_some(f));
             batch.layout[(t * b + item) * LAYOUT_DIM..][..LAYOUT_DIM].copy_from_slice(&la);
+            let sites = features::root_frame_sites(&self.sites.positions(&poses[n]), &poses[n]);
+            batch.sites[(t * b + item) * SITES_DIM..][..SITES_DIM].copy_from_slice(&sites);
         }
         let autoregressive = rng.random_bool(0.5);
         let m = m.slice(ACC_MARGIN..ACC_MARGIN + total);

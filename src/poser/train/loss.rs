@@ -1,6 +1,7 @@
 //! The paper's losses of one batch (diffusion, translation, 6D L1, foot contact, velocity), our
 //! joint-position loss, and the validation loss.
 
+use crate::body::sensors::NUM_SENSORS;
 use crate::poser::config::{IMU_DIM, MOTION_DIM};
 use crate::poser::features::{CONTACT, TRANSLATION};
 use crate::poser::model::LoadedModel;
@@ -33,6 +34,11 @@ pub struct Losses {
     /// steps that do not weigh it).
     #[serde(default)]
     pub position: f32,
+    /// Mean distance (m) of the Rotation Estimator's oriented layout from the sensors' true
+    /// positions in the root's frame (0 without an estimator, and for training steps that do
+    /// not weigh it).
+    #[serde(default)]
+    pub layout: f32,
 }
 
 impl std::ops::AddAssign for Losses {
@@ -44,6 +50,7 @@ impl std::ops::AddAssign for Losses {
         self.contact += o.contact;
         self.velocity += o.velocity;
         self.position += o.position;
+        self.layout += o.layout;
     }
 }
 
@@ -58,6 +65,7 @@ impl std::ops::Div<f32> for Losses {
             contact: self.contact / n,
             velocity: self.velocity / n,
             position: self.position / n,
+            layout: self.layout / n,
         }
     }
 }
@@ -68,6 +76,9 @@ pub struct LaterTerms {
     pub velocity: bool,
     /// Weight of the joint-position loss (0: the paper's losses only).
     pub position_weight: f64,
+    /// Weight of the oriented layout's distance from the true sensor positions (0: the
+    /// Rotation Estimator learns only through the denoiser, as in the paper).
+    pub layout_weight: f64,
 }
 
 /// Forward pass and losses of one batch.
@@ -127,6 +138,21 @@ pub fn batch_loss(
     } else {
         None
     };
+    // the paper trains the Rotation Estimator only through the denoiser; told where the sensors
+    // are, its layout says where the unmeasured thighs and upper arms point
+    let layout = match &model.net.estimator {
+        Some(_) if terms.layout_weight > 0.0 || !train => {
+            let oriented = cond
+                .narrow(D::Minus1, IMU_DIM, LAYOUT_DIM)?
+                .reshape((w, b, 3, 2 * NUM_SENSORS))?
+                .narrow(3, 0, NUM_SENSORS)?;
+            let truth =
+                Tensor::from_slice(&batch.sites, (w, b, NUM_SENSORS, 3), &dev)?.transpose(2, 3)?;
+            let d = (oriented - truth)?.sqr()?.sum(2)?;
+            Some(((d + 1e-10)?.sqrt()?).mean_all()?)
+        }
+        _ => None,
+    };
     let mut total = ((&diffusion * W_DIFFUSION)?
         + (&translation * W_TRANSLATION)?
         + (&rot6d * W_ROT6D)?
@@ -137,6 +163,9 @@ pub fn batch_loss(
     if let Some(p) = position.as_ref().filter(|_| terms.position_weight > 0.0) {
         total = (total + (p * terms.position_weight)?)?;
     }
+    if let Some(l) = layout.as_ref().filter(|_| terms.layout_weight > 0.0) {
+        total = (total + (l * terms.layout_weight)?)?;
+    }
     let s = |t: &Tensor| t.to_scalar::<f32>();
     let losses = Losses {
         total: s(&total)?,
@@ -146,6 +175,7 @@ pub fn batch_loss(
         contact: s(&contact)?,
         velocity: s(&velocity)?,
         position: position.as_ref().map_or(Ok(0.0), s)?,
+        layout: layout.as_ref().map_or(Ok(0.0), s)?,
     };
     Ok((total, losses))
 }
@@ -173,20 +203,20 @@ pub fn validation_batches(source: &WindowSource, count: usize, batch: usize) -> 
         .collect()
 }
 
-/// The mean losses over `batches` (the velocity's too, the position's at `position_weight`);
-/// `None` without batches.
+/// The mean losses over `batches`, the velocity's included whatever `terms` says, the others at
+/// `terms`' weights; `None` without batches.
 pub fn validation_loss(
     model: &LoadedModel,
     schedule: &Schedule,
     batches: &[Batch],
-    position_weight: f64,
+    terms: LaterTerms,
 ) -> Result<Option<Losses>> {
     if batches.is_empty() {
         return Ok(None);
     }
     let terms = LaterTerms {
         velocity: true,
-        position_weight,
+        ..terms
     };
     let mut sum = Losses::default();
     for b in batches {
@@ -199,6 +229,7 @@ pub fn validation_loss(
 mod tests {
     use super::*;
     use crate::poser::config::{Objective, PoserConfig};
+    use crate::poser::features::SITES_DIM;
     use rand::Rng;
 
     /// A batch of random numbers in the shapes of `cfg`'s windows.
@@ -215,6 +246,7 @@ mod tests {
             history: v(h * b * MOTION_DIM),
             x_imu: v(w * b * IMU_DIM),
             layout: v(w * b * LAYOUT_DIM),
+            sites: v(w * b * SITES_DIM),
             steps: Vec::new(),
             noise: v(w * b * MOTION_DIM),
         }
@@ -235,6 +267,7 @@ mod tests {
             let terms = LaterTerms {
                 velocity: true,
                 position_weight: 1.0,
+                layout_weight: 1.0,
             };
             let (_, a) = batch_loss(&model, &schedule, &batch, false, terms)?;
             // other noise at other steps: the same regression, another denoising problem
@@ -249,6 +282,45 @@ mod tests {
                 "{objective:?}: {a:?} vs {b:?}"
             );
         }
+        Ok(())
+    }
+
+    #[test]
+    fn the_layout_loss_teaches_the_rotation_estimator_where_the_sensors_are() -> Result<()> {
+        use crate::poser::config::Ablation;
+        use crate::poser::train::Adam;
+        let mut rng = StdRng::seed_from_u64(5);
+        let cfg = PoserConfig::tiny();
+        let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
+        let schedule = Schedule::sqrt(cfg.diffusion_steps);
+        let mut batch = random_batch(&cfg, 2, &mut rng);
+        batch.steps = vec![1, 3];
+        let terms = LaterTerms {
+            velocity: false,
+            position_weight: 0.0,
+            layout_weight: 10.0,
+        };
+        let before = batch_loss(&model, &schedule, &batch, false, terms)?
+            .1
+            .layout;
+        let mut adam = Adam::new(&model, 1e-2, 0.0)?;
+        for _ in 0..40 {
+            let (loss, _) = batch_loss(&model, &schedule, &batch, true, terms)?;
+            adam.update(&loss.backward()?, 5.0)?;
+        }
+        let after = batch_loss(&model, &schedule, &batch, false, terms)?
+            .1
+            .layout;
+        assert!(after < 0.5 * before, "{before} → {after}");
+        // without an estimator nothing orients the layout, and nothing is reported
+        let raw = cfg.with_ablation(Ablation::NoRotationEstimator);
+        let model = LoadedModel::init("t", raw, Default::default()).unwrap();
+        assert_eq!(
+            batch_loss(&model, &schedule, &batch, false, terms)?
+                .1
+                .layout,
+            0.0
+        );
         Ok(())
     }
 }

@@ -40,6 +40,10 @@ pub struct TrainSettings {
     /// the paper's losses alone.
     #[serde(default)]
     pub position_weight: f64,
+    /// Weight of the Rotation Estimator's layout loss (mean distance in metres of its oriented
+    /// layout from the true sensor positions, root frame); 0: trained through the denoiser only.
+    #[serde(default)]
+    pub layout_weight: f64,
     /// Share of windows synthesized without noise; the rest get `uip`, plus `nlos` and
     /// `dropout` each with probability ½.
     pub clean_fraction: f64,
@@ -95,6 +99,12 @@ impl TrainingRecord {
                 settings.position_weight
             );
         }
+        if settings.layout_weight > 0.0 {
+            self.sampling += &format!(
+                "; the Rotation Estimator's layout loss at weight {}",
+                settings.layout_weight
+            );
+        }
         self.noise = format!(
             "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB, {:.0}% without one sensor",
             settings.clean_fraction * 100.0,
@@ -148,6 +158,7 @@ impl Default for TrainSettings {
             grad_clip: 5.0,
             velocity_loss_from_epoch: 10,
             position_weight: 0.0,
+            layout_weight: 0.0,
             clean_fraction: 0.6,
             uwb_outage_fraction: 0.05,
             missing_sensor_fraction: 0.1,
@@ -260,20 +271,22 @@ pub fn train(
         let epoch = state.epoch;
         adam.lr = settings.learning_rate_at(epoch);
         let started = std::time::Instant::now();
+        let terms = LaterTerms {
+            velocity: epoch >= settings.velocity_loss_from_epoch,
+            position_weight: settings.position_weight,
+            layout_weight: settings.layout_weight,
+        };
         let epoch_steps = EpochSteps {
             schedule: &schedule,
             steps: steps_per_epoch,
             tokens_per_step,
-            terms: LaterTerms {
-                velocity: epoch >= settings.velocity_loss_from_epoch,
-                position_weight: settings.position_weight,
-            },
+            terms,
             grad_clip: settings.grad_clip,
             label: format!("{}/{}", epoch + 1, settings.epochs),
         };
         let train_avg = epoch_steps.run(model, &mut adam, &rx, &mut state)?;
         let secs = started.elapsed().as_secs_f64();
-        let val = validation_loss(model, &schedule, &val_batches, settings.position_weight)?;
+        let val = validation_loss(model, &schedule, &val_batches, terms)?;
         state.epoch += 1;
         state.seconds += secs;
         if let Some(v) = &val {

@@ -1,0 +1,84 @@
+//! How well `layout::body_fit` turns the canonical MDS layouts into the root's frame, on the
+//! validation corpus (every fourth clip): the fitted layout's mean distance from the sensors'
+//! true root-frame positions, and how often the reflection tracker's resolved candidate is the
+//! wrong reflection and the fit's cost picks the right one.
+//!
+//! `cargo run --release --example body_fit -- [CORPUS] [--uip]`
+//! (default corpus: data/validation.corpus.safetensors)
+
+use std::path::PathBuf;
+use ultrapose::body::sensors::{ROOT_SENSOR, SensorSites};
+use ultrapose::body::skeleton::Skeleton;
+use ultrapose::layout::{Layout, LayoutTracker, body_fit::to_root_frame};
+use ultrapose::motion_io::corpus::Corpus;
+use ultrapose::signals::noise::{NoiseKind, NoiseModel};
+use ultrapose::signals::{normalize::root_relative, synthesize};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let uip = args.iter().any(|a| a == "--uip");
+    let path = args
+        .iter()
+        .find(|a| !a.starts_with("--"))
+        .map(PathBuf::from)
+        .unwrap_or_else(|| "data/validation.corpus.safetensors".into());
+    let corpus = Corpus::load(&path)?;
+    let skel = Skeleton::smpl_male();
+    let sites = SensorSites::from_offsets(skel);
+    let mean_error = |l: &Layout, truth: &Layout| {
+        l.iter()
+            .zip(truth)
+            .map(|(a, b)| a.distance(*b))
+            .sum::<f32>()
+            / l.len() as f32
+    };
+    let (mut tracked, mut fitted) = (Vec::new(), Vec::new());
+    let (mut mirror_right, mut cost_right) = (0usize, 0usize);
+    for m in corpus.motions.iter().step_by(4) {
+        let poses = m.poses(skel);
+        let mut frames = synthesize(m, skel, &sites);
+        if uip {
+            let at: Vec<_> = poses.iter().map(|p| sites.positions(p)).collect();
+            NoiseModel {
+                kinds: vec![NoiseKind::Uip],
+            }
+            .apply(&mut frames, &poses, &at, 7);
+        }
+        let mut tracker = LayoutTracker::default();
+        for (f, pose) in frames.iter().zip(&poses) {
+            let Some(pair) = tracker.push(&f.dist, &f.uwb_valid, None).layouts else {
+                continue;
+            };
+            let at = sites.positions(pose);
+            let to_root = pose.global_rot[0].inverse();
+            let truth = at.map(|p| to_root * (p - at[ROOT_SENSOR]));
+            let ori = root_relative(f).ori;
+            let (a, cost_a) = to_root_frame(&pair.resolved, &ori, &f.imu_valid);
+            let (b, cost_b) = to_root_frame(&pair.mirrored, &ori, &f.imu_valid);
+            let (ea, eb) = (mean_error(&a, &truth), mean_error(&b, &truth));
+            mirror_right += (eb < ea) as usize;
+            cost_right += ((cost_a <= cost_b) == (ea <= eb)) as usize;
+            tracked.push(ea);
+            fitted.push(if cost_a <= cost_b { ea } else { eb });
+        }
+    }
+    let n = fitted.len().max(1) as f32;
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / n;
+    fitted.sort_by(f32::total_cmp);
+    let q = |p: f32| fitted[((fitted.len() - 1) as f32 * p) as usize];
+    println!(
+        "{} frames{}: the lower-cost candidate fitted {:.3} m from the truth (median {:.3}, p90 {:.3}); the tracked one {:.3}",
+        fitted.len(),
+        if uip { " (uip)" } else { "" },
+        mean(&fitted),
+        q(0.5),
+        q(0.9),
+        mean(&tracked)
+    );
+    println!(
+        "the tracked candidate is the wrong reflection in {:.1} % of frames; the fit's cost picks the right one in {:.1} %",
+        100.0 * mirror_right as f32 / n,
+        100.0 * cost_right as f32 / n
+    );
+    Ok(())
+}
