@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use ultrapose::body::sensors::{ROOT_SENSOR, SensorSites};
 use ultrapose::body::skeleton::Skeleton;
-use ultrapose::layout::{Layout, LayoutTracker, body_fit::to_root_frame};
+use ultrapose::layout::{Layout, LayoutTracker, body_fit::to_root_frame, mirror_z};
 use ultrapose::motion_io::corpus::Corpus;
 use ultrapose::signals::noise::{NoiseKind, NoiseModel};
 use ultrapose::signals::{normalize::root_relative, synthesize};
@@ -53,8 +53,9 @@ fn main() -> anyhow::Result<()> {
             let to_root = pose.global_rot[0].inverse();
             let truth = at.map(|p| to_root * (p - at[ROOT_SENSOR]));
             let ori = root_relative(f).ori;
+            // the two reflections: the tracker's resolved one and its mirror
             let (a, cost_a) = to_root_frame(&pair.resolved, &ori, &f.imu_valid);
-            let (b, cost_b) = to_root_frame(&pair.mirrored, &ori, &f.imu_valid);
+            let (b, cost_b) = to_root_frame(&mirror_z(&pair.resolved), &ori, &f.imu_valid);
             let (ea, eb) = (mean_error(&a, &truth), mean_error(&b, &truth));
             mirror_right += (eb < ea) as usize;
             cost_right += ((cost_a <= cost_b) == (ea <= eb)) as usize;

@@ -14,8 +14,8 @@ use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
 use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, PARENTS};
-use crate::layout::LayoutPair;
 use crate::layout::body_fit::to_root_frame;
+use crate::layout::{LayoutPair, mirror_z};
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
 use glam::{Quat, Vec3};
@@ -67,9 +67,11 @@ pub fn layout_features(
     let mut x = [0.0f32; LAYOUT_DIM];
     if let Some(l) = layout {
         let (resolved, mirrored) = match body_fit {
+            // both reflections: the mirrored candidate and its own mirror, the unresolved
+            // canonical layout (the resolved one is one of the two)
             Some(f) => {
                 let ori = root_relative(f).ori;
-                let (a, cost_a) = to_root_frame(&l.resolved, &ori, &f.imu_valid);
+                let (a, cost_a) = to_root_frame(&mirror_z(&l.mirrored), &ori, &f.imu_valid);
                 let (b, cost_b) = to_root_frame(&l.mirrored, &ori, &f.imu_valid);
                 if cost_b < cost_a { (b, a) } else { (a, b) }
             }
@@ -340,16 +342,15 @@ mod tests {
                 .sum::<f32>()
                 / NUM_SENSORS as f32
         };
-        // whichever reflection the tracker holds
+        // whichever reflection the tracker holds (at odd parity both candidates are one layout)
         let canonical = canonicalize(&mds(&d));
-        for resolved in [canonical, mirror_z(&canonical)] {
-            let pair = LayoutPair {
-                resolved,
-                mirrored: mirror_z(&resolved),
-            };
-            let x = layout_features(Some(&pair), Some(&f));
-            assert!(error(&x[..18]) < 0.05, "{}", error(&x[..18]));
-            assert!(error(&x[18..]) > 0.1, "{}", error(&x[18..]));
+        for mirrored in [canonical, mirror_z(&canonical)] {
+            for resolved in [mirrored, mirror_z(&mirrored)] {
+                let pair = LayoutPair { resolved, mirrored };
+                let x = layout_features(Some(&pair), Some(&f));
+                assert!(error(&x[..18]) < 0.05, "{}", error(&x[..18]));
+                assert!(error(&x[18..]) > 0.1, "{}", error(&x[18..]));
+            }
         }
         // without the fit the pair enters as it is
         let pair = LayoutPair {
