@@ -6,8 +6,9 @@
 //! `cargo run --release --example body_fit -- [CORPUS] [--uip]`
 //! (default corpus: data/validation.corpus.safetensors)
 
+use glam::Vec3;
 use std::path::PathBuf;
-use ultrapose::body::sensors::{ROOT_SENSOR, SensorSites};
+use ultrapose::body::sensors::{ROOT_SENSOR, SENSOR_OFFSETS, SensorSites};
 use ultrapose::body::skeleton::Skeleton;
 use ultrapose::layout::{Layout, LayoutTracker, body_fit::to_root_frame, mirror_z};
 use ultrapose::motion_io::corpus::Corpus;
@@ -34,6 +35,10 @@ fn main() -> anyhow::Result<()> {
     };
     let (mut tracked, mut fitted) = (Vec::new(), Vec::new());
     let (mut mirror_right, mut cost_right) = (0usize, 0usize);
+    // what the fitted layout says of the unmeasured bones: the thighs (knee joint from the knee
+    // sensor, hip fixed in the root's frame) and the upper arms (elbow from the wrist sensor,
+    // here from the true shoulder)
+    let (mut thigh_deg, mut upper_arm_deg) = (0.0f32, 0.0f32);
     for m in corpus.motions.iter().step_by(4) {
         let poses = m.poses(skel);
         let mut frames = synthesize(m, skel, &sites);
@@ -60,7 +65,20 @@ fn main() -> anyhow::Result<()> {
             mirror_right += (eb < ea) as usize;
             cost_right += ((cost_a <= cost_b) == (ea <= eb)) as usize;
             tracked.push(ea);
-            fitted.push(if cost_a <= cost_b { ea } else { eb });
+            let best = if cost_a <= cost_b { (a, ea) } else { (b, eb) };
+            fitted.push(best.1);
+            let joints = pose.joints.map(|j| to_root * (j - at[ROOT_SENSOR]));
+            let joint_of = |s: usize| best.0[s] - ori[s] * SENSOR_OFFSETS[s];
+            let angle = |u: Vec3, v: Vec3| u.angle_between(v).to_degrees();
+            for (s, hip, knee) in [(2, 1, 4), (3, 2, 5)] {
+                thigh_deg += angle(joint_of(s) - joints[hip], joints[knee] - joints[hip]) / 2.0;
+            }
+            for (s, shoulder, elbow) in [(0, 16, 18), (1, 17, 19)] {
+                upper_arm_deg += angle(
+                    joint_of(s) - joints[shoulder],
+                    joints[elbow] - joints[shoulder],
+                ) / 2.0;
+            }
         }
     }
     let n = fitted.len().max(1) as f32;
@@ -80,6 +98,11 @@ fn main() -> anyhow::Result<()> {
         "the tracked candidate is the wrong reflection in {:.1} % of frames; the fit's cost picks the right one in {:.1} %",
         100.0 * mirror_right as f32 / n,
         100.0 * cost_right as f32 / n
+    );
+    println!(
+        "the bones it places: thighs {:.1}° off, upper arms {:.1}° (from the true shoulders)",
+        thigh_deg / n,
+        upper_arm_deg / n
     );
     Ok(())
 }
