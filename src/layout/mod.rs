@@ -1,6 +1,7 @@
 //! The analytic half of the Spatial Layout Module: classical MDS of the UWB distance matrix, the
-//! canonical frame, reflection tracking over time and the mirrored candidate. Pure functions on
-//! fixed-size arrays; nothing allocates per frame.
+//! canonical frame, reflection tracking over time and the mirrored candidate, and (`body_fit`) the
+//! turn of a layout into the root's frame that the body allows. Pure functions on fixed-size
+//! arrays; nothing allocates per frame.
 
 pub mod body_fit;
 
