@@ -55,7 +55,8 @@ fn main() -> anyhow::Result<()> {
                 continue;
             };
             let at = sites.positions(pose);
-            let to_root = pose.global_rot[0].inverse();
+            // the frame the network's inputs are in: the pelvis sensor's measured orientation
+            let to_root = f.ori[ROOT_SENSOR].inverse();
             let truth = at.map(|p| to_root * (p - at[ROOT_SENSOR]));
             let ori = root_relative(f).ori;
             // the two reflections: the tracker's resolved one and its mirror

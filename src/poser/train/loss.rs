@@ -138,8 +138,9 @@ pub fn batch_loss(
     } else {
         None
     };
-    // the paper trains the Rotation Estimator only through the denoiser; told where the sensors
-    // are, its layout says where the unmeasured thighs and upper arms point
+    // the paper trains the Rotation Estimator only through the denoiser, and its layout becomes
+    // a code (0.98 m from the sensors in the shipped model); weighed, this tells it where they
+    // are (validation always reports it)
     let layout = match &model.net.estimator {
         Some(_) if terms.layout_weight > 0.0 || !train => {
             let oriented = cond
