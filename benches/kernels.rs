@@ -57,6 +57,7 @@ fn kernels(c: &mut Criterion) {
         true,
         &model.info.sampling,
         w,
+        model.info.config.joint_rotations,
     )
     .expect("demo has UWB");
     let xv = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();

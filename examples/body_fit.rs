@@ -10,7 +10,7 @@ use glam::Vec3;
 use std::path::PathBuf;
 use ultrapose::body::sensors::{ROOT_SENSOR, SENSOR_OFFSETS, SensorSites};
 use ultrapose::body::skeleton::Skeleton;
-use ultrapose::layout::{Layout, LayoutTracker, body_fit::to_root_frame, mirror_z};
+use ultrapose::layout::{Layout, LayoutTracker, body_fit::BodyFit, mirror_z};
 use ultrapose::motion_io::corpus::Corpus;
 use ultrapose::signals::noise::{NoiseKind, NoiseModel};
 use ultrapose::signals::{normalize::root_relative, synthesize};
@@ -60,8 +60,9 @@ fn main() -> anyhow::Result<()> {
             let truth = at.map(|p| to_root * (p - at[ROOT_SENSOR]));
             let ori = root_relative(f).ori;
             // the two reflections: the tracker's resolved one and its mirror
-            let (a, cost_a) = to_root_frame(&pair.resolved, &ori, &f.imu_valid);
-            let (b, cost_b) = to_root_frame(&mirror_z(&pair.resolved), &ori, &f.imu_valid);
+            let fit = BodyFit::new(&ori, &f.imu_valid);
+            let (a, cost_a) = fit.turn(&pair.resolved);
+            let (b, cost_b) = fit.turn(&mirror_z(&pair.resolved));
             let (ea, eb) = (mean_error(&a, &truth), mean_error(&b, &truth));
             mirror_right += (eb < ea) as usize;
             cost_right += ((cost_a <= cost_b) == (ea <= eb)) as usize;

@@ -6,18 +6,22 @@
 //! so those terms are looser. The canonical frame leaves one turn about the pelvis–head axis to
 //! a limb sensor; this fit takes it from all four.
 
-use super::Layout;
+use super::{HEAD, LEFT_WRIST, Layout};
 use crate::body::sensors::{NUM_SENSORS, ROOT_SENSOR, SENSOR_OFFSETS};
-use crate::body::skeleton::Skeleton;
+use crate::body::skeleton::{Skeleton, joint};
 use glam::{Mat3, Quat, Vec3};
 
-const LEFT_WRIST: usize = 0;
 const RIGHT_WRIST: usize = 1;
 const LEFT_KNEE: usize = 2;
 const RIGHT_KNEE: usize = 3;
-const HEAD: usize = 4;
-/// The spine's joints from the pelvis to the head (spine1, spine2, spine3, neck, head).
-const SPINE: [usize; 5] = [3, 6, 9, 12, 15];
+/// The spine's joints above the pelvis, to the head.
+const SPINE: [usize; 5] = [
+    joint::SPINE1,
+    joint::SPINE2,
+    joint::SPINE3,
+    joint::NECK,
+    joint::HEAD,
+];
 /// Azimuths tried about the pelvis–head axis before the Gauss–Newton steps.
 const AZIMUTHS: usize = 16;
 const STEPS: usize = 8;
@@ -26,8 +30,9 @@ const HEAD_WEIGHT: f32 = 0.5;
 /// Weight of the knees' residuals: their hips are fixed in the root's frame, exactly.
 const KNEE_WEIGHT: f32 = 4.0;
 
-/// Where the sensors' joints should lie, in the root's frame relative to the pelvis sensor.
-struct Anchors {
+/// Where one frame's sensors' joints should lie, in the root's frame relative to the pelvis
+/// sensor; made once a frame and fitted to each candidate layout.
+pub struct BodyFit {
     /// Sensor site minus its joint, `O_s·o_s`, per sensor.
     offset: [Vec3; NUM_SENSORS],
     /// Knees and wrists: the centre and radius of the sphere their joint lies on.
@@ -38,8 +43,10 @@ struct Anchors {
     valid: [bool; NUM_SENSORS],
 }
 
-impl Anchors {
-    fn new(ori: &[Mat3; NUM_SENSORS], valid: &[bool; NUM_SENSORS]) -> Anchors {
+impl BodyFit {
+    /// From the sensors' root-relative orientations `ori` (the root's own entry is not used) and
+    /// which of them are `valid`.
+    pub fn new(ori: &[Mat3; NUM_SENSORS], valid: &[bool; NUM_SENSORS]) -> BodyFit {
         let skel = Skeleton::smpl_male();
         let offset: [Vec3; NUM_SENSORS] = std::array::from_fn(|s| {
             if s == ROOT_SENSOR {
@@ -56,27 +63,34 @@ impl Anchors {
             Quat::IDENTITY
         };
         let share = |k: usize| Quat::IDENTITY.slerp(head_turn, k as f32 / SPINE.len() as f32);
-        let mut joint = pelvis + skel.bone(SPINE[0]);
-        let mut spine3 = Vec3::ZERO;
-        for (k, &j) in SPINE.iter().enumerate().skip(1) {
-            joint += share(k) * skel.bone(j);
-            if j == 9 {
-                spine3 = joint;
-            }
+        // each spine joint's position: its bone turned by the share of the joint below it
+        let mut spine = [pelvis + skel.bone(SPINE[0]); 5];
+        for k in 1..SPINE.len() {
+            spine[k] = spine[k - 1] + share(k) * skel.bone(SPINE[k]);
         }
-        let spine3_turn = share(3);
+        let (spine3, spine3_turn) = (spine[2], share(3));
         let shoulder = |collar: usize, shoulder: usize| {
             spine3 + spine3_turn * (skel.bone(collar) + skel.bone(shoulder))
         };
-        Anchors {
+        let hip = |j: usize| pelvis + skel.bone(j);
+        let length = |j: usize| skel.bone(j).length();
+        BodyFit {
             offset,
             sphere: [
-                (LEFT_KNEE, pelvis + skel.bone(1), skel.bone(4).length()),
-                (RIGHT_KNEE, pelvis + skel.bone(2), skel.bone(5).length()),
-                (LEFT_WRIST, shoulder(13, 16), skel.bone(18).length()),
-                (RIGHT_WRIST, shoulder(14, 17), skel.bone(19).length()),
+                (LEFT_KNEE, hip(joint::L_HIP), length(joint::L_KNEE)),
+                (RIGHT_KNEE, hip(joint::R_HIP), length(joint::R_KNEE)),
+                (
+                    LEFT_WRIST,
+                    shoulder(joint::L_COLLAR, joint::L_SHOULDER),
+                    length(joint::L_ELBOW),
+                ),
+                (
+                    RIGHT_WRIST,
+                    shoulder(joint::R_COLLAR, joint::R_SHOULDER),
+                    length(joint::R_ELBOW),
+                ),
             ],
-            head: joint,
+            head: spine[4],
             valid: *valid,
         }
     }
@@ -100,59 +114,55 @@ impl Anchors {
     fn cost(&self, x: &Layout, r: Quat) -> f32 {
         self.residuals(x, r).iter().map(|v| v * v).sum()
     }
-}
 
-/// The canonical layout `x` (pelvis sensor at the origin) turned into the root's frame, given
-/// the sensors' root-relative orientations `ori` (the root's own entry is not used) and which of
-/// them are `valid`; also the fit's remaining cost (m²).
-pub fn to_root_frame(
-    x: &Layout,
-    ori: &[Mat3; NUM_SENSORS],
-    valid: &[bool; NUM_SENSORS],
-) -> (Layout, f32) {
-    let a = Anchors::new(ori, valid);
-    // start with the head where the spine puts it, then take the best turn about that axis
-    let expected_head = a.head + a.offset[HEAD];
-    let up = if x[HEAD].length() > 1e-6 {
-        Quat::from_rotation_arc(x[HEAD].normalize(), expected_head.normalize())
-    } else {
-        Quat::IDENTITY
-    };
-    let axis = expected_head.normalize();
-    let mut r = (0..AZIMUTHS)
-        .map(|k| {
-            let turn =
-                Quat::from_axis_angle(axis, std::f32::consts::TAU * k as f32 / AZIMUTHS as f32);
-            turn * up
-        })
-        .min_by(|p, q| a.cost(x, *p).total_cmp(&a.cost(x, *q)))
-        .unwrap_or(Quat::IDENTITY);
-    // Gauss–Newton on a small rotation ω applied before r, numerical Jacobian, damped
-    const H: f32 = 1e-3;
-    for _ in 0..STEPS {
-        let r0 = a.residuals(x, r);
-        let cols: [[f32; 7]; 3] = std::array::from_fn(|c| {
-            let mut w = Vec3::ZERO;
-            w[c] = H;
-            let rc = a.residuals(x, Quat::from_scaled_axis(w) * r);
-            std::array::from_fn(|i| (rc[i] - r0[i]) / H)
-        });
-        let dot = |u: &[f32; 7], v: &[f32; 7]| u.iter().zip(v).map(|(p, q)| p * q).sum::<f32>();
-        let jtj = Mat3::from_cols_array_2d(&std::array::from_fn(|i| {
-            std::array::from_fn(|j| dot(&cols[i], &cols[j]))
-        })) + Mat3::from_diagonal(Vec3::splat(1e-4));
-        let jtr = Vec3::new(dot(&cols[0], &r0), dot(&cols[1], &r0), dot(&cols[2], &r0));
-        if jtj.determinant().abs() < 1e-12 {
-            break;
+    /// The canonical layout `x` (pelvis sensor at the origin) turned into the root's frame, and
+    /// the fit's remaining cost (m²).
+    pub fn turn(&self, x: &Layout) -> (Layout, f32) {
+        // start with the head where the spine puts it, then take the best turn about that axis
+        let expected_head = self.head + self.offset[HEAD];
+        let up = if x[HEAD].length() > 1e-6 {
+            Quat::from_rotation_arc(x[HEAD].normalize(), expected_head.normalize())
+        } else {
+            Quat::IDENTITY
+        };
+        let axis = expected_head.normalize();
+        let (mut cost, mut r) = (0..AZIMUTHS)
+            .map(|k| {
+                let turn =
+                    Quat::from_axis_angle(axis, std::f32::consts::TAU * k as f32 / AZIMUTHS as f32);
+                let r = turn * up;
+                (self.cost(x, r), r)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap_or((self.cost(x, Quat::IDENTITY), Quat::IDENTITY));
+        // Gauss–Newton on a small rotation ω applied before r, numerical Jacobian, damped; a step
+        // that does not lower the cost ends it
+        const H: f32 = 1e-3;
+        for _ in 0..STEPS {
+            let r0 = self.residuals(x, r);
+            let cols: [[f32; 7]; 3] = std::array::from_fn(|c| {
+                let mut w = Vec3::ZERO;
+                w[c] = H;
+                let rc = self.residuals(x, Quat::from_scaled_axis(w) * r);
+                std::array::from_fn(|i| (rc[i] - r0[i]) / H)
+            });
+            let dot = |u: &[f32; 7], v: &[f32; 7]| u.iter().zip(v).map(|(p, q)| p * q).sum::<f32>();
+            let jtj = Mat3::from_cols_array_2d(&std::array::from_fn(|i| {
+                std::array::from_fn(|j| dot(&cols[i], &cols[j]))
+            })) + Mat3::from_diagonal(Vec3::splat(1e-4));
+            let jtr = Vec3::new(dot(&cols[0], &r0), dot(&cols[1], &r0), dot(&cols[2], &r0));
+            if jtj.determinant().abs() < 1e-12 {
+                break;
+            }
+            let next = (Quat::from_scaled_axis(-(jtj.inverse() * jtr)) * r).normalize();
+            let next_cost = self.cost(x, next);
+            if next_cost >= cost {
+                break;
+            }
+            (cost, r) = (next_cost, next);
         }
-        let step = -(jtj.inverse() * jtr);
-        let next = (Quat::from_scaled_axis(step) * r).normalize();
-        if a.cost(x, next) >= a.cost(x, r) {
-            break;
-        }
-        r = next;
+        (x.map(|p| r * p), cost)
     }
-    (x.map(|p| r * p), a.cost(x, r))
 }
 
 #[cfg(test)]
@@ -184,7 +194,7 @@ mod tests {
         let canonical = canonicalize(&mds(&d));
         // the canonical layout or its reflection, whichever the body fits
         let (fitted, cost) = [canonical, crate::layout::mirror_z(&canonical)]
-            .map(|c| to_root_frame(&c, &ori, &[true; NUM_SENSORS]))
+            .map(|c| BodyFit::new(&ori, &[true; NUM_SENSORS]).turn(&c))
             .into_iter()
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .unwrap();

@@ -14,7 +14,7 @@ use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
 use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, PARENTS};
-use crate::layout::body_fit::to_root_frame;
+use crate::layout::body_fit::BodyFit;
 use crate::layout::{LayoutPair, mirror_z};
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
@@ -58,7 +58,7 @@ pub fn imu_features(f: &SensorFrame, use_uwb: bool) -> [f32; IMU_DIM] {
 /// The layout input from the canonical pair; with `body_fit`'s frame, both candidates turned into
 /// the root's frame by the body's fit first ([`PoserConfig::body_fit_layout`](super::PoserConfig)),
 /// the one the body fits better first: the reflection tracker only keeps the first frame's
-/// reflection, right or wrong (wrong in 37 % of the clean validation frames, and the fit's cost
+/// reflection, right or wrong (wrong in 55 % of the clean validation frames, and the fit's cost
 /// picks the right one in all of them: `cargo run --release --example body_fit`).
 pub fn layout_features(
     layout: Option<&LayoutPair>,
@@ -70,9 +70,9 @@ pub fn layout_features(
             // both reflections: the mirrored candidate and its own mirror, the unresolved
             // canonical layout (the resolved one is one of the two)
             Some(f) => {
-                let ori = root_relative(f).ori;
-                let (a, cost_a) = to_root_frame(&mirror_z(&l.mirrored), &ori, &f.imu_valid);
-                let (b, cost_b) = to_root_frame(&l.mirrored, &ori, &f.imu_valid);
+                let fit = BodyFit::new(&root_relative(f).ori, &f.imu_valid);
+                let (a, cost_a) = fit.turn(&mirror_z(&l.mirrored));
+                let (b, cost_b) = fit.turn(&l.mirrored);
                 if cost_b < cost_a { (b, a) } else { (a, b) }
             }
             None => (l.resolved, l.mirrored),

@@ -322,10 +322,10 @@ impl<'a> OnlinePoser<'a> {
         if self.recent.len() > 2 * k + 1 {
             self.recent.pop_front();
         }
-        Ok(match self.count.checked_sub(k + 1) {
-            Some(centre) => Some(self.held(self.centred(centre, start))),
-            None => None,
-        })
+        Ok(self.count.checked_sub(k + 1).map(|centre| {
+            let posed = self.centred(centre, start);
+            self.held(posed)
+        }))
     }
 
     /// `posed` with its root on the path of the feet in contact ([`ContactRoot`]).
@@ -342,11 +342,12 @@ impl<'a> OnlinePoser<'a> {
         let start = std::time::Instant::now();
         let k = self.settings.lookahead;
         let first = self.count.saturating_sub(k);
-        let mut out = Vec::new();
-        for c in first..self.count {
-            let posed = self.centred(c, start);
-            out.push(self.held(posed));
-        }
+        let out = (first..self.count)
+            .map(|c| {
+                let posed = self.centred(c, start);
+                self.held(posed)
+            })
+            .collect();
         self.recent.clear();
         out
     }

@@ -296,6 +296,11 @@ mod tests {
         let schedule = Schedule::sqrt(cfg.diffusion_steps);
         let mut batch = random_batch(&cfg, 2, &mut rng);
         batch.steps = vec![1, 3];
+        // one body's sensors in every frame, so what it learns is where they are, not noise
+        let body: Vec<f32> = batch.sites[..SITES_DIM].to_vec();
+        for frame in batch.sites.chunks_exact_mut(SITES_DIM) {
+            frame.copy_from_slice(&body);
+        }
         let terms = LaterTerms {
             velocity: false,
             position_weight: 0.0,
