@@ -350,3 +350,58 @@ fn a_damaged_chunk_loses_only_its_own_messages_and_says_which() {
         Err(e) => assert!(!e.to_string().contains('\n')),
     }
 }
+
+/// A file that holds at most `limit` bytes, as a full disk or a process's file size limit does:
+/// a write past it fails with EFBIG (after writing what fits, as the OS does).
+struct Limited {
+    file: std::io::Cursor<Vec<u8>>,
+    limit: u64,
+}
+
+impl std::io::Write for Limited {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let room = self.limit.saturating_sub(self.file.position()) as usize;
+        if room == 0 {
+            return Err(std::io::Error::from_raw_os_error(27));
+        }
+        self.file.write(&buf[..buf.len().min(room)])
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Seek for Limited {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.file.seek(to)
+    }
+}
+
+#[test]
+fn a_recording_whose_file_fills_up_at_any_byte_fails_with_an_error_and_never_panics() {
+    // flushed twice a second, as live capture does: the file fills while a chunk is written,
+    // finished, or (the write mcap 0.25 lost its writer in) started
+    let mut stopped = 0;
+    for limit in (1_500..120_000).step_by(613) {
+        let out = std::io::BufWriter::new(Limited {
+            file: Default::default(),
+            limit,
+        });
+        let written = (|| {
+            let mut w = RecordingWriter::new(out, &BTreeMap::new())?;
+            for i in 0..600u64 {
+                w.write_frame(i, &frame(i as usize), None, i * 16_666_667)?;
+                if i % 30 == 29 {
+                    w.flush()?;
+                }
+            }
+            w.finish().map(|_| ())
+        })();
+        // the error says what failed; the writer was dropped on the way out without a panic
+        if let Err(e) = written {
+            assert!(e.to_string().contains("File too large"), "{e}");
+            stopped += 1;
+        }
+    }
+    assert!(stopped > 150, "{stopped} of 193 limits were hit");
+}

@@ -70,7 +70,9 @@ struct Channels {
 
 /// Writes a recording incrementally.
 pub struct RecordingWriter<W: Write + Seek> {
-    w: Option<mcap::Writer<W>>,
+    w: Option<mcap::Writer<Latched<W>>>,
+    /// The first I/O error under the writer, until it is reported.
+    failure: Failure,
     ch: Channels,
     seq: u32,
     skel: Skeleton,
@@ -99,6 +101,80 @@ impl RecordingWriter<BufWriter<std::fs::File>> {
     }
 }
 
+type Failure = std::sync::Arc<std::sync::Mutex<Option<std::io::Error>>>;
+
+/// The file under the MCAP writer. mcap 0.25 loses its file when the write that starts a chunk
+/// fails, and its writer then panics when it is dropped (finishing a chunk it no longer has), so
+/// the first I/O error stops here instead: it is kept for [`RecordingWriter`] to return, and every
+/// later write and seek succeeds without touching the file. The file keeps what reached it
+/// before.
+struct Latched<W> {
+    inner: W,
+    failure: Failure,
+    failed: bool,
+    /// Where the writer believes it is, and the furthest it went, once failed.
+    pos: u64,
+    end: u64,
+}
+
+impl<W: Write + Seek> Latched<W> {
+    fn fail<T>(&mut self, e: std::io::Error, ok: T) -> std::io::Result<T> {
+        self.failed = true;
+        self.failure.lock().expect("not poisoned").get_or_insert(e);
+        Ok(ok)
+    }
+}
+
+impl<W: Write + Seek> Write for Latched<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if !self.failed {
+            match self.inner.write(buf) {
+                Ok(n) => {
+                    self.pos += n as u64;
+                    self.end = self.end.max(self.pos);
+                    return Ok(n);
+                }
+                Err(e) => self.fail(e, ())?,
+            }
+        }
+        self.pos += buf.len() as u64;
+        self.end = self.end.max(self.pos);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self.failed {
+            false => match self.inner.flush() {
+                Ok(()) => Ok(()),
+                Err(e) => self.fail(e, ()),
+            },
+            true => Ok(()),
+        }
+    }
+}
+
+impl<W: Write + Seek> Seek for Latched<W> {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        if !self.failed {
+            match self.inner.seek(to) {
+                Ok(p) => {
+                    self.pos = p;
+                    self.end = self.end.max(p);
+                    return Ok(p);
+                }
+                Err(e) => self.fail(e, ())?,
+            }
+        }
+        let from = |base: u64, d: i64| base.saturating_add_signed(d);
+        self.pos = match to {
+            std::io::SeekFrom::Start(p) => p,
+            std::io::SeekFrom::Current(d) => from(self.pos, d),
+            std::io::SeekFrom::End(d) => from(self.end, d),
+        };
+        Ok(self.pos)
+    }
+}
+
 /// A write error, with its causes (a full disk shows as the OS error under the writer's own).
 fn io_err(e: impl std::error::Error) -> RecordError {
     let mut msg = e.to_string();
@@ -115,17 +191,25 @@ fn io_err(e: impl std::error::Error) -> RecordError {
 
 impl<W: Write + Seek> RecordingWriter<W> {
     pub fn new(out: W, metadata: &Metadata) -> Result<Self, RecordError> {
+        let failure = Failure::default();
+        let out = Latched {
+            inner: out,
+            failure: failure.clone(),
+            failed: false,
+            pos: 0,
+            end: 0,
+        };
         let mut w = mcap::WriteOptions::new()
             .profile("ultrapose")
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(256 * 1024))
             .create(out)
             .map_err(io_err)?;
-        let ours = |w: &mut mcap::Writer<W>, name: &str| {
+        let ours = |w: &mut mcap::Writer<Latched<W>>, name: &str| {
             w.add_schema(name, "protobuf", proto::DESCRIPTOR)
                 .map_err(io_err)
         };
-        let fox = |w: &mut mcap::Writer<W>, s: Option<foxglove::Schema>| {
+        let fox = |w: &mut mcap::Writer<Latched<W>>, s: Option<foxglove::Schema>| {
             let s = s.expect("foxglove schemas are known");
             w.add_schema(&s.name, &s.encoding, &s.data).map_err(io_err)
         };
@@ -169,8 +253,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let skel = Skeleton::smpl_male().clone();
         let sites = SensorSites::from_offsets(&skel);
         let bones = std::array::from_fn(|j| skel.bone(j));
+        // the header's records sit in the writer's buffer: flush them so a file that cannot
+        // take them fails here
+        w.flush().map_err(io_err)?;
+        checked(&failure, ())?;
         Ok(RecordingWriter {
             w: Some(w),
+            failure,
             ch,
             seq: 0,
             skel,
@@ -207,11 +296,12 @@ impl<W: Write + Seek> RecordingWriter<W> {
             log_time: log_ns,
             publish_time: publish_ns,
         };
-        self.w
-            .as_mut()
-            .expect("writer open")
-            .write_to_known_channel(&header, data)
-            .map_err(io_err)
+        let put = self.writer().write_to_known_channel(&header, data);
+        checked(&self.failure, put.map_err(io_err)?)
+    }
+
+    fn writer(&mut self) -> &mut mcap::Writer<Latched<W>> {
+        self.w.as_mut().expect("writer open")
     }
 
     fn put_fox(
@@ -416,14 +506,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
         name: &str,
         map: &BTreeMap<String, String>,
     ) -> Result<(), RecordError> {
-        self.w
-            .as_mut()
-            .expect("writer open")
-            .write_metadata(&mcap::records::Metadata {
-                name: name.to_owned(),
-                metadata: map.clone(),
-            })
-            .map_err(io_err)
+        let written = self.writer().write_metadata(&mcap::records::Metadata {
+            name: name.to_owned(),
+            metadata: map.clone(),
+        });
+        checked(&self.failure, written.map_err(io_err)?)
     }
 
     /// The poses from `frame` on are made with `settings`.
@@ -450,18 +537,27 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// Ends the current chunk and pushes it to the file: everything written so far survives a
     /// crash.
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        self.w
-            .as_mut()
-            .expect("writer open")
-            .flush()
-            .map_err(io_err)
+        let flushed = self.writer().flush();
+        checked(&self.failure, flushed.map_err(io_err)?)
     }
 
     /// Writes the summary (indexes, statistics) and the footer.
     pub fn finish(mut self) -> Result<W, RecordError> {
         let mut w = self.w.take().expect("writer open");
         w.finish().map_err(io_err)?;
-        Ok(w.into_inner())
+        // the footer may still sit in the file's buffer
+        let mut out = w.into_inner();
+        out.flush().map_err(io_err)?;
+        checked(&self.failure, ())?;
+        Ok(out.inner)
+    }
+}
+
+/// `ok`, unless the file under the writer failed ([`Latched`]): then that error.
+fn checked<T>(failure: &Failure, ok: T) -> Result<T, RecordError> {
+    match failure.lock().expect("not poisoned").take() {
+        Some(e) => Err(io_err(e)),
+        None => Ok(ok),
     }
 }
 
