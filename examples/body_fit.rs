@@ -1,15 +1,17 @@
 //! How well `layout::body_fit` turns the canonical MDS layouts into the root's frame, on the
 //! validation corpus (every fourth clip): the fitted layout's mean distance from the sensors'
 //! true root-frame positions, and how often the reflection tracker's resolved candidate is the
-//! wrong reflection and the fit's cost picks the right one.
+//! wrong reflection and the fit's cost picks the right one, and how far the thighs' and upper
+//! arms' rotations it implies (`BodyFit::limbs`, what a model with `limb_fit_skip` starts from)
+//! are from the true ones.
 //!
 //! `cargo run --release --example body_fit -- [CORPUS] [--uip]`
 //! (default corpus: data/validation.corpus.safetensors)
 
-use glam::Vec3;
+use glam::{Quat, Vec3};
 use std::path::PathBuf;
 use ultrapose::body::sensors::{ROOT_SENSOR, SENSOR_OFFSETS, SensorSites};
-use ultrapose::body::skeleton::Skeleton;
+use ultrapose::body::skeleton::{HINGES, Skeleton};
 use ultrapose::layout::{Layout, LayoutTracker, body_fit::BodyFit, mirror_z};
 use ultrapose::motion_io::corpus::Corpus;
 use ultrapose::signals::noise::{NoiseKind, NoiseModel};
@@ -39,6 +41,8 @@ fn main() -> anyhow::Result<()> {
     // sensor, hip fixed in the root's frame) and the upper arms (elbow from the wrist sensor,
     // here from the true shoulder)
     let (mut thigh_deg, mut upper_arm_deg) = (0.0f32, 0.0f32);
+    // the whole rotations of the four limbs (`BodyFit::limbs`), in HINGES' order, where it has them
+    let (mut limb_deg, mut limb_count) = ([0.0f32; 4], [0usize; 4]);
     for m in corpus.motions.iter().step_by(4) {
         let poses = m.poses(skel);
         let mut frames = synthesize(m, skel, &sites);
@@ -75,6 +79,14 @@ fn main() -> anyhow::Result<()> {
             for (s, hip, knee) in [(2, 1, 4), (3, 2, 5)] {
                 thigh_deg += angle(joint_of(s) - joints[hip], joints[knee] - joints[hip]) / 2.0;
             }
+            for (k, limb) in fit.limbs(&best.0).into_iter().enumerate() {
+                if let Some(m) = limb {
+                    let j = HINGES[k].0;
+                    let truth = pose.global_rot[0].inverse() * pose.global_rot[j];
+                    limb_deg[k] += Quat::from_mat3(&m).angle_between(truth).to_degrees();
+                    limb_count[k] += 1;
+                }
+            }
             for (s, shoulder, elbow) in [(0, 16, 18), (1, 17, 19)] {
                 upper_arm_deg += angle(
                     joint_of(s) - joints[shoulder],
@@ -105,6 +117,15 @@ fn main() -> anyhow::Result<()> {
         "the bones it places: thighs {:.1}° off, upper arms {:.1}° (from the true shoulders)",
         thigh_deg / n,
         upper_arm_deg / n
+    );
+    let limb = |k: usize| limb_deg[k] / limb_count[k].max(1) as f32;
+    println!(
+        "the limbs' rotations it implies (knees and elbows hinged): thighs {:.1}° / {:.1}°, upper arms {:.1}° / {:.1}° from the truth (left / right; {:.1} % of frames have all four)",
+        limb(0),
+        limb(1),
+        limb(2),
+        limb(3),
+        100.0 * limb_count.iter().min().copied().unwrap_or(0) as f32 / n
     );
     Ok(())
 }

@@ -254,7 +254,7 @@ fn kernels(
     let dev = Device::Cpu;
     let w = cfg.window.min(n);
     let x = Tensor::randn(0f32, 1.0, (w, 1, MOTION_DIM), &dev)?;
-    let cond = Tensor::randn(0f32, 1.0, (w, 1, 154), &dev)?;
+    let cond = Tensor::randn(0f32, 1.0, (w, 1, crate::poser::config::COND_DIM), &dev)?;
     let hist = Tensor::zeros((cfg.history, 1, MOTION_DIM), DType::F32, &dev)?;
     let steps = Tensor::new(&[10u32], &dev)?;
     let isa = crate::poser::kernels::Isa::best();

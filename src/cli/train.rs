@@ -56,6 +56,10 @@ pub(super) struct TrainArgs {
     /// body's fit (a new model, or a resumed one from here on).
     #[arg(long)]
     pub(super) body_fit_layout: bool,
+    /// With the sensor skip: the thighs and upper arms are predicted as corrections to the
+    /// rotations the body's fit of the layout implies (a new model).
+    #[arg(long)]
+    pub(super) limb_fit_skip: bool,
     /// Weight of the joint-position loss (the mean distance in metres of the predicted joints
     /// from the true ones, in the root's frame; 0: the paper's losses only).
     #[arg(long)]
@@ -93,6 +97,9 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| "model".into());
+    if args.limb_fit_skip && args.resume.is_some() {
+        anyhow::bail!("--limb-fit-skip makes a new model: it cannot be given with --resume");
+    }
     let mut model = match &args.resume {
         Some(dir) => LoadedModel::load(dir)?,
         None => {
@@ -107,6 +114,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             cfg.objective = args.objective;
             cfg.joint_rotations = args.joint_rotations;
             cfg.sensor_skip = args.sensor_skip;
+            cfg.limb_fit_skip = args.limb_fit_skip;
             let mut sampling = crate::poser::sampler::SampleSettings::default();
             if cfg.regression_step().is_some() {
                 // every step of a chain would give the regressor's same answer

@@ -5,10 +5,15 @@
 //! The hips are fixed in the root's frame; the shoulders and the head follow the spine's guess,
 //! so those terms are looser. The canonical frame leaves one turn about the pelvis–head axis to
 //! a limb sensor; this fit takes it from all four.
+//!
+//! A fitted layout also says which way the thighs and upper arms point: from the hip or shoulder
+//! to the knee or elbow its sensor implies. With the knee or elbow a hinge (`skeleton::HINGES`)
+//! the measured shank or forearm fixes the limb's twist about that bone, so the fit gives each
+//! limb's whole rotation ([`BodyFit::limbs`]), the rotations no sensor measures.
 
 use super::{HEAD, LEFT_WRIST, Layout};
 use crate::body::sensors::{NUM_SENSORS, ROOT_SENSOR, SENSOR_OFFSETS};
-use crate::body::skeleton::{Skeleton, joint};
+use crate::body::skeleton::{HINGES, HingeAxes, Skeleton, joint};
 use glam::{Mat3, Quat, Vec3};
 
 const RIGHT_WRIST: usize = 1;
@@ -30,13 +35,27 @@ const HEAD_WEIGHT: f32 = 0.5;
 /// Weight of the knees' residuals: their hips are fixed in the root's frame, exactly.
 const KNEE_WEIGHT: f32 = 4.0;
 
+/// A thigh or upper arm, in the order of `skeleton::HINGES`: the sphere its child joint (knee,
+/// elbow) lies on, and what turns it about its bone.
+struct Limb {
+    /// The knee or wrist sensor on the child bone.
+    sensor: usize,
+    /// The hip or shoulder, and the limb's length.
+    centre: Vec3,
+    radius: f32,
+    /// The hinge axis in the root's frame, where the measured child bone holds it.
+    hinge: Vec3,
+    /// The limb's rest bone, hinge axis and their cross product, as columns.
+    rest: Mat3,
+}
+
 /// Where one frame's sensors' joints should lie, in the root's frame relative to the pelvis
 /// sensor; made once a frame and fitted to each candidate layout.
 pub struct BodyFit {
     /// Sensor site minus its joint, `O_s·o_s`, per sensor.
     offset: [Vec3; NUM_SENSORS],
-    /// Knees and wrists: the centre and radius of the sphere their joint lies on.
-    sphere: [(usize, Vec3, f32); 4],
+    /// Knees and wrists: the limbs their joints hang from.
+    limbs: [Limb; 4],
     /// The head joint's guessed position.
     head: Vec3,
     /// Which residuals count (the sensor has an orientation).
@@ -73,23 +92,27 @@ impl BodyFit {
             spine3 + spine3_turn * (skel.bone(collar) + skel.bone(shoulder))
         };
         let hip = |j: usize| pelvis + skel.bone(j);
-        let length = |j: usize| skel.bone(j).length();
+        let centres = [
+            hip(joint::L_HIP),
+            hip(joint::R_HIP),
+            shoulder(joint::L_COLLAR, joint::L_SHOULDER),
+            shoulder(joint::R_COLLAR, joint::R_SHOULDER),
+        ];
+        let sensors = [LEFT_KNEE, RIGHT_KNEE, LEFT_WRIST, RIGHT_WRIST];
+        let limbs = std::array::from_fn(|k| {
+            let child = HINGES[k].1;
+            let axes = HingeAxes::new(skel.rest_joints(), HINGES[k]);
+            Limb {
+                sensor: sensors[k],
+                centre: centres[k],
+                radius: skel.bone(child).length(),
+                hinge: ori[sensors[k]] * axes.axis_in_child,
+                rest: frame(axes.bone, axes.axis),
+            }
+        });
         BodyFit {
             offset,
-            sphere: [
-                (LEFT_KNEE, hip(joint::L_HIP), length(joint::L_KNEE)),
-                (RIGHT_KNEE, hip(joint::R_HIP), length(joint::R_KNEE)),
-                (
-                    LEFT_WRIST,
-                    shoulder(joint::L_COLLAR, joint::L_SHOULDER),
-                    length(joint::L_ELBOW),
-                ),
-                (
-                    RIGHT_WRIST,
-                    shoulder(joint::R_COLLAR, joint::R_SHOULDER),
-                    length(joint::R_ELBOW),
-                ),
-            ],
+            limbs,
             head: spine[4],
             valid: *valid,
         }
@@ -98,10 +121,11 @@ impl BodyFit {
     /// Weighted residuals of the layout `x` turned by `r`.
     fn residuals(&self, x: &Layout, r: Quat) -> [f32; 7] {
         let mut out = [0.0f32; 7];
-        for (k, &(s, centre, radius)) in self.sphere.iter().enumerate() {
-            if self.valid[s] {
+        for (k, l) in self.limbs.iter().enumerate() {
+            if self.valid[l.sensor] {
                 let w = if k < 2 { KNEE_WEIGHT } else { 1.0 };
-                out[k] = w * ((r * x[s] - self.offset[s] - centre).length() - radius);
+                out[k] =
+                    w * ((r * x[l.sensor] - self.offset[l.sensor] - l.centre).length() - l.radius);
             }
         }
         if self.valid[HEAD] {
@@ -163,6 +187,30 @@ impl BodyFit {
         }
         (x.map(|p| r * p), cost)
     }
+
+    /// The thighs' and upper arms' rotations in the root's frame (root-relative rows, in the
+    /// order of `skeleton::HINGES`) that the `fitted` layout (from [`Self::turn`]) implies: each
+    /// bone points from its hip or shoulder to the knee or elbow its sensor puts there, turned
+    /// about it so the measured shank or forearm bends about the limb's hinge axis. `None` where
+    /// the sensor has no orientation or the bone lies along the hinge axis.
+    pub fn limbs(&self, fitted: &Layout) -> [Option<Mat3>; 4] {
+        self.limbs.each_ref().map(|l| {
+            if !self.valid[l.sensor] {
+                return None;
+            }
+            let bone = fitted[l.sensor] - self.offset[l.sensor] - l.centre;
+            // the bone as the hinge allows it: normal to the axis
+            let normal = bone - l.hinge * l.hinge.dot(bone);
+            (normal.length() > 0.1 * bone.length() && bone.length() > 1e-6)
+                .then(|| frame(normal.normalize(), l.hinge) * l.rest.transpose())
+        })
+    }
+}
+
+/// The right-handed frame whose columns are the unit `bone`, the unit `axis` normal to it and
+/// their cross product.
+fn frame(bone: Vec3, axis: Vec3) -> Mat3 {
+    Mat3::from_cols(bone, axis, bone.cross(axis))
 }
 
 #[cfg(test)]
@@ -207,5 +255,49 @@ mod tests {
             worst < 0.05,
             "{worst} m (cost {cost}): {fitted:?} vs {truth:?}"
         );
+    }
+
+    #[test]
+    fn the_fitted_layout_gives_the_limbs_whole_rotations_when_knees_and_elbows_only_bend() {
+        let skel = Skeleton::smpl_male();
+        let sites = SensorSites::from_offsets(skel);
+        let mut local = [Quat::IDENTITY; NUM_JOINTS];
+        local[0] = Quat::from_euler(glam::EulerRot::YXZ, -2.1, 0.1, 0.05);
+        // thighs and upper arms swung and twisted about their bones: what no sensor measures
+        let limbs = [
+            (-0.9, 0.2, 0.4),
+            (0.4, -0.1, -0.3),
+            (-0.3, 0.5, -0.9),
+            (0.6, 0.8, 0.7),
+        ];
+        let bends = [0.9, 0.3, 1.1, 0.6];
+        for (k, h) in HINGES.iter().enumerate() {
+            let (x, y, z) = limbs[k];
+            local[h.0] = Quat::from_euler(glam::EulerRot::XYZ, x, y, z);
+            local[h.1] = HingeAxes::new(skel.rest_joints(), *h).bent(bends[k]);
+        }
+        let pose = forward_kinematics(skel, &local, Vec3::new(0.0, 0.9, 0.0));
+        let p = sites.positions(&pose);
+        let root = pose.global_rot[0].inverse();
+        let ori = orientations(&pose).map(|q| Mat3::from_quat(root * q));
+        let d = std::array::from_fn(|i| std::array::from_fn(|j| p[i].distance(p[j])));
+        let canonical = canonicalize(&mds(&d));
+        let fit = BodyFit::new(&ori, &[true; NUM_SENSORS]);
+        let (fitted, _) = [canonical, crate::layout::mirror_z(&canonical)]
+            .map(|c| fit.turn(&c))
+            .into_iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap();
+        for (k, limb) in fit.limbs(&fitted).into_iter().enumerate() {
+            let j = HINGES[k].0;
+            let truth = root * pose.global_rot[j];
+            let got = Quat::from_mat3(&limb.expect("every sensor has an orientation"));
+            let deg = got.angle_between(truth).to_degrees();
+            assert!(deg < 5.0, "joint {j}: {deg}°");
+        }
+        // a limb whose sensor has no orientation has none
+        let mut valid = [true; NUM_SENSORS];
+        valid[LEFT_KNEE] = false;
+        assert!(BodyFit::new(&ori, &valid).limbs(&fitted)[0].is_none());
     }
 }

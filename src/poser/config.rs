@@ -4,8 +4,11 @@ use serde::{Deserialize, Serialize};
 
 /// Per-frame widths of the model's vectors (see `features`).
 pub const MOTION_DIM: usize = 151;
-pub const COND_DIM: usize = 154;
-pub const IMU_DIM: usize = 108;
+pub const COND_DIM: usize = 178;
+pub const IMU_DIM: usize = 132;
+/// What the condition was before x_imu gained the fitted limb rows: older models' input weights
+/// are this wide and load with zero columns for them.
+pub const COND_DIM_BEFORE_LIMBS: usize = 154;
 /// Width of the layout input: 12 points (layout and mirrored candidate) × 3.
 pub const LAYOUT_DIM: usize = 36;
 pub const BETA_DIM: usize = 10;
@@ -53,6 +56,12 @@ pub struct PoserConfig {
     /// by the body's fit (`layout::body_fit`), so it corrects a rotation instead of finding one.
     #[serde(default)]
     pub body_fit_layout: bool,
+    /// With the sensor skip: x̂₀'s rows of the thighs and upper arms are also a skip, the
+    /// rotations the body's fit of the layout implies (`layout::body_fit`, knees and elbows as
+    /// hinges) plus what the denoiser adds: the geometry the guidance finds by forward
+    /// kinematics, handed to the network as the sensors' bones are.
+    #[serde(default)]
+    pub limb_fit_skip: bool,
 }
 
 fn yes() -> bool {
@@ -113,6 +122,7 @@ impl PoserConfig {
             joint_rotations: JointRotations::Local,
             sensor_skip: false,
             body_fit_layout: false,
+            limb_fit_skip: false,
         }
     }
 

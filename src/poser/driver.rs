@@ -8,7 +8,7 @@
 //! The model was trained that way (see `train`), so continuity across windows comes from the
 //! network and not only from stitching.
 
-use super::config::{MOTION_DIM, PoserConfig};
+use super::config::{IMU_DIM, MOTION_DIM, PoserConfig};
 use super::contact_root::ContactRoot;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
@@ -76,7 +76,7 @@ impl X0Model for WindowModel<'_> {
     }
 }
 
-/// Per-frame network inputs of a frame sequence: x_imu (T·108), layout (T·36), layouts.
+/// Per-frame network inputs of a frame sequence: x_imu (T·132), layout (T·36), layouts.
 pub(super) struct Inputs {
     pub(super) x_imu: Vec<f32>,
     pub(super) layout: Vec<f32>,
@@ -92,14 +92,12 @@ pub(super) fn inputs(
     predicted: Option<&[f32; 15]>,
 ) -> Inputs {
     let mut out = Inputs {
-        x_imu: Vec::with_capacity(frames.len() * 108),
+        x_imu: Vec::with_capacity(frames.len() * IMU_DIM),
         layout: Vec::with_capacity(frames.len() * LAYOUT_DIM),
         pairs: Vec::with_capacity(frames.len()),
         imu_only: 0,
     };
     for f in frames {
-        out.x_imu
-            .extend_from_slice(&features::imu_features(f, cfg.use_uwb));
         let pair = if cfg.use_uwb {
             tracker.push(&f.dist, &f.uwb_valid, predicted).layouts
         } else {
@@ -108,10 +106,9 @@ pub(super) fn inputs(
         if f.valid_pairs() == 0 {
             out.imu_only += 1;
         }
-        out.layout.extend_from_slice(&features::layout_features(
-            pair.as_ref(),
-            cfg.body_fit_layout.then_some(f),
-        ));
+        let (x_imu, layout) = features::frame_inputs(f, pair.as_ref(), cfg);
+        out.x_imu.extend_from_slice(&x_imu);
+        out.layout.extend_from_slice(&layout);
         out.pairs.push(pair);
     }
     out
@@ -142,10 +139,10 @@ impl Poser {
         Device::Cpu
     }
 
-    /// Condition (T, 1, 154) for `t` frames of inputs.
+    /// Condition (T, 1, 178) for `t` frames of inputs.
     fn condition(&self, x_imu: &[f32], layout: &[f32], t: usize) -> Result<Tensor> {
         let dev = self.device();
-        let xi = Tensor::from_slice(x_imu, (t, 1, 108), &dev)?;
+        let xi = Tensor::from_slice(x_imu, (t, 1, IMU_DIM), &dev)?;
         let la = Tensor::from_slice(layout, (t, 1, LAYOUT_DIM), &dev)?;
         let be = Tensor::zeros((t, 1, BETA_DIM), DType::F32, &dev)?;
         self.net().condition(&xi, &la, &be, false)
@@ -477,12 +474,18 @@ impl<'a> SequencePoser<'a> {
     }
 }
 
-/// The Rotation Estimator's oriented layout P from a condition (T, 1, 154).
+/// The Rotation Estimator's oriented layout P from a condition (T, 1, 178).
 fn oriented_layouts(cond: &Tensor) -> Result<Vec<[Vec3; NUM_SENSORS]>> {
     let c = cond.flatten_to(1)?.to_vec2::<f32>()?;
     Ok(c.iter()
         .map(|row| {
-            std::array::from_fn(|s| Vec3::new(row[108 + s], row[108 + 12 + s], row[108 + 24 + s]))
+            std::array::from_fn(|s| {
+                Vec3::new(
+                    row[IMU_DIM + s],
+                    row[IMU_DIM + 12 + s],
+                    row[IMU_DIM + 24 + s],
+                )
+            })
         })
         .collect())
 }

@@ -1,21 +1,23 @@
 //! The model's per-frame vectors, in one place.
 //!
-//! * `x_imu` (108): root-relative accelerations (g, sensor-major xyz), root-relative orientations
-//!   (row-major 3×3 each; the root's is global) and the full 6×6 UWB matrix row-major (metres, zero
-//!   diagonal, zero where a pair is invalid).
+//! * `x_imu` (132): root-relative accelerations (g, sensor-major xyz), root-relative orientations
+//!   (row-major 3×3 each; the root's is global), the full 6×6 UWB matrix row-major (metres, zero
+//!   diagonal, zero where a pair is invalid) and, for a model with
+//!   [`PoserConfig::limb_fit_skip`], the thighs' and upper arms' root-relative rotations that the
+//!   body's fit of the layout implies (6D each, zero otherwise and where the fit has none).
 //! * layout (36): the resolved canonical MDS layout then its mirrored candidate, point-major.
 //! * motion x₀ (151): 24 joint rotations in 6D (joint 0 = global root orientation; the others
 //!   local or root-relative, the model's [`JointRotations`]), the root
 //!   translation (x, z relative to the window's anchor frame, y = height above the floor), and four
 //!   foot-contact values for joints 7, 10, 8, 11.
 
-use super::config::{COND_DIM, IMU_DIM, JointRotations, LAYOUT_DIM, MOTION_DIM};
+use super::config::{COND_DIM, IMU_DIM, JointRotations, LAYOUT_DIM, MOTION_DIM, PoserConfig};
 use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
-use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, PARENTS};
+use crate::body::skeleton::{CONTACT_JOINTS, HINGES, NUM_JOINTS, PARENTS};
 use crate::layout::body_fit::BodyFit;
-use crate::layout::{LayoutPair, mirror_z};
+use crate::layout::{Layout, LayoutPair, mirror_z};
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
 use glam::{Quat, Vec3};
@@ -25,6 +27,8 @@ pub const CONTACT: usize = 147;
 /// Where x_imu's orientations (six row-major 3×3) and its UWB matrix start.
 pub const ORIENTATION_OFFSET: usize = 18;
 pub const UWB_OFFSET: usize = 72;
+/// Where x_imu's fitted limb rows start: four 6D rows, the limbs of `skeleton::HINGES`.
+pub const LIMB_OFFSET: usize = 108;
 
 /// A foot joint is in contact when it moves less than this per frame (metres).
 pub const CONTACT_SPEED: f32 = 0.0125;
@@ -55,28 +59,58 @@ pub fn imu_features(f: &SensorFrame, use_uwb: bool) -> [f32; IMU_DIM] {
     x
 }
 
-/// The layout input from the canonical pair; with `body_fit`'s frame, both candidates turned into
-/// the root's frame by the body's fit first ([`PoserConfig::body_fit_layout`](super::PoserConfig)),
-/// the one the body fits better first: the reflection tracker only keeps the first frame's
-/// reflection, right or wrong (wrong in 55 % of the clean validation frames, and the fit's cost
-/// picks the right one in all of them: `cargo run --release --example body_fit`).
+/// One frame's x_imu and layout input for a model of `cfg`; `pair` is the reflection tracker's
+/// layouts of the frame (none without UWB).
+pub fn frame_inputs(
+    f: &SensorFrame,
+    pair: Option<&LayoutPair>,
+    cfg: &PoserConfig,
+) -> ([f32; IMU_DIM], [f32; LAYOUT_DIM]) {
+    let mut x_imu = imu_features(f, cfg.use_uwb);
+    // the limbs come from the layout, which the no-SPL ablation keeps from the network
+    let limbs = cfg.limb_fit_skip && cfg.use_spl;
+    let fit = pair.filter(|_| cfg.body_fit_layout || limbs).map(|p| {
+        let fit = BodyFit::new(&root_relative(f).ori, &f.imu_valid);
+        let candidates = fitted_pair(&fit, p);
+        (fit, candidates)
+    });
+    if let Some((fit, (best, _))) = fit.as_ref().filter(|_| limbs) {
+        for (k, limb) in fit.limbs(best).into_iter().enumerate() {
+            if let Some(m) = limb {
+                // 6D = the first two columns
+                x_imu[LIMB_OFFSET + 6 * k..][..3].copy_from_slice(&m.x_axis.to_array());
+                x_imu[LIMB_OFFSET + 6 * k + 3..][..3].copy_from_slice(&m.y_axis.to_array());
+            }
+        }
+    }
+    let layout = layout_features(
+        pair,
+        fit.filter(|_| cfg.body_fit_layout).map(|(_, c)| c).as_ref(),
+    );
+    (x_imu, layout)
+}
+
+/// Both reflections of `pair`'s layout (the mirrored candidate and its own mirror, the
+/// unresolved canonical layout: the resolved one is one of the two) turned into the root's frame
+/// by the body's `fit`, the one the body fits better first. The reflection tracker only keeps
+/// the first frame's reflection, right or wrong (wrong in 55 % of the clean validation frames,
+/// and the fit's cost picks the right one in all of them: `cargo run --release --example
+/// body_fit`).
+pub fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> (Layout, Layout) {
+    let (a, cost_a) = fit.turn(&mirror_z(&pair.mirrored));
+    let (b, cost_b) = fit.turn(&pair.mirrored);
+    if cost_b < cost_a { (b, a) } else { (a, b) }
+}
+
+/// The layout input: the canonical pair as the tracker resolved it, or its `fitted` candidates
+/// ([`PoserConfig::body_fit_layout`]).
 pub fn layout_features(
     layout: Option<&LayoutPair>,
-    body_fit: Option<&SensorFrame>,
+    fitted: Option<&(Layout, Layout)>,
 ) -> [f32; LAYOUT_DIM] {
     let mut x = [0.0f32; LAYOUT_DIM];
     if let Some(l) = layout {
-        let (resolved, mirrored) = match body_fit {
-            // both reflections: the mirrored candidate and its own mirror, the unresolved
-            // canonical layout (the resolved one is one of the two)
-            Some(f) => {
-                let fit = BodyFit::new(&root_relative(f).ori, &f.imu_valid);
-                let (a, cost_a) = fit.turn(&mirror_z(&l.mirrored));
-                let (b, cost_b) = fit.turn(&l.mirrored);
-                if cost_b < cost_a { (b, a) } else { (a, b) }
-            }
-            None => (l.resolved, l.mirrored),
-        };
+        let (resolved, mirrored) = fitted.copied().unwrap_or((l.resolved, l.mirrored));
         for p in 0..NUM_SENSORS {
             x[3 * p..3 * p + 3].copy_from_slice(&resolved[p].to_array());
             x[18 + 3 * p..18 + 3 * p + 3].copy_from_slice(&mirrored[p].to_array());
@@ -101,15 +135,24 @@ pub fn root_frame_sites(sites: &[Vec3; NUM_SENSORS], pose: &Pose) -> [f32; SITES
     x
 }
 
-/// What [`PoserConfig::sensor_skip`](super::PoserConfig) adds to x̂₀ from a condition row
-/// (its x_imu part): each sensor's measured orientation (root-relative; the root's global) as
-/// its bone's 6D row, zero where the sensor has no data and in every other channel.
+/// What [`PoserConfig::sensor_skip`] adds to x̂₀ from a condition row (its x_imu part): each
+/// sensor's measured orientation (root-relative; the root's global) as its bone's 6D row, and
+/// the fitted limb rows as the thighs' and upper arms' (zero unless the model has
+/// [`PoserConfig::limb_fit_skip`]); zero where the sensor has no data and in every other channel.
 pub fn add_measured_rows(cond: &[f32], x0: &mut [f32]) {
     for (s, &j) in SENSOR_JOINTS.iter().enumerate() {
         let m = &cond[ORIENTATION_OFFSET + 9 * s..][..9];
         // 6D = the first two columns of the row-major 3×3
         for (k, i) in [0, 3, 6, 1, 4, 7].into_iter().enumerate() {
             x0[6 * j + k] += m[i];
+        }
+    }
+    for (k, (j, ..)) in HINGES.iter().enumerate() {
+        for (x, c) in x0[6 * j..][..6]
+            .iter_mut()
+            .zip(&cond[LIMB_OFFSET + 6 * k..][..6])
+        {
+            *x += c;
         }
     }
 }
@@ -347,7 +390,11 @@ mod tests {
         for mirrored in [canonical, mirror_z(&canonical)] {
             for resolved in [mirrored, mirror_z(&mirrored)] {
                 let pair = LayoutPair { resolved, mirrored };
-                let x = layout_features(Some(&pair), Some(&f));
+                let cfg = PoserConfig {
+                    body_fit_layout: true,
+                    ..PoserConfig::tiny()
+                };
+                let (_, x) = frame_inputs(&f, Some(&pair), &cfg);
                 assert!(error(&x[..18]) < 0.05, "{}", error(&x[..18]));
                 assert!(error(&x[18..]) > 0.1, "{}", error(&x[18..]));
             }
@@ -361,5 +408,58 @@ mod tests {
             layout_features(Some(&pair), None)[..3],
             canonical[0].to_array()
         );
+    }
+
+    #[test]
+    fn with_the_limb_skip_the_thighs_and_upper_arms_rows_start_from_the_body_fit() {
+        use crate::body::fk::forward_kinematics;
+        use crate::body::sensors::{SensorSites, orientations, site_distances};
+        use crate::body::skeleton::{HingeAxes, Skeleton};
+        use crate::layout::LayoutTracker;
+        let skel = Skeleton::smpl_male();
+        let sites = SensorSites::from_offsets(skel);
+        let mut local = [Quat::IDENTITY; NUM_JOINTS];
+        local[0] = Quat::from_rotation_y(0.7);
+        for (k, h) in HINGES.iter().enumerate() {
+            local[h.0] = Quat::from_euler(glam::EulerRot::XYZ, -0.5, 0.3 * k as f32, 0.4);
+            local[h.1] = HingeAxes::new(skel.rest_joints(), *h).bent(0.8);
+        }
+        let pose = forward_kinematics(skel, &local, Vec3::new(0.0, 0.9, 0.0));
+        let mut f = SensorFrame::empty(0.0);
+        f.ori = orientations(&pose);
+        f.imu_valid = [true; NUM_SENSORS];
+        f.dist = site_distances(&sites.positions(&pose));
+        f.uwb_valid = [true; 15];
+        let pair = LayoutTracker::default()
+            .push(&f.dist, &f.uwb_valid, None)
+            .layouts;
+        let cfg = PoserConfig {
+            joint_rotations: JointRotations::RootRelative,
+            sensor_skip: true,
+            limb_fit_skip: true,
+            ..PoserConfig::tiny()
+        };
+        let (x_imu, _) = frame_inputs(&f, pair.as_ref(), &cfg);
+        let mut cond = [0.0f32; COND_DIM];
+        cond[..IMU_DIM].copy_from_slice(&x_imu);
+        let mut x0 = [0.0f32; MOTION_DIM];
+        add_measured_rows(&cond, &mut x0);
+        // a network that adds nothing poses the unmeasured limbs as the fit does
+        for (j, ..) in HINGES {
+            let truth = pose.global_rot[0].conjugate() * pose.global_rot[j];
+            let deg = angle_between(rot6d_to_quat(&x0[6 * j..6 * j + 6]), truth).to_degrees();
+            assert!(deg < 5.0, "joint {j}: {deg}°");
+        }
+        // without the setting, or without distances, the rows are not there
+        let plain = PoserConfig {
+            limb_fit_skip: false,
+            ..cfg.clone()
+        };
+        for x in [
+            frame_inputs(&f, pair.as_ref(), &plain).0,
+            frame_inputs(&f, None, &cfg).0,
+        ] {
+            assert!(x[LIMB_OFFSET..].iter().all(|v| *v == 0.0));
+        }
     }
 }

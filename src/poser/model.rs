@@ -1,7 +1,8 @@
 //! Model directories: `assets/models/<name>/model.safetensors` (weights by name) and
 //! `config.json` (sizes, sampling defaults, and how the model was trained).
 
-use super::config::PoserConfig;
+use super::config::{COND_DIM, COND_DIM_BEFORE_LIMBS, PoserConfig};
+use super::features::LIMB_OFFSET;
 use super::networks::PoserNet;
 use super::sampler::SampleSettings;
 use candle_core::{DType, Device, Tensor};
@@ -84,9 +85,7 @@ impl LoadedModel {
         let mut model = Self::init(&info.name, info.config.clone(), info.sampling.clone())?;
         model.info = info;
         let weights = dir.join("model.safetensors");
-        model
-            .varmap
-            .load(&weights)
+        load_weights(&model.varmap, &weights)
             .map_err(|e| err(&weights, format!("cannot load weights: {e}")))?;
         model.flush_subnormal_weights()?;
         model.dir = dir.to_owned();
@@ -127,6 +126,42 @@ impl LoadedModel {
     }
 }
 
+/// Sets every variable of `varmap` from the tensor of its name in the safetensors file `path`
+/// (older models' condition inputs widened: [`widened`]).
+fn load_weights(varmap: &VarMap, path: &Path) -> candle_core::Result<()> {
+    let mut saved = candle_core::safetensors::load(path, &Device::Cpu)?;
+    for (name, var) in varmap.data().lock().expect("not poisoned").iter() {
+        let t = saved
+            .remove(name)
+            .ok_or_else(|| candle_core::Error::Msg(format!("no tensor {name}")))?;
+        var.set(&widened(t, var.dims())?)
+            .map_err(|e| candle_core::Error::Msg(format!("{name}: {e}")))?;
+    }
+    Ok(())
+}
+
+/// A saved tensor `t` for a variable of shape `dims`: itself, or, for the condition's input
+/// layers of a model saved before x_imu gained the fitted limb rows ([`COND_DIM_BEFORE_LIMBS`]
+/// wide), with zero columns for those rows, so the model poses as it did (and its optimizer's
+/// moments resume).
+pub(crate) fn widened(t: Tensor, dims: &[usize]) -> candle_core::Result<Tensor> {
+    match (t.dims(), dims) {
+        (&[rows, COND_DIM_BEFORE_LIMBS], &[_, COND_DIM]) => Tensor::cat(
+            &[
+                &t.narrow(1, 0, LIMB_OFFSET)?,
+                &Tensor::zeros(
+                    (rows, COND_DIM - COND_DIM_BEFORE_LIMBS),
+                    t.dtype(),
+                    t.device(),
+                )?,
+                &t.narrow(1, LIMB_OFFSET, COND_DIM_BEFORE_LIMBS - LIMB_OFFSET)?,
+            ],
+            1,
+        ),
+        _ => Ok(t),
+    }
+}
+
 /// Writes `path` through a temporary file and a rename, so a run killed mid-write leaves the
 /// previous file intact.
 pub fn replace_file(
@@ -142,4 +177,72 @@ pub fn replace_file(
         return Err(err(path, e));
     }
     std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::poser::features::LIMB_OFFSET;
+
+    #[test]
+    fn a_model_saved_before_the_fitted_limb_rows_loads_with_zero_columns_for_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let model =
+            LoadedModel::init("old", PoserConfig::tiny(), SampleSettings::default()).unwrap();
+        model.save(dir.path()).unwrap();
+        // the weights as an older model has them: the condition's input layers without the
+        // limb columns
+        let limbs = COND_DIM - COND_DIM_BEFORE_LIMBS;
+        let path = dir.path().join("model.safetensors");
+        let mut old = candle_core::safetensors::load(&path, &Device::Cpu).unwrap();
+        let mut narrowed = 0;
+        for t in old.values_mut() {
+            if t.dims().len() == 2 && t.dim(1).unwrap() == COND_DIM {
+                let keep = [
+                    t.narrow(1, 0, LIMB_OFFSET).unwrap(),
+                    t.narrow(1, LIMB_OFFSET + limbs, COND_DIM - LIMB_OFFSET - limbs)
+                        .unwrap(),
+                ];
+                *t = Tensor::cat(&keep, 1).unwrap();
+                narrowed += 1;
+            }
+        }
+        assert_eq!(
+            narrowed, 2,
+            "the condition embedding and the estimator's first layer"
+        );
+        candle_core::safetensors::save(&old, &path).unwrap();
+        let loaded = LoadedModel::load(dir.path()).unwrap();
+        let before = model.varmap.data().lock().unwrap();
+        for (name, var) in loaded.varmap.data().lock().unwrap().iter() {
+            let want = before[name].as_tensor();
+            let got = var.as_tensor();
+            if got.dims().len() == 2 && got.dim(1).unwrap() == COND_DIM {
+                let zero = got.narrow(1, LIMB_OFFSET, limbs).unwrap();
+                assert_eq!(
+                    zero.abs()
+                        .unwrap()
+                        .sum_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap(),
+                    0.0
+                );
+                for (at, len) in [
+                    (0, LIMB_OFFSET),
+                    (LIMB_OFFSET + limbs, COND_DIM - LIMB_OFFSET - limbs),
+                ] {
+                    let d = (got.narrow(1, at, len).unwrap() - want.narrow(1, at, len).unwrap())
+                        .unwrap()
+                        .abs()
+                        .unwrap()
+                        .max_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap();
+                    assert_eq!(d, 0.0, "{name}");
+                }
+            }
+        }
+    }
 }

@@ -79,7 +79,7 @@ impl RotationEstimator {
         })
     }
 
-    /// `input`: (T, B, 154) = [x_imu | layout, mirror point-major | β] → (T, B, 24).
+    /// `input`: (T, B, 178) = [x_imu | layout, mirror point-major | β] → (T, B, 24).
     pub fn forward(&self, input: &Tensor, train: bool) -> Result<Tensor> {
         let mut x = self.linear1.apply(input, train)?.relu()?;
         if train && self.dropout > 0.0 {
@@ -135,7 +135,7 @@ pub struct Denoiser {
     /// answer.
     pub(super) regression_step: Option<u32>,
     /// [`PoserConfig::sensor_skip`]'s fixed map from a condition row to the measured rows it
-    /// adds to x̂₀ (154 × 151).
+    /// adds to x̂₀ (178 × 151).
     sensor_skip: Option<Tensor>,
 }
 
@@ -188,7 +188,7 @@ impl Denoiser {
         })
     }
 
-    /// What the sensor skip adds to x̂₀ for the condition `cond` (T, B, 154): its measured rows
+    /// What the sensor skip adds to x̂₀ for the condition `cond` (T, B, 178): its measured rows
     /// (T, B, 151); `None` without the skip.
     fn measured_rows(&self, cond: &Tensor) -> Result<Option<Tensor>> {
         self.sensor_skip
@@ -197,7 +197,7 @@ impl Denoiser {
             .transpose()
     }
 
-    /// The window's shared part of every sampling step ([`WindowPrefix`]): `cond` (T, B, 154),
+    /// The window's shared part of every sampling step ([`WindowPrefix`]): `cond` (T, B, 178),
     /// `history` (H, B, 151). Inference only.
     pub fn window_prefix(&self, cond: &Tensor, history: &Tensor) -> Result<WindowPrefix> {
         let first = &self.lstm.layers[0];
@@ -289,7 +289,7 @@ impl Denoiser {
         )
     }
 
-    /// `x_t` (T, B, 151), `cond` (T, B, 154), `history` (H, B, 151), `steps` (B,) u32 → x̂₀ (T, B, 151).
+    /// `x_t` (T, B, 151), `cond` (T, B, 178), `history` (H, B, 151), `steps` (B,) u32 → x̂₀ (T, B, 151).
     pub fn forward(
         &self,
         x_t: &Tensor,
@@ -327,10 +327,13 @@ fn with_rows(x0: Tensor, measured: Option<&Tensor>) -> Result<Tensor> {
     }
 }
 
-/// The sensor skip's map (154 × 151), or `None` without it; an error for local rotations,
+/// The sensor skip's map (178 × 151), or `None` without it; an error for local rotations,
 /// whose rows are not what the sensors measure.
 fn sensor_skip_map(cfg: &PoserConfig, dev: &Device) -> Result<Option<Tensor>> {
     if !cfg.sensor_skip {
+        if cfg.limb_fit_skip {
+            candle_core::bail!("limb_fit_skip needs sensor_skip");
+        }
         return Ok(None);
     }
     if cfg.joint_rotations != JointRotations::RootRelative {
@@ -363,7 +366,7 @@ impl PoserNet {
         })
     }
 
-    /// The 154-d condition `[x_imu | P, P̄ | β]` from `x_imu` (T, B, 108), the canonical layouts
+    /// The 178-d condition `[x_imu | P, P̄ | β]` from `x_imu` (T, B, 132), the canonical layouts
     /// (T, B, 36, point-major X then X̄) and β (T, B, 10). Without the Rotation Estimator the
     /// layouts enter as they are; without UWB or SPL the layout part is zero.
     pub fn condition(
@@ -424,9 +427,15 @@ mod tests {
 
     #[test]
     fn paper_preset_has_the_reference_parameter_count() {
-        assert_eq!(parameter_count(&PoserConfig::paper()).unwrap(), 11_436_207);
+        // the reference's, plus the input columns of x_imu's fitted limb rows (24) in the
+        // condition embedding (512) and the Rotation Estimator's first layer (512)
+        let limbs = COND_DIM - super::super::config::COND_DIM_BEFORE_LIMBS;
+        assert_eq!(
+            parameter_count(&PoserConfig::paper()).unwrap(),
+            11_436_207 + limbs * (512 + 512)
+        );
         let imu_only = PoserConfig::paper().with_ablation(Ablation::ImuOnly);
-        assert_eq!(parameter_count(&imu_only).unwrap(), 5_040_791);
+        assert_eq!(parameter_count(&imu_only).unwrap(), 5_040_791 + limbs * 512);
     }
 
     #[test]
@@ -525,9 +534,27 @@ mod tests {
         for (k, w) in want.iter().enumerate() {
             assert!((added[1][6 * 18 + k] - w).abs() < 1e-5);
         }
-        // the hips and the translation are the network's alone
-        assert!(added[1][6..18].iter().all(|v| v.abs() < 1e-6));
+        // the hips (1, 2) and the upper arms (16, 17) get x_imu's fitted limb rows (zero unless
+        // the model fits limbs); the spine and the translation are the network's alone
+        for (k, j) in [1, 2, 16, 17].into_iter().enumerate() {
+            for i in 0..6 {
+                assert!((added[1][6 * j + i] - cond[1][108 + 6 * k + i]).abs() < 1e-5);
+            }
+        }
+        assert!(added[1][18..24].iter().all(|v| v.abs() < 1e-6));
         assert!(added[1][144..].iter().all(|v| v.abs() < 1e-6));
+        // the limb skip is part of the sensor skip
+        assert!(
+            PoserNet::new(
+                VarBuilder::from_varmap(&vm, DType::F32, &dev),
+                &PoserConfig {
+                    sensor_skip: false,
+                    limb_fit_skip: true,
+                    ..cfg.clone()
+                }
+            )
+            .is_err()
+        );
         assert!(
             PoserNet::new(
                 VarBuilder::from_varmap(&vm, DType::F32, &dev),

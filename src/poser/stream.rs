@@ -165,7 +165,7 @@ pub struct FrameNet {
 
 /// One frame's condition, kept with its embedding for every diffusion step.
 pub struct FrameCondition {
-    /// `[x_imu | P, P̄ | β]` (154).
+    /// `[x_imu | P, P̄ | β]` (178).
     pub cond: Vec<f32>,
     embedded: Vec<f32>,
 }
@@ -212,7 +212,7 @@ impl FrameNet {
     }
 
     /// The condition of the next frame of a window (`PoserNet::condition`'s row for it), from
-    /// its IMU features (108) and canonical layouts (36), advancing the estimator's `state`.
+    /// its IMU features (132) and canonical layouts (36), advancing the estimator's `state`.
     pub fn condition(
         &self,
         x_imu: &[f32],
@@ -329,7 +329,7 @@ mod tests {
         PoserNet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &cfg)
     }
 
-    /// A window's inputs: x_imu (T, 1, 108), layouts (T, 1, 36).
+    /// A window's inputs: x_imu (T, 1, 132), layouts (T, 1, 36).
     fn inputs(t: usize) -> Result<(Tensor, Tensor)> {
         let dev = Device::Cpu;
         Ok((

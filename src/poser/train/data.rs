@@ -6,7 +6,7 @@ use crate::body::sensors::{ROOT_SENSOR, SensorSites};
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
-use crate::poser::config::{IMU_DIM, JointRotations, MOTION_DIM};
+use crate::poser::config::{IMU_DIM, JointRotations, MOTION_DIM, PoserConfig};
 use crate::poser::features::{self, SITES_DIM, encode_frame};
 use crate::poser::model::LoadedModel;
 use crate::poser::networks::LAYOUT_DIM;
@@ -67,8 +67,8 @@ pub struct WindowSource {
     window: usize,
     history: usize,
     diffusion_steps: usize,
-    use_uwb: bool,
-    body_fit_layout: bool,
+    /// The model's inputs' settings (UWB, the body fit), for `features::frame_inputs`.
+    config: PoserConfig,
     joint_rotations: JointRotations,
     clean_fraction: f64,
     uwb_outage_fraction: f64,
@@ -155,8 +155,7 @@ impl WindowSource {
             window: cfg.window,
             history: cfg.history,
             diffusion_steps: cfg.diffusion_steps,
-            use_uwb: cfg.use_uwb,
-            body_fit_layout: cfg.body_fit_layout,
+            config: cfg.clone(),
             joint_rotations: cfg.joint_rotations,
             clean_fraction: settings.clean_fraction,
             uwb_outage_fraction: settings.uwb_outage_fraction,
@@ -303,7 +302,7 @@ impl WindowSource {
         let contacts = features::contact_labels(poses);
         let mut tracker = LayoutTracker::default();
         for (n, f) in frames.iter().enumerate() {
-            let pair = if self.use_uwb {
+            let pair = if self.config.use_uwb {
                 tracker.push(&f.dist, &f.uwb_valid, None).layouts
             } else {
                 None
@@ -312,9 +311,8 @@ impl WindowSource {
                 continue;
             }
             let t = n - h;
-            let xi = features::imu_features(f, self.use_uwb);
+            let (xi, la) = features::frame_inputs(f, pair.as_ref(), &self.config);
             batch.x_imu[(t * b + item) * IMU_DIM..][..IMU_DIM].copy_from_slice(&xi);
-            let la = features::layout_features(pair.as_ref(), self.body_fit_layout.then_some(f));
             batch.layout[(t * b + item) * LAYOUT_DIM..][..LAYOUT_DIM].copy_from_slice(&la);
             let sites = features::root_frame_sites(&self.sites.positions(&poses[n]), &poses[n]);
             batch.sites[(t * b + item) * SITES_DIM..][..SITES_DIM].copy_from_slice(&sites);

@@ -1,6 +1,6 @@
 //! Adam with L2 weight decay and global gradient clipping, its state saved beside the checkpoint.
 
-use crate::poser::model::LoadedModel;
+use crate::poser::model::{LoadedModel, widened};
 use candle_core::{Device, Result, Tensor, Var};
 use std::collections::HashMap;
 
@@ -97,8 +97,8 @@ impl Adam {
             if let (Some(m), Some(v)) =
                 (map.get(&format!("m.{name}")), map.get(&format!("v.{name}")))
             {
-                self.m[i] = m.clone();
-                self.v[i] = v.clone();
+                self.m[i] = widened(m.clone(), self.m[i].dims())?;
+                self.v[i] = widened(v.clone(), self.v[i].dims())?;
             }
         }
         if let Some(s) = map.get("step") {
