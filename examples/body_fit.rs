@@ -35,7 +35,7 @@ fn main() -> anyhow::Result<()> {
             .sum::<f32>()
             / l.len() as f32
     };
-    let (mut tracked, mut fitted) = (Vec::new(), Vec::new());
+    let (mut tracked, mut fitted, mut costs) = (Vec::new(), Vec::new(), Vec::new());
     let (mut mirror_right, mut cost_right) = (0usize, 0usize);
     // what the fitted layout says of the unmeasured bones: the thighs (knee joint from the knee
     // sensor, hip fixed in the root's frame) and the upper arms (elbow from the wrist sensor,
@@ -72,6 +72,7 @@ fn main() -> anyhow::Result<()> {
             cost_right += ((cost_a <= cost_b) == (ea <= eb)) as usize;
             tracked.push(ea);
             let best = if cost_a <= cost_b { (a, ea) } else { (b, eb) };
+            costs.push(cost_a.min(cost_b));
             fitted.push(best.1);
             let joints = pose.joints.map(|j| to_root * (j - at[ROOT_SENSOR]));
             let joint_of = |s: usize| best.0[s] - ori[s] * SENSOR_OFFSETS[s];
@@ -96,6 +97,14 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let n = fitted.len().max(1) as f32;
+    costs.sort_by(f32::total_cmp);
+    let qc = |p: f32| costs[((costs.len() - 1) as f32 * p) as usize];
+    println!(
+        "fit cost m²: p10 {:.5} median {:.5} p90 {:.5}",
+        qc(0.1),
+        qc(0.5),
+        qc(0.9)
+    );
     let mean = |v: &[f32]| v.iter().sum::<f32>() / n;
     fitted.sort_by(f32::total_cmp);
     let q = |p: f32| fitted[((fitted.len() - 1) as f32 * p) as usize];

@@ -49,6 +49,19 @@ struct Limb {
     rest: Mat3,
 }
 
+/// The fit cost (m²) at which [`limb_trust`] halves. On every fourth validation clip (`cargo run
+/// --release --example body_fit [-- --uip]`) the better reflection's cost is 0.0014 / 0.0040 /
+/// 0.011 m² (p10 / median / p90) with clean sensors and 0.041 / 0.19 / 0.64 under `uip`, whose
+/// limbs are 28–40° off.
+pub const LIMB_TRUST_COST: f32 = 0.02;
+
+/// How much of the limbs a layout fitted at `cost` (m²) gives ([`BodyFit::limbs`]):
+/// `1 / (1 + (cost / c)²)`, c = [`LIMB_TRUST_COST`]: 0.96 at clean sensors' median cost, 0.01
+/// at `uip`'s.
+pub fn limb_trust(cost: f32) -> f32 {
+    1.0 / (1.0 + (cost / LIMB_TRUST_COST).powi(2))
+}
+
 /// Where one frame's sensors' joints should lie, in the root's frame relative to the pelvis
 /// sensor; made once a frame and fitted to each candidate layout.
 pub struct BodyFit {

@@ -4,7 +4,8 @@
 //!   (row-major 3×3 each; the root's is global), the full 6×6 UWB matrix row-major (metres, zero
 //!   diagonal, zero where a pair is invalid) and, for a model with
 //!   [`PoserConfig::limb_fit_skip`], the thighs' and upper arms' root-relative rotations that the
-//!   body's fit of the layout implies (6D each, zero otherwise and where the fit has none).
+//!   body's fit of the layout implies, scaled by how well the body fits the layout
+//!   (`body_fit::limb_trust`; 6D each, zero otherwise and where the fit has none).
 //! * layout (36): the resolved canonical MDS layout then its mirrored candidate, point-major.
 //! * motion x₀ (151): 24 joint rotations in 6D (joint 0 = global root orientation; the others
 //!   local or root-relative, the model's [`JointRotations`]), the root
@@ -16,7 +17,7 @@ use crate::body::fk::Pose;
 use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
 use crate::body::skeleton::{CONTACT_JOINTS, HINGES, NUM_JOINTS, PARENTS};
-use crate::layout::body_fit::BodyFit;
+use crate::layout::body_fit::{BodyFit, limb_trust};
 use crate::layout::{Layout, LayoutPair, mirror_z};
 use crate::signals::SensorFrame;
 use crate::signals::normalize::root_relative;
@@ -74,18 +75,23 @@ pub fn frame_inputs(
         let candidates = fitted_pair(&fit, p);
         (fit, candidates)
     });
-    if let Some((fit, (best, _))) = fit.as_ref().filter(|_| limbs) {
+    if let Some((fit, ((best, _), cost))) = fit.as_ref().filter(|_| limbs) {
+        // a layout the body does not fit (noisy ranges) hands over less of its limbs
+        let trust = limb_trust(*cost);
         for (k, limb) in fit.limbs(best).into_iter().enumerate() {
             if let Some(m) = limb {
                 // 6D = the first two columns
-                x_imu[LIMB_OFFSET + 6 * k..][..3].copy_from_slice(&m.x_axis.to_array());
-                x_imu[LIMB_OFFSET + 6 * k + 3..][..3].copy_from_slice(&m.y_axis.to_array());
+                x_imu[LIMB_OFFSET + 6 * k..][..3].copy_from_slice(&(m.x_axis * trust).to_array());
+                x_imu[LIMB_OFFSET + 6 * k + 3..][..3]
+                    .copy_from_slice(&(m.y_axis * trust).to_array());
             }
         }
     }
     let layout = layout_features(
         pair,
-        fit.filter(|_| cfg.body_fit_layout).map(|(_, c)| c).as_ref(),
+        fit.filter(|_| cfg.body_fit_layout)
+            .map(|(_, (c, _))| c)
+            .as_ref(),
     );
     (x_imu, layout)
 }
@@ -95,11 +101,15 @@ pub fn frame_inputs(
 /// by the body's `fit`, the one the body fits better first. The reflection tracker only keeps
 /// the first frame's reflection, right or wrong (wrong in 55 % of the clean validation frames,
 /// and the fit's cost picks the right one in all of them: `cargo run --release --example
-/// body_fit`).
-pub fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> (Layout, Layout) {
+/// body_fit`). With the better one's fit cost (m²).
+pub fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> ((Layout, Layout), f32) {
     let (a, cost_a) = fit.turn(&mirror_z(&pair.mirrored));
     let (b, cost_b) = fit.turn(&pair.mirrored);
-    if cost_b < cost_a { (b, a) } else { (a, b) }
+    if cost_b < cost_a {
+        ((b, a), cost_b)
+    } else {
+        ((a, b), cost_a)
+    }
 }
 
 /// The layout input: the canonical pair as the tracker resolved it, or its `fitted` candidates

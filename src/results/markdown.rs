@@ -88,10 +88,10 @@ fn intro(s: &mut String, r: &Results) {
                 JointRotations::Local => "local",
                 JointRotations::RootRelative => "root-relative",
             },
-            if m.config.sensor_skip {
-                " with the sensor skip"
-            } else {
-                ""
+            match (m.config.sensor_skip, m.config.limb_fit_skip) {
+                (true, true) => " with the sensor and limb-fit skips",
+                (true, false) => " with the sensor skip",
+                _ => "",
             },
             t.epochs,
             t.steps,
