@@ -57,7 +57,8 @@ pub(super) struct TrainArgs {
     #[arg(long)]
     pub(super) body_fit_layout: bool,
     /// With the sensor skip: the thighs and upper arms are predicted as corrections to the
-    /// rotations the body's fit of the layout implies (a new model).
+    /// rotations the body's fit of the layout implies (a new model, or a resumed one from here
+    /// on).
     #[arg(long)]
     pub(super) limb_fit_skip: bool,
     /// Weight of the joint-position loss (the mean distance in metres of the predicted joints
@@ -97,9 +98,6 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| "model".into());
-    if args.limb_fit_skip && args.resume.is_some() {
-        anyhow::bail!("--limb-fit-skip makes a new model: it cannot be given with --resume");
-    }
     let mut model = match &args.resume {
         Some(dir) => LoadedModel::load(dir)?,
         None => {
@@ -126,6 +124,13 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
     if args.body_fit_layout {
         model.info.config.body_fit_layout = true;
         model.net.config.body_fit_layout = true;
+    }
+    if args.limb_fit_skip {
+        // a resumed model's thigh and upper-arm rows become corrections from here on: its 6D
+        // rows and the fit's add up to about twice one rotation, which decodes as that
+        // rotation, so it starts near where it was
+        model.info.config.limb_fit_skip = true;
+        model.net.config.limb_fit_skip = true;
     }
     prepare_run_dir(&args.out, args.resume.as_deref())?;
     model.info.name = name;
