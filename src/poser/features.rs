@@ -102,7 +102,7 @@ pub fn frame_inputs(
 /// the first frame's reflection, right or wrong (wrong in 55 % of the clean validation frames,
 /// and the fit's cost picks the right one in all of them: `cargo run --release --example
 /// body_fit`). With the better one's fit cost (m²).
-pub fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> ((Layout, Layout), f32) {
+fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> ((Layout, Layout), f32) {
     let (a, cost_a) = fit.turn(&mirror_z(&pair.mirrored));
     let (b, cost_b) = fit.turn(&pair.mirrored);
     if cost_b < cost_a {
@@ -114,7 +114,7 @@ pub fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> ((Layout, Layout), f32) 
 
 /// The layout input: the canonical pair as the tracker resolved it, or its `fitted` candidates
 /// ([`PoserConfig::body_fit_layout`]).
-pub fn layout_features(
+fn layout_features(
     layout: Option<&LayoutPair>,
     fitted: Option<&(Layout, Layout)>,
 ) -> [f32; LAYOUT_DIM] {
