@@ -4,6 +4,7 @@
 //! the disk), so a process that dies leaves every flushed chunk readable (`mcap_read` reads it).
 
 use super::foxglove_geometry as geo;
+use super::latched::{Failure, Latched, checked};
 use super::proto;
 use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, Recording};
@@ -101,82 +102,8 @@ impl RecordingWriter<BufWriter<std::fs::File>> {
     }
 }
 
-type Failure = std::sync::Arc<std::sync::Mutex<Option<std::io::Error>>>;
-
-/// The file under the MCAP writer. mcap 0.25 loses its file when the write that starts a chunk
-/// fails, and its writer then panics when it is dropped (finishing a chunk it no longer has), so
-/// the first I/O error stops here instead: it is kept for [`RecordingWriter`] to return, and every
-/// later write and seek succeeds without touching the file. The file keeps what reached it
-/// before.
-struct Latched<W> {
-    inner: W,
-    failure: Failure,
-    failed: bool,
-    /// Where the writer believes it is, and the furthest it went, once failed.
-    pos: u64,
-    end: u64,
-}
-
-impl<W: Write + Seek> Latched<W> {
-    fn fail<T>(&mut self, e: std::io::Error, ok: T) -> std::io::Result<T> {
-        self.failed = true;
-        self.failure.lock().expect("not poisoned").get_or_insert(e);
-        Ok(ok)
-    }
-}
-
-impl<W: Write + Seek> Write for Latched<W> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        if !self.failed {
-            match self.inner.write(buf) {
-                Ok(n) => {
-                    self.pos += n as u64;
-                    self.end = self.end.max(self.pos);
-                    return Ok(n);
-                }
-                Err(e) => self.fail(e, ())?,
-            }
-        }
-        self.pos += buf.len() as u64;
-        self.end = self.end.max(self.pos);
-        Ok(buf.len())
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        match self.failed {
-            false => match self.inner.flush() {
-                Ok(()) => Ok(()),
-                Err(e) => self.fail(e, ()),
-            },
-            true => Ok(()),
-        }
-    }
-}
-
-impl<W: Write + Seek> Seek for Latched<W> {
-    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
-        if !self.failed {
-            match self.inner.seek(to) {
-                Ok(p) => {
-                    self.pos = p;
-                    self.end = self.end.max(p);
-                    return Ok(p);
-                }
-                Err(e) => self.fail(e, ())?,
-            }
-        }
-        let from = |base: u64, d: i64| base.saturating_add_signed(d);
-        self.pos = match to {
-            std::io::SeekFrom::Start(p) => p,
-            std::io::SeekFrom::Current(d) => from(self.pos, d),
-            std::io::SeekFrom::End(d) => from(self.end, d),
-        };
-        Ok(self.pos)
-    }
-}
-
 /// A write error, with its causes (a full disk shows as the OS error under the writer's own).
-fn io_err(e: impl std::error::Error) -> RecordError {
+pub(super) fn io_err(e: impl std::error::Error) -> RecordError {
     let mut msg = e.to_string();
     let mut cause = e.source();
     while let Some(c) = cause {
@@ -192,13 +119,7 @@ fn io_err(e: impl std::error::Error) -> RecordError {
 impl<W: Write + Seek> RecordingWriter<W> {
     pub fn new(out: W, metadata: &Metadata) -> Result<Self, RecordError> {
         let failure = Failure::default();
-        let out = Latched {
-            inner: out,
-            failure: failure.clone(),
-            failed: false,
-            pos: 0,
-            end: 0,
-        };
+        let out = Latched::new(out, failure.clone());
         let mut w = mcap::WriteOptions::new()
             .profile("ultrapose")
             .compression(Some(mcap::Compression::Zstd))
@@ -550,14 +471,6 @@ impl<W: Write + Seek> RecordingWriter<W> {
         out.flush().map_err(io_err)?;
         checked(&self.failure, ())?;
         Ok(out.inner)
-    }
-}
-
-/// `ok`, unless the file under the writer failed ([`Latched`]): then that error.
-fn checked<T>(failure: &Failure, ok: T) -> Result<T, RecordError> {
-    match failure.lock().expect("not poisoned").take() {
-        Some(e) => Err(io_err(e)),
-        None => Ok(ok),
     }
 }
 

@@ -5,6 +5,7 @@
 pub mod collector;
 pub mod foxglove_geometry;
 pub mod frame_stream;
+mod latched;
 pub mod mcap_io;
 pub mod mcap_read;
 pub mod proto;
