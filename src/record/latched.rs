@@ -85,11 +85,3 @@ impl<W: Write + Seek> Seek for Latched<W> {
         Ok(self.pos)
     }
 }
-
-/// `ok`, unless the file under the writer failed ([`Latched`]): then that error.
-pub(super) fn checked<T>(failure: &Failure, ok: T) -> Result<T, super::mcap_io::RecordError> {
-    match failure.lock().expect("not poisoned").take() {
-        Some(e) => Err(super::mcap_io::io_err(e)),
-        None => Ok(ok),
-    }
-}

@@ -4,7 +4,7 @@
 //! the disk), so a process that dies leaves every flushed chunk readable (`mcap_read` reads it).
 
 use super::foxglove_geometry as geo;
-use super::latched::{Failure, Latched, checked};
+use super::latched::{Failure, Latched};
 use super::proto;
 use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, Recording};
@@ -103,7 +103,7 @@ impl RecordingWriter<BufWriter<std::fs::File>> {
 }
 
 /// A write error, with its causes (a full disk shows as the OS error under the writer's own).
-pub(super) fn io_err(e: impl std::error::Error) -> RecordError {
+fn io_err(e: impl std::error::Error) -> RecordError {
     let mut msg = e.to_string();
     let mut cause = e.source();
     while let Some(c) = cause {
@@ -551,4 +551,12 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
     }
     w.finish().map_err(file)?;
     Ok(())
+}
+
+/// `ok`, unless the file under the writer failed ([`Latched`]): then that error.
+fn checked<T>(failure: &Failure, ok: T) -> Result<T, RecordError> {
+    match failure.lock().expect("not poisoned").take() {
+        Some(e) => Err(io_err(e)),
+        None => Ok(ok),
+    }
 }
