@@ -126,6 +126,10 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         model.net.config.body_fit_layout = true;
     }
     if args.limb_fit_skip {
+        anyhow::ensure!(
+            model.info.config.sensor_skip,
+            "--limb-fit-skip: the model has no sensor skip, which the limbs' rows are part of"
+        );
         // a resumed model's thigh and upper-arm rows become corrections from here on: its 6D
         // rows and the fit's add up to about twice one rotation, which decodes as that
         // rotation, so it starts near where it was

@@ -182,7 +182,6 @@ pub fn replace_file(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::poser::features::LIMB_OFFSET;
 
     #[test]
     fn a_model_saved_before_the_fitted_limb_rows_loads_with_zero_columns_for_them() {
@@ -193,19 +192,18 @@ mod tests {
         // the weights as an older model has them: the condition's input layers without the
         // limb columns
         let limbs = COND_DIM - COND_DIM_BEFORE_LIMBS;
+        let after = LIMB_OFFSET + limbs;
+        let conditioned = |t: &Tensor| t.dims().len() == 2 && t.dims()[1] == COND_DIM;
         let path = dir.path().join("model.safetensors");
         let mut old = candle_core::safetensors::load(&path, &Device::Cpu).unwrap();
         let mut narrowed = 0;
-        for t in old.values_mut() {
-            if t.dims().len() == 2 && t.dim(1).unwrap() == COND_DIM {
-                let keep = [
-                    t.narrow(1, 0, LIMB_OFFSET).unwrap(),
-                    t.narrow(1, LIMB_OFFSET + limbs, COND_DIM - LIMB_OFFSET - limbs)
-                        .unwrap(),
-                ];
-                *t = Tensor::cat(&keep, 1).unwrap();
-                narrowed += 1;
-            }
+        for t in old.values_mut().filter(|t| conditioned(t)) {
+            let keep = [
+                t.narrow(1, 0, LIMB_OFFSET),
+                t.narrow(1, after, COND_DIM - after),
+            ];
+            *t = Tensor::cat(&keep.map(Result::unwrap), 1).unwrap();
+            narrowed += 1;
         }
         assert_eq!(
             narrowed, 2,
@@ -213,34 +211,26 @@ mod tests {
         );
         candle_core::safetensors::save(&old, &path).unwrap();
         let loaded = LoadedModel::load(dir.path()).unwrap();
+        let max = |t: Tensor| {
+            t.abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
         let before = model.varmap.data().lock().unwrap();
         for (name, var) in loaded.varmap.data().lock().unwrap().iter() {
-            let want = before[name].as_tensor();
-            let got = var.as_tensor();
-            if got.dims().len() == 2 && got.dim(1).unwrap() == COND_DIM {
-                let zero = got.narrow(1, LIMB_OFFSET, limbs).unwrap();
+            let (got, want) = (var.as_tensor(), before[name].as_tensor());
+            if conditioned(got) {
                 assert_eq!(
-                    zero.abs()
-                        .unwrap()
-                        .sum_all()
-                        .unwrap()
-                        .to_scalar::<f32>()
-                        .unwrap(),
-                    0.0
+                    max(got.narrow(1, LIMB_OFFSET, limbs).unwrap()),
+                    0.0,
+                    "{name}"
                 );
-                for (at, len) in [
-                    (0, LIMB_OFFSET),
-                    (LIMB_OFFSET + limbs, COND_DIM - LIMB_OFFSET - limbs),
-                ] {
-                    let d = (got.narrow(1, at, len).unwrap() - want.narrow(1, at, len).unwrap())
-                        .unwrap()
-                        .abs()
-                        .unwrap()
-                        .max_all()
-                        .unwrap()
-                        .to_scalar::<f32>()
-                        .unwrap();
-                    assert_eq!(d, 0.0, "{name}");
+                for (at, len) in [(0, LIMB_OFFSET), (after, COND_DIM - after)] {
+                    let d = got.narrow(1, at, len).unwrap() - want.narrow(1, at, len).unwrap();
+                    assert_eq!(max(d.unwrap()), 0.0, "{name}");
                 }
             }
         }
