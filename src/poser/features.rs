@@ -368,25 +368,30 @@ mod tests {
         assert!(a[3 * 4 + 1] > 0.4, "{a:?}");
     }
 
+    /// A clean sensor frame of the body posed by `local` at standing height, and the pose.
+    fn sensed(local: &[Quat; NUM_JOINTS]) -> (Pose, SensorFrame) {
+        use crate::body::sensors::{SensorSites, orientations, site_distances};
+        let skel = crate::body::skeleton::Skeleton::smpl_male();
+        let pose = crate::body::fk::forward_kinematics(skel, local, Vec3::new(0.0, 0.9, 0.0));
+        let mut f = SensorFrame::empty(0.0);
+        f.ori = orientations(&pose);
+        f.imu_valid = [true; NUM_SENSORS];
+        f.dist = site_distances(&SensorSites::from_offsets(skel).positions(&pose));
+        f.uwb_valid = [true; 15];
+        (pose, f)
+    }
+
     #[test]
     fn with_the_body_fit_the_candidate_the_body_fits_comes_first() {
-        use crate::body::fk::forward_kinematics;
-        use crate::body::sensors::{SensorSites, orientations, site_distances};
-        use crate::body::skeleton::Skeleton;
+        use crate::body::sensors::SensorSites;
         use crate::layout::{canonicalize, mds, mirror_z};
-        let skel = Skeleton::smpl_male();
-        let sites = SensorSites::from_offsets(skel);
         let mut local = [Quat::IDENTITY; NUM_JOINTS];
         local[0] = Quat::from_rotation_y(2.2);
         local[1] = Quat::from_rotation_x(-1.0); // a knee raised in front
         local[17] = Quat::from_rotation_y(1.2); // the right arm forward
-        let pose = forward_kinematics(skel, &local, Vec3::new(0.0, 0.9, 0.0));
-        let at = sites.positions(&pose);
-        let mut f = SensorFrame::empty(0.0);
-        f.ori = orientations(&pose);
-        f.imu_valid = [true; NUM_SENSORS];
-        f.dist = site_distances(&at);
-        f.uwb_valid = [true; 15];
+        let (pose, f) = sensed(&local);
+        let at = SensorSites::from_offsets(crate::body::skeleton::Skeleton::smpl_male())
+            .positions(&pose);
         let d = f.distance_matrix();
         let right = root_frame_sites(&at, &pose);
         let error = |x: &[f32]| -> f32 {
@@ -422,24 +427,16 @@ mod tests {
 
     #[test]
     fn with_the_limb_skip_the_thighs_and_upper_arms_rows_start_from_the_body_fit() {
-        use crate::body::fk::forward_kinematics;
-        use crate::body::sensors::{SensorSites, orientations, site_distances};
         use crate::body::skeleton::{HingeAxes, Skeleton};
         use crate::layout::LayoutTracker;
         let skel = Skeleton::smpl_male();
-        let sites = SensorSites::from_offsets(skel);
         let mut local = [Quat::IDENTITY; NUM_JOINTS];
         local[0] = Quat::from_rotation_y(0.7);
         for (k, h) in HINGES.iter().enumerate() {
             local[h.0] = Quat::from_euler(glam::EulerRot::XYZ, -0.5, 0.3 * k as f32, 0.4);
             local[h.1] = HingeAxes::new(skel.rest_joints(), *h).bent(0.8);
         }
-        let pose = forward_kinematics(skel, &local, Vec3::new(0.0, 0.9, 0.0));
-        let mut f = SensorFrame::empty(0.0);
-        f.ori = orientations(&pose);
-        f.imu_valid = [true; NUM_SENSORS];
-        f.dist = site_distances(&sites.positions(&pose));
-        f.uwb_valid = [true; 15];
+        let (pose, f) = sensed(&local);
         let pair = LayoutTracker::default()
             .push(&f.dist, &f.uwb_valid, None)
             .layouts;

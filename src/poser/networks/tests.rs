@@ -52,20 +52,10 @@ fn ablations_change_only_the_layout_part_of_the_condition() -> Result<()> {
     let diff =
         |a: &Tensor, b: &Tensor| -> Result<f32> { (a - b)?.abs()?.max_all()?.to_scalar::<f32>() };
     assert_eq!(diff(&part(Ablation::NoRotationEstimator)?, &layout)?, 0.0);
-    assert_eq!(
-        part(Ablation::NoSpl)?
-            .abs()?
-            .max_all()?
-            .to_scalar::<f32>()?,
-        0.0
-    );
-    assert_eq!(
-        part(Ablation::ImuOnly)?
-            .abs()?
-            .max_all()?
-            .to_scalar::<f32>()?,
-        0.0
-    );
+    for no_layout in [Ablation::NoSpl, Ablation::ImuOnly] {
+        let max = part(no_layout)?.abs()?.max_all()?.to_scalar::<f32>()?;
+        assert_eq!(max, 0.0, "{no_layout:?}");
+    }
     assert!(diff(&part(Ablation::Full)?, &layout)? > 0.0);
     Ok(())
 }
