@@ -121,21 +121,16 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             LoadedModel::init(&name, cfg, sampling)?
         }
     };
-    if args.body_fit_layout {
-        model.info.config.body_fit_layout = true;
-        model.net.config.body_fit_layout = true;
-    }
-    if args.limb_fit_skip {
-        anyhow::ensure!(
-            model.info.config.sensor_skip,
-            "--limb-fit-skip: the model has no sensor skip, which the limbs' rows are part of"
-        );
-        // a resumed model's thigh and upper-arm rows become corrections from here on: its 6D
-        // rows and the fit's add up to about twice one rotation, which decodes as that
-        // rotation, so it starts near where it was
-        model.info.config.limb_fit_skip = true;
-        model.net.config.limb_fit_skip = true;
-    }
+    // the body-fit settings apply to a new model or to a resumed one from here on; a resumed
+    // model's thigh and upper-arm rows then become corrections: its 6D rows and the fit's add up
+    // to about twice one rotation, which decodes as that rotation, so it starts near where it was
+    anyhow::ensure!(
+        !args.limb_fit_skip || model.info.config.sensor_skip,
+        "--limb-fit-skip: the model has no sensor skip, which the limbs' rows are part of"
+    );
+    model.info.config.body_fit_layout |= args.body_fit_layout;
+    model.info.config.limb_fit_skip |= args.limb_fit_skip;
+    model.net.config = model.info.config.clone();
     prepare_run_dir(&args.out, args.resume.as_deref())?;
     model.info.name = name;
     model

@@ -35,18 +35,44 @@ const HEAD_WEIGHT: f32 = 0.5;
 /// Weight of the knees' residuals: their hips are fixed in the root's frame, exactly.
 const KNEE_WEIGHT: f32 = 4.0;
 
-/// A thigh or upper arm, in the order of `skeleton::HINGES`: the sphere its child joint (knee,
-/// elbow) lies on, and what turns it about its bone.
-struct Limb {
+/// A thigh or upper arm of the mean skeleton, in the order of `skeleton::HINGES`: what a frame's
+/// fit takes as given.
+struct RestLimb {
     /// The knee or wrist sensor on the child bone.
     sensor: usize,
-    /// The hip or shoulder, and the limb's length.
-    centre: Vec3,
+    /// The limb's length.
     radius: f32,
+    /// The limb's rest bone, hinge axis and their cross product, as columns.
+    frame: Mat3,
+    /// The hinge axis in the child's rest frame when the joint only bends.
+    axis_in_child: Vec3,
+}
+
+fn rest_limbs() -> &'static [RestLimb; 4] {
+    static LIMBS: std::sync::OnceLock<[RestLimb; 4]> = std::sync::OnceLock::new();
+    LIMBS.get_or_init(|| {
+        let skel = Skeleton::smpl_male();
+        let sensors = [LEFT_KNEE, RIGHT_KNEE, LEFT_WRIST, RIGHT_WRIST];
+        std::array::from_fn(|k| {
+            let axes = HingeAxes::new(skel.rest_joints(), HINGES[k]);
+            RestLimb {
+                sensor: sensors[k],
+                radius: skel.bone(HINGES[k].1).length(),
+                frame: frame(axes.bone, axes.axis),
+                axis_in_child: axes.axis_in_child,
+            }
+        })
+    })
+}
+
+/// A thigh or upper arm in one frame: the sphere its child joint (knee, elbow) lies on, and
+/// what turns it about its bone.
+struct Limb {
+    rest: &'static RestLimb,
+    /// The hip or shoulder.
+    centre: Vec3,
     /// The hinge axis in the root's frame, where the measured child bone holds it.
     hinge: Vec3,
-    /// The limb's rest bone, hinge axis and their cross product, as columns.
-    rest: Mat3,
 }
 
 /// The fit cost (m²) at which [`limb_trust`] halves. On every fourth validation clip (`cargo run
@@ -111,16 +137,12 @@ impl BodyFit {
             shoulder(joint::L_COLLAR, joint::L_SHOULDER),
             shoulder(joint::R_COLLAR, joint::R_SHOULDER),
         ];
-        let sensors = [LEFT_KNEE, RIGHT_KNEE, LEFT_WRIST, RIGHT_WRIST];
         let limbs = std::array::from_fn(|k| {
-            let child = HINGES[k].1;
-            let axes = HingeAxes::new(skel.rest_joints(), HINGES[k]);
+            let rest = &rest_limbs()[k];
             Limb {
-                sensor: sensors[k],
+                rest,
                 centre: centres[k],
-                radius: skel.bone(child).length(),
-                hinge: ori[sensors[k]] * axes.axis_in_child,
-                rest: frame(axes.bone, axes.axis),
+                hinge: ori[rest.sensor] * rest.axis_in_child,
             }
         });
         BodyFit {
@@ -135,10 +157,10 @@ impl BodyFit {
     fn residuals(&self, x: &Layout, r: Quat) -> [f32; 7] {
         let mut out = [0.0f32; 7];
         for (k, l) in self.limbs.iter().enumerate() {
-            if self.valid[l.sensor] {
+            let s = l.rest.sensor;
+            if self.valid[s] {
                 let w = if k < 2 { KNEE_WEIGHT } else { 1.0 };
-                out[k] =
-                    w * ((r * x[l.sensor] - self.offset[l.sensor] - l.centre).length() - l.radius);
+                out[k] = w * ((r * x[s] - self.offset[s] - l.centre).length() - l.rest.radius);
             }
         }
         if self.valid[HEAD] {
@@ -208,14 +230,15 @@ impl BodyFit {
     /// the sensor has no orientation or the bone lies along the hinge axis.
     pub fn limbs(&self, fitted: &Layout) -> [Option<Mat3>; 4] {
         self.limbs.each_ref().map(|l| {
-            if !self.valid[l.sensor] {
+            let s = l.rest.sensor;
+            if !self.valid[s] {
                 return None;
             }
-            let bone = fitted[l.sensor] - self.offset[l.sensor] - l.centre;
+            let bone = fitted[s] - self.offset[s] - l.centre;
             // the bone as the hinge allows it: normal to the axis
             let normal = bone - l.hinge * l.hinge.dot(bone);
             (normal.length() > 0.1 * bone.length() && bone.length() > 1e-6)
-                .then(|| frame(normal.normalize(), l.hinge) * l.rest.transpose())
+                .then(|| frame(normal.normalize(), l.hinge) * l.rest.frame.transpose())
         })
     }
 }

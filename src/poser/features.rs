@@ -14,13 +14,13 @@
 
 use super::config::{COND_DIM, IMU_DIM, JointRotations, LAYOUT_DIM, MOTION_DIM, PoserConfig};
 use crate::body::fk::Pose;
-use crate::body::rotation::{quat_to_6d, rot6d_to_quat};
+use crate::body::rotation::{mat3_to_6d, quat_to_6d, rot6d_to_quat};
 use crate::body::sensors::{NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
 use crate::body::skeleton::{CONTACT_JOINTS, HINGES, NUM_JOINTS, PARENTS};
 use crate::layout::body_fit::{BodyFit, limb_trust};
 use crate::layout::{Layout, LayoutPair, mirror_z};
 use crate::signals::SensorFrame;
-use crate::signals::normalize::root_relative;
+use crate::signals::normalize::{RootRelative, root_relative};
 use glam::{Quat, Vec3};
 
 pub const TRANSLATION: usize = 144;
@@ -34,9 +34,10 @@ pub const LIMB_OFFSET: usize = 108;
 /// A foot joint is in contact when it moves less than this per frame (metres).
 pub const CONTACT_SPEED: f32 = 0.0125;
 
-pub fn imu_features(f: &SensorFrame, use_uwb: bool) -> [f32; IMU_DIM] {
+/// x_imu of frame `f` but its fitted-limb block; `rel` is `f` relative to the root
+/// (`signals::normalize::root_relative`).
+pub fn imu_features(f: &SensorFrame, rel: &RootRelative, use_uwb: bool) -> [f32; IMU_DIM] {
     let mut x = [0.0f32; IMU_DIM];
-    let rel = root_relative(f);
     for s in 0..NUM_SENSORS {
         // a sensor without data contributes zeros, which training also shows the network
         if !f.imu_valid[s] {
@@ -67,11 +68,12 @@ pub fn frame_inputs(
     pair: Option<&LayoutPair>,
     cfg: &PoserConfig,
 ) -> ([f32; IMU_DIM], [f32; LAYOUT_DIM]) {
-    let mut x_imu = imu_features(f, cfg.use_uwb);
+    let rel = root_relative(f);
+    let mut x_imu = imu_features(f, &rel, cfg.use_uwb);
     // the limbs come from the layout, which the no-SPL ablation keeps from the network
     let limbs = cfg.limb_fit_skip && cfg.use_spl;
     let fit = pair.filter(|_| cfg.body_fit_layout || limbs).map(|p| {
-        let fit = BodyFit::new(&root_relative(f).ori, &f.imu_valid);
+        let fit = BodyFit::new(&rel.ori, &f.imu_valid);
         let candidates = fitted_pair(&fit, p);
         (fit, candidates)
     });
@@ -80,10 +82,8 @@ pub fn frame_inputs(
         let trust = limb_trust(*cost);
         for (k, limb) in fit.limbs(best).into_iter().enumerate() {
             if let Some(m) = limb {
-                // 6D = the first two columns
-                x_imu[LIMB_OFFSET + 6 * k..][..3].copy_from_slice(&(m.x_axis * trust).to_array());
-                x_imu[LIMB_OFFSET + 6 * k + 3..][..3]
-                    .copy_from_slice(&(m.y_axis * trust).to_array());
+                x_imu[LIMB_OFFSET + 6 * k..][..6]
+                    .copy_from_slice(&mat3_to_6d(m).map(|v| v * trust));
             }
         }
     }
@@ -325,7 +325,7 @@ mod tests {
         f.uwb_valid = [true; 15];
         f.dist = std::array::from_fn(|k| k as f32 * 0.1);
         f.uwb_valid[14] = false;
-        let x = imu_features(&f, true);
+        let x = imu_features(&f, &root_relative(&f), true);
         // (lw, rw) → 1 and 6, (head, root) → 29 and 34 (invalid here)
         assert_eq!(x[UWB_OFFSET + 1], 0.0);
         assert_eq!(x[UWB_OFFSET + 2], 0.1);
@@ -333,7 +333,7 @@ mod tests {
         assert_eq!(x[UWB_OFFSET + 29], 0.0);
         assert_eq!(x[18], 1.0, "identity orientation, row-major");
         assert!(
-            imu_features(&f, false)[UWB_OFFSET..]
+            imu_features(&f, &root_relative(&f), false)[UWB_OFFSET..]
                 .iter()
                 .all(|v| *v == 0.0)
         );

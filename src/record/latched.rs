@@ -29,59 +29,50 @@ impl<W: Write + Seek> Latched<W> {
         }
     }
 
-    fn fail<T>(&mut self, e: std::io::Error, ok: T) -> std::io::Result<T> {
-        self.failed = true;
-        self.failure.lock().expect("not poisoned").get_or_insert(e);
-        Ok(ok)
+    /// `op` on the file, or, once the file has failed (now or before), `None`: the first
+    /// error is kept for the recording's writer.
+    fn attempt<T>(&mut self, op: impl FnOnce(&mut W) -> std::io::Result<T>) -> Option<T> {
+        if self.failed {
+            return None;
+        }
+        op(&mut self.inner)
+            .map_err(|e| {
+                self.failed = true;
+                self.failure.lock().expect("not poisoned").get_or_insert(e);
+            })
+            .ok()
+    }
+
+    fn moved_to(&mut self, pos: u64) -> u64 {
+        self.pos = pos;
+        self.end = self.end.max(pos);
+        pos
     }
 }
 
 impl<W: Write + Seek> Write for Latched<W> {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        if !self.failed {
-            match self.inner.write(buf) {
-                Ok(n) => {
-                    self.pos += n as u64;
-                    self.end = self.end.max(self.pos);
-                    return Ok(n);
-                }
-                Err(e) => self.fail(e, ())?,
-            }
-        }
-        self.pos += buf.len() as u64;
-        self.end = self.end.max(self.pos);
-        Ok(buf.len())
+        let n = self.attempt(|w| w.write(buf)).unwrap_or(buf.len());
+        self.moved_to(self.pos + n as u64);
+        Ok(n)
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
-        match self.failed {
-            false => match self.inner.flush() {
-                Ok(()) => Ok(()),
-                Err(e) => self.fail(e, ()),
-            },
-            true => Ok(()),
-        }
+        self.attempt(|w| w.flush());
+        Ok(())
     }
 }
 
 impl<W: Write + Seek> Seek for Latched<W> {
     fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
-        if !self.failed {
-            match self.inner.seek(to) {
-                Ok(p) => {
-                    self.pos = p;
-                    self.end = self.end.max(p);
-                    return Ok(p);
-                }
-                Err(e) => self.fail(e, ())?,
+        let pos = self.attempt(|w| w.seek(to)).unwrap_or_else(|| {
+            let from = |base: u64, d: i64| base.saturating_add_signed(d);
+            match to {
+                std::io::SeekFrom::Start(p) => p,
+                std::io::SeekFrom::Current(d) => from(self.pos, d),
+                std::io::SeekFrom::End(d) => from(self.end, d),
             }
-        }
-        let from = |base: u64, d: i64| base.saturating_add_signed(d);
-        self.pos = match to {
-            std::io::SeekFrom::Start(p) => p,
-            std::io::SeekFrom::Current(d) => from(self.pos, d),
-            std::io::SeekFrom::End(d) => from(self.end, d),
-        };
-        Ok(self.pos)
+        });
+        Ok(self.moved_to(pos))
     }
 }

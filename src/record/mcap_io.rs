@@ -174,9 +174,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let skel = Skeleton::smpl_male().clone();
         let sites = SensorSites::from_offsets(&skel);
         let bones = std::array::from_fn(|j| skel.bone(j));
-        // the header's records sit in the writer's buffer: flush them so a file that cannot
-        // take them fails here
-        w.flush().map_err(io_err)?;
+        // a file that could not take the header's records fails here
         checked(&failure, ())?;
         Ok(RecordingWriter {
             w: Some(w),

@@ -6,7 +6,7 @@ use crate::body::sensors::{ROOT_SENSOR, SensorSites};
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
-use crate::poser::config::{IMU_DIM, JointRotations, MOTION_DIM, PoserConfig};
+use crate::poser::config::{IMU_DIM, MOTION_DIM, PoserConfig};
 use crate::poser::features::{self, SITES_DIM, encode_frame};
 use crate::poser::model::LoadedModel;
 use crate::poser::networks::LAYOUT_DIM;
@@ -64,12 +64,8 @@ pub struct WindowSource {
     cumulative: Vec<f64>,
     skel: Skeleton,
     sites: SensorSites,
-    window: usize,
-    history: usize,
-    diffusion_steps: usize,
-    /// The model's inputs' settings (UWB, the body fit), for `features::frame_inputs`.
+    /// The model's sizes and inputs' settings (window, history, UWB, the body fit).
     config: PoserConfig,
-    joint_rotations: JointRotations,
     clean_fraction: f64,
     uwb_outage_fraction: f64,
     missing_sensor_fraction: f64,
@@ -152,11 +148,7 @@ impl WindowSource {
             cumulative,
             skel,
             sites,
-            window: cfg.window,
-            history: cfg.history,
-            diffusion_steps: cfg.diffusion_steps,
             config: cfg.clone(),
-            joint_rotations: cfg.joint_rotations,
             clean_fraction: settings.clean_fraction,
             uwb_outage_fraction: settings.uwb_outage_fraction,
             missing_sensor_fraction: settings.missing_sensor_fraction,
@@ -177,14 +169,14 @@ impl WindowSource {
             .cumulative
             .partition_point(|&e| e <= k)
             .min(self.clips.len() - 1);
-        let need = self.history + self.window + 2 * ACC_MARGIN;
+        let need = self.config.history + self.config.window + 2 * ACC_MARGIN;
         (c, rng.random_range(0..=self.clips[c].len() - need))
     }
 
     /// Builds a batch of `b` windows; `augment = false` gives clean, unaugmented windows (for
     /// validation).
     pub fn batch(&self, b: usize, rng: &mut StdRng, augment: bool) -> Batch {
-        let (h, w) = (self.history, self.window);
+        let (h, w) = (self.config.history, self.config.window);
         let mut batch = Batch {
             b,
             x0: vec![0.0; w * b * MOTION_DIM],
@@ -202,7 +194,7 @@ impl WindowSource {
             self.fill_item(&mut batch, item, c, start, rng, augment);
             batch
                 .steps
-                .push(rng.random_range(0..self.diffusion_steps) as u32);
+                .push(rng.random_range(0..self.config.diffusion_steps) as u32);
         }
         batch
     }
@@ -238,7 +230,7 @@ impl WindowSource {
         rng: &mut StdRng,
         augment: bool,
     ) {
-        let (h, w, b) = (self.history, self.window, batch.b);
+        let (h, w, b) = (self.config.history, self.config.window, batch.b);
         let total = h + w;
         let span = start..start + total + 2 * ACC_MARGIN;
         let mut measured = self.measured[clip]
@@ -330,7 +322,7 @@ impl WindowSource {
                 m.root[n],
                 anchor,
                 contacts[n],
-                self.joint_rotations,
+                self.config.joint_rotations,
             );
             if n < h {
                 if autoregressive {
