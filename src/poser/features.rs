@@ -72,55 +72,48 @@ pub fn frame_inputs(
     let mut x_imu = imu_features(f, &rel, cfg.use_uwb);
     // the limbs come from the layout, which the no-SPL ablation keeps from the network
     let limbs = cfg.limb_fit_skip && cfg.use_spl;
-    let fit = pair.filter(|_| cfg.body_fit_layout || limbs).map(|p| {
+    let mut candidates = pair.map(|p| (p.resolved, p.mirrored));
+    if let Some(p) = pair.filter(|_| cfg.body_fit_layout || limbs) {
         let fit = BodyFit::new(&rel.ori, &f.imu_valid);
-        let candidates = fitted_pair(&fit, p);
-        (fit, candidates)
-    });
-    if let Some((fit, ((best, _), cost))) = fit.as_ref().filter(|_| limbs) {
-        // a layout the body does not fit (noisy ranges) hands over less of its limbs
-        let trust = limb_trust(*cost);
-        for (k, limb) in fit.limbs(best).into_iter().enumerate() {
-            if let Some(m) = limb {
-                x_imu[LIMB_OFFSET + 6 * k..][..6]
-                    .copy_from_slice(&mat3_to_6d(m).map(|v| v * trust));
+        let (better, other, cost) = fitted_pair(&fit, p);
+        if limbs {
+            // a layout the body does not fit (noisy ranges) hands over less of its limbs
+            let trust = limb_trust(cost);
+            for (k, limb) in fit.limbs(&better).into_iter().enumerate() {
+                if let Some(m) = limb {
+                    x_imu[LIMB_OFFSET + 6 * k..][..6]
+                        .copy_from_slice(&mat3_to_6d(m).map(|v| v * trust));
+                }
             }
         }
+        if cfg.body_fit_layout {
+            candidates = Some((better, other));
+        }
     }
-    let layout = layout_features(
-        pair,
-        fit.filter(|_| cfg.body_fit_layout)
-            .map(|(_, (c, _))| c)
-            .as_ref(),
-    );
-    (x_imu, layout)
+    (x_imu, layout_features(candidates))
 }
 
 /// Both reflections of `pair`'s layout (the mirrored candidate and its own mirror, the
 /// unresolved canonical layout: the resolved one is one of the two) turned into the root's frame
-/// by the body's `fit`, the one the body fits better first. The reflection tracker only keeps
-/// the first frame's reflection, right or wrong (wrong in 55 % of the clean validation frames,
-/// and the fit's cost picks the right one in all of them: `cargo run --release --example
-/// body_fit`). With the better one's fit cost (m²).
-fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> ((Layout, Layout), f32) {
+/// by the body's `fit`, the one the body fits better first, and its fit cost (m²). The
+/// reflection tracker only keeps the first frame's reflection, right or wrong (wrong in 55 % of
+/// the clean validation frames, and the fit's cost picks the right one in all of them: `cargo run
+/// --release --example body_fit`).
+fn fitted_pair(fit: &BodyFit, pair: &LayoutPair) -> (Layout, Layout, f32) {
     let (a, cost_a) = fit.turn(&mirror_z(&pair.mirrored));
     let (b, cost_b) = fit.turn(&pair.mirrored);
     if cost_b < cost_a {
-        ((b, a), cost_b)
+        (b, a, cost_b)
     } else {
-        ((a, b), cost_a)
+        (a, b, cost_a)
     }
 }
 
-/// The layout input: the canonical pair as the tracker resolved it, or its `fitted` candidates
-/// ([`PoserConfig::body_fit_layout`]).
-fn layout_features(
-    layout: Option<&LayoutPair>,
-    fitted: Option<&(Layout, Layout)>,
-) -> [f32; LAYOUT_DIM] {
+/// The layout input from a frame's two candidate layouts, the one taken for right first (zero
+/// without them).
+fn layout_features(candidates: Option<(Layout, Layout)>) -> [f32; LAYOUT_DIM] {
     let mut x = [0.0f32; LAYOUT_DIM];
-    if let Some(l) = layout {
-        let (resolved, mirrored) = fitted.copied().unwrap_or((l.resolved, l.mirrored));
+    if let Some((resolved, mirrored)) = candidates {
         for p in 0..NUM_SENSORS {
             x[3 * p..3 * p + 3].copy_from_slice(&resolved[p].to_array());
             x[18 + 3 * p..18 + 3 * p + 3].copy_from_slice(&mirrored[p].to_array());
@@ -420,7 +413,7 @@ mod tests {
             mirrored: mirror_z(&canonical),
         };
         assert_eq!(
-            layout_features(Some(&pair), None)[..3],
+            layout_features(Some((pair.resolved, pair.mirrored)))[..3],
             canonical[0].to_array()
         );
     }
