@@ -562,8 +562,7 @@ fn rerun_export(
         crate::record::rerun_log::Target::File(path.clone()),
     )?;
     logger.log_recording(&long)?;
-    logger.flush()?;
-    drop(logger);
+    logger.finish()?;
     let el = start.elapsed().as_secs_f64();
     push(
         &format!("Rerun export of a {minutes:.0}-minute recording"),

@@ -39,12 +39,50 @@ pub fn amass_npz(data: &[u8]) {
 
 /// A recording (`.mcap`).
 pub fn recording(data: &[u8]) {
-    let _ = crate::record::collector::read_recording_from(data, Path::new("fuzz.mcap"));
+    let _ = crate::record::collector::read_recording_from(
+        std::io::Cursor::new(data),
+        Path::new("fuzz.mcap"),
+    );
 }
 
 /// A live datagram.
 pub fn datagram(data: &[u8]) {
     let _ = crate::live::protocol::decode(data);
+}
+
+/// A sequence of datagrams with their arrival times through the live fuser: each record is an
+/// arrival step (`u32`, µs), a length (`u8`) and that many bytes of datagram. Whatever the times
+/// and contents, the fuser makes no more frames than the time that passed can hold (plus what a
+/// sender's clock may run ahead: half a second a packet at most) and nothing non-finite.
+pub fn fuser(data: &[u8]) {
+    use crate::live::fuser::{Fuser, FuserConfig, SLOT_NS};
+    let mut fuser = Fuser::new(FuserConfig::default());
+    let (mut rest, mut at, mut packets, mut frames) = (data, 1_000_000_000u64, 0u64, Vec::new());
+    while rest.len() >= 5 {
+        let step = u32::from_le_bytes(rest[..4].try_into().expect("4 bytes")) as u64;
+        let len = (rest[4] as usize).min(rest.len() - 5);
+        let datagram = &rest[5..5 + len];
+        rest = &rest[5 + len..];
+        at += step * 1_000;
+        if let Ok(p) = crate::live::protocol::decode(datagram) {
+            packets += 1;
+            fuser.push(&p, at);
+            frames.extend(fuser.ready());
+        }
+    }
+    frames.extend(fuser.finish());
+    let span_slots = (at - 1_000_000_000) / SLOT_NS;
+    assert!(
+        frames.len() as u64 <= span_slots + 31 * packets + 1,
+        "{} frames from {packets} packets over {span_slots} slots",
+        frames.len()
+    );
+    for f in &frames {
+        assert!(
+            f.frame.ori.iter().all(|q| q.is_finite()) && f.frame.acc.iter().all(|a| a.is_finite())
+        );
+        assert!(f.frame.dist.iter().all(|d| d.is_finite()));
+    }
 }
 
 /// An Xsens DOT relay datagram.
@@ -105,12 +143,13 @@ pub fn xsens_mtw_txt(data: &[u8]) {
     sensor_file(data, crate::record::sensor_files::xsens_mtw::parse);
 }
 
-pub const TARGETS: [(&str, fn(&[u8])); 10] = [
+pub const TARGETS: [(&str, fn(&[u8])); 11] = [
     ("bvh", bvh),
     ("asf_amc", asf_amc),
     ("amass_npz", amass_npz),
     ("recording", recording),
     ("datagram", datagram),
+    ("fuser", fuser),
     ("xsens_relay", xsens_relay),
     ("dw3000_line", dw3000_line),
     ("research_pickle", research_pickle),

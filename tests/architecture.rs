@@ -10,6 +10,8 @@ const LEVELS: &[(&str, usize)] = &[
     ("assets", 0),
     ("provenance", 0),
     ("body", 0),
+    ("bounded", 0),
+    ("staged", 0),
     ("motion_io", 1),
     ("signals", 2),
     ("layout", 3),

@@ -84,6 +84,7 @@ fn a_stretch_without_any_uwb_falls_back_to_the_imus_and_says_so() {
 fn imu(seq: u32, t: u64, sensors: std::ops::Range<u8>) -> Packet {
     Packet {
         device: 1,
+        epoch: 0,
         sequence: seq,
         capture_ns: t,
         payload: Payload::Imu {
@@ -130,13 +131,17 @@ fn a_sensor_that_goes_silent_is_marked_and_the_rest_keeps_flowing() {
     assert!(out[100].gap.is_none(), "one silent sensor is not a gap");
 }
 
+/// A sender's clock that steps (a reboot to zero, a leap a year ahead) is re-anchored on once no
+/// packet on the old clock has come for a quarter second; until then its packets are off the
+/// clock. Frames follow receive time: no step makes more of them than the time that passed.
 #[test]
 fn clocks_that_jump_are_counted_and_never_flood_the_stream() {
     let mut f = Fuser::new(FuserConfig::default());
     let mut out = Vec::new();
     let mut seq = 0u32;
+    // received at 60 Hz on the receiver's clock, whatever the capture times say
     let mut send = |f: &mut Fuser, out: &mut Vec<_>, t: u64| {
-        f.push(&imu(seq, t, 0..6), 0);
+        f.push(&imu(seq, t, 0..6), 5_000_000_000 + seq as u64 * SLOT_NS);
         seq += 1;
         out.extend(f.ready());
     };
@@ -150,18 +155,22 @@ fn clocks_that_jump_are_counted_and_never_flood_the_stream() {
     }
     assert!(f.devices[&1].late >= 4, "{:?}", f.devices[&1]);
     // the sender's clock resets to zero (a reboot), later it leaps a year ahead
-    for k in 0..30u64 {
+    for k in 0..60u64 {
         send(&mut f, &mut out, k * SLOT_NS);
     }
-    for k in 0..30u64 {
+    for k in 0..60u64 {
         send(&mut f, &mut out, 365 * 86_400 * 1_000_000_000 + k * SLOT_NS);
     }
     out.extend(f.finish());
-    assert_eq!(f.devices[&1].clock_jumps, 2);
-    assert!(out.len() < 200, "no flood of empty frames: {}", out.len());
+    let d = &f.devices[&1];
+    assert_eq!(d.clock_jumps, 2, "{d:?}");
+    // each step waits out a quarter second (15 packets) before the new clock is taken; those
+    // packets arrived: not lost
+    assert_eq!((d.off_clock, d.lost), (2 * 15, 0), "{d:?}");
+    assert!(out.len() <= 245, "no flood of empty frames: {}", out.len());
     assert!(
         out.windows(2).all(|w| w[1].index == w[0].index + 1),
         "frame numbers only grow"
     );
-    assert!(out.iter().filter(|o| o.gap.is_none()).count() >= 110);
+    assert!(out.iter().filter(|o| o.gap.is_none()).count() >= 140);
 }

@@ -67,9 +67,12 @@ fn fuzzer_findings_stay_fixed() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fuzz");
     // an MCAP header whose string length claims 4 GB (the reader used to reserve it)
     let data = std::fs::read(dir.join("recording-oom-string-length.mcap")).unwrap();
-    let err = ultrapose::record::collector::read_recording_from(&data[..], Path::new("x.mcap"))
-        .unwrap_err()
-        .to_string();
+    let err = ultrapose::record::collector::read_recording_from(
+        std::io::Cursor::new(&data[..]),
+        Path::new("x.mcap"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.starts_with("x.mcap: not a readable recording"), "{err}");
     // a DW3000 line that is only its prefix (used to index past the fields)
     ultrapose::fuzz_targets::dw3000_line(b"Interval:");

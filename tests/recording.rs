@@ -340,15 +340,24 @@ fn a_damaged_chunk_loses_only_its_own_messages_and_says_which() {
                 .contains(&format!("{k} damaged chunk"))
         );
     }
-    // a damaged first chunk takes the channel definitions with it: what follows is counted
+    // a damaged first chunk takes the channel definitions with it: the summary section's
+    // copies read what follows
     let mut damaged = bytes.clone();
     common::damage_chunk(&mut damaged, all[0]);
     let bad = dir.path().join("first.mcap");
     std::fs::write(&bad, &damaged).unwrap();
-    match ultrapose::record::mcap_read::for_each_message(&bad, |_, _, _, _| Ok(()), |_| {}) {
-        Ok(report) => assert!(report.orphaned_messages > 0 && report.lost.len() == 1),
-        Err(e) => assert!(!e.to_string().contains('\n')),
-    }
+    let (read, report) = messages(&bad);
+    assert_eq!((report.orphaned_messages, report.lost.len()), (0, 1));
+    let first_chunk = original
+        .iter()
+        .filter(|m| (all[0].2..=all[0].3).contains(&m.1))
+        .count();
+    assert!(
+        read.len() >= original.len() - first_chunk,
+        "{} of {}",
+        read.len(),
+        original.len()
+    );
 }
 
 /// A file that holds at most `limit` bytes, as a full disk or a process's file size limit does:

@@ -84,7 +84,7 @@ impl UltraposeApp {
             )
             .and_then(|r| {
                 r.log_recording(&rec)?;
-                r.flush()
+                r.finish()
             })
             .map_err(|e| format!("{e:#}"));
             Outcome::Written { path, result }

@@ -161,8 +161,9 @@ pub fn render_recording(
 /// The MP4 file: one H.264 track whose decoder configuration (SPS, PPS) comes from the first
 /// frame, each frame one sample of 1/fps.
 struct Mp4Out {
-    writer: Option<mp4::Mp4Writer<std::io::BufWriter<std::fs::File>>>,
-    file: Option<std::io::BufWriter<std::fs::File>>,
+    writer: Option<mp4::Mp4Writer<crate::staged::StagedFile>>,
+    /// The MP4, renamed into place only when complete.
+    file: Option<crate::staged::StagedFile>,
     size: [u32; 2],
     fps: f32,
     samples: u64,
@@ -170,11 +171,11 @@ struct Mp4Out {
 
 impl Mp4Out {
     fn new(out: &Path, size: [u32; 2], fps: f32) -> anyhow::Result<Self> {
-        let file = std::fs::File::create(out)
+        let file = crate::staged::StagedFile::create(out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
         Ok(Mp4Out {
             writer: None,
-            file: Some(std::io::BufWriter::new(file)),
+            file: Some(file),
             size,
             fps,
             samples: 0,
@@ -220,7 +221,7 @@ impl Mp4Out {
         &mut self,
         sps: Vec<u8>,
         pps: Vec<u8>,
-    ) -> anyhow::Result<mp4::Mp4Writer<std::io::BufWriter<std::fs::File>>> {
+    ) -> anyhow::Result<mp4::Mp4Writer<crate::staged::StagedFile>> {
         let brand = |s: &str| s.parse::<mp4::FourCC>().expect("four letters");
         let config = mp4::Mp4Config {
             major_brand: brand("isom"),
@@ -249,8 +250,9 @@ impl Mp4Out {
             bail!("no frame was encoded");
         };
         w.write_end()?;
-        use std::io::Write;
-        w.into_writer().flush()?;
-        Ok(())
+        let file = w.into_writer();
+        let path = file.path().to_owned();
+        file.commit()
+            .with_context(|| format!("{}: cannot write", path.display()))
     }
 }

@@ -85,9 +85,7 @@ impl<R: Read + Seek> Npz<R> {
                         file: self.file.clone(),
                         name: name.to_owned(),
                     })?;
-            entry
-                .read_to_end(&mut bytes)
-                .map_err(|e| err(e.to_string()))?;
+            crate::bounded::read_capped(&mut entry, &mut bytes).map_err(|e| err(e.to_string()))?;
         }
         let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| err(e.to_string()))?;
         let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
@@ -204,18 +202,20 @@ fn npy_bytes<T: npyz::AutoSerialize + Copy>(
     Ok(bytes)
 }
 
-/// Writes arrays as an uncompressed-per-entry `.npz` (deflate), readable by `numpy.load`.
+/// Writes arrays as an uncompressed-per-entry `.npz` (deflate), readable by `numpy.load`; the
+/// file appears whole or not at all ([`crate::staged`]).
 pub fn write_npz(path: &Path, arrays: &[NpzArray]) -> Result<(), NpzError> {
     use std::io::Write;
     let err = |msg: String| NpzError::Archive {
         file: path.to_owned(),
         msg,
     };
-    let file = std::fs::File::create(path).map_err(|source| NpzError::Open {
+    let open = |source| NpzError::Open {
         file: path.to_owned(),
         source,
-    })?;
-    let mut zip = zip::ZipWriter::new(std::io::BufWriter::new(file));
+    };
+    let file = crate::staged::StagedFile::create(path).map_err(open)?;
+    let mut zip = zip::ZipWriter::new(file);
     let opts = zip::write::SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Deflated);
     for a in arrays {
@@ -230,6 +230,6 @@ pub fn write_npz(path: &Path, arrays: &[NpzArray]) -> Result<(), NpzError> {
             .map_err(|e| err(e.to_string()))?;
         zip.write_all(&bytes).map_err(|e| err(e.to_string()))?;
     }
-    zip.finish().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    let file = zip.finish().map_err(|e| err(e.to_string()))?;
+    file.commit().map_err(open)
 }

@@ -85,15 +85,21 @@ pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
         });
     let done = crate::live::file_import::assemble(&tracks, &sites, calibrate)?;
     let rec = &done.recording;
-    for (t, s) in tracks.iter().zip(&sites) {
+    for ((t, s), invalid) in tracks.iter().zip(&sites).zip(&done.invalid_samples) {
         if let Some(s) = s {
             println!(
-                "{:<5} {} ({}, {} Hz, {} samples)",
+                "{:<5} {} ({}, {} Hz, {} samples{})",
                 SENSOR_NAMES[*s],
                 t.name(),
                 t.format,
                 t.rate_hz,
-                t.samples.len()
+                t.samples.len(),
+                match invalid {
+                    0 => String::new(),
+                    n => format!(
+                        "; {n} not a rotation or an acceleration a worn IMU measures, taken as missing"
+                    ),
+                }
             );
         }
     }

@@ -5,9 +5,7 @@ use std::path::{Path, PathBuf};
 
 pub(super) fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
     let (rec, report) = crate::record::read_recording(file)?;
-    crate::poser::model::replace_file(out, |tmp| {
-        Ok(crate::record::mcap_io::write_recording(tmp, &rec)?)
-    })?;
+    crate::record::mcap_io::write_recording(out, &rec)?;
     let what = match (report.damage(), report.truncated) {
         (Some(d), _) => d,
         (None, true) => "the file was cut off; every complete chunk was kept".into(),

@@ -140,7 +140,13 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         100.0 * r.cpu_seconds / r.wall_seconds.max(1e-9),
         r.wall_seconds
     );
-    println!("sources taken: {}", r.sources.join(", "));
+    println!("{} datagrams taken from {}", r.taken, r.sources.join(", "));
+    if r.off_clock + r.invalid_samples > 0 {
+        println!(
+            "{} packets off the session's clock (refused), {} IMU samples not a rotation or an acceleration (taken as missing)",
+            r.off_clock, r.invalid_samples
+        );
+    }
     if r.refused > 0 {
         println!(
             "refused {} datagrams: {}",

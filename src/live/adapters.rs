@@ -79,6 +79,7 @@ pub fn xsens_relay(
         .collect();
     Ok(Packet {
         device,
+        epoch: 0,
         sequence,
         capture_ns: (t as f64 * 1e9) as u64,
         payload: Payload::Imu { flags: 0, samples },
@@ -137,6 +138,7 @@ pub fn dw3000_line(
     }
     Ok(Packet {
         device,
+        epoch: 0,
         sequence,
         capture_ns,
         payload: Payload::Uwb { samples },

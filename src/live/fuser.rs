@@ -3,6 +3,12 @@
 //! IMU capture time. A slot is finished once a packet captured at least `reorder` later has
 //! arrived (or the stream ends), so late and reordered packets still count.
 //!
+//! The session's clock maps receive time to capture time ([`SessionClock`]). A capture time far
+//! from it is refused and counted (`off_clock`), never fused: it cannot re-anchor the clock, nor
+//! finish slots the stream has not reached, so a single datagram cannot make frames the session
+//! cannot have. Only when no IMU packet on the clock has come for [`REANCHOR_AFTER_NS`] (the
+//! senders' clock stepped: a device reset) does the next IMU packet re-anchor it.
+//!
 //! * IMU: per sensor, interpolated between the samples around the slot (slerp / lerp) when both are
 //!   within `imu_gap`, held from the nearest one when only one is within `imu_hold`, otherwise
 //!   missing. A slot with no IMU data at all is a gap.
@@ -11,9 +17,12 @@
 //!
 //! Every sample says how it was made ([`FusedFrame::origins`]): measured (an IMU sample within
 //! [`MEASURED_WITHIN_NS`] of the slot, a UWB sample within its half-frame), interpolated, held
-//! or missing. The poser needs the filled-in values; the recording keeps which they are.
+//! or missing. The poser needs the filled-in values; the recording keeps which they are. A sample
+//! that is no rotation or acceleration after conversion (a zero quaternion, an overflowing
+//! acceleration) is missing and counted (`invalid_samples`), never fused.
 
 use super::adapters::normalize_acceleration;
+use super::clock::{REANCHOR_AFTER_NS, SessionClock};
 use super::protocol::{Packet, Payload};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, pair_index};
 use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
@@ -23,10 +32,6 @@ use std::collections::{BTreeMap, HashMap, VecDeque};
 pub const SLOT_NS: u64 = 1_000_000_000 / 60;
 /// An IMU sample this close to a slot's time is that slot's measurement (not interpolated).
 pub const MEASURED_WITHIN_NS: u64 = 1_000_000;
-
-/// A capture time this far from the stream's newest one is a clock discontinuity (a device reset,
-/// a clock step), not a late or early packet: the stream clock is re-anchored on it.
-pub const CLOCK_JUMP_NS: u64 = 2_000_000_000;
 
 #[derive(Clone, Copy, Debug)]
 pub struct FuserConfig {
@@ -81,6 +86,10 @@ pub struct StreamStats {
     pub clock_offset_ns: i64,
     pub battery_percent: Option<u8>,
     pub clock_jumps: u64,
+    /// Packets whose capture time lay off the session's clock: refused.
+    pub off_clock: u64,
+    /// IMU samples that were no rotation or acceleration after conversion: taken as missing.
+    pub invalid_samples: u64,
 }
 
 /// What has arrived of one IMU device's packets: every packet up to sequence `upto_seq` (the
@@ -124,8 +133,8 @@ impl Arrivals {
 #[derive(Default)]
 pub struct Fuser {
     pub config: FuserConfig,
-    /// Capture time of slot 0 (may lie before the epoch after a clock reset: signed).
-    t0: Option<i64>,
+    /// `None` until the first IMU packet.
+    clock: Option<SessionClock>,
     next_slot: u64,
     /// Newest capture time seen; `None` until the first packet.
     frontier: Option<u64>,
@@ -150,14 +159,66 @@ impl Fuser {
     }
 
     fn slot_time(&self, k: u64) -> u64 {
-        (self.t0.unwrap_or(0) + (k * SLOT_NS) as i64).max(0) as u64
+        let t0 = self.clock.map_or(0, |c| c.t0);
+        (t0 + (k * SLOT_NS) as i128).clamp(0, u64::MAX as i128) as u64
+    }
+
+    /// Whether `p` lies on the session's clock (anchoring it on the first IMU packet, and again
+    /// once IMU packets on it have stopped for [`REANCHOR_AFTER_NS`]).
+    fn clocked(&mut self, p: &Packet, receive_ns: u64) -> bool {
+        let imu = matches!(p.payload, Payload::Imu { .. });
+        // no sender's clock reads past 2116: such a time is made up
+        if p.capture_ns >= 1 << 62 {
+            return false;
+        }
+        let Some(clock) = &mut self.clock else {
+            if imu {
+                self.clock = Some(SessionClock::anchored(
+                    p.device,
+                    p.capture_ns,
+                    receive_ns,
+                    self.next_slot,
+                ));
+            }
+            return true;
+        };
+        if clock.on_clock(p.capture_ns, receive_ns) {
+            clock.observe(p.device, p.capture_ns, receive_ns);
+            if imu {
+                clock.last_on_clock = clock.last_on_clock.max(receive_ns);
+            }
+            return true;
+        }
+        if !imu || receive_ns.saturating_sub(clock.last_on_clock) <= REANCHOR_AFTER_NS {
+            return false;
+        }
+        // continue the slot count on the new clock; what was buffered belongs to the old one
+        *clock = SessionClock::anchored(p.device, p.capture_ns, receive_ns, self.next_slot);
+        if let Some(s) = self.devices.get_mut(&p.device) {
+            s.clock_jumps += 1;
+        }
+        self.frontier = None;
+        for q in &mut self.imu {
+            q.clear();
+        }
+        for m in &mut self.uwb {
+            m.clear();
+        }
+        self.imu_arrivals.clear();
+        true
+    }
+
+    /// The newest capture time taken, but never past the session's clock.
+    fn front(&self) -> Option<u64> {
+        let now = self.clock?.now(self.last_receive);
+        self.frontier
+            .map(|f| f.min(now.clamp(0, u64::MAX as i128) as u64))
     }
 
     pub fn push(&mut self, p: &Packet, receive_ns: u64) {
+        let clocked = self.clocked(p, receive_ns);
         let st = self.devices.entry(p.device).or_default();
         st.packets += 1;
-        st.last_receive_ns = receive_ns;
-        st.clock_offset_ns = receive_ns as i64 - p.capture_ns as i64;
         match self.last_seq.get(&p.device) {
             Some(&last) if p.sequence == last => st.duplicates += 1,
             Some(&last) if p.sequence > last => st.lost += (p.sequence - last - 1) as u64,
@@ -170,31 +231,18 @@ impl Fuser {
         }
         let seq = self.last_seq.entry(p.device).or_insert(p.sequence);
         *seq = (*seq).max(p.sequence);
-        self.last_receive = self.last_receive.max(receive_ns);
-        if self.t0.is_none() && matches!(p.payload, Payload::Imu { .. }) {
-            self.t0 = Some(p.capture_ns as i64);
-        }
-        if self.t0.is_none() {
+        // it arrived (so it is not lost), but its time is not the session's: not fused
+        if !clocked {
+            st.off_clock += 1;
             return;
         }
-        if let Some(front) = self.frontier
-            && p.capture_ns.abs_diff(front) > CLOCK_JUMP_NS
-        {
-            // continue the slot count on the new clock; what was buffered belongs to the old one
-            if let Some(s) = self.devices.get_mut(&p.device) {
-                s.clock_jumps += 1;
-            }
-            self.t0 = Some(p.capture_ns as i64 - (self.next_slot * SLOT_NS) as i64);
-            self.frontier = None;
-            for q in &mut self.imu {
-                q.clear();
-            }
-            for m in &mut self.uwb {
-                m.clear();
-            }
-            self.imu_arrivals.clear();
+        st.last_receive_ns = receive_ns;
+        st.clock_offset_ns = (receive_ns as i128 - p.capture_ns as i128) as i64;
+        self.last_receive = self.last_receive.max(receive_ns);
+        if self.clock.is_none() {
+            return;
         }
-        if p.capture_ns + self.config.imu_gap_ns < self.slot_time(self.next_slot) {
+        if p.capture_ns.saturating_add(self.config.imu_gap_ns) < self.slot_time(self.next_slot) {
             // too late for any unfinished slot
             if let Some(s) = self.devices.get_mut(&p.device) {
                 s.late += 1;
@@ -211,9 +259,10 @@ impl Fuser {
                 for s in samples {
                     let k = s.sensor as usize;
                     self.sensor_packets[k] += 1;
-                    if let Some(b) = s.battery_percent
-                        && let Some(st) = self.devices.get_mut(&p.device)
-                    {
+                    let Some(st) = self.devices.get_mut(&p.device) else {
+                        continue;
+                    };
+                    if let Some(b) = s.battery_percent {
                         st.battery_percent = Some(b);
                     }
                     let pt = ImuPoint {
@@ -221,6 +270,12 @@ impl Fuser {
                         ori: s.orientation.normalize(),
                         acc: normalize_acceleration(*flags, s.orientation, s.acceleration),
                     };
+                    if !crate::signals::is_rotation(pt.ori)
+                        || !crate::signals::is_acceleration(pt.acc)
+                    {
+                        st.invalid_samples += 1;
+                        continue;
+                    }
                     let q = &mut self.imu[k];
                     let at = q.partition_point(|x| x.t <= pt.t);
                     q.insert(at, pt);
@@ -318,15 +373,18 @@ impl Fuser {
     /// arrived (a sensor is late, a packet lost).
     pub fn ready(&mut self) -> Vec<FusedFrame> {
         let mut out = Vec::new();
-        let Some(front) = self.frontier else {
+        let Some(front) = self.front() else {
             return out;
         };
+        // a device silent for longer than a clock step holds no slot back
+        self.imu_arrivals
+            .retain(|_, a| a.upto_ns.saturating_add(REANCHOR_AFTER_NS) >= front);
         loop {
             let t = self.slot_time(self.next_slot);
             let complete = t <= front
                 && self.imu.iter().all(|q| q.back().is_some_and(|p| p.t >= t))
                 && self.imu_arrivals.values().all(|a| a.upto_ns >= t);
-            let timed_out = t + self.config.reorder_ns <= front;
+            let timed_out = t.saturating_add(self.config.reorder_ns) <= front;
             if !complete && !timed_out {
                 break;
             }
@@ -344,7 +402,7 @@ impl Fuser {
     /// Every slot up to the newest capture time (end of stream).
     pub fn finish(&mut self) -> Vec<FusedFrame> {
         let mut out = Vec::new();
-        let Some(front) = self.frontier else {
+        let Some(front) = self.front() else {
             return out;
         };
         while self.slot_time(self.next_slot) <= front {
@@ -356,127 +414,4 @@ impl Fuser {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::live::protocol::{ImuSample, UwbSample};
-
-    fn imu(seq: u32, t: u64, yaw: f32) -> Packet {
-        Packet {
-            device: 1,
-            sequence: seq,
-            capture_ns: t,
-            payload: Payload::Imu {
-                flags: 0,
-                samples: (0..6)
-                    .map(|s| ImuSample {
-                        sensor: s,
-                        status: 0,
-                        orientation: Quat::from_rotation_y(yaw),
-                        acceleration: Vec3::X * yaw,
-                        gyro: None,
-                        battery_percent: None,
-                    })
-                    .collect(),
-            },
-        }
-    }
-
-    fn uwb(seq: u32, t: u64, d: f32) -> Packet {
-        Packet {
-            device: 2,
-            sequence: seq,
-            capture_ns: t,
-            payload: Payload::Uwb {
-                samples: vec![UwbSample {
-                    a: 0,
-                    b: 1,
-                    quality: 0,
-                    valid: true,
-                    distance_m: d,
-                }],
-            },
-        }
-    }
-
-    #[test]
-    fn slots_interpolate_imu_hold_uwb_and_mark_gaps() {
-        let mut f = Fuser::new(FuserConfig::default());
-        let mut out = Vec::new();
-        // IMU at 60 Hz with frames 3..=8 and 12 lost; UWB at 20 Hz
-        for k in 0..30u64 {
-            let t = k * SLOT_NS;
-            if !(3..=8).contains(&k) && k != 12 {
-                f.push(&imu(k as u32, t, 0.01 * k as f32), t);
-            }
-            if k % 3 == 0 {
-                f.push(&uwb((k / 3) as u32, t, 0.5 + 0.01 * k as f32), t);
-            }
-            out.extend(f.ready());
-        }
-        out.extend(f.finish());
-        assert_eq!(out.len(), 30, "every slot is produced");
-        assert!(out.iter().enumerate().all(|(i, s)| s.index == i as u64));
-        // slot 3 is within 60 ms of both neighbours (frames 2 and 9 are 116 ms apart): held from 2
-        assert!(out[3].frame.imu_valid[0]);
-        assert!(
-            out[5].gap.is_some() && out[6].gap.is_some(),
-            "the middle of a 116 ms hole is a gap"
-        );
-        assert_eq!(f.devices[&1].lost, 7);
-        // UWB: slot 4 holds the sample of slot 3
-        assert!(out[4].frame.uwb_valid[0] && (out[4].frame.dist[0] - 0.53).abs() < 1e-6);
-        assert!(
-            !out[4].frame.uwb_valid[1],
-            "pairs never measured stay invalid"
-        );
-        // and each sample says how it was made
-        use SampleOrigin::*;
-        let imu: Vec<SampleOrigin> = out.iter().map(|s| s.origins.imu[0]).collect();
-        assert_eq!(&imu[..4], &[Measured, Measured, Measured, Held]);
-        assert_eq!((imu[5], imu[6], imu[9]), (Missing, Missing, Measured));
-        assert_eq!(
-            (imu[11], imu[12], imu[13]),
-            (Measured, Interpolated, Measured)
-        );
-        let uwb: Vec<SampleOrigin> = out[3..7].iter().map(|s| s.origins.uwb[0]).collect();
-        assert_eq!(uwb, [Measured, Held, Held, Measured]);
-        assert_eq!(out[4].origins.uwb[1], Missing);
-    }
-
-    #[test]
-    fn reordered_packets_still_count() {
-        let mut f = Fuser::new(FuserConfig::default());
-        let mut out = Vec::new();
-        let order = [0u64, 2, 1, 3, 5, 4, 6, 7, 8, 9];
-        for &k in &order {
-            f.push(&imu(k as u32, k * SLOT_NS, 0.1 * k as f32), k * SLOT_NS);
-            out.extend(f.ready());
-        }
-        out.extend(f.finish());
-        assert_eq!(out.len(), 10);
-        // slot 1 arrived after slot 2 but before slot 1 was finished: exact, not interpolated
-        assert!((out[1].frame.acc[0].x - 0.1).abs() < 1e-5);
-        assert_eq!(f.devices[&1].lost, 0);
-    }
-
-    #[test]
-    fn a_slot_is_ready_once_its_packets_are_in_unless_one_before_them_is_missing() {
-        let mut f = Fuser::new(FuserConfig::default());
-        let ready = |f: &mut Fuser, k: u64| {
-            f.push(&imu(k as u32, k * SLOT_NS, 0.1 * k as f32), k * SLOT_NS);
-            f.ready().iter().map(|s| s.index).collect::<Vec<_>>()
-        };
-        // in order: each slot as soon as its packet is in, without waiting out the reorder window
-        assert_eq!(ready(&mut f, 0), vec![0]);
-        assert_eq!(ready(&mut f, 1), vec![1]);
-        // packet 2 is late: slot 2 waits for it even though packet 3 covers it
-        assert_eq!(ready(&mut f, 3), Vec::<u64>::new());
-        assert_eq!(ready(&mut f, 2), vec![2, 3]);
-        // packet 5 is lost: slot 5 waits until a packet 25 ms past it, then the rest follow
-        assert_eq!(ready(&mut f, 4), vec![4]);
-        assert_eq!(ready(&mut f, 6), Vec::<u64>::new());
-        assert_eq!(ready(&mut f, 7), vec![5, 6, 7]);
-        assert_eq!(ready(&mut f, 8), vec![8]);
-        assert_eq!(f.devices[&1].lost, 1);
-    }
-}
+mod tests;

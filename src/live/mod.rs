@@ -1,6 +1,7 @@
-//! Live capture: the wire format, adapters for existing hardware streams, who may feed a session,
-//! the clocks, aligning packets onto the model clock, calibration, the receiver, the online session that poses and records, and the
-//! replay sender that makes the whole path testable without hardware.
+//! Live capture: the wire format, adapters for existing hardware streams, who may feed a session
+//! and the sequence windows that refuse replays, the clocks, aligning packets onto the model
+//! clock, calibration, the receiver, the online session that poses and records, and the replay
+//! sender that makes the whole path testable without hardware.
 
 pub mod adapters;
 pub mod admission;
@@ -13,4 +14,5 @@ mod receiver;
 pub mod recorder;
 pub mod refuse;
 pub mod replay;
+pub mod sequence;
 pub mod session;

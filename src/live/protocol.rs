@@ -1,14 +1,21 @@
-//! The ultrapose wire format (version 1), documented in `docs/live-protocol.md`: one datagram per
-//! IMU block or UWB block, little-endian, every length bounded. The same frames travel over TCP, a
-//! serial port or stdin with a `u16` length prefix ([`read_framed`]).
+//! The ultrapose wire format, documented in `docs/live-protocol.md`: one datagram per IMU block or
+//! UWB block, little-endian, every length bounded. Version 1 is unsigned (or signed without replay
+//! protection, still read); version 2 is always signed and carries the sender session's epoch, so
+//! a receiver can refuse a datagram it has taken before ([`super::sequence`]). The same frames
+//! travel over TCP, a serial port or stdin with a `u16` length prefix ([`read_framed`]).
 
 use glam::{Quat, Vec3};
 
 pub const MAGIC: [u8; 4] = *b"UPOS";
-pub const VERSION: u8 = 1;
+/// Unsigned datagrams (and the older, replayable signature).
+pub const VERSION_1: u8 = 1;
+/// Signed datagrams with the sender session's epoch (offset 24, `u64`).
+pub const VERSION_2: u8 = 2;
 pub const KIND_IMU: u8 = 1;
 pub const KIND_UWB: u8 = 2;
+/// Version 1's header; version 2 adds the epoch.
 pub const HEADER_LEN: usize = 24;
+pub const HEADER_LEN_V2: usize = 32;
 pub const MAX_DATAGRAM: usize = 512;
 /// Header flags (offset 22): the datagram ends in an HMAC-SHA256 tag ([`SessionKey`]).
 pub const SIGNED: u16 = 1;
@@ -57,6 +64,9 @@ pub enum Payload {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Packet {
     pub device: u16,
+    /// The sender session this packet belongs to (version 2; 0 in version 1, which has none):
+    /// it grows each time a sender starts, so its sequence numbers may start again.
+    pub epoch: u64,
     pub sequence: u32,
     pub capture_ns: u64,
     pub payload: Payload,
@@ -68,8 +78,10 @@ pub enum DecodeError {
     Short(usize),
     #[error("bad magic")]
     Magic,
-    #[error("version {0} (this build reads {VERSION})")]
+    #[error("version {0} (this build reads {VERSION_1} and {VERSION_2})")]
     Version(u8),
+    #[error("a version 2 datagram without a signature (version 2 is always signed)")]
+    Unsigned2,
     #[error("unknown block kind {0}")]
     Kind(u8),
     #[error("{kind} block with {count} entries (at most {max})")]
@@ -103,10 +115,15 @@ fn imu_entry_len(flags: u8) -> usize {
 
 const UWB_ENTRY_LEN: usize = 8;
 
+/// The unsigned (version 1) datagram of `p`; its epoch is not sent.
 pub fn encode(p: &Packet) -> Vec<u8> {
+    encode_version(p, VERSION_1)
+}
+
+fn encode_version(p: &Packet, version: u8) -> Vec<u8> {
     let mut out = Vec::with_capacity(128);
     out.extend_from_slice(&MAGIC);
-    out.push(VERSION);
+    out.push(version);
     let (kind, count, flags) = match &p.payload {
         Payload::Imu { flags, samples } => (KIND_IMU, samples.len(), *flags),
         Payload::Uwb { samples } => (KIND_UWB, samples.len(), 0),
@@ -118,6 +135,9 @@ pub fn encode(p: &Packet) -> Vec<u8> {
     out.push(count as u8);
     out.push(flags);
     out.extend_from_slice(&0u16.to_le_bytes());
+    if version == VERSION_2 {
+        out.extend_from_slice(&p.epoch.to_le_bytes());
+    }
     let f = |out: &mut Vec<u8>, v: f32| out.extend_from_slice(&v.to_le_bytes());
     match &p.payload {
         Payload::Imu { flags, samples } => {
@@ -157,7 +177,8 @@ pub fn encode(p: &Packet) -> Vec<u8> {
 
 /// A session's shared secret: senders sign each datagram with it ([`SessionKey::encode`]) and a
 /// session given it takes only datagrams whose tag it verifies. The tag is HMAC-SHA256 over the
-/// header (with [`SIGNED`] set) and the entries, appended after them.
+/// header (with [`SIGNED`] set, the epoch, sequence number and capture time in it) and the
+/// entries, appended after them.
 #[derive(Clone)]
 pub struct SessionKey(Vec<u8>);
 
@@ -189,10 +210,14 @@ impl SessionKey {
         hmac::Hmac::new_from_slice(&self.0).expect("HMAC takes keys of any length")
     }
 
-    /// The datagram of `p`, signed.
+    /// The datagram of `p`, signed (version 2, with `p.epoch`).
     pub fn encode(&self, p: &Packet) -> Vec<u8> {
+        self.sign(encode_version(p, VERSION_2))
+    }
+
+    /// `datagram` with its signature flag set and its tag appended.
+    pub(super) fn sign(&self, mut out: Vec<u8>) -> Vec<u8> {
         use hmac::Mac;
-        let mut out = encode(p);
         out[22..24].copy_from_slice(&SIGNED.to_le_bytes());
         let mut mac = self.mac();
         mac.update(&out);
@@ -203,7 +228,7 @@ impl SessionKey {
     /// Whether `datagram` is signed with this key (the tag compared in constant time).
     pub fn verify(&self, datagram: &[u8]) -> bool {
         use hmac::Mac;
-        if !is_signed(datagram) || datagram.len() < HEADER_LEN + TAG_LEN {
+        if !is_signed(datagram) || datagram.len() < header_len(datagram) + TAG_LEN {
             return false;
         }
         let (body, tag) = datagram.split_at(datagram.len() - TAG_LEN);
@@ -216,6 +241,19 @@ impl SessionKey {
 /// Whether the header says a tag follows (it is checked only by [`SessionKey::verify`]).
 pub fn is_signed(datagram: &[u8]) -> bool {
     datagram.len() >= HEADER_LEN && u16::from_le_bytes([datagram[22], datagram[23]]) & SIGNED != 0
+}
+
+/// The datagram's version byte (0 when it is too short to have one).
+pub fn version(datagram: &[u8]) -> u8 {
+    datagram.get(4).copied().unwrap_or(0)
+}
+
+fn header_len(datagram: &[u8]) -> usize {
+    if version(datagram) == VERSION_2 {
+        HEADER_LEN_V2
+    } else {
+        HEADER_LEN
+    }
 }
 
 fn f32_at(b: &[u8], at: usize) -> f32 {
@@ -231,12 +269,16 @@ pub fn decode(b: &[u8]) -> Result<Packet, DecodeError> {
     if b[0..4] != MAGIC {
         return Err(DecodeError::Magic);
     }
-    if b[4] != VERSION {
+    if b[4] != VERSION_1 && b[4] != VERSION_2 {
         return Err(DecodeError::Version(b[4]));
     }
+    if b[4] == VERSION_2 && !is_signed(b) {
+        return Err(DecodeError::Unsigned2);
+    }
+    let header = header_len(b);
     // a signed datagram's tag follows its entries
     let b = if is_signed(b) {
-        if b.len() < HEADER_LEN + TAG_LEN {
+        if b.len() < header + TAG_LEN {
             return Err(DecodeError::Short(b.len()));
         }
         &b[..b.len() - TAG_LEN]
@@ -249,7 +291,12 @@ pub fn decode(b: &[u8]) -> Result<Packet, DecodeError> {
     let capture_ns = u64::from_le_bytes(b[12..20].try_into().unwrap());
     let count = b[20] as usize;
     let flags = b[21];
-    let body = &b[HEADER_LEN..];
+    let epoch = if header == HEADER_LEN_V2 {
+        u64::from_le_bytes(b[24..32].try_into().unwrap())
+    } else {
+        0
+    };
+    let body = &b[header..];
     let payload = match kind {
         KIND_IMU => {
             if count > 6 {
@@ -263,7 +310,7 @@ pub fn decode(b: &[u8]) -> Result<Packet, DecodeError> {
             if body.len() != count * len {
                 return Err(DecodeError::Length {
                     got: b.len(),
-                    want: HEADER_LEN + count * len,
+                    want: header + count * len,
                 });
             }
             let mut samples = Vec::with_capacity(count);
@@ -295,48 +342,56 @@ pub fn decode(b: &[u8]) -> Result<Packet, DecodeError> {
             }
             Payload::Imu { flags, samples }
         }
-        KIND_UWB => {
-            if count > 15 {
-                return Err(DecodeError::Count {
-                    kind: "UWB",
-                    count,
-                    max: 15,
-                });
-            }
-            if body.len() != count * UWB_ENTRY_LEN {
-                return Err(DecodeError::Length {
-                    got: b.len(),
-                    want: HEADER_LEN + count * UWB_ENTRY_LEN,
-                });
-            }
-            let mut samples = Vec::with_capacity(count);
-            for k in 0..count {
-                let e = &body[k * UWB_ENTRY_LEN..(k + 1) * UWB_ENTRY_LEN];
-                if e[0] >= 6 || e[1] >= 6 || e[0] == e[1] {
-                    return Err(DecodeError::Index(k));
-                }
-                let d = f32_at(e, 4);
-                if !d.is_finite() {
-                    return Err(DecodeError::NotFinite(k));
-                }
-                samples.push(UwbSample {
-                    a: e[0],
-                    b: e[1],
-                    quality: e[2],
-                    valid: e[3] & 1 != 0,
-                    distance_m: d,
-                });
-            }
-            Payload::Uwb { samples }
-        }
+        KIND_UWB => Payload::Uwb {
+            samples: uwb_entries(body, count, header + count * UWB_ENTRY_LEN, b.len())?,
+        },
         other => return Err(DecodeError::Kind(other)),
     };
     Ok(Packet {
         device,
+        epoch,
         sequence,
         capture_ns,
         payload,
     })
+}
+
+/// A UWB block's `count` entries in `body` (the datagram, `got` bytes, should be `want`).
+fn uwb_entries(
+    body: &[u8],
+    count: usize,
+    want: usize,
+    got: usize,
+) -> Result<Vec<UwbSample>, DecodeError> {
+    if count > 15 {
+        return Err(DecodeError::Count {
+            kind: "UWB",
+            count,
+            max: 15,
+        });
+    }
+    if body.len() != count * UWB_ENTRY_LEN {
+        return Err(DecodeError::Length { got, want });
+    }
+    let mut samples = Vec::with_capacity(count);
+    for k in 0..count {
+        let e = &body[k * UWB_ENTRY_LEN..(k + 1) * UWB_ENTRY_LEN];
+        if e[0] >= 6 || e[1] >= 6 || e[0] == e[1] {
+            return Err(DecodeError::Index(k));
+        }
+        let d = f32_at(e, 4);
+        if !d.is_finite() {
+            return Err(DecodeError::NotFinite(k));
+        }
+        samples.push(UwbSample {
+            a: e[0],
+            b: e[1],
+            quality: e[2],
+            valid: e[3] & 1 != 0,
+            distance_m: d,
+        });
+    }
+    Ok(samples)
 }
 
 /// Reads one length-prefixed frame from a byte stream (TCP, serial, stdin). `Ok(None)` at a clean
@@ -376,6 +431,7 @@ mod tests {
     fn imu_packet() -> Packet {
         Packet {
             device: 7,
+            epoch: 0,
             sequence: 42,
             capture_ns: 1_234_567_890,
             payload: Payload::Imu {
@@ -400,6 +456,7 @@ mod tests {
         assert_eq!(decode(&encode(&p)).unwrap(), p);
         let u = Packet {
             device: 2,
+            epoch: 0,
             sequence: 9,
             capture_ns: 5,
             payload: Payload::Uwb {
@@ -429,6 +486,32 @@ mod tests {
         assert!(read_framed(&mut r, &mut buf).unwrap().is_some());
         assert_eq!(decode(&buf).unwrap(), u);
         assert!(read_framed(&mut r, &mut buf).unwrap().is_none());
+    }
+
+    #[test]
+    fn version_2_carries_the_epoch_under_the_signature() {
+        let key = SessionKey::new(b"sixteen byte key").unwrap();
+        let p = Packet {
+            epoch: 1_766_620_000_000_000_000,
+            ..imu_packet()
+        };
+        let signed = key.encode(&p);
+        assert_eq!(version(&signed), VERSION_2);
+        assert_eq!(signed.len(), HEADER_LEN_V2 + 6 * 43 + TAG_LEN);
+        assert!(key.verify(&signed));
+        assert_eq!(decode(&signed).unwrap(), p);
+        // the epoch, like the sequence number and the capture time, is under the tag
+        for at in [8, 12, 24] {
+            let mut b = signed.clone();
+            b[at] ^= 1;
+            assert!(!key.verify(&b), "byte {at} changed");
+        }
+        // version 2 is never unsigned
+        let mut unsigned = signed[..signed.len() - TAG_LEN].to_vec();
+        unsigned[22] = 0;
+        assert_eq!(decode(&unsigned), Err(DecodeError::Unsigned2));
+        // version 1 has no epoch
+        assert_eq!(decode(&encode(&p)).unwrap().epoch, 0);
     }
 
     #[test]

@@ -56,8 +56,9 @@ pub(super) fn spawn_receiver(
                     Ok(p) => {
                         let admitted = adm.lock().unwrap_or_else(|e| e.into_inner()).admit(
                             &buf[..n],
-                            p.device,
+                            &p,
                             from,
+                            now,
                         );
                         if !admitted {
                             continue;

@@ -17,8 +17,17 @@ pub struct Refused {
     pub frames: u64,
 }
 
-/// Re-fuses `input`'s raw channel with `config` into `out`.
+/// Re-fuses `input`'s raw channel with `config` into `out` (whole or not at all).
 pub fn refuse(input: &Path, out: &Path, config: FuserConfig) -> anyhow::Result<Refused> {
+    let mut done = None;
+    crate::staged::replace_file(out, |tmp| {
+        done = Some(refuse_into(input, tmp, config)?);
+        anyhow::Ok(())
+    })?;
+    Ok(done.expect("written"))
+}
+
+fn refuse_into(input: &Path, out: &Path, config: FuserConfig) -> anyhow::Result<Refused> {
     let metadata = std::cell::RefCell::new(Metadata::new());
     let mut fuser = Fuser::new(config);
     let (mut writer, mut batch, mut done) = (

@@ -49,6 +49,7 @@ fn frame_packets(k: usize, f: &SensorFrame, t0: f64, uwb_every: usize) -> Vec<Pa
     if !samples.is_empty() {
         out.push(Packet {
             device: IMU_DEVICE,
+            epoch: 0,
             sequence: k as u32,
             capture_ns: t,
             payload: Payload::Imu { flags: 0, samples },
@@ -67,6 +68,7 @@ fn frame_packets(k: usize, f: &SensorFrame, t0: f64, uwb_every: usize) -> Vec<Pa
             .collect();
         out.push(Packet {
             device: UWB_DEVICE,
+            epoch: 0,
             sequence: (k / uwb_every.max(1)) as u32,
             capture_ns: t,
             payload: Payload::Uwb { samples },
@@ -143,7 +145,8 @@ impl Replayer {
         })
     }
 
-    /// Signs every datagram with `key` (none: unsigned).
+    /// Signs every datagram with `key` (none: unsigned), as version 2 with the sender's start
+    /// time as its epoch.
     pub fn signed(mut self, key: Option<SessionKey>) -> Self {
         self.key = key;
         self
@@ -188,6 +191,8 @@ impl Replayer {
             }
             // capture time on the sender's clock: when the sample was taken, i.e. its nominal time
             p.capture_ns = self.base + (p.capture_ns as f64 / self.rate) as u64;
+            // this sender's session: its start, later than any earlier session's
+            p.epoch = self.base;
             let datagram = match &self.key {
                 Some(k) => k.encode(&p),
                 None => encode(&p),

@@ -60,6 +60,12 @@ pub struct LiveReport {
     pub posed_late: u64,
     pub malformed: u64,
     pub queue_dropped: u64,
+    /// Datagrams the session took (every one the recording's raw channel holds).
+    pub taken: u64,
+    /// Of those, packets off the session's clock (refused by the fuser) and IMU samples that
+    /// were no rotation or acceleration (taken as missing).
+    pub off_clock: u64,
+    pub invalid_samples: u64,
     /// Datagrams from sources the session does not take, in all and per source.
     pub refused: u64,
     pub refused_by_source: Vec<String>,
@@ -94,6 +100,7 @@ fn count_into(recv: &Receiver_, report: &mut LiveReport) {
     report.malformed = recv.malformed.load(Ordering::Relaxed);
     report.queue_dropped = recv.dropped.load(Ordering::Relaxed);
     let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
+    report.taken = adm.taken;
     report.refused = adm.refused_total();
     report.refused_by_source = adm.refused_summary();
     report.sources = adm.sources();
@@ -270,6 +277,8 @@ pub fn run_with(
     let mut report = posing.close()?;
     count_into(&recv, &mut report);
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
+    report.off_clock = fuser.devices.values().map(|d| d.off_clock).sum();
+    report.invalid_samples = fuser.devices.values().map(|d| d.invalid_samples).sum();
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
     report.calibration = cal.in_use().copied();
@@ -499,13 +508,25 @@ fn write_pose(
     recorder.write(|w| w.write_prediction(index, time, ready_ns, &p.pose, settings));
 }
 
+/// Sources and devices a status line names one by one; the rest are counted, so the line stays
+/// short whatever arrives.
+const STATUS_NAMED: usize = 4;
+
 /// The one-line status of a running session.
 fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
+    let named = |mut items: Vec<String>, what: &str| {
+        if items.len() > STATUS_NAMED {
+            let more = items.len() - STATUS_NAMED;
+            items.truncate(STATUS_NAMED);
+            items.push(format!("{more} more {what}"));
+        }
+        items
+    };
     let refused = {
         let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
         match adm.refused_summary() {
             r if r.is_empty() => String::new(),
-            r => format!("; refused {}", r.join(", ")),
+            r => format!("; refused {}", named(r, "sources").join(", ")),
         }
     };
     let devices: Vec<String> = fuser
@@ -513,9 +534,17 @@ fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
         .iter()
         .map(|(id, s)| {
             format!(
-                "device {id}: {} packets, {} lost{}",
+                "device {id}: {} packets, {} lost{}{}{}",
                 s.packets,
                 s.lost,
+                match s.off_clock {
+                    0 => String::new(),
+                    n => format!(", {n} off the clock"),
+                },
+                match s.invalid_samples {
+                    0 => String::new(),
+                    n => format!(", {n} invalid samples"),
+                },
                 s.battery_percent
                     .map_or(String::new(), |b| format!(", battery {b} %"))
             )
@@ -531,7 +560,7 @@ fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
         LiveReport::percentile(&report.latency_ms, 0.5),
         LiveReport::percentile(&report.latency_ms, 0.99),
         LiveReport::percentile(&report.inference_ms, 0.5),
-        devices.join("; "),
+        named(devices, "devices").join("; "),
         recv.malformed.load(Ordering::Relaxed),
         recv.dropped.load(Ordering::Relaxed),
         refused

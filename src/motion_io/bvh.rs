@@ -3,8 +3,8 @@
 //! A joint's rotation channels compose in the listed order (`Zrotation Xrotation Yrotation` →
 //! Rz·Rx·Ry). Position channels, where a joint has them, replace its OFFSET.
 
-use super::ImportError;
 use super::source::{SourceClip, SourceSkeleton, axis_rotation};
+use super::{ImportError, MAX_JOINT_FRAMES, MAX_JOINTS};
 use glam::{Quat, Vec3};
 use std::path::Path;
 
@@ -191,13 +191,31 @@ impl Tokens<'_> {
 
 impl Bvh {
     pub fn parse(file: &Path, text: &str) -> Result<Bvh, ImportError> {
+        // a UTF-8 byte-order mark, as it reads byte for byte (Latin-1) or decoded
+        let text = ["\u{ef}\u{bb}\u{bf}", "\u{feff}"]
+            .iter()
+            .find_map(|bom| text.strip_prefix(bom))
+            .unwrap_or(text);
         let mut t = Tokens::new(file, text);
         let joints = t.hierarchy()?;
+        if joints.len() > MAX_JOINTS {
+            return Err(t.err(format!(
+                "{} joints (at most {MAX_JOINTS}, the limit on joints)",
+                joints.len()
+            )));
+        }
         t.expect("MOTION")?;
         t.expect("Frames:")?;
         let frames = t.float("frame count")?;
         if frames < 1.0 || frames.fract() != 0.0 {
             return Err(t.err(format!("frame count {frames} is not a positive integer")));
+        }
+        let num_frames = frames as usize;
+        if num_frames.saturating_mul(joints.len()) > MAX_JOINT_FRAMES {
+            return Err(t.err(format!(
+                "{num_frames} frames of {} joints (at most {MAX_JOINT_FRAMES} joint-frames, the limit on a motion's size)",
+                joints.len()
+            )));
         }
         t.expect("Frame")?;
         t.expect("Time:")?;
@@ -208,31 +226,55 @@ impl Bvh {
                 1.0 / frame_time
             )));
         }
+        if !t.pending.is_empty() {
+            return Err(t.err("values after the frame time, on its line"));
+        }
         let per_frame: usize = joints.iter().map(|j| j.channels.len()).sum();
-        let num_frames = frames as usize;
+        if per_frame == 0 {
+            return Err(t.err("the skeleton has no channels: there is no motion to read"));
+        }
         // the header's frame count is not trusted with memory: a value takes at least two bytes
         let mut values =
             Vec::with_capacity(per_frame.saturating_mul(num_frames).min(text.len() / 2));
-        while let Some(tok) = t.next() {
-            let v: f32 = tok
-                .parse()
-                .map_err(|_| t.err(format!("expected a channel value, found '{tok}'")))?;
-            if !v.is_finite() {
-                return Err(t.err(format!(
-                    "frame {} holds '{tok}' (not a finite number)",
-                    values.len() / per_frame.max(1)
-                )));
+        // one frame a line: a line with too few or too many values is an error, never wrapped
+        let mut read = 0;
+        while let Some(line) = t.lines.next() {
+            t.line_no += 1;
+            let start = values.len();
+            for tok in line.split_whitespace() {
+                let v: f32 = tok
+                    .parse()
+                    .map_err(|_| t.err(format!("expected a channel value, found '{tok}'")))?;
+                if !v.is_finite() {
+                    return Err(t.err(format!(
+                        "frame {} holds '{tok}' (not a finite number)",
+                        read + 1
+                    )));
+                }
+                values.push(v);
             }
-            values.push(v);
+            match values.len() - start {
+                0 => continue,
+                // a file cut off mid-line: truncated, said below
+                n if n < per_frame && t.lines.clone().all(|l| l.trim().is_empty()) => break,
+                n if n != per_frame => {
+                    return Err(t.err(format!(
+                        "frame {} has {n} values; the channels need {per_frame}",
+                        read + 1
+                    )));
+                }
+                _ if read == num_frames => {
+                    return Err(t.err(format!("more frames than the {num_frames} the header says")));
+                }
+                _ => read += 1,
+            }
         }
-        if values.len() != per_frame * num_frames {
+        if read != num_frames {
             return Err(ImportError::Invalid {
                 file: file.to_owned(),
                 msg: format!(
-                    "truncated or malformed motion: header says {num_frames} frames of {per_frame} channels, \
-                     found {} values ({:.1} frames)",
-                    values.len(),
-                    values.len() as f32 / per_frame.max(1) as f32
+                    "truncated motion: header says {num_frames} frames of {per_frame} channels, \
+                     found {read}"
                 ),
             });
         }

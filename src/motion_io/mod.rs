@@ -16,7 +16,6 @@ use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::npz::NpzError;
 use crate::body::skeleton::Skeleton;
 use retarget::RetargetQuality;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
@@ -42,7 +41,12 @@ pub enum ImportError {
     Npz(#[from] NpzError),
 }
 
-/// Reads a file, gunzipping `*.gz`.
+/// What one motion file may ask of memory, so that a small hostile file cannot make a reader
+/// allocate gigabytes: more joints (or bones) than any capture rig has, and more joint-frames
+/// (joints × frames) than an hour-long take at 120 Hz with a full-body rig holds.
+pub const MAX_JOINTS: usize = 1024;
+pub const MAX_JOINT_FRAMES: usize = 25_000_000;
+/// Reads a file, gunzipping `*.gz` (to at most [`crate::bounded::MAX_INFLATED_BYTES`]).
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>, ImportError> {
     let io = |source| ImportError::Io {
         file: path.to_owned(),
@@ -51,8 +55,7 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, ImportError> {
     let raw = std::fs::read(path).map_err(io)?;
     if path.extension().is_some_and(|e| e == "gz") {
         let mut out = Vec::new();
-        flate2::read::GzDecoder::new(&raw[..])
-            .read_to_end(&mut out)
+        crate::bounded::read_capped(flate2::read::GzDecoder::new(&raw[..]), &mut out)
             .map_err(io)?;
         Ok(out)
     } else {

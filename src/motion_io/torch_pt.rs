@@ -4,7 +4,6 @@
 
 use super::pickle::{self, NdArray, Py};
 use std::collections::HashMap;
-use std::io::Read;
 
 /// The archive's object with every tensor replaced by its values.
 pub fn load(bytes: &[u8]) -> Result<Py, String> {
@@ -25,10 +24,8 @@ pub fn load(bytes: &[u8]) -> Result<Py, String> {
     let mut read = |name: &str| -> Result<Vec<u8>, String> {
         let mut entry = zip.by_name(name).map_err(|e| format!("{name}: {e}"))?;
         let mut out = Vec::new();
-        // the entry's size as the zip states it is bounded by the file, so this cannot blow up
-        entry
-            .read_to_end(&mut out)
-            .map_err(|e| format!("{name}: {e}"))?;
+        // a compressed entry may inflate without bound: capped
+        crate::bounded::read_capped(&mut entry, &mut out).map_err(|e| format!("{name}: {e}"))?;
         Ok(out)
     };
     let root = pickle::parse(&read(&pkl)?).map_err(|e| format!("{pkl}: {e}"))?;

@@ -162,21 +162,13 @@ pub(crate) fn widened(t: Tensor, dims: &[usize]) -> candle_core::Result<Tensor> 
     }
 }
 
-/// Writes `path` through a temporary file and a rename, so a run killed mid-write leaves the
-/// previous file intact.
+/// Writes `path` through its temporary ([`crate::staged`]), errors naming the file: a run killed
+/// mid-write leaves the previous file intact.
 pub fn replace_file(
     path: &Path,
     write: impl FnOnce(&Path) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = PathBuf::from(tmp);
-    if let Err(e) = write(&tmp) {
-        // nothing half-written stays behind
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(path, e));
-    }
-    std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+    crate::staged::replace_file(path, write).map_err(|e| err(path, e))
 }
 
 #[cfg(test)]

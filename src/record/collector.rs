@@ -11,7 +11,7 @@ use crate::body::skeleton::NUM_JOINTS;
 use crate::poser::driver::FramePose;
 use crate::signals::{SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
-use std::io::Read;
+use std::io::{Read, Seek};
 use std::path::{Path, PathBuf};
 
 /// A motion gathered frame by frame; frames without a pose hold the previous one (identity
@@ -142,7 +142,7 @@ pub fn read_recording(path: &Path) -> Result<(Recording, ReadReport), RecordErro
 
 /// As [`read_recording`], from any byte source; `path` names it in errors.
 pub fn read_recording_from(
-    source: impl Read,
+    source: impl Read + Seek,
     path: &Path,
 ) -> Result<(Recording, ReadReport), RecordError> {
     let mut all = Collector::default();

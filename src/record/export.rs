@@ -7,10 +7,10 @@ use crate::body::rotation::quat_to_axis_angle;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES};
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
 use crate::signals::SensorFrame;
+use crate::staged::StagedFile;
 use glam::{EulerRot, Quat, Vec3};
 use std::fmt::Write as _;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::Path;
 
 /// SMPL joint names as SMPL-based BVH files spell them.
@@ -145,9 +145,10 @@ impl<W: Write> BvhWriter<W> {
     }
 }
 
-/// Creates `path` for writing through a buffer; errors name the file.
-pub fn create(path: &Path) -> anyhow::Result<BufWriter<File>> {
-    Ok(BufWriter::new(File::create(path).map_err(|e| io(path, e))?))
+/// Creates `path` for writing through a buffer, whole or not at all ([`StagedFile::commit`]
+/// renames it into place); errors name the file.
+pub fn create(path: &Path) -> anyhow::Result<StagedFile> {
+    StagedFile::create(path).map_err(|e| io(path, e))
 }
 
 /// ultrapose (x, y, z) Y-up → AMASS (x, −z, y) Z-up.

@@ -102,7 +102,7 @@ impl RerunSink {
     fn finish(self, summary: &crate::record::frame_stream::StreamSummary) -> anyhow::Result<()> {
         self.logger
             .log_events(&self.state, &summary.gaps, &summary.settings_changes)?;
-        self.logger.flush()
+        self.logger.finish()
     }
 }
 
@@ -188,15 +188,12 @@ pub fn export_recording(file: &Path, targets: &ExportTargets) -> anyhow::Result<
 /// The motion exports being written: BVH and CSV as the blocks come, the npz gathered whole.
 struct MotionFiles<'a> {
     targets: &'a ExportTargets,
-    bvh: Option<super::export::BvhWriter<std::io::BufWriter<std::fs::File>>>,
+    bvh: Option<super::export::BvhWriter<crate::staged::StagedFile>>,
     csv: Option<(
+        (PathBuf, super::export::JointsCsv<crate::staged::StagedFile>),
         (
             PathBuf,
-            super::export::JointsCsv<std::io::BufWriter<std::fs::File>>,
-        ),
-        (
-            PathBuf,
-            super::export::SensorsCsv<std::io::BufWriter<std::fs::File>>,
+            super::export::SensorsCsv<crate::staged::StagedFile>,
         ),
     )>,
     npz: Option<crate::body::Motion>,
@@ -275,7 +272,9 @@ impl<'a> MotionFiles<'a> {
         let mut done = Vec::new();
         let frames = self.frames;
         if let (Some(w), Some(p)) = (self.bvh, &self.targets.bvh) {
-            w.finish().with_context(|| p.display().to_string())?;
+            w.finish()
+                .and_then(|f| f.commit())
+                .with_context(|| p.display().to_string())?;
             done.push(format!("{}: {frames} frames of BVH ({which})", p.display()));
         }
         if let (Some(m), Some(p)) = (self.npz, &self.targets.npz) {
@@ -289,8 +288,12 @@ impl<'a> MotionFiles<'a> {
             ));
         }
         if let Some(((jp, j), (sp, s))) = self.csv {
-            j.finish().with_context(|| jp.display().to_string())?;
-            s.finish().with_context(|| sp.display().to_string())?;
+            j.finish()
+                .and_then(|f| f.commit())
+                .with_context(|| jp.display().to_string())?;
+            s.finish()
+                .and_then(|f| f.commit())
+                .with_context(|| sp.display().to_string())?;
             done.push(format!("{}, {}", jp.display(), sp.display()));
         }
         Ok(done)

@@ -17,7 +17,7 @@ use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
 use prost::Message;
 use std::collections::{BTreeMap, HashMap};
-use std::io::Read;
+use std::io::{Read, Seek};
 use std::path::{Path, PathBuf};
 
 /// One frame of a recording, with what the file holds for it.
@@ -347,7 +347,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
 
 /// Reads `source` and calls `on_frame` for every frame in frame order; `path` names it in errors.
 pub fn stream_frames_from(
-    source: impl Read,
+    source: impl Read + Seek,
     path: &Path,
     on_frame: impl FnMut(StreamedFrame) -> Result<(), RecordError>,
 ) -> Result<StreamSummary, RecordError> {

@@ -103,6 +103,13 @@ impl RecordingWriter<BufWriter<std::fs::File>> {
 }
 
 /// A write error, with its causes (a full disk shows as the OS error under the writer's own).
+/// An I/O error of a writer; the caller names the file.
+impl From<std::io::Error> for RecordError {
+    fn from(e: std::io::Error) -> Self {
+        io_err(e)
+    }
+}
+
 fn io_err(e: impl std::error::Error) -> RecordError {
     let mut msg = e.to_string();
     let mut cause = e.source();
@@ -492,13 +499,17 @@ pub fn pose_settings(model: &str, driver: &str, s: &SampleSettings) -> proto::Po
 
 /// Writes a whole recording, frame by frame.
 pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> {
-    let file = |e: RecordError| match e {
+    // whole or not at all; errors name the file asked for, not its temporary
+    crate::staged::replace_file(path, |tmp| write_whole(tmp, rec)).map_err(|e| match e {
         RecordError::Io { msg, .. } => RecordError::Io {
             file: path.to_owned(),
             msg,
         },
         other => other,
-    };
+    })
+}
+
+fn write_whole(path: &Path, rec: &Recording) -> Result<(), RecordError> {
     let mut w = RecordingWriter::create(path, &rec.metadata)?;
     let (model, driver) = rec
         .prediction
@@ -514,18 +525,15 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
         let idx = i as u64;
         let recv = rec.receive_ns.get(i).copied().unwrap_or(ns(f.time));
         while let Some(g) = gaps.next_if(|g| g.frame <= idx) {
-            w.write_gap(g, recv).map_err(file)?;
+            w.write_gap(g, recv)?;
         }
         while let Some(c) = changes.next_if(|c| c.frame <= idx) {
             let s = pose_settings(model, driver, &c.settings);
-            w.write_settings_change(c.frame, c.sensor_time, recv, &s)
-                .map_err(file)?;
+            w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
         }
-        w.write_frame(idx, f, rec.origins.get(i), recv)
-            .map_err(file)?;
+        w.write_frame(idx, f, rec.origins.get(i), recv)?;
         if let Some(gt) = rec.ground_truth.as_ref().filter(|m| i < m.len()) {
-            w.write_ground_truth(idx, f.time, recv, &gt.local_rot[i], gt.root[i])
-                .map_err(file)?;
+            w.write_ground_truth(idx, f.time, recv, &gt.local_rot[i], gt.root[i])?;
         }
         if let (Some(p), Some(s)) = (
             rec.prediction.as_ref().filter(|p| i < p.motion.len()),
@@ -537,17 +545,16 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> 
                 contacts: p.contacts.get(i).copied().unwrap_or_default(),
                 inference_ms: p.inference_ms.get(i).copied().unwrap_or(0.0),
             };
-            w.write_prediction(idx, f.time, recv, &pose, s)
-                .map_err(file)?;
+            w.write_prediction(idx, f.time, recv, &pose, s)?;
         }
         if let Some(s) = rec.scores.get(i) {
-            w.write_score(idx, f.time, recv, s).map_err(file)?;
+            w.write_score(idx, f.time, recv, s)?;
         }
     }
     for g in gaps {
-        w.write_gap(g, ns(g.sensor_time)).map_err(file)?;
+        w.write_gap(g, ns(g.sensor_time))?;
     }
-    w.finish().map_err(file)?;
+    w.finish()?;
     Ok(())
 }
 

@@ -4,7 +4,7 @@
 
 use super::mcap_io::RecordError;
 use std::collections::HashMap;
-use std::io::Read;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// One channel of a file, as `info` lists it.
@@ -204,12 +204,64 @@ pub fn for_each_message(
     visit: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), RecordError>,
     on_metadata: impl FnMut(mcap::records::Metadata),
 ) -> Result<ReadReport, RecordError> {
-    for_each_message_in(open(path)?, path, visit, on_metadata)
+    for_each_message_in(
+        std::io::BufReader::new(open(path)?),
+        path,
+        visit,
+        on_metadata,
+    )
+}
+
+/// The length of an MCAP footer record with the closing magic: opcode, length, summary start,
+/// summary offset start, summary CRC, magic.
+const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
+
+/// The schema and channel records of the summary section, which repeats the data section's:
+/// what a message needs when the chunk that defined its channel is damaged. None where the file
+/// has no intact footer or summary (cut off, or written without one).
+fn summary_definitions(file: &mut (impl Read + Seek)) -> Vec<mcap::records::Record<'static>> {
+    let mut read = || -> Option<Vec<mcap::records::Record<'static>>> {
+        let end = file.seek(SeekFrom::End(0)).ok()?;
+        file.seek(SeekFrom::Start(end.checked_sub(FOOTER_AND_MAGIC)?))
+            .ok()?;
+        let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
+        file.read_exact(&mut footer).ok()?;
+        if footer[0] != op::FOOTER || footer[29..] != *mcap::MAGIC {
+            return None;
+        }
+        let start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
+        let len = (end - FOOTER_AND_MAGIC).checked_sub(start)?;
+        if start == 0 || len > RECORD_LIMIT as u64 {
+            return None;
+        }
+        file.seek(SeekFrom::Start(start)).ok()?;
+        let mut summary = vec![0u8; len as usize];
+        file.read_exact(&mut summary).ok()?;
+        let mut out = Vec::new();
+        let mut at = 0usize;
+        while summary.len() - at >= 9 {
+            let opcode = summary[at];
+            let n = u64::from_le_bytes(summary[at + 1..at + 9].try_into().ok()?);
+            let body = summary.get(at + 9..(at + 9).checked_add(n as usize)?)?;
+            at += 9 + body.len();
+            if matches!(opcode, op::SCHEMA | op::CHANNEL)
+                && lengths_fit(opcode, body)
+                && let Ok(r) = mcap::parse_record(opcode, body)
+            {
+                out.push(r.into_owned());
+            }
+        }
+        Some(out)
+    };
+    let found = read().unwrap_or_default();
+    // the pass reads from the start whatever happened here
+    let _ = file.seek(SeekFrom::Start(0));
+    found
 }
 
 /// As [`for_each_message`], from any byte source; `path` names it in errors.
 pub fn for_each_message_in(
-    mut file: impl Read,
+    mut file: impl Read + Seek,
     path: &Path,
     mut visit: impl FnMut(&str, &str, u64, &[u8]) -> Result<(), RecordError>,
     mut on_metadata: impl FnMut(mcap::records::Metadata),
@@ -226,8 +278,20 @@ pub fn for_each_message_in(
         report: ReadReport::default(),
         schemas: HashMap::new(),
         channels: HashMap::new(),
+        summary: HashMap::new(),
         seen_footer: false,
     };
+    for record in summary_definitions(&mut file) {
+        match record {
+            mcap::records::Record::Schema { header, .. } => {
+                pass.schemas.entry(header.id).or_insert(header.name);
+            }
+            mcap::records::Record::Channel(c) => {
+                pass.summary.insert(c.id, c);
+            }
+            _ => {}
+        }
+    }
     while let Some(event) = reader.next_event() {
         let Some(event) = pass.readable(event)? else {
             break;
@@ -274,6 +338,8 @@ struct Pass<'a> {
     schemas: HashMap<u16, String>,
     /// Channel id → index in `report.channels`.
     channels: HashMap<u16, usize>,
+    /// The summary section's channels, for messages whose definition was in a damaged chunk.
+    summary: HashMap<u16, mcap::records::Channel>,
     seen_footer: bool,
 }
 
@@ -358,6 +424,16 @@ impl Pass<'_> {
         })
     }
 
+    fn define(&mut self, c: mcap::records::Channel) {
+        self.channels.insert(c.id, self.report.channels.len());
+        self.report.channels.push(ChannelInfo {
+            topic: c.topic,
+            schema: self.schemas.get(&c.schema_id).cloned().unwrap_or_default(),
+            encoding: c.message_encoding,
+            messages: 0,
+        });
+    }
+
     /// A schema or channel into the tables, a message to `visit`, metadata to `on_metadata`.
     fn take(
         &mut self,
@@ -365,22 +441,22 @@ impl Pass<'_> {
         visit: &mut impl FnMut(&str, &str, u64, &[u8]) -> Result<(), RecordError>,
         on_metadata: &mut impl FnMut(mcap::records::Metadata),
     ) -> Result<(), RecordError> {
-        let report = &mut self.report;
         match record {
             mcap::records::Record::Schema { header, .. } => {
                 self.schemas.insert(header.id, header.name);
             }
             // the summary section repeats the data section's channels
             mcap::records::Record::Channel(c) if !self.channels.contains_key(&c.id) => {
-                self.channels.insert(c.id, report.channels.len());
-                report.channels.push(ChannelInfo {
-                    topic: c.topic,
-                    schema: self.schemas.get(&c.schema_id).cloned().unwrap_or_default(),
-                    encoding: c.message_encoding,
-                    messages: 0,
-                });
+                self.define(c);
             }
             mcap::records::Record::Message { header, data } => {
+                // a channel whose definition was lost with its chunk: the summary's copy
+                if !self.channels.contains_key(&header.channel_id)
+                    && let Some(c) = self.summary.remove(&header.channel_id)
+                {
+                    self.define(c);
+                }
+                let report = &mut self.report;
                 let Some(&ci) = self.channels.get(&header.channel_id) else {
                     if !report.lost.is_empty() {
                         report.orphaned_messages += 1;

@@ -13,3 +13,20 @@ pub use synth::synthesize;
 
 /// Standard gravity; accelerations enter the model divided by it (units of g).
 pub const GRAVITY: f32 = 9.81;
+
+/// The largest acceleration a sample may have, m/s²: 200 g, beyond the range of any IMU a person
+/// wears. A larger (or non-finite) one is a broken sample, taken as missing wherever sensor data
+/// enters (live streams, sensor files).
+pub const MAX_ACCELERATION: f32 = 200.0 * GRAVITY;
+
+/// Whether `q` is a rotation: finite and of unit length (a zero or subnormal quaternion
+/// normalises to NaN).
+pub fn is_rotation(q: glam::Quat) -> bool {
+    q.is_finite() && (q.length_squared() - 1.0).abs() < 1e-3
+}
+
+/// Whether `a` is an acceleration a worn IMU can measure: finite and at most
+/// [`MAX_ACCELERATION`].
+pub fn is_acceleration(a: glam::Vec3) -> bool {
+    a.is_finite() && a.length() <= MAX_ACCELERATION
+}

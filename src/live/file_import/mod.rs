@@ -25,6 +25,9 @@ pub struct CalibrateOn {
 pub struct Imported {
     pub recording: Recording,
     pub calibration: Option<Calibration>,
+    /// Per track (as given): samples that were no rotation or acceleration (a non-finite or
+    /// overflowing value), taken as missing.
+    pub invalid_samples: Vec<u64>,
 }
 
 /// Aligns the tracks that have a site on their clock, fuses them at 60 Hz over the span all of
@@ -41,7 +44,11 @@ pub fn assemble(
         .collect();
     let times = aligned_times(&used)?;
     let (start, end) = common_span(&used, &times)?;
-    let fused = fuse(&used, sites, &times);
+    let (fused, invalid) = fuse(&used, sites, &times);
+    let mut invalid_samples = vec![0; tracks.len()];
+    for ((j, _), n) in used.iter().zip(invalid) {
+        invalid_samples[*j] = n;
+    }
     let mut rec = Recording::default();
     let present: Vec<usize> = used.iter().filter_map(|(j, _)| sites[*j]).collect();
     // the slot grid starts at the earliest sample: a slot within a measurement's tolerance of
@@ -72,6 +79,7 @@ pub fn assemble(
     Ok(Imported {
         recording: rec,
         calibration,
+        invalid_samples,
     })
 }
 
@@ -156,18 +164,20 @@ fn common_span(
     Ok((start, end))
 }
 
-/// The tracks' samples as IMU packets in capture order, through the live fuser.
+/// The tracks' samples as IMU packets in capture order, through the live fuser; and per used
+/// track, the samples it took as missing (no rotation or acceleration).
 fn fuse(
     used: &[(usize, &SensorTrack)],
     sites: &[Option<usize>],
     times: &[Vec<u64>],
-) -> Vec<FusedFrame> {
+) -> (Vec<FusedFrame>, Vec<u64>) {
     let mut packets: Vec<Packet> = Vec::new();
     for (u, (j, t)) in used.iter().enumerate() {
         let sensor = sites[*j].expect("used tracks have a site") as u8;
         for (i, (s, &ns)) in t.samples.iter().zip(&times[u]).enumerate() {
             packets.push(Packet {
                 device: u as u16,
+                epoch: 0,
                 sequence: i as u32,
                 capture_ns: ns,
                 payload: Payload::Imu {
@@ -192,7 +202,15 @@ fn fuse(
         out.extend(fuser.ready());
     }
     out.extend(fuser.finish());
-    out
+    let invalid = (0..used.len())
+        .map(|u| {
+            fuser
+                .devices
+                .get(&(u as u16))
+                .map_or(0, |d| d.invalid_samples)
+        })
+        .collect();
+    (out, invalid)
 }
 
 /// A gap mark for every run of frames in which a site that has a file has no sample.

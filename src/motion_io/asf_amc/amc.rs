@@ -34,6 +34,9 @@ impl Asf {
         let mut degrees = self.degrees;
         let mut frames: Vec<AmcFrame> = Vec::new();
         let mut expect_frame = 1usize;
+        let max_frames = crate::motion_io::MAX_JOINT_FRAMES / (self.bones.len() + 1);
+        // a file cut mid-line ends in a broken last line: that frame is dropped, not the file
+        let last = content_lines(text).last().map(|(ln, _)| ln);
         for (ln, line) in content_lines(text) {
             if let Some(rest) = line.strip_prefix(':') {
                 if rest.eq_ignore_ascii_case("RADIANS") {
@@ -54,6 +57,17 @@ impl Asf {
                     ));
                 }
                 expect_frame += 1;
+                if frames.len() == max_frames {
+                    return Err(parse_err(
+                        file,
+                        ln,
+                        format!(
+                            "more than {max_frames} frames of {} bones (at most {} joint-frames, the limit on a motion's size)",
+                            self.bones.len() + 1,
+                            crate::motion_io::MAX_JOINT_FRAMES
+                        ),
+                    ));
+                }
                 frames.push((Vec::new(), vec![Vec::new(); self.bones.len()]));
                 continue;
             }
@@ -65,6 +79,14 @@ impl Asf {
                 ));
             };
             let vals = &toks[1..];
+            let dofs = match toks[0] {
+                "root" => Some(self.root_order.len()),
+                bone => index.get(bone).map(|&b| self.bones[b].dofs.len()),
+            };
+            if Some(ln) == last && dofs.is_some_and(|n| vals.len() < n) {
+                frames.pop();
+                break;
+            }
             if toks[0] == "root" {
                 let v = parse_values(file, ln, vals, self.root_order.len(), "root")?;
                 frame.0 = v;

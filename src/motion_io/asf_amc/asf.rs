@@ -232,6 +232,13 @@ impl Asf {
                 "no bones in :bonedata (not an ASF skeleton?)".into(),
             ));
         }
+        if d.bones.len() > crate::motion_io::MAX_JOINTS {
+            return Err(invalid(format!(
+                "{} bones (at most {}, the limit on joints)",
+                d.bones.len(),
+                crate::motion_io::MAX_JOINTS
+            )));
+        }
         let root_axis =
             euler(d.root_orientation, &d.root_axis_order, d.degrees).ok_or_else(|| {
                 invalid(format!(

@@ -62,12 +62,16 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// The machine's state: the bytes being read, the stack and the memo, and how much copying out
-/// of the memo is left before the file counts as hostile.
+/// How deep values may nest. Data nests a few levels; a file of 100 000 nested lists would
+/// overflow the stack of whatever walks (or drops) the tree, so it stops here.
+pub const MAX_DEPTH: u16 = 100;
+
+/// The machine's state: the bytes being read, the stack (each value with how deep it nests) and
+/// the memo, and how much copying out of the memo is left before the file counts as hostile.
 struct Machine<'a> {
     r: Reader<'a>,
-    stack: Vec<Py>,
-    memo: HashMap<u64, Py>,
+    stack: Vec<(Py, u16)>,
+    memo: HashMap<u64, (Py, u16)>,
     budget: usize,
     copied: usize,
 }
@@ -84,7 +88,7 @@ pub fn parse(data: &[u8]) -> Result<Py, PickleError> {
     };
     while m.step()? {}
     match m.stack.pop() {
-        Some(v) if v != Py::Mark => Ok(v),
+        Some((v, _)) if v != Py::Mark => Ok(v),
         _ => m.r.err("the pickle holds no value"),
     }
 }
@@ -98,11 +102,11 @@ impl Machine<'_> {
             0x80 | 0x95 | b'(' | b'0' | b'1' | b'2' => self.control(op)?,
             b'N' | 0x88 | 0x89 | b'J' | b'K' | b'M' | 0x8a | 0x8b | b'I' | b'L' | b'G' | b'F' => {
                 let v = self.number(op)?;
-                self.stack.push(v)
+                self.push(v, 0)?
             }
-            b'U' | b'T' | b'C' | b'B' | 0x8e | 0x96 | b'X' | 0x8c | 0x8d => {
+            b'U' | b'T' | b'C' | b'B' | 0x8e | 0x96 | b'X' | 0x8c | 0x8d | b'S' => {
                 let v = self.string(op)?;
-                self.stack.push(v)
+                self.push(v, 0)?
             }
             b')'
             | b't'
@@ -130,21 +134,51 @@ impl Machine<'_> {
         Ok(true)
     }
 
-    fn pop(&mut self) -> Result<Py, PickleError> {
+    /// Pushes `v`, which nests `depth` levels deep (refused past [`MAX_DEPTH`]).
+    fn push(&mut self, v: Py, depth: u16) -> Result<(), PickleError> {
+        if depth > MAX_DEPTH {
+            return self.r.err(format!(
+                "values nested more than {MAX_DEPTH} deep (the limit on nesting)"
+            ));
+        }
+        self.stack.push((v, depth));
+        Ok(())
+    }
+
+    /// A container of items nesting `inner` deep, pushed.
+    fn push_around(&mut self, v: Py, inner: u16) -> Result<(), PickleError> {
+        self.push(v, inner + 1)
+    }
+
+    fn pop(&mut self) -> Result<(Py, u16), PickleError> {
         match self.stack.pop() {
             Some(v) => Ok(v),
             None => self.r.err("stack underflow"),
         }
     }
 
-    /// The items above the topmost mark, the mark removed; `what` names the opcode for the error.
-    fn pop_mark(&mut self, what: &str) -> Result<Vec<Py>, PickleError> {
-        let Some(k) = self.stack.iter().rposition(|v| *v == Py::Mark) else {
+    /// The top of the stack, which now holds values nesting `inner` deep.
+    fn top_holding(&mut self, inner: u16) -> Result<Option<&mut Py>, PickleError> {
+        if inner + 1 > MAX_DEPTH {
+            return self.r.err(format!(
+                "values nested more than {MAX_DEPTH} deep (the limit on nesting)"
+            ));
+        }
+        Ok(self.stack.last_mut().map(|(v, d)| {
+            *d = (*d).max(inner + 1);
+            v
+        }))
+    }
+
+    /// The items above the topmost mark, the mark removed, and how deep the deepest nests;
+    /// `what` names the opcode for the error.
+    fn pop_mark(&mut self, what: &str) -> Result<(Vec<Py>, u16), PickleError> {
+        let Some(k) = self.stack.iter().rposition(|(v, _)| *v == Py::Mark) else {
             return self.r.err(format!("{what} without a mark"));
         };
         let items = self.stack.split_off(k + 1);
         self.stack.pop();
-        Ok(items)
+        Ok(unzip(items))
     }
 
     /// PROTO, FRAME, MARK, POP, POP_MARK, DUP.
@@ -159,7 +193,7 @@ impl Machine<'_> {
             0x95 => {
                 self.r.uint(8)?; // FRAME: a length hint
             }
-            b'(' => self.stack.push(Py::Mark),
+            b'(' => self.push(Py::Mark, 0)?,
             b'0' => {
                 self.pop()?;
             }
@@ -167,9 +201,9 @@ impl Machine<'_> {
                 self.pop_mark("POP_MARK")?;
             }
             _ => {
-                let top = self.pop()?;
-                self.stack.push(top.clone());
-                self.stack.push(top);
+                let (top, depth) = self.pop()?;
+                self.stack.push((top.clone(), depth));
+                self.stack.push((top, depth));
             }
         }
         Ok(())
@@ -225,6 +259,14 @@ impl Machine<'_> {
     /// Byte strings (Python 2 `str`, which numpy stores its raw data as; `bytes`) and unicode.
     fn string(&mut self, op: u8) -> Result<Py, PickleError> {
         let r = &mut self.r;
+        if op == b'S' {
+            // protocol 0's STRING: a quoted Python literal on its own line
+            let line = r.line()?;
+            return match unquote(line) {
+                Some(b) => Ok(Py::Bytes(b.into())),
+                None => r.err(format!("STRING is not a quoted string: {line:?}")),
+            };
+        }
         let n = match op {
             b'U' | b'C' | 0x8c => r.uint(1)?,
             b'T' | b'B' | b'X' => r.uint(4)?,
@@ -243,67 +285,76 @@ impl Machine<'_> {
 
     /// Tuples, lists, sets (kept as lists) and dicts, built and added to.
     fn container(&mut self, op: u8) -> Result<(), PickleError> {
-        let made = match op {
-            b')' => Py::Tuple(Vec::new()),
-            b't' => Py::Tuple(self.pop_mark("TUPLE")?),
+        let (made, inner) = match op {
+            b')' => (Py::Tuple(Vec::new()), 0),
+            b't' => {
+                let (items, d) = self.pop_mark("TUPLE")?;
+                (Py::Tuple(items), d)
+            }
             0x85..=0x87 => {
                 let n = (op - 0x84) as usize;
                 if self.stack.len() < n {
                     return self.r.err("stack underflow");
                 }
-                Py::Tuple(self.stack.split_off(self.stack.len() - n))
+                let (items, d) = unzip(self.stack.split_off(self.stack.len() - n));
+                (Py::Tuple(items), d)
             }
-            b']' | 0x8f => Py::List(Vec::new()), // 0x8f: EMPTY_SET
-            b'l' => Py::List(self.pop_mark("LIST")?),
-            0x91 => Py::List(self.pop_mark("FROZENSET")?),
-            b'}' => Py::Dict(Vec::new()),
+            b']' | 0x8f => (Py::List(Vec::new()), 0), // 0x8f: EMPTY_SET
+            b'l' | 0x91 => {
+                let (items, d) = self.pop_mark(if op == b'l' { "LIST" } else { "FROZENSET" })?;
+                (Py::List(items), d)
+            }
+            b'}' => (Py::Dict(Vec::new()), 0),
             b'd' => {
-                let items = self.pop_mark("DICT")?;
-                Py::Dict(pairs(items, &self.r)?)
+                let (items, d) = self.pop_mark("DICT")?;
+                (Py::Dict(pairs(items, &self.r)?), d)
             }
             b'a' | b'e' | 0x90 => {
-                let (items, what) = if op == b'a' {
-                    (vec![self.pop()?], "APPEND")
+                let (items, d, what) = if op == b'a' {
+                    let (v, d) = self.pop()?;
+                    (vec![v], d, "APPEND")
                 } else {
-                    (self.pop_mark("APPENDS")?, "APPENDS")
+                    let (items, d) = self.pop_mark("APPENDS")?;
+                    (items, d, "APPENDS")
                 };
-                return match self.stack.last_mut() {
+                return match self.top_holding(d)? {
                     Some(Py::List(l)) => Ok(l.extend(items)),
                     _ => self.r.err(format!("{what} to something not a list")),
                 };
             }
             _ => {
-                let (items, what) = if op == b's' {
-                    let v = self.pop()?;
-                    let k = self.pop()?;
-                    (vec![(k, v)], "SETITEM")
+                let (items, d, what) = if op == b's' {
+                    let (v, dv) = self.pop()?;
+                    let (k, dk) = self.pop()?;
+                    (vec![(k, v)], dv.max(dk), "SETITEM")
                 } else {
-                    let items = self.pop_mark("SETITEMS")?;
-                    (pairs(items, &self.r)?, "SETITEMS")
+                    let (items, d) = self.pop_mark("SETITEMS")?;
+                    (pairs(items, &self.r)?, d, "SETITEMS")
                 };
-                return match self.stack.last_mut() {
-                    Some(Py::Dict(d)) => Ok(d.extend(items)),
+                return match self.top_holding(d)? {
+                    Some(Py::Dict(dict)) => Ok(dict.extend(items)),
                     _ => self.r.err(format!("{what} on something not a dict")),
                 };
             }
         };
-        self.stack.push(made);
-        Ok(())
+        self.push_around(made, inner)
     }
 
     /// Globals, calls and their BUILD state, persistent ids.
     fn object(&mut self, op: u8) -> Result<(), PickleError> {
-        let made = match op {
+        let (made, inner) = match op {
             b'c' => {
                 let module = self.r.line()?.to_owned();
                 let name = self.r.line()?.to_owned();
-                Py::Global { module, name }
+                return self.push(Py::Global { module, name }, 0);
             }
             0x93 => {
-                let name = self.pop()?;
-                let module = self.pop()?;
+                let (name, _) = self.pop()?;
+                let (module, _) = self.pop()?;
                 match (module, name) {
-                    (Py::Str(module), Py::Str(name)) => Py::Global { module, name },
+                    (Py::Str(module), Py::Str(name)) => {
+                        return self.push(Py::Global { module, name }, 0);
+                    }
                     _ => return self.r.err("STACK_GLOBAL needs two strings"),
                 }
             }
@@ -311,13 +362,13 @@ impl Machine<'_> {
                 if op == 0x92 {
                     self.pop()?; // NEWOBJ_EX's keyword arguments
                 }
-                let args = self.pop()?;
-                let callable = self.pop()?;
-                call(callable, args)
+                let (args, da) = self.pop()?;
+                let (callable, dc) = self.pop()?;
+                (call(callable, args), da.max(dc))
             }
             b'b' => {
-                let state = self.pop()?;
-                return match self.stack.last_mut() {
+                let (state, d) = self.pop()?;
+                return match self.top_holding(d)? {
                     Some(Py::Call { state: s, .. }) if s.is_none() => {
                         *s = Some(Box::new(state));
                         Ok(())
@@ -332,11 +383,16 @@ impl Machine<'_> {
                     None => self.r.err("BUILD on an empty stack"),
                 };
             }
-            b'Q' => Py::Persistent(Box::new(self.pop()?)),
-            _ => Py::Persistent(Box::new(Py::Str(self.r.line()?.to_owned()))),
+            b'Q' => {
+                let (id, d) = self.pop()?;
+                (Py::Persistent(Box::new(id)), d)
+            }
+            _ => (
+                Py::Persistent(Box::new(Py::Str(self.r.line()?.to_owned()))),
+                0,
+            ),
         };
-        self.stack.push(made);
-        Ok(())
+        self.push_around(made, inner)
     }
 
     /// PUT and GET: memo entries are copies, and the copying is counted against the budget.
@@ -352,7 +408,7 @@ impl Machine<'_> {
             _ => self.memo.len() as u64, // MEMOIZE
         };
         let put = matches!(op, b'p' | b'q' | b'r' | 0x94);
-        let value = match (put, self.stack.last(), self.memo.get(&id)) {
+        let (value, depth) = match (put, self.stack.last(), self.memo.get(&id)) {
             (true, Some(top), _) => top,
             (true, None, _) => return self.r.err("PUT on an empty stack"),
             (false, _, Some(v)) => v,
@@ -364,7 +420,7 @@ impl Machine<'_> {
                 .r
                 .err("the pickle copies its objects too often to be data");
         }
-        let value = value.clone();
+        let value = (value.clone(), *depth);
         if put {
             self.memo.insert(id, value);
         } else {
@@ -372,6 +428,38 @@ impl Machine<'_> {
         }
         Ok(())
     }
+}
+
+/// The bytes of a Python 2 string literal (`'…'` or `"…"`, with backslash escapes).
+fn unquote(line: &str) -> Option<Vec<u8>> {
+    let q = line.chars().next().filter(|c| *c == '\'' || *c == '"')?;
+    let body = line.strip_prefix(q)?.strip_suffix(q)?;
+    let mut out = Vec::with_capacity(body.len());
+    let mut chars = body.chars();
+    while let Some(c) = chars.next() {
+        if c != '\\' {
+            out.extend_from_slice(c.encode_utf8(&mut [0; 4]).as_bytes());
+            continue;
+        }
+        out.push(match chars.next()? {
+            'n' => b'\n',
+            't' => b'\t',
+            'r' => b'\r',
+            'x' => {
+                let hex: String = chars.by_ref().take(2).collect();
+                u8::from_str_radix(&hex, 16).ok()?
+            }
+            c @ ('\\' | '\'' | '"') => c as u8,
+            _ => return None,
+        });
+    }
+    Some(out)
+}
+
+/// Values and the deepest nesting among them.
+fn unzip(items: Vec<(Py, u16)>) -> (Vec<Py>, u16) {
+    let depth = items.iter().map(|(_, d)| *d).max().unwrap_or(0);
+    (items.into_iter().map(|(v, _)| v).collect(), depth)
 }
 
 fn pairs(items: Vec<Py>, r: &Reader) -> Result<Vec<(Py, Py)>, PickleError> {

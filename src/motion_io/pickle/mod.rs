@@ -51,8 +51,10 @@ impl Py {
     /// The value under a text key of a dict.
     pub fn get(&self, key: &str) -> Option<&Py> {
         match self {
+            // a key set twice holds its last value, as in Python
             Py::Dict(d) => d
                 .iter()
+                .rev()
                 .find(|(k, _)| k.text().as_deref() == Some(key))
                 .map(|(_, v)| v),
             _ => None,
@@ -62,7 +64,15 @@ impl Py {
     /// The text keys of a dict.
     pub fn keys(&self) -> Vec<String> {
         match self {
-            Py::Dict(d) => d.iter().filter_map(|(k, _)| k.text()).collect(),
+            Py::Dict(d) => {
+                let mut keys: Vec<String> = Vec::new();
+                for k in d.iter().filter_map(|(k, _)| k.text()) {
+                    if !keys.contains(&k) {
+                        keys.push(k);
+                    }
+                }
+                keys
+            }
             _ => Vec::new(),
         }
     }

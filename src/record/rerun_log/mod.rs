@@ -85,13 +85,19 @@ pub struct RerunLogger {
     pub rec: rerun::RecordingStream,
     sites: SensorSites,
     skel: Skeleton,
+    /// A file's final name, while the log goes to its temporary ([`crate::staged`]).
+    staged: Option<std::path::PathBuf>,
 }
 
 impl RerunLogger {
     pub fn new(target: Target) -> anyhow::Result<Self> {
         let b = rerun::RecordingStreamBuilder::new("ultrapose");
+        let staged = match &target {
+            Target::File(p) => Some(p.clone()),
+            _ => None,
+        };
         let rec = match target {
-            Target::File(p) => b.save(&p).map_err(|e| {
+            Target::File(p) => b.save(crate::staged::temporary(&p)).map_err(|e| {
                 anyhow::anyhow!("{}: cannot write Rerun recording: {e}", p.display())
             })?,
             Target::Spawn => b.spawn().map_err(|e| {
@@ -110,6 +116,7 @@ impl RerunLogger {
             rec,
             sites: SensorSites::from_offsets(Skeleton::smpl_male()),
             skel: Skeleton::smpl_male().clone(),
+            staged,
         };
         logger.statics()?;
         Ok(logger)
@@ -395,6 +402,29 @@ impl RerunLogger {
         self.rec
             .flush_blocking()
             .map_err(|e| anyhow::anyhow!("flushing the Rerun stream: {e}"))
+    }
+
+    /// Flushes and closes the log; a file is renamed into place only now, complete.
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.flush()?;
+        let staged = self.staged.take();
+        // the stream closes its file here
+        drop(self);
+        if let Some(p) = staged {
+            std::fs::rename(crate::staged::temporary(&p), &p).map_err(|e| {
+                anyhow::anyhow!("{}: cannot write Rerun recording: {e}", p.display())
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// A log to a file dropped unfinished (an error on the way) leaves no temporary behind.
+impl Drop for RerunLogger {
+    fn drop(&mut self) {
+        if let Some(p) = &self.staged {
+            let _ = std::fs::remove_file(crate::staged::temporary(p));
+        }
     }
 }
 

@@ -97,13 +97,12 @@ pub fn samples(
 ) -> Result<Vec<TrackSample>, SensorFileError> {
     let m = Quat::from_mat3(&enu_to_y_up());
     table
-        .rows
-        .iter()
+        .each_row()
         .map(|(line, fields)| {
             let row = Row {
                 file,
-                line: *line,
-                fields,
+                line,
+                fields: &fields,
                 columns: &table.columns,
             };
             let q = ori.read(&row)?;

@@ -6,6 +6,9 @@ use super::SensorFileError;
 use super::table::{Row, Table};
 use std::path::{Path, PathBuf};
 
+/// The longest range a UWB radio reports, m (line of sight, outdoors, a few hundred metres).
+const MAX_RANGE_M: f64 = 1000.0;
+
 /// One file's ranges.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RangingLog {
@@ -43,18 +46,26 @@ pub fn parse(file: &Path, text: &str) -> Result<RangingLog, SensorFileError> {
     // the logger ends a file with summary lines (`Distance Mean,1.93`): the samples are the
     // rows up to the first whose timestamp is not a number
     let samples = table
-        .rows
-        .iter()
+        .each_row()
         .take_while(|(_, f)| f.first().is_some_and(|t| t.parse::<f64>().is_ok()));
     let distances_m = samples
         .map(|(line, fields)| {
-            Row {
+            let d = Row {
                 file,
-                line: *line,
-                fields,
+                line,
+                fields: &fields,
                 columns: &table.columns,
             }
-            .f64(c)
+            .f64(c)?;
+            if !(0.0..=MAX_RANGE_M).contains(&d) {
+                return Err(SensorFileError::new(
+                    file,
+                    format!(
+                        "line {line}, column Distance: {d} m is not a range (0–{MAX_RANGE_M} m)"
+                    ),
+                ));
+            }
+            Ok(d)
         })
         .collect::<Result<Vec<_>, _>>()?;
     if distances_m.is_empty() {

@@ -4,25 +4,27 @@
 use super::SensorFileError;
 use std::path::Path;
 
-pub struct Table {
+pub struct Table<'a> {
     /// Metadata as written (`OutputRate` → `60Hz`), keys and values trimmed.
     pub meta: Vec<(String, String)>,
     pub columns: Vec<String>,
-    /// Each row's fields and its line number (1-based), for errors.
-    pub rows: Vec<(usize, Vec<String>)>,
+    /// Each row's line number (1-based, for errors) and its text: split only when read, so a
+    /// file of a million rows takes little more memory than its text.
+    pub rows: Vec<(usize, &'a str)>,
+    sep: char,
 }
 
-impl Table {
+impl<'a> Table<'a> {
     /// Splits `text` at `sep`. The column line is the first that starts with `first_column`;
     /// every line before it that holds a `:` is metadata (after `strip`ping a prefix such as
     /// `//`).
     pub fn parse(
         file: &Path,
-        text: &str,
+        text: &'a str,
         sep: char,
         first_column: &str,
         strip: &str,
-    ) -> Result<Table, SensorFileError> {
+    ) -> Result<Table<'a>, SensorFileError> {
         let err = |what: String| SensorFileError::new(file, what);
         let mut lines = text.lines().enumerate();
         let mut meta = Vec::new();
@@ -47,13 +49,26 @@ impl Table {
         };
         let rows = lines
             .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, l)| (i + 1, l.split(sep).map(|f| f.trim().to_owned()).collect()))
+            .map(|(i, l)| (i + 1, l))
             .collect();
         Ok(Table {
             meta,
             columns,
             rows,
+            sep,
         })
+    }
+
+    /// A row's fields, trimmed.
+    pub fn fields(&self, row: &'a str) -> Vec<&'a str> {
+        row.split(self.sep).map(str::trim).collect()
+    }
+
+    /// Each row as its line number and fields, read as they are asked for.
+    pub fn each_row(&self) -> impl Iterator<Item = (usize, Vec<&'a str>)> + '_ {
+        self.rows
+            .iter()
+            .map(|&(line, text)| (line, self.fields(text)))
     }
 
     pub fn meta(&self, key: &str) -> Option<&str> {
@@ -91,18 +106,22 @@ impl Table {
 pub struct Row<'a> {
     pub file: &'a Path,
     pub line: usize,
-    pub fields: &'a [String],
+    pub fields: &'a [&'a str],
     pub columns: &'a [String],
 }
 
 impl Row<'_> {
     pub fn text(&self, c: usize) -> &str {
-        self.fields.get(c).map_or("", |s| s.as_str())
+        self.fields.get(c).copied().unwrap_or("")
     }
 
     pub fn f64(&self, c: usize) -> Result<f64, SensorFileError> {
         let s = self.text(c);
-        match s.parse::<f64>() {
+        // a field holds a comma only where the separator is not one: a decimal comma
+        let parsed = s
+            .parse::<f64>()
+            .or_else(|e| s.replacen(',', ".", 1).parse().map_err(|_| e));
+        match parsed {
             Ok(v) if v.is_finite() => Ok(v),
             _ => Err(SensorFileError::new(
                 self.file,

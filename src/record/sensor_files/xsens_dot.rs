@@ -1,4 +1,4 @@
-//! The Movella/Xsens DOT app's CSV export: a metadata block (`sep=,`, `DeviceTag:,…`,
+//! The Movella/Xsens DOT app's CSV export: a metadata block (`sep=,`, or `sep=;`, `DeviceTag:,…`,
 //! `SyncStatus:,Synced`, `OutputRate:,60Hz`, `Measurement Mode:,…`), then
 //! `PacketCounter,SampleTimeFine,…`. `SampleTimeFine` counts µs on a 32-bit clock that wraps
 //! (the sensors share it once synced). Orientation as `Quat_W..Z` or `Euler_X..Z` (degrees,
@@ -17,12 +17,24 @@ pub const CLOCK: Clock = Clock {
 };
 
 pub fn looks_like(text: &str) -> bool {
+    let sep = separator(text);
     text.lines()
-        .any(|l| l.starts_with("PacketCounter,SampleTimeFine"))
+        .any(|l| l.starts_with(&format!("PacketCounter{sep}SampleTimeFine")))
+}
+
+/// The field separator the file's first line names (`sep=;` where the locale writes decimal
+/// commas), a comma where it names none.
+fn separator(text: &str) -> char {
+    text.lines()
+        .next()
+        .map(|l| l.trim_start_matches('\u{feff}').trim())
+        .and_then(|l| l.strip_prefix("sep="))
+        .and_then(|s| s.chars().next())
+        .unwrap_or(',')
 }
 
 pub fn parse(file: &Path, text: &str) -> Result<SensorTrack, SensorFileError> {
-    let table = Table::parse(file, text, ',', "PacketCounter", "")?;
+    let table = Table::parse(file, text, separator(text), "PacketCounter", "")?;
     let missing = |what: &str| SensorFileError::new(file, format!("no {what} column"));
     let rate_hz = table.rate(file, "OutputRate")?;
     let time = table

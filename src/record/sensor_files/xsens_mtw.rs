@@ -37,8 +37,7 @@ pub fn parse(file: &Path, text: &str) -> Result<SensorTrack, SensorFileError> {
         .ok_or_else(|| missing("PacketCounter"))?;
     let fine = table.column("SampleTimeFine").filter(|&c| {
         table
-            .rows
-            .iter()
+            .each_row()
             .all(|(_, r)| !r.get(c).is_none_or(|s| s.is_empty()))
     });
     let (clock, time) = match fine {
