@@ -4,20 +4,39 @@
 
 use std::io::Read;
 
-/// The most one compressed stream may inflate to.
-pub const MAX_INFLATED_BYTES: u64 = 1 << 30;
+/// The most one compressed stream may inflate to: more than any motion, dataset split or
+/// recording the readers take (an hour of 120 Hz motion is a few hundred MB as numbers).
+pub const MAX_INFLATED_BYTES: u64 = 512 << 20;
 
-/// Reads all of `r` into `out`, refusing more than [`MAX_INFLATED_BYTES`].
-pub fn read_capped(r: impl Read, out: &mut Vec<u8>) -> std::io::Result<()> {
+fn too_large() -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::InvalidData,
+        format!(
+            "inflates to more than {} MiB, the most a compressed file may hold",
+            MAX_INFLATED_BYTES >> 20
+        ),
+    )
+}
+
+/// Reads all of `r` into `out`, refusing more than [`MAX_INFLATED_BYTES`]. `declared` is the
+/// size the container states (a zip entry's, a gzip trailer's): beyond the limit it is refused
+/// before anything is inflated, within it the buffer is sized once, so it never doubles past
+/// the limit.
+pub fn read_capped(r: impl Read, declared: Option<u64>, out: &mut Vec<u8>) -> std::io::Result<()> {
+    if declared.is_some_and(|n| n > MAX_INFLATED_BYTES) {
+        return Err(too_large());
+    }
+    out.try_reserve_exact(declared.unwrap_or(0) as usize + 1)
+        .map_err(|_| too_large())?;
     r.take(MAX_INFLATED_BYTES + 1).read_to_end(out)?;
     if out.len() as u64 > MAX_INFLATED_BYTES {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!(
-                "inflates to more than {} MiB, the most a compressed file may hold",
-                MAX_INFLATED_BYTES >> 20
-            ),
-        ));
+        return Err(too_large());
     }
     Ok(())
+}
+
+/// The inflated size a gzip file states in its trailer (modulo 4 GiB, as gzip keeps it).
+pub fn gzip_declared_size(gz: &[u8]) -> Option<u64> {
+    let tail: [u8; 4] = gz.get(gz.len().checked_sub(4)?..)?.try_into().ok()?;
+    Some(u32::from_le_bytes(tail) as u64)
 }

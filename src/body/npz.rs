@@ -85,7 +85,11 @@ impl<R: Read + Seek> Npz<R> {
                         file: self.file.clone(),
                         name: name.to_owned(),
                     })?;
-            crate::bounded::read_capped(&mut entry, &mut bytes).map_err(|e| err(e.to_string()))?;
+            {
+                let declared = entry.size();
+                crate::bounded::read_capped(&mut entry, Some(declared), &mut bytes)
+            }
+            .map_err(|e| err(e.to_string()))?;
         }
         let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| err(e.to_string()))?;
         let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();

@@ -55,8 +55,12 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, ImportError> {
     let raw = std::fs::read(path).map_err(io)?;
     if path.extension().is_some_and(|e| e == "gz") {
         let mut out = Vec::new();
-        crate::bounded::read_capped(flate2::read::GzDecoder::new(&raw[..]), &mut out)
-            .map_err(io)?;
+        crate::bounded::read_capped(
+            flate2::read::GzDecoder::new(&raw[..]),
+            crate::bounded::gzip_declared_size(&raw),
+            &mut out,
+        )
+        .map_err(io)?;
         Ok(out)
     } else {
         Ok(raw)

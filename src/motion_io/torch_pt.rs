@@ -25,7 +25,11 @@ pub fn load(bytes: &[u8]) -> Result<Py, String> {
         let mut entry = zip.by_name(name).map_err(|e| format!("{name}: {e}"))?;
         let mut out = Vec::new();
         // a compressed entry may inflate without bound: capped
-        crate::bounded::read_capped(&mut entry, &mut out).map_err(|e| format!("{name}: {e}"))?;
+        {
+            let declared = entry.size();
+            crate::bounded::read_capped(&mut entry, Some(declared), &mut out)
+        }
+        .map_err(|e| format!("{name}: {e}"))?;
         Ok(out)
     };
     let root = pickle::parse(&read(&pkl)?).map_err(|e| format!("{pkl}: {e}"))?;
