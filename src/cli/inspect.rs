@@ -4,8 +4,8 @@ use anyhow::Context;
 use std::path::{Path, PathBuf};
 
 pub(super) fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
-    let (rec, report) = crate::record::read_recording(file)?;
-    crate::record::mcap_io::write_recording(out, &rec)?;
+    let done = crate::record::recover::recover(file, out)?;
+    let report = &done.report;
     let what = match (report.damage(), report.truncated) {
         (Some(d), _) => d,
         (None, true) => "the file was cut off; every complete chunk was kept".into(),
@@ -14,7 +14,7 @@ pub(super) fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::
     println!(
         "{}: {} frames recovered into {} ({what})",
         file.display(),
-        rec.frames.len(),
+        done.frames,
         out.display()
     );
     Ok(())
@@ -135,13 +135,14 @@ pub(super) fn metrics(
             .unwrap_or_default();
         let (gt, pred) = crate::eval::metrics::posed(&rec)
             .map_err(|why| anyhow::anyhow!("{}: {why}", file.display()))?;
-        rows.push(crate::eval::evaluate_sequence(
+        // the frames the gap marks cover (lost, or without IMU data) hold no pose of their own
+        let scored = crate::eval::metrics::scored_frames(rec.frames.len(), &rec.gaps);
+        rows.push(crate::eval::metrics::evaluate_frames(
             &name,
-            &pred.motion,
-            gt,
+            (&pred.motion, gt),
             Some(&rec.frames),
-            skel,
-            &sites,
+            scored.as_deref(),
+            (skel, &sites),
         ));
         if measured_only {
             let score = crate::eval::metrics::measured_frames_score(

@@ -110,11 +110,20 @@ fn frame_errors(p: &Pose, t: &Pose) -> (f64, f64, f64) {
 
 /// Mean third-difference magnitude × fps³ over frames and joints (m/s³).
 pub fn jerk(poses: &[Pose], fps: f32) -> f64 {
+    jerk_over(poses, fps, None)
+}
+
+/// As [`jerk`], over the runs of four frames all `scored` (every run where it is `None`).
+fn jerk_over(poses: &[Pose], fps: f32, scored: Option<&[bool]>) -> f64 {
     if poses.len() < 4 {
         return 0.0;
     }
-    let mut sum = 0.0f64;
+    let (mut sum, mut runs) = (0.0f64, 0usize);
     for n in 0..poses.len() - 3 {
+        if scored.is_some_and(|s| !s[n..n + 4].iter().all(|k| *k)) {
+            continue;
+        }
+        runs += 1;
         for j in 0..NUM_JOINTS {
             let d = poses[n + 3].joints[j] - 3.0 * poses[n + 2].joints[j]
                 + 3.0 * poses[n + 1].joints[j]
@@ -122,11 +131,37 @@ pub fn jerk(poses: &[Pose], fps: f32) -> f64 {
             sum += d.length() as f64;
         }
     }
-    sum / ((poses.len() - 3) * NUM_JOINTS) as f64 * (fps as f64).powi(3)
+    if runs == 0 {
+        return 0.0;
+    }
+    sum / (runs * NUM_JOINTS) as f64 * (fps as f64).powi(3)
 }
 
 /// Cumulative translation error at travelled distance `w` (metres), on unshifted translations.
 pub fn translation_error(gt: &[Vec3], pred: &[Vec3], w: f64) -> Option<f64> {
+    let (sum, pairs) = translation_error_sum(gt, pred, w)?;
+    Some(sum / pairs as f64)
+}
+
+/// As [`translation_error`], within each run of `scored` frames: the pairs never span a frame
+/// that is not scored.
+fn translation_error_over(gt: &[Vec3], pred: &[Vec3], w: f64, scored: &[bool]) -> Option<f64> {
+    let (mut sum, mut pairs, mut start) = (0.0, 0, 0);
+    for end in 0..=scored.len() {
+        if end < scored.len() && scored[end] {
+            continue;
+        }
+        if let Some((s, p)) = translation_error_sum(&gt[start..end], &pred[start..end], w) {
+            (sum, pairs) = (sum + s, pairs + p);
+        }
+        start = end + 1;
+    }
+    (pairs > 0).then(|| sum / pairs as f64)
+}
+
+/// The sum of the scaled errors over the pairs of frames `w` metres of travel apart, and how
+/// many pairs there are.
+fn translation_error_sum(gt: &[Vec3], pred: &[Vec3], w: f64) -> Option<(f64, usize)> {
     let n = gt.len().min(pred.len());
     if n < 2 {
         return None;
@@ -157,7 +192,7 @@ pub fn translation_error(gt: &[Vec3], pred: &[Vec3], w: f64) -> Option<f64> {
             err / (dist[e] - dist[s]) * w
         })
         .sum();
-    Some(sum / pairs.len() as f64)
+    Some((sum, pairs.len()))
 }
 
 /// |d̂ − d| (cm) of a pose's sensor distances for each valid pair of a frame.
@@ -193,7 +228,8 @@ pub fn posed(
 }
 
 /// A posed recording's stored prediction scored against its ground truth, as `ultrapose
-/// metrics` scores it (the app's folder table).
+/// metrics` scores it (the app's folder table): over the frames its gap marks leave, since a
+/// frame lost or without IMU data holds only the pose before it.
 pub fn score_recording(
     rec: &crate::record::Recording,
     name: &str,
@@ -201,14 +237,28 @@ pub fn score_recording(
     let (gt, pred) = posed(rec)?;
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
-    Ok(evaluate_sequence(
+    let scored = scored_frames(rec.frames.len(), &rec.gaps);
+    Ok(evaluate_frames(
         name,
-        &pred.motion,
-        gt,
+        (&pred.motion, gt),
         Some(&rec.frames),
-        skel,
-        &sites,
+        scored.as_deref(),
+        (skel, &sites),
     ))
+}
+
+/// Which of `n` frames are scored: all but those the gap marks cover (`None`: all of them).
+pub fn scored_frames(n: usize, gaps: &[crate::record::recording::GapMark]) -> Option<Vec<bool>> {
+    if gaps.is_empty() {
+        return None;
+    }
+    let mut scored = vec![true; n];
+    for g in gaps {
+        let start = (g.frame as usize).min(n);
+        let end = start.saturating_add(g.frames as usize).min(n);
+        scored[start..end].fill(false);
+    }
+    Some(scored)
 }
 
 /// All metrics of one sequence. `frames` (the measured sensor data) enables the UWB violation.
@@ -220,18 +270,37 @@ pub fn evaluate_sequence(
     skel: &Skeleton,
     sites: &SensorSites,
 ) -> SequenceMetrics {
+    evaluate_frames(name, (pred, gt), frames, None, (skel, sites))
+}
+
+/// As [`evaluate_sequence`], over the `scored` frames only (all where it is `None`): a
+/// difference or a travelled distance never spans a frame left out.
+pub fn evaluate_frames(
+    name: &str,
+    (pred, gt): (&Motion, &Motion),
+    frames: Option<&[SensorFrame]>,
+    scored: Option<&[bool]>,
+    (skel, sites): (&Skeleton, &SensorSites),
+) -> SequenceMetrics {
     let n = pred.len().min(gt.len());
     let (pred, gt) = (pred.slice(0..n), gt.slice(0..n));
+    let scored = scored.map(|s| {
+        let mut s = s[..n.min(s.len())].to_vec();
+        s.resize(n, true);
+        s
+    });
+    let keep = |f: usize| scored.as_ref().is_none_or(|s| s[f]);
     let pp = protocol_poses(&pred, skel);
     let pt = protocol_poses(&gt, skel);
     let mut joint = [(0.0, 0.0); NUM_JOINTS];
-    for (p, t) in pp.iter().zip(&pt) {
+    for (_, (p, t)) in pp.iter().zip(&pt).enumerate().filter(|(f, _)| keep(*f)) {
         for (sum, e) in joint.iter_mut().zip(joint_errors(p, t)) {
             sum.0 += e.0;
             sum.1 += e.1;
         }
     }
-    let nf = n.max(1) as f64;
+    let kept = (0..n).filter(|&f| keep(f)).count();
+    let nf = kept.max(1) as f64;
     let joint_cm: Vec<f64> = joint.iter().map(|e| 100.0 * e.0 / nf).collect();
     let joint_deg: Vec<f64> = joint.iter().map(|e| e.1 / nf).collect();
     let mean = |v: &[f64], of: &mut dyn Iterator<Item = usize>| {
@@ -239,17 +308,27 @@ pub fn evaluate_sequence(
         sum / k as f64
     };
     let v = frames.map(|f| violations(&pred, skel, sites, f));
-    let all: Vec<f32> = v.iter().flatten().flatten().copied().collect();
+    let all: Vec<f32> = v
+        .iter()
+        .flat_map(|v| v.iter().enumerate())
+        .filter(|(f, _)| keep(*f))
+        .flat_map(|(_, d)| d)
+        .copied()
+        .collect();
+    let te = |w| match &scored {
+        None => translation_error(&gt.root, &pred.root, w),
+        Some(s) => translation_error_over(&gt.root, &pred.root, w, s),
+    };
     SequenceMetrics {
         name: name.to_owned(),
-        frames: n,
+        frames: kept,
         sip_deg: mean(&joint_deg, &mut SIP_JOINTS.into_iter()),
         angle_deg: mean(&joint_deg, &mut (0..NUM_JOINTS)),
         jpe_cm: mean(&joint_cm, &mut (0..NUM_JOINTS)),
-        jitter: jerk(&pp, pred.fps) / 1000.0,
-        jitter_gt: jerk(&pt, gt.fps) / 1000.0,
-        te_2m: translation_error(&gt.root, &pred.root, 2.0),
-        te_5m: translation_error(&gt.root, &pred.root, 5.0),
+        jitter: jerk_over(&pp, pred.fps, scored.as_deref()) / 1000.0,
+        jitter_gt: jerk_over(&pt, gt.fps, scored.as_deref()) / 1000.0,
+        te_2m: te(2.0),
+        te_5m: te(5.0),
         uwb_violation_mean_cm: (!all.is_empty())
             .then(|| all.iter().map(|&x| x as f64).sum::<f64>() / all.len() as f64),
         uwb_violation_max_cm: all.iter().copied().reduce(f32::max).map(|x| x as f64),

@@ -28,8 +28,11 @@ pub struct ReadReport {
     /// Damaged chunks skipped (they fail their CRC, do not decompress or do not parse): the log
     /// time range of each (ns, first and last message), and why. Every intact chunk is read.
     pub lost: Vec<LostChunk>,
-    /// Messages skipped because the damaged chunks held their channel's definition.
+    /// Messages skipped because the damaged chunks held their channel's definition (and the
+    /// summary section has no copy of it).
     pub orphaned_messages: usize,
+    /// Records outside chunks that do not parse, skipped.
+    pub damaged_records: usize,
     pub first_log_ns: Option<u64>,
     pub last_log_ns: Option<u64>,
 }
@@ -60,9 +63,14 @@ impl ReadReport {
                 self.orphaned_messages
             );
         }
+        if self.damaged_records > 0 {
+            line += &format!("; {} damaged records skipped", self.damaged_records);
+        }
         Some(line)
     }
 }
+
+mod salvage;
 
 /// Our largest record (a chunk) is a few hundred kB; anything claiming more than this is damage.
 const RECORD_LIMIT: usize = 64 << 20;
@@ -85,6 +93,7 @@ mod op {
     pub const MESSAGE: u8 = 0x05;
     pub const CHUNK: u8 = 0x06;
     pub const METADATA: u8 = 0x0C;
+    pub const DATA_END: u8 = 0x0F;
 }
 
 /// Whether every length prefix in a record fits in the record. The mcap crate reserves what a
@@ -212,53 +221,6 @@ pub fn for_each_message(
     )
 }
 
-/// The length of an MCAP footer record with the closing magic: opcode, length, summary start,
-/// summary offset start, summary CRC, magic.
-const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
-
-/// The schema and channel records of the summary section, which repeats the data section's:
-/// what a message needs when the chunk that defined its channel is damaged. None where the file
-/// has no intact footer or summary (cut off, or written without one).
-fn summary_definitions(file: &mut (impl Read + Seek)) -> Vec<mcap::records::Record<'static>> {
-    let mut read = || -> Option<Vec<mcap::records::Record<'static>>> {
-        let end = file.seek(SeekFrom::End(0)).ok()?;
-        file.seek(SeekFrom::Start(end.checked_sub(FOOTER_AND_MAGIC)?))
-            .ok()?;
-        let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
-        file.read_exact(&mut footer).ok()?;
-        if footer[0] != op::FOOTER || footer[29..] != *mcap::MAGIC {
-            return None;
-        }
-        let start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
-        let len = (end - FOOTER_AND_MAGIC).checked_sub(start)?;
-        if start == 0 || len > RECORD_LIMIT as u64 {
-            return None;
-        }
-        file.seek(SeekFrom::Start(start)).ok()?;
-        let mut summary = vec![0u8; len as usize];
-        file.read_exact(&mut summary).ok()?;
-        let mut out = Vec::new();
-        let mut at = 0usize;
-        while summary.len() - at >= 9 {
-            let opcode = summary[at];
-            let n = u64::from_le_bytes(summary[at + 1..at + 9].try_into().ok()?);
-            let body = summary.get(at + 9..(at + 9).checked_add(n as usize)?)?;
-            at += 9 + body.len();
-            if matches!(opcode, op::SCHEMA | op::CHANNEL)
-                && lengths_fit(opcode, body)
-                && let Ok(r) = mcap::parse_record(opcode, body)
-            {
-                out.push(r.into_owned());
-            }
-        }
-        Some(out)
-    };
-    let found = read().unwrap_or_default();
-    // the pass reads from the start whatever happened here
-    let _ = file.seek(SeekFrom::Start(0));
-    found
-}
-
 /// As [`for_each_message`], from any byte source; `path` names it in errors.
 pub fn for_each_message_in(
     mut file: impl Read + Seek,
@@ -267,12 +229,17 @@ pub fn for_each_message_in(
     mut on_metadata: impl FnMut(mcap::records::Metadata),
 ) -> Result<ReadReport, RecordError> {
     use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    // chunks come out compressed and are opened here (see `chunk_records`)
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_emit_chunks(true)
-            .with_record_length_limit(RECORD_LIMIT),
-    );
+    // chunks come out compressed and are opened here (see `chunk_records`); after a resync the
+    // reader starts at a chunk, without the file's magic
+    let reader_from = |at_start: bool| {
+        LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_emit_chunks(true)
+                .with_record_length_limit(RECORD_LIMIT)
+                .with_skip_start_magic(!at_start),
+        )
+    };
+    let mut reader = reader_from(true);
     let mut pass = Pass {
         path,
         report: ReadReport::default(),
@@ -280,8 +247,10 @@ pub fn for_each_message_in(
         channels: HashMap::new(),
         summary: HashMap::new(),
         seen_footer: false,
+        seen_data_end: false,
+        damage: None,
     };
-    for record in summary_definitions(&mut file) {
+    for record in salvage::summary_definitions(&mut file) {
         match record {
             mcap::records::Record::Schema { header, .. } => {
                 pass.schemas.entry(header.id).or_insert(header.name);
@@ -292,9 +261,35 @@ pub fn for_each_message_in(
             _ => {}
         }
     }
+    // where the next top-level record starts
+    let mut at = mcap::MAGIC.len() as u64;
     while let Some(event) = reader.next_event() {
-        let Some(event) = pass.readable(event)? else {
-            break;
+        let event = match event {
+            Ok(e) => e,
+            Err(e) => {
+                if !pass.resyncs(e)? {
+                    break;
+                }
+                // a length field the reader cannot trust: on at the next chunk
+                let Some((next, start_ns)) = salvage::next_chunk(&mut file, at + 1) else {
+                    if pass.report.channels.is_empty() {
+                        // nothing read and nothing to read on at: not a recording
+                        let why = pass.damage.take().unwrap_or_default();
+                        return Err(pass.corrupt(why));
+                    }
+                    pass.report.truncated = true;
+                    break;
+                };
+                pass.report.lost.push(LostChunk {
+                    start_ns: pass.report.last_log_ns.unwrap_or(0),
+                    end_ns: start_ns,
+                    why: format!("a damaged record at byte {at}; read on at the next chunk"),
+                });
+                file.seek(SeekFrom::Start(next))
+                    .map_err(|e| pass.corrupt(e.to_string()))?;
+                (reader, at) = (reader_from(false), next);
+                continue;
+            }
         };
         match event {
             LinearReadEvent::ReadRequest(need) => {
@@ -308,7 +303,8 @@ pub fn for_each_message_in(
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
-                for record in pass.records(opcode, data)? {
+                at += 9 + data.len() as u64;
+                for record in pass.records(opcode, data) {
                     pass.take(record, &mut visit, &mut on_metadata)?;
                 }
             }
@@ -341,6 +337,10 @@ struct Pass<'a> {
     /// The summary section's channels, for messages whose definition was in a damaged chunk.
     summary: HashMap<u16, mcap::records::Channel>,
     seen_footer: bool,
+    /// Past the data section: what follows is the summary, an index.
+    seen_data_end: bool,
+    /// The first damage the reader could not step over, for the error if nothing is readable.
+    damage: Option<String>,
 }
 
 impl Pass<'_> {
@@ -351,28 +351,26 @@ impl Pass<'_> {
         }
     }
 
-    /// The reader's next event, `None` where the file ends early (cut off, or a writer killed
-    /// inside a chunk), or why it cannot be read on.
-    fn readable<T>(&mut self, event: Result<T, mcap::McapError>) -> Result<Option<T>, RecordError> {
-        match event {
-            Ok(e) => Ok(Some(e)),
-            Err(mcap::McapError::UnexpectedEof) => {
+    /// Whether the reader's error `e` is damage to read past (at the next chunk); false where
+    /// the file ends there (cut off, a writer killed inside a chunk, or damage in the summary,
+    /// which only indexes what was read); an error where nothing could be read at all.
+    fn resyncs(&mut self, e: mcap::McapError) -> Result<bool, RecordError> {
+        match e {
+            mcap::McapError::UnexpectedEof => {
                 self.report.truncated = true;
-                Ok(None)
+                Ok(false)
             }
             // a writer killed inside a chunk leaves that chunk's length as its placeholder
             // (all ones): the data before it is complete
-            Err(mcap::McapError::RecordTooLarge { len: u64::MAX, .. })
-                if self.report.messages > 0 =>
-            {
+            mcap::McapError::RecordTooLarge { len: u64::MAX, .. } if self.report.messages > 0 => {
                 self.report.truncated = true;
-                Ok(None)
+                Ok(false)
             }
-            Err(e) if self.report.messages == 0 => Err(self.corrupt(format!("{e}"))),
-            Err(e) => Err(self.corrupt(format!(
-                "{e} after {} readable messages",
-                self.report.messages
-            ))),
+            _ if self.seen_data_end => Ok(false),
+            _ => {
+                self.damage.get_or_insert(e.to_string());
+                Ok(true)
+            }
         }
     }
 
@@ -395,17 +393,31 @@ impl Pass<'_> {
     }
 
     /// The records one top-level record holds: itself, or a chunk's records. A damaged chunk
-    /// loses its own messages only (MCAP chunks are independent): it is noted and skipped.
-    fn records(
-        &mut self,
-        opcode: u8,
-        data: &[u8],
-    ) -> Result<Vec<mcap::records::Record<'static>>, RecordError> {
-        let Some(record) = self.parse(opcode, data)? else {
-            return Ok(Vec::new());
+    /// loses its own messages only (MCAP chunks are independent): it is noted and skipped, as is
+    /// a damaged record outside chunks.
+    fn records(&mut self, opcode: u8, data: &[u8]) -> Vec<mcap::records::Record<'static>> {
+        if opcode == op::DATA_END {
+            self.seen_data_end = true;
+        }
+        let record = match self.parse(opcode, data) {
+            Ok(Some(r)) => r,
+            Ok(None) => return Vec::new(),
+            Err(_) if opcode == op::CHUNK => {
+                let t = self.report.last_log_ns.unwrap_or(0);
+                self.report.lost.push(LostChunk {
+                    start_ns: t,
+                    end_ns: t,
+                    why: "a chunk's header is damaged".into(),
+                });
+                return Vec::new();
+            }
+            Err(_) => {
+                self.report.damaged_records += 1;
+                return Vec::new();
+            }
         };
         let mcap::records::Record::Chunk { header, data } = &record else {
-            return Ok(vec![record]);
+            return vec![record];
         };
         let opened = chunk_records(header, data).and_then(|records| {
             records
@@ -414,13 +426,13 @@ impl Pass<'_> {
                 .filter_map(Result::transpose)
                 .collect::<Result<Vec<_>, _>>()
         });
-        opened.or_else(|why| {
+        opened.unwrap_or_else(|why| {
             self.report.lost.push(LostChunk {
                 start_ns: header.message_start_time,
                 end_ns: header.message_end_time,
                 why,
             });
-            Ok(Vec::new())
+            Vec::new()
         })
     }
 

@@ -10,6 +10,7 @@ pub mod mcap_io;
 pub mod mcap_read;
 pub mod proto;
 pub mod recording;
+pub mod recover;
 pub mod research;
 pub mod research_splits;
 pub mod sensor_files;

@@ -1,0 +1,113 @@
+//! What a damaged recording still holds: the summary section's channel definitions (for the
+//! messages whose defining chunk is damaged), and where the next chunk starts past a record
+//! whose length field is damaged (the reader cannot step over it by its length).
+
+use super::{RECORD_LIMIT, lengths_fit, op};
+use std::io::{Read, Seek, SeekFrom};
+
+/// The length of an MCAP footer record with the closing magic: opcode, length, summary start,
+/// summary offset start, summary CRC, magic.
+const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
+
+/// The schema and channel records of the summary section, which repeats the data section's:
+/// what a message needs when the chunk that defined its channel is damaged. None where the file
+/// has no intact footer or summary (cut off, or written without one).
+pub(super) fn summary_definitions(
+    file: &mut (impl Read + Seek),
+) -> Vec<mcap::records::Record<'static>> {
+    let mut read = || -> Option<Vec<mcap::records::Record<'static>>> {
+        let end = file.seek(SeekFrom::End(0)).ok()?;
+        file.seek(SeekFrom::Start(end.checked_sub(FOOTER_AND_MAGIC)?))
+            .ok()?;
+        let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
+        file.read_exact(&mut footer).ok()?;
+        if footer[0] != op::FOOTER || footer[29..] != *mcap::MAGIC {
+            return None;
+        }
+        let start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
+        let len = (end - FOOTER_AND_MAGIC).checked_sub(start)?;
+        if start == 0 || len > RECORD_LIMIT as u64 {
+            return None;
+        }
+        file.seek(SeekFrom::Start(start)).ok()?;
+        let mut summary = vec![0u8; len as usize];
+        file.read_exact(&mut summary).ok()?;
+        let mut out = Vec::new();
+        let mut at = 0usize;
+        while summary.len() - at >= 9 {
+            let opcode = summary[at];
+            let n = u64::from_le_bytes(summary[at + 1..at + 9].try_into().ok()?);
+            let body = summary.get(at + 9..(at + 9).checked_add(n as usize)?)?;
+            at += 9 + body.len();
+            if matches!(opcode, op::SCHEMA | op::CHANNEL)
+                && lengths_fit(opcode, body)
+                && let Ok(r) = mcap::parse_record(opcode, body)
+            {
+                out.push(r.into_owned());
+            }
+        }
+        Some(out)
+    };
+    let found = read().unwrap_or_default();
+    // the pass reads from the start whatever happened here
+    let _ = file.seek(SeekFrom::Start(0));
+    found
+}
+
+/// The offset of the first plausible chunk record at or after `from`, and the log time its
+/// messages start at: opcode, a length within the file and the record limit, and a chunk header
+/// whose lengths fit and whose compression is one a writer uses. The chunk's CRC, checked when
+/// it is read, decides whether it is one.
+pub(super) fn next_chunk(file: &mut (impl Read + Seek), from: u64) -> Option<(u64, u64)> {
+    const BLOCK: usize = 1 << 20;
+    /// Opcode, length, three times and sizes, the CRC, the compression's length and name.
+    const PROBE: usize = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 4;
+    let end = file.seek(SeekFrom::End(0)).ok()?;
+    let mut at = from;
+    let mut buf = vec![0u8; BLOCK + PROBE];
+    while at < end {
+        file.seek(SeekFrom::Start(at)).ok()?;
+        let n = read_up_to(file, &mut buf).ok()?;
+        for i in 0..n.saturating_sub(PROBE - 1) {
+            if buf[i] != op::CHUNK {
+                continue;
+            }
+            let len = u64::from_le_bytes(buf[i + 1..i + 9].try_into().ok()?);
+            let fits = len <= RECORD_LIMIT as u64 && at + (i as u64) + 9 + len <= end;
+            let name_len = u32::from_le_bytes(buf[i + 37..i + 41].try_into().ok()?);
+            let named = match name_len {
+                0 => true,
+                4 => &buf[i + 41..i + 45] == b"zstd",
+                _ => false,
+            };
+            if fits && named {
+                // the whole header, read where it lies
+                let start = at + i as u64;
+                file.seek(SeekFrom::Start(start + 9)).ok()?;
+                let mut body = vec![0u8; len as usize];
+                if file.read_exact(&mut body).is_ok() && lengths_fit(op::CHUNK, &body) {
+                    return Some((start, u64::from_le_bytes(body[..8].try_into().ok()?)));
+                }
+                file.seek(SeekFrom::Start(at)).ok()?;
+                read_up_to(file, &mut buf).ok()?;
+            }
+        }
+        if n < buf.len() {
+            return None;
+        }
+        at += BLOCK as u64;
+    }
+    None
+}
+
+/// Reads as much of `buf` as the source holds.
+fn read_up_to(file: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match file.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
