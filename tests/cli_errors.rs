@@ -191,5 +191,44 @@ fn bad_sensor_files_fail_with_one_clear_line() {
     check(&f, "states 120 Hz but its samples are 16.7 ms apart");
     let f = p("notes.txt", "hello\n".into());
     check(&f, "neither an Xsens DOT CSV export");
+    // one row: no frame of time (it used to say the file was not recorded with itself)
+    let column_line = text.find("PacketCounter").unwrap();
+    let first_row = text[column_line..]
+        .lines()
+        .take(2)
+        .collect::<Vec<_>>()
+        .join("\n");
+    let f = p(
+        "Pelvis_one.csv",
+        format!("{}{first_row}\n", &text[..column_line]),
+    );
+    check(&f, "1 sample spanning less than one 60 Hz frame");
     assert!(!out.exists(), "nothing written on a refused import");
+    // a locale that writes `sep=;` and decimal commas reads as the comma file does
+    let semicolons: String = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("sep=") {
+                "sep=;".to_string()
+            } else {
+                l.replace(',', ";").replace('.', ",")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let f = p("Pelvis_semicolon.csv", semicolons);
+    let (ok, err) = run(&import(&f).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{err}");
+    let (a, _) = ultrapose::record::read_recording(&out).unwrap();
+    let b = dir.path().join("comma.mcap");
+    let (ok, err) = run(&[
+        "import-sensors",
+        real.to_str().unwrap(),
+        "-o",
+        b.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let (b, _) = ultrapose::record::read_recording(&b).unwrap();
+    assert_eq!(a.frames, b.frames);
+    std::fs::remove_file(&out).unwrap();
 }

@@ -77,3 +77,29 @@ fn fuzzer_findings_stay_fixed() {
     // a DW3000 line that is only its prefix (used to index past the fields)
     ultrapose::fuzz_targets::dw3000_line(b"Interval:");
 }
+
+/// The same run under a 4 GB address-space limit (`ulimit -v 4000000`), in a child of this test
+/// binary: an input that allocates past what its bytes hold aborts the child and fails here.
+#[test]
+fn every_fuzz_target_runs_within_a_memory_cap() {
+    if std::env::var_os("ULTRAPOSE_FUZZ_CAPPED").is_some() {
+        return; // the child: it runs the smoke test alone
+    }
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 4000000 && exec '{}' --exact every_fuzz_target_survives_its_seeds_and_their_mutations",
+            exe.display()
+        ))
+        .env("ULTRAPOSE_FUZZ_CAPPED", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("1 passed"));
+}

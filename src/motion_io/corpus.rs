@@ -167,9 +167,10 @@ impl Corpus {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).ok();
         }
-        safetensors::serialize_to_file(views, Some(meta), path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot write corpus: {e}", path.display()))?;
-        Ok(())
+        crate::staged::replace_file(path, |tmp| {
+            safetensors::serialize_to_file(views, Some(meta), tmp)
+                .map_err(|e| anyhow::anyhow!("{}: cannot write corpus: {e}", path.display()))
+        })
     }
 
     pub fn load(path: &Path) -> anyhow::Result<Corpus> {
