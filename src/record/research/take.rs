@@ -232,14 +232,15 @@ fn lay_measured(
     for (i, f) in rec.frames.iter_mut().enumerate() {
         let src = trim + i;
         for s in 0..NUM_SENSORS {
-            let a = sensors.acc[src][s];
-            let o = sensors.ori[src][s];
-            if a.iter().chain(&o).any(|v| !v.is_finite()) {
+            let a = Vec3::from_array(sensors.acc[src][s]);
+            let q = Quat::from_mat3(&Mat3::from_cols_array(&sensors.ori[src][s]).transpose())
+                .normalize();
+            // missing, non-finite or beyond any worn IMU (an overflow on the way): not a sample
+            if !crate::signals::is_acceleration(a) || !crate::signals::is_rotation(q) {
                 f.imu_valid[s] = false;
                 m.invalid += 1;
                 continue;
             }
-            let a = Vec3::from_array(a);
             // skip the synthesized acceleration's end frames (set to zero by the stencil)
             if i >= 4 && i + 4 < n {
                 real_sq += a.length_squared() as f64;
@@ -249,7 +250,7 @@ fn lay_measured(
                 m.bias[s].2 += 1;
             }
             f.acc[s] = a;
-            f.ori[s] = Quat::from_mat3(&Mat3::from_cols_array(&o).transpose()).normalize();
+            f.ori[s] = q;
         }
         if let Some((u, layout)) = uwb {
             for (k, &(i, j)) in PAIRS.iter().enumerate() {
