@@ -44,25 +44,23 @@ pub fn assemble(
         .collect();
     let times = aligned_times(&used)?;
     let (start, end) = common_span(&used, &times)?;
-    let (fused, invalid) = fuse(&used, sites, &times);
-    let mut invalid_samples = vec![0; tracks.len()];
-    for ((j, _), n) in used.iter().zip(invalid) {
-        invalid_samples[*j] = n;
-    }
     let mut rec = Recording::default();
     let present: Vec<usize> = used.iter().filter_map(|(j, _)| sites[*j]).collect();
     // the slot grid starts at the earliest sample: a slot within a measurement's tolerance of
     // the span's ends is in it
     let tol = MEASURED_WITHIN_NS;
     let (start, end) = (start - tol, end + tol);
-    for f in fused
-        .iter()
-        .filter(|f| (start..=end).contains(&f.capture_ns))
-    {
-        let mut frame = f.frame;
-        frame.time = rec.frames.len() as f64 / crate::body::motion::MODEL_FPS as f64;
-        rec.frames.push(frame);
-        rec.origins.push(f.origins);
+    let invalid = fuse(&used, sites, &times, |f| {
+        if (start..=end).contains(&f.capture_ns) {
+            let mut frame = f.frame;
+            frame.time = rec.frames.len() as f64 / crate::body::motion::MODEL_FPS as f64;
+            rec.frames.push(frame);
+            rec.origins.push(f.origins);
+        }
+    });
+    let mut invalid_samples = vec![0; tracks.len()];
+    for ((j, _), n) in used.iter().zip(invalid) {
+        invalid_samples[*j] = n;
     }
     if rec.frames.is_empty() {
         return Err(SensorFileError::new(
@@ -180,53 +178,59 @@ fn common_span(
     Ok((start, end))
 }
 
-/// The tracks' samples as IMU packets in capture order, through the live fuser; and per used
+/// The tracks' samples as IMU packets in capture order, through the live fuser, each finished
+/// frame handed to `on_frame` as it comes (a long file is never held twice over); per used
 /// track, the samples it took as missing (no rotation or acceleration).
 fn fuse(
     used: &[(usize, &SensorTrack)],
     sites: &[Option<usize>],
     times: &[Vec<u64>],
-) -> (Vec<FusedFrame>, Vec<u64>) {
-    let mut packets: Vec<Packet> = Vec::new();
-    for (u, (j, t)) in used.iter().enumerate() {
-        let sensor = sites[*j].expect("used tracks have a site") as u8;
-        for (i, (s, &ns)) in t.samples.iter().zip(&times[u]).enumerate() {
-            packets.push(Packet {
-                device: u as u16,
-                epoch: 0,
-                sequence: i as u32,
-                capture_ns: ns,
-                payload: Payload::Imu {
-                    flags: 0,
-                    samples: vec![ImuSample {
-                        sensor,
-                        status: 0,
-                        orientation: s.ori,
-                        acceleration: s.acc,
-                        gyro: None,
-                        battery_percent: None,
-                    }],
-                },
-            });
-        }
-    }
-    packets.sort_by_key(|p| (p.capture_ns, p.device));
+    mut on_frame: impl FnMut(FusedFrame),
+) -> Vec<u64> {
+    // (capture time, track, sample): the order the packets go in
+    let mut order: Vec<(u64, u16, u32)> = times
+        .iter()
+        .enumerate()
+        .flat_map(|(u, t)| {
+            t.iter()
+                .enumerate()
+                .map(move |(i, &ns)| (ns, u as u16, i as u32))
+        })
+        .collect();
+    order.sort_unstable();
     let mut fuser = Fuser::new(FuserConfig::default());
-    let mut out = Vec::new();
-    for p in &packets {
-        fuser.push(p, p.capture_ns);
-        out.extend(fuser.ready());
+    for (ns, u, i) in order {
+        let (j, t) = used[u as usize];
+        let s = &t.samples[i as usize];
+        let p = Packet {
+            device: u,
+            epoch: 0,
+            sequence: i,
+            capture_ns: ns,
+            payload: Payload::Imu {
+                flags: 0,
+                samples: vec![ImuSample {
+                    sensor: sites[j].expect("used tracks have a site") as u8,
+                    status: 0,
+                    orientation: s.ori,
+                    acceleration: s.acc,
+                    gyro: None,
+                    battery_percent: None,
+                }],
+            },
+        };
+        fuser.push(&p, ns);
+        fuser.ready().into_iter().for_each(&mut on_frame);
     }
-    out.extend(fuser.finish());
-    let invalid = (0..used.len())
+    fuser.finish().into_iter().for_each(&mut on_frame);
+    (0..used.len())
         .map(|u| {
             fuser
                 .devices
                 .get(&(u as u16))
                 .map_or(0, |d| d.invalid_samples)
         })
-        .collect();
-    (out, invalid)
+        .collect()
 }
 
 /// A gap mark for every run of frames in which a site that has a file has no sample.
