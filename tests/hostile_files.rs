@@ -189,13 +189,7 @@ fn sensor_files_with_overflowing_values_or_a_million_rows_import_within_bounds()
     let file = dir.path().join("Pelvis_overflow.csv");
     std::fs::write(&file, format!("{head}{}\n", rows.join("\n"))).unwrap();
     let out = dir.path().join("overflow.mcap");
-    let (code, stdout, err) = run_capped(&[
-        "import-sensors",
-        file.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    let stdout = import_sensors(&file, &out);
     assert!(
         stdout.contains("2 not a rotation or an acceleration"),
         "{stdout}"
@@ -223,7 +217,12 @@ fn sensor_files_with_overflowing_values_or_a_million_rows_import_within_bounds()
     }
     let file = dir.path().join("Pelvis_long.csv");
     std::fs::write(&file, long).unwrap();
-    let out = dir.path().join("long.mcap");
+    let stdout = import_sensors(&file, &dir.path().join("long.mcap"));
+    assert!(stdout.contains("1000000 samples"), "{stdout}");
+}
+
+/// `import-sensors FILE -o OUT` under the memory limit, which succeeds: what it printed.
+fn import_sensors(file: &Path, out: &Path) -> String {
     let (code, stdout, err) = run_capped(&[
         "import-sensors",
         file.to_str().unwrap(),
@@ -231,5 +230,5 @@ fn sensor_files_with_overflowing_values_or_a_million_rows_import_within_bounds()
         out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    assert!(stdout.contains("1000000 samples"), "{stdout}");
+    stdout
 }

@@ -53,11 +53,11 @@ pub(super) struct SessionClock {
 }
 
 impl SessionClock {
-    /// Anchored on an IMU packet of `device` captured at `capture` (slot `slot` there), received
-    /// at `receive`.
-    pub(super) fn anchored(device: u16, capture: u64, receive: u64, slot: u64) -> Self {
+    /// Anchored on an IMU packet of `device` captured at `capture` and received at `receive`,
+    /// with slot 0 at `t0` on the senders' clock.
+    pub(super) fn anchored(device: u16, capture: u64, receive: u64, t0: i128) -> Self {
         SessionClock {
-            t0: capture as i128 - (slot * super::fuser::SLOT_NS) as i128,
+            t0,
             offset: receive as i128 - capture as i128,
             offset_at: receive,
             anchor: device,

@@ -173,12 +173,7 @@ impl Fuser {
         }
         let Some(clock) = &mut self.clock else {
             if imu {
-                self.clock = Some(SessionClock::anchored(
-                    p.device,
-                    p.capture_ns,
-                    receive_ns,
-                    self.next_slot,
-                ));
+                self.clock = Some(self.anchor_on(p, receive_ns));
             }
             return true;
         };
@@ -193,10 +188,8 @@ impl Fuser {
             return false;
         }
         // continue the slot count on the new clock; what was buffered belongs to the old one
-        *clock = SessionClock::anchored(p.device, p.capture_ns, receive_ns, self.next_slot);
-        if let Some(s) = self.devices.get_mut(&p.device) {
-            s.clock_jumps += 1;
-        }
+        self.clock = Some(self.anchor_on(p, receive_ns));
+        self.devices.entry(p.device).or_default().clock_jumps += 1;
         self.frontier = None;
         for q in &mut self.imu {
             q.clear();
@@ -206,6 +199,12 @@ impl Fuser {
         }
         self.imu_arrivals.clear();
         true
+    }
+
+    /// The session's clock anchored on `p`: the slot count goes on from the next slot.
+    fn anchor_on(&self, p: &Packet, receive_ns: u64) -> SessionClock {
+        let t0 = p.capture_ns as i128 - (self.next_slot * SLOT_NS) as i128;
+        SessionClock::anchored(p.device, p.capture_ns, receive_ns, t0)
     }
 
     /// The newest capture time taken, but never past the session's clock.
