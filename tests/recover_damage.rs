@@ -144,3 +144,22 @@ fn recovered_frames_lost_with_a_chunk_are_gaps_that_metrics_leaves_out() {
         assert!((b.jpe_cm - a.jpe_cm).abs() < 0.1 * a.jpe_cm);
     }
 }
+
+/// A chunk whose length field is damaged (the reader cannot step over it by its length): read
+/// on at the next chunk, only that chunk's frames lost; it used to refuse the whole file.
+#[test]
+fn a_damaged_length_field_costs_one_chunk() {
+    let demo = std::fs::read("recordings/demo.mcap").unwrap();
+    let all = frames_held(&demo).unwrap();
+    let chunks = common::mcap_chunks(&demo);
+    for (k, value) in [(3, u64::MAX - 1), (7, 17), (12, demo.len() as u64)] {
+        let mut bad = demo.clone();
+        let at = chunks[k].0 + 1;
+        bad[at..at + 8].copy_from_slice(&value.to_le_bytes());
+        let held = frames_held(&bad).unwrap_or(0);
+        assert!(
+            held * 100 >= all * 95 && held < all,
+            "chunk {k}, length {value}: {held} of {all} frames"
+        );
+    }
+}

@@ -387,4 +387,28 @@ mod tests {
         .to_string();
         assert!(e.contains("file ends early"), "{e}");
     }
+
+    #[test]
+    fn a_byte_order_mark_is_read_and_a_frame_is_one_line() {
+        for bom in ["\u{feff}", "\u{ef}\u{bb}\u{bf}"] {
+            let b = Bvh::parse(Path::new("b.bvh"), &format!("{bom}{TWO_BONES}")).unwrap();
+            assert_eq!(b.num_frames, 2);
+        }
+        // a value wrapped onto the next line is not the next frame's
+        let wrapped = TWO_BONES.replace("0 1 0 0 0 0 0 0 0\n", "0 1 0 0 0 0 0 0\n0\n");
+        let e = Bvh::parse(Path::new("w.bvh"), &wrapped)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("frame 1 has 8 values; the channels need 9"),
+            "{e}"
+        );
+        let more = format!("{TWO_BONES}1 1 0 90 0 0 0 0 0\n");
+        let e = Bvh::parse(Path::new("m.bvh"), &more)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("more frames than the 2 the header says"), "{e}");
+    }
 }

@@ -248,9 +248,12 @@ pub fn for_each_message_in(
         summary: HashMap::new(),
         seen_footer: false,
         seen_data_end: false,
+        ends_whole: false,
         damage: None,
     };
-    for record in salvage::summary_definitions(&mut file) {
+    let summary = salvage::summary_definitions(&mut file);
+    pass.ends_whole = summary.is_some();
+    for record in summary.into_iter().flatten() {
         match record {
             mcap::records::Record::Schema { header, .. } => {
                 pass.schemas.entry(header.id).or_insert(header.name);
@@ -341,6 +344,8 @@ struct Pass<'a> {
     seen_data_end: bool,
     /// The first damage the reader could not step over, for the error if nothing is readable.
     damage: Option<String>,
+    /// The file's footer is intact: a record running past the end is damage, not a cut.
+    ends_whole: bool,
 }
 
 impl Pass<'_> {
@@ -356,17 +361,19 @@ impl Pass<'_> {
     /// which only indexes what was read); an error where nothing could be read at all.
     fn resyncs(&mut self, e: mcap::McapError) -> Result<bool, RecordError> {
         match e {
-            mcap::McapError::UnexpectedEof => {
+            _ if self.seen_data_end => Ok(false),
+            mcap::McapError::UnexpectedEof if !self.ends_whole => {
                 self.report.truncated = true;
                 Ok(false)
             }
             // a writer killed inside a chunk leaves that chunk's length as its placeholder
             // (all ones): the data before it is complete
-            mcap::McapError::RecordTooLarge { len: u64::MAX, .. } if self.report.messages > 0 => {
+            mcap::McapError::RecordTooLarge { len: u64::MAX, .. }
+                if self.report.messages > 0 && !self.ends_whole =>
+            {
                 self.report.truncated = true;
                 Ok(false)
             }
-            _ if self.seen_data_end => Ok(false),
             _ => {
                 self.damage.get_or_insert(e.to_string());
                 Ok(true)

@@ -214,4 +214,17 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("not a finite number"), "{e}");
     }
+
+    #[test]
+    fn an_amc_cut_mid_line_keeps_its_complete_frames() {
+        let asf = Asf::parse(Path::new("t.asf"), ASF).unwrap();
+        let amc = "1\nroot 0 3 0 0 0 0\nfemur 0 0 0\ntibia 0\n2\nroot 0 3 0 0 0 0\nfemur 0 0";
+        let clip = asf.read_amc(Path::new("t.amc"), amc, 120.0).unwrap();
+        assert_eq!(clip.num_frames(), 1);
+        // inside the file the same line is an error
+        let e = asf
+            .read_amc(Path::new("x.amc"), &format!("{amc}\ntibia 0\n"), 120.0)
+            .unwrap_err();
+        assert!(e.to_string().contains("femur: expected 3 values"), "{e}");
+    }
 }

@@ -538,6 +538,33 @@ mod tests {
     use super::*;
 
     #[test]
+    fn protocol_0_strings_and_a_key_set_twice_read_as_python_reads_them() {
+        let s = parse(b"S'a\\'b\\x41\\n'\n.").unwrap();
+        assert_eq!(s, Py::Bytes(b"a'bA\n".to_vec().into()));
+        assert!(parse(b"S'unquoted\n.").is_err());
+        // {'k': 1, 'k': 2} as SETITEMS writes it: the last value holds
+        let d = parse(b"\x80\x02}(U\x01kK\x01U\x01kK\x02u.").unwrap();
+        assert_eq!(d.get("k"), Some(&Py::Int(2)));
+        assert_eq!(d.keys(), ["k"]);
+    }
+
+    #[test]
+    fn nesting_stops_at_its_limit() {
+        let deep = |n: usize| {
+            [
+                b"\x80\x02".to_vec(),
+                b"]".repeat(n),
+                b"a".repeat(n - 1),
+                b".".to_vec(),
+            ]
+            .concat()
+        };
+        assert!(parse(&deep(MAX_DEPTH as usize)).is_ok());
+        let e = parse(&deep(MAX_DEPTH as usize + 2)).unwrap_err();
+        assert!(e.msg.contains("the limit on nesting"), "{e}");
+    }
+
+    #[test]
     fn truncation_and_garbage_are_errors() {
         assert!(
             parse(b"\x80\x02}q\x00(X\x02\x00\x00")

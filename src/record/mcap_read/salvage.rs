@@ -9,35 +9,48 @@ use std::io::{Read, Seek, SeekFrom};
 /// summary offset start, summary CRC, magic.
 const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
 
-/// The schema and channel records of the summary section, which repeats the data section's:
-/// what a message needs when the chunk that defined its channel is damaged. None where the file
-/// has no intact footer or summary (cut off, or written without one).
+/// Where the file ends whole (its footer and closing magic intact: so it was not cut off), the
+/// schema and channel records of its summary section, which repeats the data section's: what a
+/// message needs when the chunk that defined its channel is damaged. `None` where the end is not
+/// intact (cut off, or not an MCAP file); the records found where the summary is damaged.
 pub(super) fn summary_definitions(
     file: &mut (impl Read + Seek),
-) -> Vec<mcap::records::Record<'static>> {
-    let mut read = || -> Option<Vec<mcap::records::Record<'static>>> {
+) -> Option<Vec<mcap::records::Record<'static>>> {
+    let mut footer = || -> Option<(u64, u64)> {
         let end = file.seek(SeekFrom::End(0)).ok()?;
         file.seek(SeekFrom::Start(end.checked_sub(FOOTER_AND_MAGIC)?))
             .ok()?;
         let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
         file.read_exact(&mut footer).ok()?;
-        if footer[0] != op::FOOTER || footer[29..] != *mcap::MAGIC {
-            return None;
-        }
-        let start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
-        let len = (end - FOOTER_AND_MAGIC).checked_sub(start)?;
-        if start == 0 || len > RECORD_LIMIT as u64 {
-            return None;
-        }
-        file.seek(SeekFrom::Start(start)).ok()?;
-        let mut summary = vec![0u8; len as usize];
-        file.read_exact(&mut summary).ok()?;
+        (footer[0] == op::FOOTER && footer[29..] == *mcap::MAGIC).then(|| {
+            let start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
+            (start, end - FOOTER_AND_MAGIC)
+        })
+    };
+    let found = footer().map(|(start, end)| {
         let mut out = Vec::new();
+        let len = end.saturating_sub(start);
+        let mut summary = vec![
+            0u8;
+            if start == 0 {
+                0
+            } else {
+                len.min(RECORD_LIMIT as u64) as usize
+            }
+        ];
+        if file.seek(SeekFrom::Start(start)).is_err() || file.read_exact(&mut summary).is_err() {
+            return out;
+        }
         let mut at = 0usize;
         while summary.len() - at >= 9 {
             let opcode = summary[at];
-            let n = u64::from_le_bytes(summary[at + 1..at + 9].try_into().ok()?);
-            let body = summary.get(at + 9..(at + 9).checked_add(n as usize)?)?;
+            let n = u64::from_le_bytes(summary[at + 1..at + 9].try_into().expect("8 bytes"));
+            let Some(body) = (at + 9)
+                .checked_add(n as usize)
+                .and_then(|e| summary.get(at + 9..e))
+            else {
+                break;
+            };
             at += 9 + body.len();
             if matches!(opcode, op::SCHEMA | op::CHANNEL)
                 && lengths_fit(opcode, body)
@@ -46,9 +59,8 @@ pub(super) fn summary_definitions(
                 out.push(r.into_owned());
             }
         }
-        Some(out)
-    };
-    let found = read().unwrap_or_default();
+        out
+    });
     // the pass reads from the start whatever happened here
     let _ = file.seek(SeekFrom::Start(0));
     found

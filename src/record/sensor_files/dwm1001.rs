@@ -105,4 +105,18 @@ mod tests {
             .to_string();
         assert_eq!(e, "a_2m.csv: no Distance column");
     }
+
+    #[test]
+    fn a_range_no_radio_reports_is_refused() {
+        for d in ["-1e300", "-0.5", "1e6"] {
+            let text = format!("timestamp,Distance\n1,2.0\n2,{d}\n");
+            let e = parse(Path::new("LOS/a_2m.csv"), &text)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("line 3, column Distance") && e.contains("not a range"),
+                "{e}"
+            );
+        }
+    }
 }
