@@ -5,6 +5,7 @@ pub mod estimate;
 pub mod frame;
 pub mod noise;
 pub mod normalize;
+pub mod real_noise;
 pub mod synth;
 
 pub use frame::{SampleOrigin, SampleOrigins, SensorFrame};

@@ -14,6 +14,9 @@
 //!   invalid with distance 0, never NaN.
 //! * `no-<site>` (`no-lw`, …, `no-head`): that sensor is absent, as in a partial set: its IMU
 //!   sample invalid (identity, zero) and its five pairs invalid. `no-uwb`: no ranging at all.
+//! * `mount`, `drift`, `uwb-bias`, `imu-noise`: the errors real sensors make (strap
+//!   misalignment, heading drift, per-pair ranging bias, MEMS noise; [`super::real_noise`]).
+//!   `real` is all four with `nlos`.
 
 use super::GRAVITY;
 use super::frame::SensorFrame;
@@ -59,7 +62,20 @@ pub enum NoiseKind {
     /// The sensor of this site is not worn.
     Without(u8),
     NoUwb,
+    Mount,
+    Drift,
+    UwbBias,
+    ImuNoise,
 }
+
+/// What `real` stands for: every error of real sensors, with body shadowing of the ranges.
+pub const REAL: [NoiseKind; 5] = [
+    NoiseKind::Mount,
+    NoiseKind::Drift,
+    NoiseKind::UwbBias,
+    NoiseKind::ImuNoise,
+    NoiseKind::Nlos,
+];
 
 /// A combination of noise kinds; empty = clean.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -78,6 +94,11 @@ impl std::str::FromStr for NoiseModel {
                 "nlos" => kinds.push(NoiseKind::Nlos),
                 "dropout" => kinds.push(NoiseKind::Dropout),
                 "no-uwb" => kinds.push(NoiseKind::NoUwb),
+                "mount" => kinds.push(NoiseKind::Mount),
+                "drift" => kinds.push(NoiseKind::Drift),
+                "uwb-bias" => kinds.push(NoiseKind::UwbBias),
+                "imu-noise" => kinds.push(NoiseKind::ImuNoise),
+                "real" => kinds.extend(REAL),
                 other => match other
                     .strip_prefix("no-")
                     .and_then(|site| SENSOR_NAMES.iter().position(|n| *n == site))
@@ -85,14 +106,20 @@ impl std::str::FromStr for NoiseModel {
                     Some(s) if s != ROOT_SENSOR => kinds.push(NoiseKind::Without(s as u8)),
                     _ => {
                         return Err(format!(
-                            "unknown noise model '{other}' (expected clean, uip, nlos, dropout, no-lw, no-rw, no-lk, no-rk, no-head, no-uwb, or a '+' combination)"
+                            "unknown noise model '{other}' (expected clean, uip, nlos, dropout, mount, drift, uwb-bias, imu-noise, real, no-lw, no-rw, no-lk, no-rk, no-head, no-uwb, or a '+' combination)"
                         ));
                     }
                 },
             }
         }
-        kinds.dedup();
-        Ok(NoiseModel { kinds })
+        // each kind once, in the order first named
+        let mut once = Vec::new();
+        for k in kinds {
+            if !once.contains(&k) {
+                once.push(k);
+            }
+        }
+        Ok(NoiseModel { kinds: once })
     }
 }
 
@@ -110,6 +137,10 @@ impl std::fmt::Display for NoiseModel {
                 NoiseKind::Dropout => "dropout".into(),
                 NoiseKind::Without(s) => format!("no-{}", SENSOR_NAMES[*s as usize]),
                 NoiseKind::NoUwb => "no-uwb".into(),
+                NoiseKind::Mount => "mount".into(),
+                NoiseKind::Drift => "drift".into(),
+                NoiseKind::UwbBias => "uwb-bias".into(),
+                NoiseKind::ImuNoise => "imu-noise".into(),
             })
             .collect();
         write!(f, "{}", names.join("+"))
@@ -145,6 +176,10 @@ impl NoiseModel {
                     f.uwb_valid = [false; NUM_PAIRS];
                     f.dist = [0.0; NUM_PAIRS];
                 }),
+                NoiseKind::Mount => super::real_noise::apply_mount(frames, &mut rng),
+                NoiseKind::Drift => super::real_noise::apply_drift(frames, &mut rng),
+                NoiseKind::UwbBias => super::real_noise::apply_uwb_bias(frames, &mut rng),
+                NoiseKind::ImuNoise => super::real_noise::apply_imu_noise(frames, &mut rng),
             }
         }
     }
