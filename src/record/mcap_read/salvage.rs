@@ -67,41 +67,41 @@ pub(super) fn summary_definitions(
 }
 
 /// The offset of the first plausible chunk record at or after `from`, and the log time its
-/// messages start at: opcode, a length within the file and the record limit, and a chunk header
-/// whose lengths fit and whose compression is one a writer uses. The chunk's CRC, checked when
-/// it is read, decides whether it is one.
+/// messages start at: opcode, a length within the file and the record limit, a compression a
+/// writer uses and a records length that fits the record, all read off the header alone (so a
+/// file of false candidates costs one pass). The chunk's CRC, checked when it is read, decides
+/// whether it is one.
 pub(super) fn next_chunk(file: &mut (impl Read + Seek), from: u64) -> Option<(u64, u64)> {
     const BLOCK: usize = 1 << 20;
-    /// Opcode, length, three times and sizes, the CRC, the compression's length and name.
-    const PROBE: usize = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 4;
+    /// Opcode, length, start and end times, uncompressed size and CRC, the compression's length
+    /// and name (at most `zstd`), the records' length.
+    const PROBE: usize = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 4 + 8;
     let end = file.seek(SeekFrom::End(0)).ok()?;
     let mut at = from;
     let mut buf = vec![0u8; BLOCK + PROBE];
+    let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
     while at < end {
         file.seek(SeekFrom::Start(at)).ok()?;
         let n = read_up_to(file, &mut buf).ok()?;
-        for i in 0..n.saturating_sub(PROBE - 1) {
-            if buf[i] != op::CHUNK {
-                continue;
-            }
-            let len = u64::from_le_bytes(buf[i + 1..i + 9].try_into().ok()?);
-            let fits = len <= RECORD_LIMIT as u64 && at + (i as u64) + 9 + len <= end;
-            let name_len = u32::from_le_bytes(buf[i + 37..i + 41].try_into().ok()?);
+        for i in (0..n.saturating_sub(PROBE - 1)).filter(|&i| buf[i] == op::CHUNK) {
+            let len = u64_at(&buf, i + 1);
+            let name_len = u32::from_le_bytes(buf[i + 37..i + 41].try_into().expect("4 bytes"));
             let named = match name_len {
                 0 => true,
                 4 => &buf[i + 41..i + 45] == b"zstd",
                 _ => false,
             };
-            if fits && named {
-                // the whole header, read where it lies
-                let start = at + i as u64;
-                file.seek(SeekFrom::Start(start + 9)).ok()?;
-                let mut body = vec![0u8; len as usize];
-                if file.read_exact(&mut body).is_ok() && lengths_fit(op::CHUNK, &body) {
-                    return Some((start, u64::from_le_bytes(body[..8].try_into().ok()?)));
-                }
-                file.seek(SeekFrom::Start(at)).ok()?;
-                read_up_to(file, &mut buf).ok()?;
+            if !named {
+                continue;
+            }
+            let header = 8 + 8 + 8 + 4 + 4 + name_len as u64 + 8;
+            let records = u64_at(&buf, i + 41 + name_len as usize);
+            let start = at + i as u64;
+            if len <= RECORD_LIMIT as u64
+                && start + 9 + len <= end
+                && header.checked_add(records) == Some(len)
+            {
+                return Some((start, u64_at(&buf, i + 9)));
             }
         }
         if n < buf.len() {
