@@ -185,7 +185,8 @@ impl NoiseModel {
     }
 }
 
-fn gaussian_rotation(rng: &mut StdRng, sigma: f32) -> Quat {
+/// A rotation whose rotation vector is Gaussian, σ per component.
+pub(super) fn gaussian_rotation(rng: &mut StdRng, sigma: f32) -> Quat {
     let n = Normal::new(0.0f32, sigma).expect("positive sigma");
     Quat::from_scaled_axis(Vec3::new(n.sample(rng), n.sample(rng), n.sample(rng)))
 }
@@ -294,10 +295,12 @@ fn apply_dropout(frames: &mut [SensorFrame], rng: &mut StdRng) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
-    fn flat(n: usize) -> Vec<SensorFrame> {
+    /// `n` frames at 60 Hz, every sample valid: identity orientations, no acceleration, every
+    /// range 0.5 m.
+    pub(in crate::signals) fn flat(n: usize) -> Vec<SensorFrame> {
         (0..n)
             .map(|i| {
                 let mut f = SensorFrame::empty(i as f64 / 60.0);

@@ -16,7 +16,7 @@
 
 use super::GRAVITY;
 use super::frame::SensorFrame;
-use super::noise::{UWB_HOLD_FRAMES, sample_and_hold};
+use super::noise::{UWB_HOLD_FRAMES, gaussian_rotation, sample_and_hold};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use glam::{Quat, Vec3};
 use rand::{Rng, rngs::StdRng};
@@ -36,11 +36,6 @@ pub const UWB_RANGE_SIGMA_M: f32 = 0.07;
 /// σ of a worn IMU's acceleration noise per component, m/s², and of its orientation jitter.
 pub const IMU_ACC_SIGMA: f32 = 0.3;
 pub const IMU_ORI_SIGMA_RAD: f32 = 0.0087;
-
-fn gaussian_rotation(rng: &mut StdRng, sigma: f32) -> Quat {
-    let n = Normal::new(0.0f32, sigma).expect("positive sigma");
-    Quat::from_scaled_axis(Vec3::new(n.sample(rng), n.sample(rng), n.sample(rng)))
-}
 
 pub(super) fn apply_mount(frames: &mut [SensorFrame], rng: &mut StdRng) {
     let mount: [Quat; NUM_SENSORS] =
@@ -103,25 +98,11 @@ pub(super) fn apply_imu_noise(frames: &mut [SensorFrame], rng: &mut StdRng) {
 mod tests {
     use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
     use crate::signals::NoiseModel;
-    use crate::signals::frame::SensorFrame;
     use glam::{Quat, Vec3};
 
-    /// `n` frames at 60 Hz of a body standing still: identity orientations, no acceleration,
-    /// every range 1 m.
-    fn still(n: usize) -> Vec<SensorFrame> {
-        (0..n)
-            .map(|i| {
-                let mut f = SensorFrame::empty(i as f64 / 60.0);
-                f.imu_valid = [true; NUM_SENSORS];
-                f.uwb_valid = [true; NUM_PAIRS];
-                f.dist = [1.0; NUM_PAIRS];
-                f
-            })
-            .collect()
-    }
-
-    fn noisy(model: &str, n: usize, seed: u64) -> Vec<SensorFrame> {
-        let mut frames = still(n);
+    /// `n` still frames (every range 0.5 m) with `model` applied.
+    fn noisy(model: &str, n: usize, seed: u64) -> Vec<crate::signals::SensorFrame> {
+        let mut frames = crate::signals::noise::tests::flat(n);
         let m: NoiseModel = model.parse().unwrap();
         m.apply(&mut frames, &[], &[], seed);
         frames
@@ -181,7 +162,7 @@ mod tests {
         let f = noisy("uwb-bias", n, 5);
         let mut biases = Vec::new();
         for k in 0..NUM_PAIRS {
-            let e: Vec<f32> = f.iter().step_by(3).map(|f| f.dist[k] - 1.0).collect();
+            let e: Vec<f32> = f.iter().step_by(3).map(|f| f.dist[k] - 0.5).collect();
             let mean = e.iter().sum::<f32>() / e.len() as f32;
             let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / e.len() as f32).sqrt();
             assert!((0.0..0.105).contains(&mean), "pair {k}: bias {mean}");
