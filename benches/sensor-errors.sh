@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # What each error real sensors make costs the shipped model, alone and all together: the
 # validation split with each noise model of signals::real_noise (and uip for scale), posed
-# offline (guided and the network alone) and online. Writes docs/sensor-errors.md.
+# offline (guided and the network alone) and online; and a 10-minute session with heading drift,
+# its error minute by minute. Writes docs/sensor-errors.md.
 #
 #   benches/sensor-errors.sh [CORPUS]     (default data/validation.corpus.safetensors)
 set -euo pipefail
@@ -18,6 +19,15 @@ for c in "${conditions[@]}"; do
     "$bin" eval --corpus "$corpus" --noise "$c" --json "$out/$c.json" > /dev/null
     "$bin" eval --corpus "$corpus" --noise "$c" "${alone[@]}" --json "$out/$c.alone.json" > /dev/null
     "$bin" eval --corpus "$corpus" --noise "$c" --online --json "$out/$c.online.json" > /dev/null
+done
+# a 10-minute session: a validation clip (CMU 06_02) looped, each sensor's heading drifting
+clip=../shared/motion/cmu/bvh_iclone/06/06_02.bvh.gz
+echo "== 10-minute drift session" >&2
+"$bin" synth "$clip" --noise drift --seed 0 --loop-to-seconds 600 -o "$out/long.mcap" > /dev/null
+for driver in offline online; do
+    flag=$([ "$driver" = online ] && echo --online || true)
+    "$bin" infer "$out/long.mcap" -o "$out/long-$driver.mcap" $flag > /dev/null
+    "$bin" metrics "$out/long-$driver.mcap" --json "$out/long-$driver.json" > /dev/null
 done
 python3 - "$out" "$corpus" "$(git rev-parse --short HEAD)" "${conditions[@]}" > docs/sensor-errors.md <<'PY'
 import json, sys
@@ -49,5 +59,15 @@ for c in conds:
     print(f"| {label.get(c, c)} (`{c}`) | {g['jpe_cm']:.2f} / {g['sip_deg']:.2f} | "
           f"{a['jpe_cm']:.2f} / {a['sip_deg']:.2f} | {o['jpe_cm']:.2f} / {o['sip_deg']:.2f} | "
           f"{g['jitter']:.3f} / {o['jitter']:.3f} ({g['jitter_gt']:.3f}) |")
+curves = {d: json.load(open(f"{out}/long-{d}.json"))["rows"][0]["jpe_by_minute_cm"]
+          for d in ("offline", "online")}
+print("\n## A 10-minute session with heading drift\n")
+print("CMU 06_02 (a validation clip) looped to 10 minutes, `--noise drift` (each sensor's heading")
+print("drifting at its own 1.5–4.5 °/min), posed by `infer` and `infer --online`; `metrics` gives")
+print("the JPE of each minute (cm). Nothing corrects the drift yet: the error grows with it.\n")
+print("| driver | " + " | ".join(f"min {m + 1}" for m in range(len(curves["offline"]))) + " | min 10 / min 1 |")
+print("|---|" + "---|" * (len(curves["offline"]) + 1))
+for d, c in curves.items():
+    print(f"| {d} | " + " | ".join(f"{v:.2f}" for v in c) + f" | {c[-1] / c[0]:.2f} |")
 PY
 echo "wrote docs/sensor-errors.md" >&2

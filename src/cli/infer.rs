@@ -182,7 +182,7 @@ pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
         }));
         model.save_config(&args.driver.sampling.model)?;
     }
-    print!("{}", report.table(args.rows));
+    print!("{}{}", report.table(args.rows), report.minute_lines());
     if args.per_joint {
         print!("\n{}", report.joint_table());
     }

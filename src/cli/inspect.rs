@@ -164,7 +164,7 @@ pub(super) fn metrics(
         _ => serde_json::Value::Array(settings),
     };
     let report = crate::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
-    print!("{}", report.table(true));
+    print!("{}{}", report.table(true), report.minute_lines());
     for (name, frames, score) in measured {
         match score {
             Some((n, m)) => println!(

@@ -51,6 +51,10 @@ pub struct SequenceMetrics {
     pub joint_cm: Vec<f64>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub joint_deg: Vec<f64>,
+    /// JPE over each minute of the sequence (the last as far as it goes), cm, for sequences
+    /// longer than a minute: how the error grows in a long session (heading drift).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub jpe_by_minute_cm: Vec<f64>,
 }
 
 /// A pose as the protocol scores it: the ignored joints set to identity.
@@ -293,12 +297,27 @@ pub fn evaluate_frames(
     let pp = protocol_poses(&pred, skel);
     let pt = protocol_poses(&gt, skel);
     let mut joint = [(0.0, 0.0); NUM_JOINTS];
-    for (_, (p, t)) in pp.iter().zip(&pt).enumerate().filter(|(f, _)| keep(*f)) {
-        for (sum, e) in joint.iter_mut().zip(joint_errors(p, t)) {
+    let minute = ((60.0 * pred.fps) as usize).max(1);
+    // per minute: the sum of the frames' mean position errors, and how many frames
+    let mut minutes = vec![(0.0, 0usize); n.div_ceil(minute)];
+    for (f, (p, t)) in pp.iter().zip(&pt).enumerate().filter(|(f, _)| keep(*f)) {
+        let errors = joint_errors(p, t);
+        for (sum, e) in joint.iter_mut().zip(errors) {
             sum.0 += e.0;
             sum.1 += e.1;
         }
+        let m = &mut minutes[f / minute];
+        m.0 += errors.iter().map(|e| e.0).sum::<f64>() / NUM_JOINTS as f64;
+        m.1 += 1;
     }
+    let jpe_by_minute_cm = if n > minute {
+        minutes
+            .iter()
+            .map(|&(sum, k)| 100.0 * sum / k.max(1) as f64)
+            .collect()
+    } else {
+        Vec::new()
+    };
     let kept = (0..n).filter(|&f| keep(f)).count();
     let nf = kept.max(1) as f64;
     let joint_cm: Vec<f64> = joint.iter().map(|e| 100.0 * e.0 / nf).collect();
@@ -334,6 +353,7 @@ pub fn evaluate_frames(
         uwb_violation_max_cm: all.iter().copied().reduce(f32::max).map(|x| x as f64),
         joint_cm,
         joint_deg,
+        jpe_by_minute_cm,
     }
 }
 
@@ -495,6 +515,26 @@ mod tests {
         assert!((m.sip_deg - 2.5).abs() < 0.01, "{}", m.sip_deg);
         assert!((m.angle_deg - 40.0 / 24.0).abs() < 0.01, "{}", m.angle_deg);
         assert!(m.jpe_cm > 1.0);
+    }
+
+    #[test]
+    fn the_error_of_each_minute_is_its_own() {
+        // 2.5 minutes: the left hip 10° off in the second minute only
+        let gt = still(9000);
+        let mut pred = gt.clone();
+        for r in &mut pred.local_rot[3600..7200] {
+            r[1] *= Quat::from_rotation_x(10f32.to_radians());
+        }
+        let m = eval(&pred, &gt);
+        let [a, b, c] = m.jpe_by_minute_cm[..] else {
+            panic!("{:?}", m.jpe_by_minute_cm)
+        };
+        assert!(a < 1e-6 && c < 1e-6 && b > 1.0, "{a} {b} {c}");
+        assert!((m.jpe_cm - b * 3600.0 / 9000.0).abs() < 1e-6);
+        assert!(
+            eval(&gt, &still(3600)).jpe_by_minute_cm.is_empty(),
+            "a minute or less: none"
+        );
     }
 
     #[test]

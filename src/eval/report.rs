@@ -54,6 +54,8 @@ impl EvalReport {
             uwb_violation_max_cm: mean_of(&rows, |r| r.uwb_violation_max_cm),
             joint_cm: mean_per_joint(&rows, |r| &r.joint_cm),
             joint_deg: mean_per_joint(&rows, |r| &r.joint_deg),
+            // sequences of different lengths: no mean curve
+            jpe_by_minute_cm: Vec::new(),
         };
         EvalReport {
             settings,
@@ -62,6 +64,22 @@ impl EvalReport {
             mean,
             ms_per_frame,
         }
+    }
+
+    /// A line per sequence longer than a minute: its JPE minute by minute (empty where none is).
+    pub fn minute_lines(&self) -> String {
+        self.rows
+            .iter()
+            .filter(|r| !r.jpe_by_minute_cm.is_empty())
+            .map(|r| {
+                let curve: Vec<String> = r
+                    .jpe_by_minute_cm
+                    .iter()
+                    .map(|v| format!("{v:.2}"))
+                    .collect();
+                format!("{}: JPE by minute (cm): {}\n", r.name, curve.join(" "))
+            })
+            .collect()
     }
 
     /// The mean's errors joint by joint, worst position error first: where the error sits (no
