@@ -1,6 +1,7 @@
 //! Sensor signals: the [`SensorFrame`] every source of sensor data produces (synthesis from motion,
 //! recordings, live streams), the noise models, and the root-relative normalisation.
 
+mod draws;
 pub mod estimate;
 pub mod frame;
 pub mod noise;

@@ -19,6 +19,8 @@
 //!   `real` is all four with `nlos`.
 
 use super::GRAVITY;
+use super::draws::gaussian_rotation;
+use super::draws::{UWB_HOLD_FRAMES, sample_and_hold};
 use super::frame::SensorFrame;
 use crate::body::fk::Pose;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_NAMES};
@@ -46,8 +48,6 @@ pub const UWB_PAIR_SIGMA: [f32; NUM_PAIRS] = {
 pub const UIP_ACC_SIGMA_G: f32 = 0.6;
 pub const UIP_ORI_SIGMA_RAD: f32 = 0.15;
 pub const UIP_ORI_BIAS_SIGMA_RAD: f32 = 0.05453;
-/// UWB of the UIP setup runs at 20 Hz: one new sample every third 60 Hz frame.
-pub const UWB_HOLD_FRAMES: usize = 3;
 
 const NLOS_TORSO_RADIUS: f32 = 0.13;
 pub const NLOS_EXTRA_SIGMA: f32 = 0.05;
@@ -185,29 +185,12 @@ impl NoiseModel {
     }
 }
 
-/// A rotation whose rotation vector is Gaussian, σ per component.
-pub(super) fn gaussian_rotation(rng: &mut StdRng, sigma: f32) -> Quat {
-    let n = Normal::new(0.0f32, sigma).expect("positive sigma");
-    Quat::from_scaled_axis(Vec3::new(n.sample(rng), n.sample(rng), n.sample(rng)))
-}
-
 /// Positive-only UWB noise of the reference: `max(0, √2·n)`, n ~ N(0, σ²).
 pub fn positive_uwb_noise(rng: &mut impl Rng, sigma: f32) -> f32 {
     let n: f32 = Normal::new(0.0f32, sigma)
         .expect("positive sigma")
         .sample(rng);
     (std::f32::consts::SQRT_2 * n).max(0.0)
-}
-
-/// Frame i takes the UWB sample of frame `hold·⌊i/hold⌋`.
-pub fn sample_and_hold(frames: &mut [SensorFrame], hold: usize) {
-    for i in 0..frames.len() {
-        let src = hold * (i / hold);
-        if src != i {
-            frames[i].dist = frames[src].dist;
-            frames[i].uwb_valid = frames[src].uwb_valid;
-        }
-    }
 }
 
 fn apply_uip(frames: &mut [SensorFrame], rng: &mut StdRng) {
@@ -295,22 +278,9 @@ fn apply_dropout(frames: &mut [SensorFrame], rng: &mut StdRng) {
 }
 
 #[cfg(test)]
-pub(super) mod tests {
+mod tests {
     use super::*;
-
-    /// `n` frames at 60 Hz, every sample valid: identity orientations, no acceleration, every
-    /// range 0.5 m.
-    pub(in crate::signals) fn flat(n: usize) -> Vec<SensorFrame> {
-        (0..n)
-            .map(|i| {
-                let mut f = SensorFrame::empty(i as f64 / 60.0);
-                f.imu_valid = [true; NUM_SENSORS];
-                f.uwb_valid = [true; NUM_PAIRS];
-                f.dist = [0.5; NUM_PAIRS];
-                f
-            })
-            .collect()
-    }
+    use crate::signals::draws::still_frames as flat;
 
     #[test]
     fn a_removed_sensor_is_invalid_with_its_pairs() {

@@ -15,8 +15,8 @@
 //! * `imu-noise`: acceleration and orientation noise of a worn MEMS IMU, per frame.
 
 use super::GRAVITY;
+use super::draws::{UWB_HOLD_FRAMES, gaussian_rotation, sample_and_hold};
 use super::frame::SensorFrame;
-use super::noise::{UWB_HOLD_FRAMES, gaussian_rotation, sample_and_hold};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use glam::{Quat, Vec3};
 use rand::{Rng, rngs::StdRng};
@@ -102,7 +102,7 @@ mod tests {
 
     /// `n` still frames (every range 0.5 m) with `model` applied.
     fn noisy(model: &str, n: usize, seed: u64) -> Vec<crate::signals::SensorFrame> {
-        let mut frames = crate::signals::noise::tests::flat(n);
+        let mut frames = crate::signals::draws::still_frames(n);
         let m: NoiseModel = model.parse().unwrap();
         m.apply(&mut frames, &[], &[], seed);
         frames
