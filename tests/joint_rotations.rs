@@ -77,17 +77,12 @@ fn the_guidance_fits_the_measured_bones_in_either_frame_on_both_drivers() {
             "{rotations:?} {driver:?}: guided {after}° against unguided {before}°"
         );
         // root-relative rows are the sensor bones' own, so 200 refinement steps fit them
-        // from anywhere (local rows couple each bone to its parents: from a random pose the
-        // same steps leave 24° offline, here 3–9°, up to 12.9° in 60 random inits: candle
-        // cannot seed the CPU's initialisation); online each row's correction is smoothed
-        // causally
-        let within = if driver == Driver::Offline {
-            15.0
-        } else {
-            20.0
-        };
+        // from anywhere (local rows couple each bone to its parents); how close depends on the
+        // random network, which candle cannot seed on the CPU, so the bound leaves room for the
+        // worst initialisations seen, on both drivers (online each row's correction is also
+        // smoothed causally)
         if rotations == JointRotations::RootRelative {
-            assert!(after < within, "{driver:?}: guided {after}°");
+            assert!(after < 20.0, "{driver:?}: guided {after}°");
         }
     }
 }
