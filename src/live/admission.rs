@@ -145,15 +145,12 @@ impl Admission {
                 if self.key.is_none() && self.allowed.is_empty() {
                     self.bound.entry(p.device).or_insert(from);
                 }
-                let window = self
-                    .windows
+                self.windows
                     .entry(p.device)
+                    .and_modify(|w| {
+                        w.take(p.epoch, p.sequence);
+                    })
                     .or_insert_with(|| SeqWindow::new(p.epoch, p.sequence));
-                if window.check(p.epoch, p.sequence) == SeqCheck::Stale {
-                    // unsigned: a sender that started again (its numbers from 0)
-                    *window = SeqWindow::new(p.epoch, p.sequence);
-                }
-                window.take(p.epoch, p.sequence);
                 self.taken += 1;
                 true
             }

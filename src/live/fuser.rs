@@ -24,6 +24,7 @@
 use super::adapters::normalize_acceleration;
 use super::clock::{REANCHOR_AFTER_NS, SessionClock};
 use super::protocol::{Packet, Payload};
+use super::sequence::{SeqCheck, SeqWindow};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, pair_index};
 use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
@@ -142,7 +143,8 @@ pub struct Fuser {
     /// Per pair: capture time → (distance, valid), oldest first.
     uwb: [BTreeMap<u64, (f32, bool)>; NUM_PAIRS],
     last_receive: u64,
-    last_seq: HashMap<u16, u32>,
+    /// Per device: its sequence numbers, for loss, duplicates and late packets.
+    sequences: HashMap<u16, SeqWindow>,
     /// Per device that sends IMU data: what of its packets has arrived.
     imu_arrivals: HashMap<u16, Arrivals>,
     pub devices: BTreeMap<u16, StreamStats>,
@@ -216,20 +218,27 @@ impl Fuser {
 
     pub fn push(&mut self, p: &Packet, receive_ns: u64) {
         let clocked = self.clocked(p, receive_ns);
+        let unfinished_from = self.slot_time(self.next_slot);
         let st = self.devices.entry(p.device).or_default();
         st.packets += 1;
-        match self.last_seq.get(&p.device) {
-            Some(&last) if p.sequence == last => st.duplicates += 1,
-            Some(&last) if p.sequence > last => st.lost += (p.sequence - last - 1) as u64,
-            Some(_) => {
-                // an older sequence number: a reordered packet that was counted lost
-                st.lost = st.lost.saturating_sub(1);
-                st.late += 1;
+        // the same window the admission keeps: what a sequence number says of the stream
+        match self.sequences.get_mut(&p.device) {
+            Some(w) => match w.record(p.epoch, p.sequence) {
+                (SeqCheck::Ahead, skipped) => st.lost += skipped as u64,
+                (SeqCheck::Duplicate, _) => st.duplicates += 1,
+                // a reordered packet that was counted lost
+                (SeqCheck::Fills, _) => {
+                    st.lost = st.lost.saturating_sub(1);
+                    st.late += 1;
+                }
+                // a sender that started its numbers again
+                (SeqCheck::Stale, _) => {}
+            },
+            None => {
+                self.sequences
+                    .insert(p.device, SeqWindow::new(p.epoch, p.sequence));
             }
-            None => {}
         }
-        let seq = self.last_seq.entry(p.device).or_insert(p.sequence);
-        *seq = (*seq).max(p.sequence);
         // it arrived (so it is not lost), but its time is not the session's: not fused
         if !clocked {
             st.off_clock += 1;
@@ -241,11 +250,9 @@ impl Fuser {
         if self.clock.is_none() {
             return;
         }
-        if p.capture_ns.saturating_add(self.config.imu_gap_ns) < self.slot_time(self.next_slot) {
+        if p.capture_ns.saturating_add(self.config.imu_gap_ns) < unfinished_from {
             // too late for any unfinished slot
-            if let Some(s) = self.devices.get_mut(&p.device) {
-                s.late += 1;
-            }
+            st.late += 1;
             return;
         }
         self.frontier = Some(self.frontier.map_or(p.capture_ns, |f| f.max(p.capture_ns)));
@@ -258,9 +265,6 @@ impl Fuser {
                 for s in samples {
                     let k = s.sensor as usize;
                     self.sensor_packets[k] += 1;
-                    let Some(st) = self.devices.get_mut(&p.device) else {
-                        continue;
-                    };
                     if let Some(b) = s.battery_percent {
                         st.battery_percent = Some(b);
                     }

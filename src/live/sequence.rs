@@ -60,10 +60,12 @@ impl SeqWindow {
         }
     }
 
-    /// Takes `sequence` of `epoch`; a number [`check`](Self::check) calls `Ahead` or `Fills`.
-    /// Returns how many numbers a step ahead skipped (packets lost, unless they arrive late).
+    /// Takes `sequence` of `epoch`. Returns how many numbers a step ahead skipped (packets
+    /// lost, unless they arrive late). A number the window calls stale starts it again there:
+    /// an unsigned sender that restarted its numbers (a signed one's stale numbers are refused
+    /// before they get here).
     pub fn take(&mut self, epoch: u64, sequence: u32) -> u32 {
-        if epoch != self.epoch {
+        if epoch != self.epoch || self.check(epoch, sequence) == SeqCheck::Stale {
             *self = SeqWindow::new(epoch, sequence);
             return 0;
         }
@@ -80,6 +82,13 @@ impl SeqWindow {
             self.taken |= 1 << (self.top - sequence);
             0
         }
+    }
+
+    /// What `sequence` of `epoch` was against the window, and how many numbers it skipped;
+    /// taken.
+    pub fn record(&mut self, epoch: u64, sequence: u32) -> (SeqCheck, u32) {
+        let check = self.check(epoch, sequence);
+        (check, self.take(epoch, sequence))
     }
 
     pub fn epoch(&self) -> u64 {
