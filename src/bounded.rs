@@ -40,3 +40,12 @@ pub fn gzip_declared_size(gz: &[u8]) -> Option<u64> {
     let tail: [u8; 4] = gz.get(gz.len().checked_sub(4)?..)?.try_into().ok()?;
     Some(u32::from_le_bytes(tail) as u64)
 }
+
+/// A zip member (an `.npz` array, a `.pt` pickle or storage) read whole within the limit, sized
+/// from the size its entry declares.
+pub fn read_zip_entry<R: Read>(entry: &mut zip::read::ZipFile<'_, R>) -> std::io::Result<Vec<u8>> {
+    let declared = entry.size();
+    let mut out = Vec::new();
+    read_capped(entry, Some(declared), &mut out)?;
+    Ok(out)
+}

@@ -72,8 +72,10 @@ pub fn fuser(data: &[u8]) {
     }
     frames.extend(fuser.finish());
     let span_slots = (at - 1_000_000_000) / SLOT_NS;
+    // each packet may carry the clock ahead by at most what it lets a capture time run ahead
+    let ahead_slots = crate::live::clock::AHEAD_NS as u64 / SLOT_NS + 1;
     assert!(
-        frames.len() as u64 <= span_slots + 31 * packets + 1,
+        frames.len() as u64 <= span_slots + ahead_slots * packets + 1,
         "{} frames from {packets} packets over {span_slots} slots",
         frames.len()
     );

@@ -76,8 +76,7 @@ impl<R: Read + Seek> Npz<R> {
             name: name.to_owned(),
             msg,
         };
-        let mut bytes = Vec::new();
-        {
+        let bytes = {
             let mut entry =
                 self.zip
                     .by_name(&format!("{name}.npy"))
@@ -85,12 +84,8 @@ impl<R: Read + Seek> Npz<R> {
                         file: self.file.clone(),
                         name: name.to_owned(),
                     })?;
-            {
-                let declared = entry.size();
-                crate::bounded::read_capped(&mut entry, Some(declared), &mut bytes)
-            }
-            .map_err(|e| err(e.to_string()))?;
-        }
+            crate::bounded::read_zip_entry(&mut entry).map_err(|e| err(e.to_string()))?
+        };
         let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| err(e.to_string()))?;
         let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
         // a header may claim any shape; the bytes that follow decide what can be read

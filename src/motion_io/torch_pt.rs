@@ -23,14 +23,8 @@ pub fn load(bytes: &[u8]) -> Result<Py, String> {
     let prefix = pkl.trim_end_matches("data.pkl").to_owned();
     let mut read = |name: &str| -> Result<Vec<u8>, String> {
         let mut entry = zip.by_name(name).map_err(|e| format!("{name}: {e}"))?;
-        let mut out = Vec::new();
         // a compressed entry may inflate without bound: capped
-        {
-            let declared = entry.size();
-            crate::bounded::read_capped(&mut entry, Some(declared), &mut out)
-        }
-        .map_err(|e| format!("{name}: {e}"))?;
-        Ok(out)
+        crate::bounded::read_zip_entry(&mut entry).map_err(|e| format!("{name}: {e}"))
     };
     let root = pickle::parse(&read(&pkl)?).map_err(|e| format!("{pkl}: {e}"))?;
     let mut storages: HashMap<String, (Vec<u8>, &'static str)> = HashMap::new();

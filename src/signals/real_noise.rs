@@ -3,16 +3,20 @@
 //! (a strap, a crystal, a radio's antenna delay) and drawn from the seed.
 //!
 //! * `mount`: each sensor sits on its bone turned by a fixed rotation (a strap a few degrees
-//!   off): the orientation it reports is the bone's times that rotation. Its acceleration, a
-//!   world-frame free acceleration from its own fusion, is unchanged by where it sits.
-//! * `drift`: each sensor's fusion loses its heading at a rate of its own (1.5–4.5 °/min, either
-//!   sign), growing without bound, and holds a small fixed tilt error. Both turn the world the
-//!   sensor reports in, so its orientation and its acceleration turn with them, and the tilt
-//!   lets gravity leak into the free acceleration (the heading error turns about gravity and
-//!   leaks none).
+//!   off, [`MOUNT_SIGMA_RAD`]): the orientation it reports is the bone's times that rotation.
+//!   Its acceleration, a world-frame free acceleration from its own fusion, is unchanged by where
+//!   it sits.
+//! * `drift`: each sensor's fusion loses its heading at a rate of its own, either sign
+//!   ([`DRIFT_DEG_PER_MIN`]), growing without bound, and holds a small fixed tilt error. Both turn
+//!   the world the sensor reports in, so its orientation and its acceleration turn with them, and
+//!   the tilt lets gravity leak into the free acceleration (the heading error turns about gravity
+//!   and leaks none).
 //! * `uwb-bias`: each pair reads long by a fixed bias (antenna delays, a calibration off by
-//!   centimetres) with symmetric noise on every range, sampled at 20 Hz and held between.
+//!   centimetres, [`UWB_BIAS_MAX_M`]) with symmetric noise on every range, sampled at the radios'
+//!   rate and held between.
 //! * `imu-noise`: acceleration and orientation noise of a worn MEMS IMU, per frame.
+//!
+//! What each costs the poser: `docs/sensor-errors.md` (`benches/sensor-errors.sh`).
 
 use super::GRAVITY;
 use super::draws::{UWB_HOLD_FRAMES, gaussian_rotation, sample_and_hold};

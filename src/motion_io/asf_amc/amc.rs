@@ -35,9 +35,8 @@ impl Asf {
         let mut frames: Vec<AmcFrame> = Vec::new();
         let mut expect_frame = 1usize;
         let max_frames = crate::motion_io::MAX_JOINT_FRAMES / (self.bones.len() + 1);
-        // a file cut mid-line ends in a broken last line: that frame is dropped, not the file
-        let last = content_lines(text).last().map(|(ln, _)| ln);
-        for (ln, line) in content_lines(text) {
+        let mut lines = content_lines(text).peekable();
+        while let Some((ln, line)) = lines.next() {
             if let Some(rest) = line.strip_prefix(':') {
                 if rest.eq_ignore_ascii_case("RADIANS") {
                     degrees = false;
@@ -83,7 +82,8 @@ impl Asf {
                 "root" => Some(self.root_order.len()),
                 bone => index.get(bone).map(|&b| self.bones[b].dofs.len()),
             };
-            if Some(ln) == last && dofs.is_some_and(|n| vals.len() < n) {
+            // a file cut mid-line ends in a broken last line: that frame is dropped, not the file
+            if lines.peek().is_none() && dofs.is_some_and(|n| vals.len() < n) {
                 frames.pop();
                 break;
             }

@@ -134,20 +134,21 @@ impl Machine<'_> {
         Ok(true)
     }
 
-    /// Pushes `v`, which nests `depth` levels deep (refused past [`MAX_DEPTH`]).
-    fn push(&mut self, v: Py, depth: u16) -> Result<(), PickleError> {
+    /// Refuses a value that would nest `depth` levels deep, past [`MAX_DEPTH`].
+    fn within_depth(&self, depth: u16) -> Result<(), PickleError> {
         if depth > MAX_DEPTH {
             return self.r.err(format!(
                 "values nested more than {MAX_DEPTH} deep (the limit on nesting)"
             ));
         }
-        self.stack.push((v, depth));
         Ok(())
     }
 
-    /// A container of items nesting `inner` deep, pushed.
-    fn push_around(&mut self, v: Py, inner: u16) -> Result<(), PickleError> {
-        self.push(v, inner + 1)
+    /// Pushes `v`, which nests `depth` levels deep.
+    fn push(&mut self, v: Py, depth: u16) -> Result<(), PickleError> {
+        self.within_depth(depth)?;
+        self.stack.push((v, depth));
+        Ok(())
     }
 
     fn pop(&mut self) -> Result<(Py, u16), PickleError> {
@@ -159,11 +160,7 @@ impl Machine<'_> {
 
     /// The top of the stack, which now holds values nesting `inner` deep.
     fn top_holding(&mut self, inner: u16) -> Result<Option<&mut Py>, PickleError> {
-        if inner + 1 > MAX_DEPTH {
-            return self.r.err(format!(
-                "values nested more than {MAX_DEPTH} deep (the limit on nesting)"
-            ));
-        }
+        self.within_depth(inner + 1)?;
         Ok(self.stack.last_mut().map(|(v, d)| {
             *d = (*d).max(inner + 1);
             v
@@ -337,7 +334,7 @@ impl Machine<'_> {
                 };
             }
         };
-        self.push_around(made, inner)
+        self.push(made, inner + 1)
     }
 
     /// Globals, calls and their BUILD state, persistent ids.
@@ -392,7 +389,7 @@ impl Machine<'_> {
                 0,
             ),
         };
-        self.push_around(made, inner)
+        self.push(made, inner + 1)
     }
 
     /// PUT and GET: memo entries are copies, and the copying is counted against the budget.
