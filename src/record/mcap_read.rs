@@ -180,22 +180,38 @@ fn chunk_records(
     if header.uncompressed_crc != 0 && crc32fast::hash(&plain) != header.uncompressed_crc {
         return Err("a chunk fails its CRC check (the file is damaged)".into());
     }
-    let mut out = Vec::new();
+    split_records(&plain)
+        .map(|r| {
+            r.map(|(op, body)| (op, body.to_vec()))
+                .map_err(|why| format!("a chunk {why}"))
+        })
+        .collect()
+}
+
+/// The records laid end to end in `bytes` (a chunk's inside, a summary section): opcode and
+/// body each, up to the first that does not fit, which is an error saying why.
+fn split_records(bytes: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), &'static str>> {
     let mut at = 0usize;
-    while at < plain.len() {
-        if plain.len() - at < 9 {
-            return Err("a chunk ends inside a record header".into());
+    std::iter::from_fn(move || {
+        if at >= bytes.len() {
+            return None;
         }
-        let op = plain[at];
-        let len = u64::from_le_bytes(plain[at + 1..at + 9].try_into().unwrap());
-        let end = (at as u64 + 9)
+        let Some(header) = bytes.get(at..at + 9) else {
+            at = bytes.len();
+            return Some(Err("ends inside a record header"));
+        };
+        let len = u64::from_le_bytes(header[1..].try_into().expect("8 bytes"));
+        let body = (at as u64 + 9)
             .checked_add(len)
-            .filter(|&e| e <= plain.len() as u64)
-            .ok_or("a record runs past the end of its chunk")? as usize;
-        out.push((op, plain[at + 9..end].to_vec()));
-        at = end;
-    }
-    Ok(out)
+            .filter(|&e| e <= bytes.len() as u64)
+            .map(|end| &bytes[at + 9..end as usize]);
+        let Some(body) = body else {
+            at = bytes.len();
+            return Some(Err("has a record that runs past its end"));
+        };
+        at += 9 + body.len();
+        Some(Ok((header[0], body)))
+    })
 }
 
 /// Opens a recording to read; a shipped one (`recordings/demo.mcap`) from wherever the binary

@@ -2,7 +2,7 @@
 //! messages whose defining chunk is damaged), and where the next chunk starts past a record
 //! whose length field is damaged (the reader cannot step over it by its length).
 
-use super::{RECORD_LIMIT, lengths_fit, op};
+use super::{RECORD_LIMIT, lengths_fit, op, split_records};
 use std::io::{Read, Seek, SeekFrom};
 
 /// The length of an MCAP footer record with the closing magic: opcode, length, summary start,
@@ -28,38 +28,23 @@ pub(super) fn summary_definitions(
         })
     };
     let found = footer().map(|(start, end)| {
-        let mut out = Vec::new();
-        let len = end.saturating_sub(start);
-        let mut summary = vec![
-            0u8;
-            if start == 0 {
-                0
-            } else {
-                len.min(RECORD_LIMIT as u64) as usize
-            }
-        ];
+        // (a summary start of 0: the writer kept none)
+        if start == 0 {
+            return Vec::new();
+        }
+        let mut summary = vec![0u8; end.saturating_sub(start).min(RECORD_LIMIT as u64) as usize];
         if file.seek(SeekFrom::Start(start)).is_err() || file.read_exact(&mut summary).is_err() {
-            return out;
+            return Vec::new();
         }
-        let mut at = 0usize;
-        while summary.len() - at >= 9 {
-            let opcode = summary[at];
-            let n = u64::from_le_bytes(summary[at + 1..at + 9].try_into().expect("8 bytes"));
-            let Some(body) = (at + 9)
-                .checked_add(n as usize)
-                .and_then(|e| summary.get(at + 9..e))
-            else {
-                break;
-            };
-            at += 9 + body.len();
-            if matches!(opcode, op::SCHEMA | op::CHANNEL)
-                && lengths_fit(opcode, body)
-                && let Ok(r) = mcap::parse_record(opcode, body)
-            {
-                out.push(r.into_owned());
-            }
-        }
-        out
+        // what parses before any damage
+        split_records(&summary)
+            .map_while(Result::ok)
+            .filter(|(opcode, body)| {
+                matches!(*opcode, op::SCHEMA | op::CHANNEL) && lengths_fit(*opcode, body)
+            })
+            .filter_map(|(opcode, body)| mcap::parse_record(opcode, body).ok())
+            .map(|r| r.into_owned())
+            .collect()
     });
     // the pass reads from the start whatever happened here
     let _ = file.seek(SeekFrom::Start(0));
