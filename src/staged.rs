@@ -15,37 +15,20 @@ pub fn temporary(path: &Path) -> PathBuf {
     PathBuf::from(tmp)
 }
 
-/// Writes `path` through its temporary: `write` fills the temporary, which is renamed over
-/// `path` when it returns Ok and removed when it fails.
-pub fn replace_file<E: From<std::io::Error>>(
-    path: &Path,
-    write: impl FnOnce(&Path) -> Result<(), E>,
-) -> Result<(), E> {
-    let tmp = temporary(path);
-    if let Err(e) = write(&tmp) {
-        // nothing half-written stays behind
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        E::from(e)
-    })
-}
-
-/// A file written through a buffer into its temporary, renamed into place by
+/// A final name whose content is being written to its [`temporary`]: renamed into place by
 /// [`commit`](Self::commit); dropped uncommitted (an error on the way), the temporary is removed.
-pub struct StagedFile {
+/// Whatever writes the temporary (a buffer of ours, a library's own file sink) stages through it.
+pub struct Staged {
     path: PathBuf,
-    out: Option<BufWriter<File>>,
+    committed: bool,
 }
 
-impl StagedFile {
-    pub fn create(path: &Path) -> std::io::Result<Self> {
-        Ok(StagedFile {
+impl Staged {
+    pub fn new(path: &Path) -> Self {
+        Staged {
             path: path.to_owned(),
-            out: Some(BufWriter::new(File::create(temporary(path))?)),
-        })
+            committed: false,
+        }
     }
 
     /// The final name.
@@ -53,45 +36,82 @@ impl StagedFile {
         &self.path
     }
 
-    /// Flushes the file to disk and renames it over its final name.
+    /// Where the content goes until it is complete.
+    pub fn temporary(&self) -> PathBuf {
+        temporary(&self.path)
+    }
+
+    /// Renames the complete temporary over the final name.
     pub fn commit(mut self) -> std::io::Result<()> {
-        let out = self.out.take().expect("committed once");
-        let file = out.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        drop(file);
-        let tmp = temporary(&self.path);
-        std::fs::rename(&tmp, &self.path).inspect_err(|_| {
-            let _ = std::fs::remove_file(&tmp);
+        std::fs::rename(self.temporary(), &self.path)?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_file(self.temporary());
+        }
+    }
+}
+
+/// Writes `path` through its temporary: `write` fills the temporary, which is renamed over
+/// `path` when it returns Ok and removed when it fails.
+pub fn replace_file<E: From<std::io::Error>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), E> {
+    let staged = Staged::new(path);
+    write(&staged.temporary())?;
+    Ok(staged.commit()?)
+}
+
+/// A file written through a buffer into its temporary, renamed into place by
+/// [`commit`](Self::commit); dropped uncommitted, the temporary is removed.
+pub struct StagedFile {
+    // (closed before the stage removes its temporary)
+    out: BufWriter<File>,
+    staged: Staged,
+}
+
+impl StagedFile {
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        let staged = Staged::new(path);
+        Ok(StagedFile {
+            out: BufWriter::new(File::create(staged.temporary())?),
+            staged,
         })
     }
 
-    fn out(&mut self) -> &mut BufWriter<File> {
-        self.out.as_mut().expect("not committed")
+    /// The final name.
+    pub fn path(&self) -> &Path {
+        self.staged.path()
+    }
+
+    /// Flushes the file to disk and renames it over its final name.
+    pub fn commit(self) -> std::io::Result<()> {
+        let StagedFile { out, staged } = self;
+        out.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        staged.commit()
     }
 }
 
 impl Write for StagedFile {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.out().write(buf)
+        self.out.write(buf)
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
-        self.out().flush()
+        self.out.flush()
     }
 }
 
 /// Archives (an `.npz`) seek back to write their directory.
 impl Seek for StagedFile {
     fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
-        self.out().seek(pos)
-    }
-}
-
-impl Drop for StagedFile {
-    fn drop(&mut self) {
-        if self.out.take().is_some() {
-            let _ = std::fs::remove_file(temporary(&self.path));
-        }
+        self.out.seek(pos)
     }
 }
 

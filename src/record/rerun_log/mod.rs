@@ -85,15 +85,16 @@ pub struct RerunLogger {
     pub rec: rerun::RecordingStream,
     sites: SensorSites,
     skel: Skeleton,
-    /// A file's final name, while the log goes to its temporary ([`crate::staged`]).
-    staged: Option<std::path::PathBuf>,
+    /// A file's final name, while the log goes to its temporary (after the stream, so the
+    /// stream closes the file before an unfinished one is removed).
+    staged: Option<crate::staged::Staged>,
 }
 
 impl RerunLogger {
     pub fn new(target: Target) -> anyhow::Result<Self> {
         let b = rerun::RecordingStreamBuilder::new("ultrapose");
         let staged = match &target {
-            Target::File(p) => Some(p.clone()),
+            Target::File(p) => Some(crate::staged::Staged::new(p)),
             _ => None,
         };
         let rec = match target {
@@ -405,26 +406,18 @@ impl RerunLogger {
     }
 
     /// Flushes and closes the log; a file is renamed into place only now, complete.
-    pub fn finish(mut self) -> anyhow::Result<()> {
+    pub fn finish(self) -> anyhow::Result<()> {
         self.flush()?;
-        let staged = self.staged.take();
+        let RerunLogger { rec, staged, .. } = self;
         // the stream closes its file here
-        drop(self);
-        if let Some(p) = staged {
-            std::fs::rename(crate::staged::temporary(&p), &p).map_err(|e| {
-                anyhow::anyhow!("{}: cannot write Rerun recording: {e}", p.display())
+        drop(rec);
+        if let Some(s) = staged {
+            let path = s.path().to_owned();
+            s.commit().map_err(|e| {
+                anyhow::anyhow!("{}: cannot write Rerun recording: {e}", path.display())
             })?;
         }
         Ok(())
-    }
-}
-
-/// A log to a file dropped unfinished (an error on the way) leaves no temporary behind.
-impl Drop for RerunLogger {
-    fn drop(&mut self) {
-        if let Some(p) = &self.staged {
-            let _ = std::fs::remove_file(crate::staged::temporary(p));
-        }
     }
 }
 
