@@ -135,15 +135,7 @@ pub(super) fn metrics(
             .unwrap_or_default();
         let (gt, pred) = crate::eval::metrics::posed(&rec)
             .map_err(|why| anyhow::anyhow!("{}: {why}", file.display()))?;
-        // the frames the gap marks cover (lost, or without IMU data) hold no pose of their own
-        let scored = crate::eval::metrics::scored_frames(rec.frames.len(), &rec.gaps);
-        rows.push(crate::eval::metrics::evaluate_frames(
-            &name,
-            (&pred.motion, gt),
-            Some(&rec.frames),
-            scored.as_deref(),
-            (skel, &sites),
-        ));
+        rows.push(crate::eval::score_recording(&rec, &name).expect("posed, as said above"));
         if measured_only {
             let score = crate::eval::metrics::measured_frames_score(
                 &pred.motion,

@@ -139,22 +139,6 @@ fn common_span(
 ) -> Result<(u64, u64), SensorFileError> {
     let (mut start, mut end) = (0u64, u64::MAX);
     let (mut late, mut early) = (0, 0);
-    // a file shorter than a frame spans no time of its own, whatever the others do
-    if let Some((u, t)) = times
-        .iter()
-        .enumerate()
-        .find(|(_, t)| t[t.len() - 1] < t[0] + SLOT_NS)
-    {
-        return Err(SensorFileError::new(
-            &used[u].1.file,
-            format!(
-                "{} sample{} spanning less than one 60 Hz frame: a recording needs at least two \
-                 samples a frame apart",
-                t.len(),
-                if t.len() == 1 { "" } else { "s" }
-            ),
-        ));
-    }
     for (i, t) in times.iter().enumerate() {
         let (a, b) = (t[0], *t.last().expect("not empty"));
         if a > start {
@@ -165,15 +149,23 @@ fn common_span(
         }
     }
     if end < start + SLOT_NS {
-        return Err(SensorFileError::new(
-            &used[late].1.file,
+        let why = if late == early {
+            // one file both starts last and ends first: it spans less than a frame of its own
+            let n = times[late].len();
+            format!(
+                "{n} sample{} spanning less than one 60 Hz frame: a recording needs at least two \
+                 samples a frame apart",
+                if n == 1 { "" } else { "s" }
+            )
+        } else {
             format!(
                 "starts {:.2} s after {} ends: the files were not recorded together (or their \
                  clocks were not synchronised)",
                 (start as f64 - end as f64) * 1e-9,
                 used[early].1.name()
-            ),
-        ));
+            )
+        };
+        return Err(SensorFileError::new(&used[late].1.file, why));
     }
     Ok((start, end))
 }
