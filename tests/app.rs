@@ -226,7 +226,7 @@ fn the_window_keeps_drawing_while_a_ten_minute_recording_opens() {
     );
     let dir = tempfile::tempdir().unwrap();
     let long = dir.path().join("ten-minutes.mcap");
-    ultrapose::record::mcap_io::write_recording(&long, &rec).unwrap();
+    ultrapose::record::write_recording(&long, &rec).unwrap();
 
     let mut h = harness(options());
     wait_for_files(&mut h);
@@ -502,7 +502,7 @@ fn real_sensor_files_open_play_and_mark_the_missing_sites() {
         let (sites, _) = assign_sites(&tracks, &map).unwrap();
         let rec = assemble(&tracks, &sites, None).unwrap().recording;
         let path = dir.path().join(format!("{set}.mcap"));
-        ultrapose::record::mcap_io::write_recording(&path, &rec).unwrap();
+        ultrapose::record::write_recording(&path, &rec).unwrap();
 
         let mut h = harness(AppOptions {
             recording: Some(path.clone()),

@@ -9,7 +9,7 @@ use ultrapose::poser::PoserConfig;
 use ultrapose::poser::model::LoadedModel;
 use ultrapose::poser::sampler::SampleSettings;
 use ultrapose::record::Recording;
-use ultrapose::record::mcap_io::write_recording;
+use ultrapose::record::write_recording;
 
 #[test]
 fn fine_tuning_on_recordings_lowers_their_validation_loss() {

@@ -8,8 +8,8 @@ use std::path::Path;
 use std::process::Command;
 use ultrapose::poser::driver::Poser;
 use ultrapose::poser::model::LoadedModel;
-use ultrapose::record::mcap_io::write_recording;
 use ultrapose::record::recording::GapMark;
+use ultrapose::record::write_recording;
 use ultrapose::record::{Recording, read_recording};
 
 const MODEL: &str = "assets/models/udp-compact";

@@ -65,8 +65,7 @@ impl UltraposeApp {
         };
         let path = path.to_owned();
         self.jobs.start(jobs::label("saving", &path), move || {
-            let result =
-                crate::record::mcap_io::write_recording(&path, &rec).map_err(|e| e.to_string());
+            let result = crate::record::write_recording(&path, &rec).map_err(|e| e.to_string());
             Outcome::Written { path, result }
         });
     }

@@ -118,7 +118,7 @@ pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
     if let Some((imu, _)) = counts.lines() {
         println!("IMU samples: {imu}");
     }
-    crate::record::mcap_io::write_recording(&args.out, rec)?;
+    crate::record::write_recording(&args.out, rec)?;
     println!(
         "{}: {} frames, {:.2} s, {} gap marks",
         args.out.display(),
@@ -206,7 +206,7 @@ pub(super) fn synth(args: SynthArgs) -> anyhow::Result<()> {
             ("rig", clip.rig.clone()),
         ],
     );
-    crate::record::mcap_io::write_recording(&out, &rec)?;
+    crate::record::write_recording(&out, &rec)?;
     println!(
         "{}: {} frames ({:.2} s), noise {noise}, seed {seed}",
         out.display(),
@@ -323,7 +323,7 @@ pub(super) fn write_take(
     source: &std::path::Path,
 ) -> anyhow::Result<()> {
     let r = &take.report;
-    crate::record::mcap_io::write_recording(path, &take.recording)?;
+    crate::record::write_recording(path, &take.recording)?;
     println!(
         "{}: {} frames ({:.1} s) from {}",
         path.display(),

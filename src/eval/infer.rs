@@ -8,11 +8,9 @@ use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::frame_driver::{Driver, FrameDriver};
 use crate::poser::sampler::SampleSettings;
 use crate::record::frame_stream::StreamedFrame;
-use crate::record::mcap_io::{RecordError, ns, pose_settings};
-use crate::record::recording::GapMark;
-use crate::record::{RecordingWriter, scan_frames, stream_frames};
+use crate::record::mcap_io::pose_settings;
+use crate::record::{FrameWriter, RecordingWriter, scan_frames, stream_frames};
 use std::collections::VecDeque;
-use std::io::{Seek, Write};
 use std::path::Path;
 
 /// How a posing pass went.
@@ -44,26 +42,27 @@ pub fn infer_recording(
     model_meta.insert("settings".into(), serde_json::to_string(settings)?);
     let start = std::time::Instant::now();
     crate::poser::model::replace_file(out, |tmp| {
-        let mut w = PosedWriter {
-            w: RecordingWriter::create(tmp, &metadata)?,
-            gaps: scan.gaps.iter().peekable(),
-            pose: pose_settings(&poser.model.info.name, kind.name(), settings),
-            poser,
-        };
+        let w = RecordingWriter::create(tmp, &metadata)?;
+        let pose = pose_settings(&poser.model.info.name, kind.name(), settings);
+        // the input's gap marks stay; its settings changes were another posing's
+        let mut w = FrameWriter::new(w, &scan.gaps, &[], pose);
         // frames wait here until the driver has posed them (at most a window and a little)
         let mut waiting = VecDeque::new();
         stream_frames(input, |f| {
             let posed = driver.push(&f.sensor)?;
             waiting.push_back(f);
             for p in posed {
-                w.write(waiting.pop_front().expect("a frame per pose"), p)?;
+                let f = waiting.pop_front().expect("a frame per pose");
+                w.write(&with_pose(f, p, poser))?;
             }
             anyhow::Ok(())
         })?;
         for p in driver.finish()? {
-            w.write(waiting.pop_front().expect("a frame per pose"), p)?;
+            let f = waiting.pop_front().expect("a frame per pose");
+            w.write(&with_pose(f, p, poser))?;
         }
-        w.finish()
+        w.finish()?;
+        Ok(())
     })?;
     Ok(Inferred {
         frames: scan.frames,
@@ -71,43 +70,16 @@ pub fn infer_recording(
     })
 }
 
-/// The output recording: each frame with its pose and score, the input's gap marks in place.
-struct PosedWriter<'a, W: Write + Seek> {
-    w: RecordingWriter<W>,
-    gaps: std::iter::Peekable<std::slice::Iter<'a, GapMark>>,
-    pose: crate::record::proto::PoseSettings,
-    poser: &'a Poser,
-}
-
-impl<W: Write + Seek> PosedWriter<'_, W> {
-    fn write(&mut self, f: StreamedFrame, p: PosedFrame) -> Result<(), RecordError> {
-        let w = &mut self.w;
-        let (i, t, recv) = (f.index, f.sensor.time, f.receive_ns);
-        while let Some(g) = self.gaps.next_if(|g| g.frame <= i) {
-            w.write_gap(g, recv)?;
-        }
-        w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;
-        let gt = f.ground_truth.as_ref().map(|g| (&g.local_rot, g.root));
-        if let Some((rot, root)) = gt {
-            w.write_ground_truth(i, t, recv, rot, root)?;
-        }
-        w.write_prediction(i, t, recv, &p.pose, &self.pose)?;
-        let score = frame_score(
-            (&p.pose.local_rot, p.pose.root),
-            gt,
-            Some(&f.sensor),
-            &self.poser.skeleton,
-            &self.poser.sites,
-        );
-        w.write_score(i, t, recv, &score)
-    }
-
-    /// The gap marks after the last frame, and the file's summary.
-    fn finish(mut self) -> anyhow::Result<()> {
-        for g in self.gaps {
-            self.w.write_gap(g, ns(g.sensor_time))?;
-        }
-        self.w.finish()?;
-        Ok(())
-    }
+/// `f` with the pose the driver gave it and that pose's score in place of what the input held.
+fn with_pose(mut f: StreamedFrame, p: PosedFrame, poser: &Poser) -> StreamedFrame {
+    let gt = f.ground_truth.as_ref().map(|g| (&g.local_rot, g.root));
+    f.score = Some(frame_score(
+        (&p.pose.local_rot, p.pose.root),
+        gt,
+        Some(&f.sensor),
+        &poser.skeleton,
+        &poser.sites,
+    ));
+    f.prediction = Some(p.pose);
+    f
 }

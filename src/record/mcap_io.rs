@@ -7,7 +7,7 @@ use super::foxglove_geometry as geo;
 use super::latched::{Failure, Latched};
 use super::proto;
 use super::recording::FrameMetrics;
-use super::recording::{GapMark, Metadata, Recording};
+use super::recording::{GapMark, Metadata};
 use super::topics;
 use crate::body::fk::forward_kinematics;
 use crate::body::sensors::SensorSites;
@@ -495,67 +495,6 @@ pub fn pose_settings(model: &str, driver: &str, s: &SampleSettings) -> proto::Po
         noise_aware: s.noise_aware,
         hinge_weight: s.hinge_weight,
     }
-}
-
-/// Writes a whole recording, frame by frame.
-pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordError> {
-    // whole or not at all; errors name the file asked for, not its temporary
-    crate::staged::replace_file(path, |tmp| write_whole(tmp, rec)).map_err(|e| match e {
-        RecordError::Io { msg, .. } => RecordError::Io {
-            file: path.to_owned(),
-            msg,
-        },
-        other => other,
-    })
-}
-
-fn write_whole(path: &Path, rec: &Recording) -> Result<(), RecordError> {
-    let mut w = RecordingWriter::create(path, &rec.metadata)?;
-    let (model, driver) = rec
-        .prediction
-        .as_ref()
-        .map_or(("", ""), |p| (p.model.as_str(), p.driver.as_str()));
-    let settings = rec
-        .prediction
-        .as_ref()
-        .map(|p| pose_settings(model, driver, &p.settings));
-    let mut gaps = rec.gaps.iter().peekable();
-    let mut changes = rec.settings_changes.iter().peekable();
-    for (i, f) in rec.frames.iter().enumerate() {
-        let idx = i as u64;
-        let recv = rec.receive_ns.get(i).copied().unwrap_or(ns(f.time));
-        while let Some(g) = gaps.next_if(|g| g.frame <= idx) {
-            w.write_gap(g, recv)?;
-        }
-        while let Some(c) = changes.next_if(|c| c.frame <= idx) {
-            let s = pose_settings(model, driver, &c.settings);
-            w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
-        }
-        w.write_frame(idx, f, rec.origins.get(i), recv)?;
-        if let Some(gt) = rec.ground_truth.as_ref().filter(|m| i < m.len()) {
-            w.write_ground_truth(idx, f.time, recv, &gt.local_rot[i], gt.root[i])?;
-        }
-        if let (Some(p), Some(s)) = (
-            rec.prediction.as_ref().filter(|p| i < p.motion.len()),
-            &settings,
-        ) {
-            let pose = FramePose {
-                local_rot: p.motion.local_rot[i],
-                root: p.motion.root[i],
-                contacts: p.contacts.get(i).copied().unwrap_or_default(),
-                inference_ms: p.inference_ms.get(i).copied().unwrap_or(0.0),
-            };
-            w.write_prediction(idx, f.time, recv, &pose, s)?;
-        }
-        if let Some(s) = rec.scores.get(i) {
-            w.write_score(idx, f.time, recv, s)?;
-        }
-    }
-    for g in gaps {
-        w.write_gap(g, ns(g.sensor_time))?;
-    }
-    w.finish()?;
-    Ok(())
 }
 
 /// `ok`, unless the file under the writer failed ([`Latched`]): then that error.

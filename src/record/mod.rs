@@ -5,6 +5,7 @@
 pub mod collector;
 pub mod foxglove_geometry;
 pub mod frame_stream;
+pub mod frame_writer;
 mod latched;
 pub mod mcap_io;
 pub mod mcap_read;
@@ -17,6 +18,7 @@ pub mod sensor_files;
 
 pub use collector::{read_recording, read_training_pairs};
 pub use frame_stream::{StreamedFrame, scan_frames, stream_frames};
+pub use frame_writer::{FrameWriter, write_recording};
 pub use mcap_io::RecordingWriter;
 pub use mcap_read::ReadReport;
 pub use recording::{Prediction, Recording};

@@ -6,7 +6,8 @@
 //! held them is damaged.
 
 use super::frame_stream::{scan_frames, stream_frames};
-use super::mcap_io::{RecordError, RecordingWriter, ns, pose_settings};
+use super::frame_writer::{FrameWriter, write_staged};
+use super::mcap_io::{RecordError, RecordingWriter};
 use super::mcap_read::ReadReport;
 use std::path::Path;
 
@@ -27,43 +28,11 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
         });
     }
     let pose = scan.prediction_settings.clone().unwrap_or_default();
-    crate::staged::replace_file(out, |tmp| {
-        let mut w = RecordingWriter::create(tmp, &scan.metadata)?;
-        let mut gaps = scan.gaps.iter().peekable();
-        let mut changes = scan.settings_changes.iter().peekable();
-        stream_frames(input, |f| {
-            let (i, t, recv) = (f.index, f.sensor.time, f.receive_ns);
-            while let Some(g) = gaps.next_if(|g| g.frame <= i) {
-                w.write_gap(g, recv)?;
-            }
-            while let Some(c) = changes.next_if(|c| c.frame <= i) {
-                let s = pose_settings(&pose.model, &pose.driver, &c.settings);
-                w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
-            }
-            w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;
-            if let Some(g) = &f.ground_truth {
-                w.write_ground_truth(i, t, recv, &g.local_rot, g.root)?;
-            }
-            if let Some(p) = &f.prediction {
-                w.write_prediction(i, t, recv, p, &pose)?;
-            }
-            if let Some(s) = &f.score {
-                w.write_score(i, t, recv, s)?;
-            }
-            Ok::<_, RecordError>(())
-        })?;
-        for g in gaps {
-            w.write_gap(g, ns(g.sensor_time))?;
-        }
+    write_staged(out, |tmp| {
+        let w = RecordingWriter::create(tmp, &scan.metadata)?;
+        let mut w = FrameWriter::new(w, &scan.gaps, &scan.settings_changes, pose);
+        stream_frames(input, |f| w.write(&f))?;
         w.finish().map(drop)
-    })
-    .map_err(|e| match e {
-        // the error names the file asked for, not its temporary
-        RecordError::Io { msg, .. } => RecordError::Io {
-            file: out.to_owned(),
-            msg,
-        },
-        other => other,
     })?;
     Ok(Recovered {
         frames: scan.frames,
