@@ -206,11 +206,13 @@ impl Bvh {
         }
         t.expect("MOTION")?;
         t.expect("Frames:")?;
-        let frames = t.float("frame count")?;
-        if frames < 1.0 || frames.fract() != 0.0 {
-            return Err(t.err(format!("frame count {frames} is not a positive integer")));
-        }
-        let num_frames = frames as usize;
+        // a whole number, read as one (as a float a large count would round)
+        let frames = t.expect_any("frame count")?;
+        let num_frames = frames
+            .parse::<usize>()
+            .ok()
+            .filter(|&n| n >= 1)
+            .ok_or_else(|| t.err(format!("frame count {frames} is not a positive integer")))?;
         if num_frames.saturating_mul(joints.len()) > MAX_JOINT_FRAMES {
             return Err(t.err(format!(
                 "{num_frames} frames of {} joints (at most {MAX_JOINT_FRAMES} joint-frames, the limit on a motion's size)",
