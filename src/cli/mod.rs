@@ -150,7 +150,8 @@ pub struct SamplingArgs {
     pub orientation_weight: Option<f32>,
     /// Noise-aware guidance (true or false): each pair weighed by its expected noise, held
     /// samples not counted again, measured distances far longer than the pose taken as outliers,
-    /// the orientation term weighed down by the orientations' per-frame noise (read off them).
+    /// the orientation term weighed down by the orientations' per-frame noise and each pair by
+    /// its ranging noise that reads short (both read off the session).
     #[arg(long)]
     pub noise_aware: Option<bool>,
     /// Weight of the guidance's hinge prior (0: none): knees and elbows only bend, about one axis,

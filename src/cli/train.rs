@@ -70,6 +70,14 @@ pub(super) struct TrainArgs {
     /// the denoiser only, as in the paper).
     #[arg(long)]
     pub(super) layout_weight: Option<f64>,
+    /// Share of training windows synthesized without sensor errors (default 0.6).
+    #[arg(long, value_parser = share)]
+    pub(super) clean_share: Option<f64>,
+    /// Share of the noisy windows given the errors of real sensors (`real`'s strap
+    /// misalignment, heading drift, pair biases, IMU noise and body shadowing) instead of `uip`
+    /// (default 0).
+    #[arg(long, value_parser = share)]
+    pub(super) real_share: Option<f64>,
     #[arg(long)]
     pub(super) seed: Option<u64>,
 }
@@ -186,6 +194,14 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A share of windows: a number from 0 to 1.
+fn share(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err(format!("'{s}' is not a share from 0 to 1")),
+    }
+}
+
 /// Training settings from the command line over `settings`.
 pub(super) fn apply_train_args(
     args: &TrainArgs,
@@ -213,6 +229,12 @@ pub(super) fn apply_train_args(
     }
     if let Some(w) = args.layout_weight {
         settings.layout_weight = w;
+    }
+    if let Some(c) = args.clean_share {
+        settings.clean_fraction = c;
+    }
+    if let Some(r) = args.real_share {
+        settings.real_sensor_fraction = r;
     }
 }
 

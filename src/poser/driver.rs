@@ -14,10 +14,11 @@ use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
+use super::range_trust::{RESAMPLE_BELOW, window_trust};
 use super::sampler::{Guide, SampleSettings, X0Model, sample};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::body::motion::{MODEL_FPS, Motion};
-use crate::body::sensors::{NUM_SENSORS, SensorSites};
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
@@ -178,6 +179,28 @@ impl Poser {
         previous: &[[f32; MOTION_DIM]],
         settings: &SampleSettings,
     ) -> Result<(Vec<[f32; MOTION_DIM]>, Tensor)> {
+        let (rows, cond) = self.window_trusting(frames, x_imu, layout, previous, settings, None)?;
+        if !settings.noise_aware || settings.lambda == 0.0 {
+            return Ok((rows, cond));
+        }
+        // ranges with noise that reads short: the window again, those pairs trusted less
+        let trust = window_trust(self, frames, &rows);
+        if trust.iter().all(|t| *t >= RESAMPLE_BELOW) {
+            return Ok((rows, cond));
+        }
+        self.window_trusting(frames, x_imu, layout, previous, settings, Some(&trust))
+    }
+
+    /// One window sampled with each pair's distance term weighed by `trust` (`None`: whole).
+    fn window_trusting(
+        &self,
+        frames: &[SensorFrame],
+        x_imu: &[f32],
+        layout: &[f32],
+        previous: &[[f32; MOTION_DIM]],
+        settings: &SampleSettings,
+        trust: Option<&[f32; NUM_PAIRS]>,
+    ) -> Result<(Vec<[f32; MOTION_DIM]>, Tensor)> {
         let t = frames.len();
         let cond = self.condition(x_imu, layout, t)?;
         let (history, anchor) = self.history(previous)?;
@@ -190,7 +213,11 @@ impl Poser {
             settings,
             self.net().config.window,
             self.net().config.joint_rotations,
-        );
+        )
+        .map(|g| match trust {
+            Some(t) => g.trusting(t),
+            None => g,
+        });
         let model = WindowModel {
             net: self.net(),
             prefix: self.net().denoiser.window_prefix(&cond, &history)?,

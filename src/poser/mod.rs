@@ -17,6 +17,7 @@ pub mod frame_driver;
 pub mod guidance;
 pub mod model;
 pub mod online;
+pub mod range_trust;
 pub mod sampler;
 pub mod smoothing;
 pub mod stream;

@@ -22,6 +22,7 @@ use super::contact_root::ContactRoot;
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION};
 use super::guidance::Guidance;
+use super::range_trust::RangeTrust;
 use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
 use super::stream::{FrameCondition, FrameNet, LstmState};
@@ -149,6 +150,8 @@ pub struct OnlinePoser<'a> {
     recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>, [Vec3; NUM_SENSORS])>,
     /// The root's steps from the feet in contact, over the emitted poses.
     contact_root: ContactRoot,
+    /// How far each pair's ranges have been trusted (the noise-aware guidance).
+    range_trust: RangeTrust,
 }
 
 impl<'a> OnlinePoser<'a> {
@@ -168,6 +171,7 @@ impl<'a> OnlinePoser<'a> {
             weights: gaussian_weights(SMOOTHING_SIGMA),
             recent: VecDeque::new(),
             contact_root: ContactRoot::default(),
+            range_trust: RangeTrust::default(),
             settings,
         })
     }
@@ -259,7 +263,11 @@ impl<'a> OnlinePoser<'a> {
             &settings.for_orientation_noise(sigma),
             cfg.window,
             cfg.joint_rotations,
-        );
+        )
+        .map(|g| match settings.noise_aware {
+            true => g.trusting(&self.range_trust.trust()),
+            false => g,
+        });
         let model = RowModel {
             net: &self.net,
             cond: &cond,
@@ -310,7 +318,9 @@ impl<'a> OnlinePoser<'a> {
         // the newest pose fills the pairs the next frame misses
         let (local_rot, root, _) = self.poser.decode(&row);
         let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
-        self.last_distances = Some(site_distances(&self.poser.sites.positions(&pose)));
+        let posed = site_distances(&self.poser.sites.positions(&pose));
+        self.last_distances = Some(posed);
+        self.range_trust.push(&f, &posed);
         let k = self.settings.lookahead;
         if k == 0 {
             self.poses.apply(&mut row, stretch);

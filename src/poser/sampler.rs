@@ -45,8 +45,9 @@ pub struct SampleSettings {
     #[serde(default = "default_orientation_weight")]
     pub orientation_weight: f32,
     /// Noise-aware guidance: each pair weighed by its expected noise, held samples not counted
-    /// again, a measured distance far longer than the pose taken as an outlier, and the
-    /// orientation term weighed by the orientations' noise ([`Self::for_orientation_noise`]).
+    /// again, a measured distance far longer than the pose taken as an outlier, the orientation
+    /// term weighed by the orientations' noise ([`Self::for_orientation_noise`]), and each pair
+    /// by how much of its ranging noise reads short ([`super::range_trust`]).
     #[serde(default = "default_noise_aware")]
     pub noise_aware: bool,
     /// Weight of the guidance's hinge prior (0: none): knees and elbows only bend, about one axis

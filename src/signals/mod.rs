@@ -10,7 +10,7 @@ pub mod real_noise;
 pub mod synth;
 
 pub use frame::{SampleOrigin, SampleOrigins, SensorFrame};
-pub use noise::NoiseModel;
+pub use noise::{NoiseModel, REAL};
 pub use synth::synthesize;
 
 /// Standard gravity; accelerations enter the model divided by it (units of g).

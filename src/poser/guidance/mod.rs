@@ -281,6 +281,17 @@ impl Guidance {
         Some(guidance)
     }
 
+    /// The guidance with each pair's distance term weighed by `trust[k]` (in [0, 1]).
+    pub fn trusting(mut self, trust: &[f32; NUM_PAIRS]) -> Self {
+        for m in self.mask.iter_mut() {
+            for (w, t) in m.iter_mut().zip(trust) {
+                *w *= t;
+            }
+        }
+        self.blocks = lanes::Block::all(&self);
+        self
+    }
+
     /// Frame `n`'s share of `L` at its x̂₀ row `x` (151); with `grad`, also writes `∂L/∂x` there
     /// (zero on the channels no term depends on).
     fn frame(&self, n: usize, x: &[f32], grad: Option<&mut [f32]>) -> f32 {

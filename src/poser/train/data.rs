@@ -10,7 +10,7 @@ use crate::poser::config::{IMU_DIM, MOTION_DIM, PoserConfig};
 use crate::poser::features::{self, SITES_DIM, encode_frame};
 use crate::poser::model::LoadedModel;
 use crate::poser::networks::LAYOUT_DIM;
-use crate::signals::noise::{NoiseKind, NoiseModel};
+use crate::signals::noise::{NoiseKind, NoiseModel, REAL};
 use crate::signals::{SensorFrame, synthesize};
 use glam::{Quat, Vec3};
 use rand::{Rng, rngs::StdRng};
@@ -67,9 +67,15 @@ pub struct WindowSource {
     /// The model's sizes and inputs' settings (window, history, UWB, the body fit).
     config: PoserConfig,
     clean_fraction: f64,
+    real_sensor_fraction: f64,
     uwb_outage_fraction: f64,
     missing_sensor_fraction: f64,
 }
+
+/// The length of session that drift in a training window is drawn from, s: a window is a few
+/// seconds, so without an offset its heading errors would be those of a session's first
+/// seconds, never the tens of degrees that minutes of drift turn a sensor by.
+const DRIFT_SESSION_S: f64 = 600.0;
 
 /// Square-root balancing of datasets: each dataset's share of the windows is proportional to the
 /// square root of its size, so a large homogeneous dataset (Bandai-Namco's 3.6 h of walks and waves)
@@ -150,6 +156,7 @@ impl WindowSource {
             sites,
             config: cfg.clone(),
             clean_fraction: settings.clean_fraction,
+            real_sensor_fraction: settings.real_sensor_fraction,
             uwb_outage_fraction: settings.uwb_outage_fraction,
             missing_sensor_fraction: settings.missing_sensor_fraction,
         })
@@ -199,11 +206,17 @@ impl WindowSource {
         batch
     }
 
-    /// The noise of one synthesized training window: clean or `uip` (with `nlos` and `dropout`
-    /// each with p = ½), and now and then without one sensor other than the pelvis.
+    /// The noise of one synthesized training window: clean, `uip` (with `nlos` and `dropout`
+    /// each with p = ½) or real sensors' errors (each of `real`'s kinds with p = ¾), and now
+    /// and then without one sensor other than the pelvis.
     fn synthesized_noise(&self, rng: &mut StdRng) -> NoiseModel {
         let mut noise = if rng.random_bool(self.clean_fraction) {
             NoiseModel::clean()
+        } else if rng.random_bool(self.real_sensor_fraction) {
+            let kinds = REAL.into_iter().filter(|_| rng.random_bool(0.75));
+            NoiseModel {
+                kinds: kinds.collect(),
+            }
         } else {
             let mut kinds = vec![NoiseKind::Uip];
             if rng.random_bool(0.5) {
@@ -270,7 +283,15 @@ impl WindowSource {
             let noise = self.synthesized_noise(rng);
             if !noise.is_clean() {
                 let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
+                // drift as it stands at a random time of a session: the window's clock moved on
+                let session = if noise.kinds.contains(&NoiseKind::Drift) {
+                    rng.random_range(0.0..DRIFT_SESSION_S)
+                } else {
+                    0.0
+                };
+                frames.iter_mut().for_each(|f| f.time += session);
                 noise.apply(&mut frames, &poses, &sites, rng.random());
+                frames.iter_mut().for_each(|f| f.time -= session);
             }
             // the reference adds U(−0.1, 0.1) m/s² to every synthesized acceleration
             for f in frames.iter_mut() {

@@ -45,8 +45,12 @@ pub struct TrainSettings {
     #[serde(default)]
     pub layout_weight: f64,
     /// Share of windows synthesized without noise; the rest get `uip`, plus `nlos` and
-    /// `dropout` each with probability ½.
+    /// `dropout` each with probability ½, or the errors of real sensors.
     pub clean_fraction: f64,
+    /// Share of the noisy windows that get the errors of real sensors instead of `uip`: each of
+    /// `real`'s kinds with probability ¾, drift as it stands at a random minute of a session.
+    #[serde(default)]
+    pub real_sensor_fraction: f64,
     /// Share of windows whose UWB is entirely missing, so the model learns to pose from the IMUs
     /// alone when ranging fails.
     pub uwb_outage_fraction: f64,
@@ -105,10 +109,15 @@ impl TrainingRecord {
                 settings.layout_weight
             );
         }
+        let noisy = 1.0 - settings.clean_fraction;
         self.noise = format!(
-            "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% of windows without UWB, {:.0}% without one sensor",
+            "{:.0}% clean, {:.0}% uip (+nlos, +dropout each with p = 0.5), {:.0}% real sensor errors (each of {} with p = 0.75, drift from a random minute of 10), {:.0}% of windows without UWB, {:.0}% without one sensor",
             settings.clean_fraction * 100.0,
-            (1.0 - settings.clean_fraction) * 100.0,
+            noisy * (1.0 - settings.real_sensor_fraction) * 100.0,
+            noisy * settings.real_sensor_fraction * 100.0,
+            crate::signals::NoiseModel {
+                kinds: crate::signals::REAL.to_vec()
+            },
             settings.uwb_outage_fraction * 100.0,
             settings.missing_sensor_fraction * 100.0
         );
@@ -160,6 +169,7 @@ impl Default for TrainSettings {
             position_weight: 0.0,
             layout_weight: 0.0,
             clean_fraction: 0.6,
+            real_sensor_fraction: 0.0,
             uwb_outage_fraction: 0.05,
             missing_sensor_fraction: 0.1,
             seed: 17,
