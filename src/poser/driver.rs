@@ -136,6 +136,13 @@ impl Poser {
         decode_frame(row, Vec3::ZERO, self.net().config.joint_rotations)
     }
 
+    /// The distances between the sensors of a sampled row's pose.
+    fn posed_distances(&self, row: &[f32; MOTION_DIM]) -> [f32; NUM_PAIRS] {
+        let (local_rot, root, _) = self.decode(row);
+        let pose = crate::body::forward_kinematics(&self.skeleton, &local_rot, root);
+        crate::body::sensors::site_distances(&self.sites.positions(&pose))
+    }
+
     fn device(&self) -> Device {
         Device::Cpu
     }
@@ -173,37 +180,33 @@ impl Poser {
     /// Samples one window; returns its rows with absolute roots.
     fn window(
         &self,
-        frames: &[SensorFrame],
-        x_imu: &[f32],
-        layout: &[f32],
-        previous: &[[f32; MOTION_DIM]],
+        w: &WindowInputs,
         settings: &SampleSettings,
     ) -> Result<(Vec<[f32; MOTION_DIM]>, Tensor)> {
-        let (rows, cond) = self.window_trusting(frames, x_imu, layout, previous, settings, None)?;
+        let (rows, cond) = self.window_trusting(w, settings, None)?;
         if !settings.noise_aware || settings.lambda == 0.0 {
             return Ok((rows, cond));
         }
         // ranges with noise that reads short: the window again, those pairs trusted less
-        let trust = window_trust(self, frames, &rows);
+        let posed: Vec<_> = rows.iter().map(|r| self.posed_distances(r)).collect();
+        let trust = window_trust(w.frames, &posed);
         if trust.iter().all(|t| *t >= RESAMPLE_BELOW) {
             return Ok((rows, cond));
         }
-        self.window_trusting(frames, x_imu, layout, previous, settings, Some(&trust))
+        self.window_trusting(w, settings, Some(&trust))
     }
 
     /// One window sampled with each pair's distance term weighed by `trust` (`None`: whole).
     fn window_trusting(
         &self,
-        frames: &[SensorFrame],
-        x_imu: &[f32],
-        layout: &[f32],
-        previous: &[[f32; MOTION_DIM]],
+        w: &WindowInputs,
         settings: &SampleSettings,
         trust: Option<&[f32; NUM_PAIRS]>,
     ) -> Result<(Vec<[f32; MOTION_DIM]>, Tensor)> {
+        let frames = w.frames;
         let t = frames.len();
-        let cond = self.condition(x_imu, layout, t)?;
-        let (history, anchor) = self.history(previous)?;
+        let cond = self.condition(w.x_imu, w.layout, t)?;
+        let (history, anchor) = self.history(w.previous)?;
         let settings = &settings.for_orientation_noise(OrientationNoise::of(frames));
         let guide = Guidance::new(
             &self.skeleton,
@@ -324,6 +327,14 @@ pub struct PosedFrame {
     pub oriented: [Vec3; NUM_SENSORS],
 }
 
+/// One window's inputs: its frames, their network inputs and the sampled rows before it.
+struct WindowInputs<'a> {
+    frames: &'a [SensorFrame],
+    x_imu: &'a [f32],
+    layout: &'a [f32],
+    previous: &'a [[f32; MOTION_DIM]],
+}
+
 /// A sampled row waiting for the smoothing to see the rows after it.
 struct Sampled {
     row: [f32; MOTION_DIM],
@@ -418,13 +429,13 @@ impl<'a> SequencePoser<'a> {
         let start = std::time::Instant::now();
         let mut settings = self.settings.clone();
         settings.seed = settings.seed.wrapping_add(self.window_start as u64);
-        let (rows, cond) = self.poser.window(
-            &self.frames,
-            &self.x_imu,
-            &self.layout,
-            &self.history,
-            &settings,
-        )?;
+        let inputs = WindowInputs {
+            frames: &self.frames,
+            x_imu: &self.x_imu,
+            layout: &self.layout,
+            previous: &self.history,
+        };
+        let (rows, cond) = self.poser.window(&inputs, &settings)?;
         let t = self.frames.len();
         let ms = (start.elapsed().as_secs_f64() * 1000.0 / t as f64) as f32;
         let h = self.poser.net().config.history;

@@ -11,10 +11,8 @@
 //! shortfall, a pair's distance term is weighed by τ² / (τ² + s²) ([`TOLERANCE_M`]); offline a
 //! window whose pairs lose trust is sampled again with it.
 
-use super::config::MOTION_DIM;
-use super::driver::Poser;
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
-use crate::body::sensors::{NUM_PAIRS, site_distances};
+use crate::body::sensors::NUM_PAIRS;
 use crate::signals::SensorFrame;
 use std::collections::VecDeque;
 
@@ -39,13 +37,9 @@ fn shortfall(r: f32, neighbours: impl Iterator<Item = f32>) -> f32 {
     (r - neighbours.fold(f32::INFINITY, f32::min)).min(0.0)
 }
 
-/// Each pair's trust over a sampled window: its frames and rows (absolute roots).
-pub fn window_trust(
-    poser: &Poser,
-    frames: &[SensorFrame],
-    rows: &[[f32; MOTION_DIM]],
-) -> [f32; NUM_PAIRS] {
-    let posed: Vec<[f32; NUM_PAIRS]> = rows.iter().map(|row| posed_distances(poser, row)).collect();
+/// Each pair's trust over a sampled window: its frames and the distances between the posed
+/// sensors of each.
+pub fn window_trust(frames: &[SensorFrame], posed: &[[f32; NUM_PAIRS]]) -> [f32; NUM_PAIRS] {
     let weights = gaussian_weights(SMOOTHING_SIGMA);
     let radius = weights.len() / 2;
     let mut residuals: [Vec<f32>; NUM_PAIRS] = std::array::from_fn(|_| Vec::new());
@@ -77,13 +71,6 @@ fn mean_square_shortfall(r: &[f32]) -> f32 {
         })
         .sum();
     if n > 0 { sum / n as f32 } else { 0.0 }
-}
-
-/// The distances between the sensors of a sampled row's pose.
-pub fn posed_distances(poser: &Poser, row: &[f32; MOTION_DIM]) -> [f32; NUM_PAIRS] {
-    let (local_rot, root, _) = poser.decode(row);
-    let pose = crate::body::forward_kinematics(&poser.skeleton, &local_rot, root);
-    site_distances(&poser.sites.positions(&pose))
 }
 
 /// The online estimate: each fresh sample against two before it and two after, two samples

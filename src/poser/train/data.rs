@@ -1,6 +1,7 @@
 //! Training windows: random 200-frame windows of the corpus (or of recordings), augmented,
 //! their sensors synthesized with the noise mix, as plain arrays a batch at a time.
 
+use crate::body::Pose;
 use crate::body::motion::Motion;
 use crate::body::sensors::{ROOT_SENSOR, SensorSites};
 use crate::body::skeleton::Skeleton;
@@ -234,6 +235,24 @@ impl WindowSource {
         noise
     }
 
+    /// A synthesized window's sensor noise ([`Self::synthesized_noise`]).
+    fn add_synthesized_noise(&self, frames: &mut [SensorFrame], poses: &[Pose], rng: &mut StdRng) {
+        let noise = self.synthesized_noise(rng);
+        if noise.is_clean() {
+            return;
+        }
+        let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
+        // drift as it stands at a random time of a session: the window's clock moved on
+        let session = if noise.kinds.contains(&NoiseKind::Drift) {
+            rng.random_range(0.0..DRIFT_SESSION_S)
+        } else {
+            0.0
+        };
+        frames.iter_mut().for_each(|f| f.time += session);
+        noise.apply(frames, poses, &sites, rng.random());
+        frames.iter_mut().for_each(|f| f.time -= session);
+    }
+
     fn fill_item(
         &self,
         batch: &mut Batch,
@@ -280,19 +299,7 @@ impl WindowSource {
             }
             .apply(&mut frames, &poses, &sites, rng.random());
         } else if augment {
-            let noise = self.synthesized_noise(rng);
-            if !noise.is_clean() {
-                let sites: Vec<_> = poses.iter().map(|p| self.sites.positions(p)).collect();
-                // drift as it stands at a random time of a session: the window's clock moved on
-                let session = if noise.kinds.contains(&NoiseKind::Drift) {
-                    rng.random_range(0.0..DRIFT_SESSION_S)
-                } else {
-                    0.0
-                };
-                frames.iter_mut().for_each(|f| f.time += session);
-                noise.apply(&mut frames, &poses, &sites, rng.random());
-                frames.iter_mut().for_each(|f| f.time -= session);
-            }
+            self.add_synthesized_noise(&mut frames, &poses, rng);
             // the reference adds U(−0.1, 0.1) m/s² to every synthesized acceleration
             for f in frames.iter_mut() {
                 for a in f.acc.iter_mut() {
