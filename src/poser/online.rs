@@ -295,8 +295,11 @@ impl<'a> OnlinePoser<'a> {
                 *c -= x;
             }
             self.correction.apply(&mut correction, stretch);
+            // a correction is only as good as the ranges it fits: on noisy ranges it shakes
+            // the pose more than it fixes it, so it counts as far as the ranges are trusted
+            let trust = self.range_trust.mean_trust();
             for (x, c) in row.iter_mut().zip(&correction) {
-                *x += c;
+                *x += trust * c;
             }
         }
         // relative to the window's anchor → absolute
