@@ -126,15 +126,23 @@ pub(super) fn metrics(
     let skel = crate::body::Skeleton::smpl_male();
     let sites = crate::body::SensorSites::from_offsets(skel);
     let (mut rows, mut ms, mut frames) = (Vec::new(), 0.0, 0usize);
-    let (mut settings, mut measured) = (Vec::new(), Vec::new());
+    let (mut settings, mut measured, mut plausible) = (Vec::new(), Vec::new(), Vec::new());
     for file in files {
         let (rec, _) = crate::record::read_recording(file)?;
         let name = file
             .file_name()
             .map(|n| n.to_string_lossy().to_string())
             .unwrap_or_default();
-        let (gt, pred) = crate::eval::metrics::posed(&rec)
-            .map_err(|why| anyhow::anyhow!("{}: {why}", file.display()))?;
+        let pred = rec.prediction.as_ref().ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no prediction (run `ultrapose infer` first)",
+                file.display()
+            )
+        })?;
+        plausible.push(plausibility_row(&rec, pred, &name, skel));
+        let Some(gt) = rec.ground_truth.as_ref() else {
+            continue;
+        };
         rows.push(crate::eval::score_recording(&rec, &name).expect("posed, as said above"));
         if measured_only {
             let score = crate::eval::metrics::measured_frames_score(
@@ -155,8 +163,15 @@ pub(super) fn metrics(
         1 => settings.remove(0),
         _ => serde_json::Value::Array(settings),
     };
-    let report = crate::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
-    print!("{}{}", report.table(true), report.minute_lines());
+    let scored = !rows.is_empty();
+    let mut report = crate::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
+    report.plausibility = plausible;
+    if scored {
+        print!("{}{}", report.table(true), report.minute_lines());
+    } else {
+        println!("no ground truth to score against: what physics says of the motion");
+    }
+    print!("{}", crate::eval::plausibility::table(&report.plausibility));
     for (name, frames, score) in measured {
         match score {
             Some((n, m)) => println!(
@@ -173,6 +188,25 @@ pub(super) fn metrics(
             .with_context(|| format!("writing {}", j.display()))?;
     }
     Ok(())
+}
+
+/// What physics says of a recording's prediction, and of its ground truth where it has one.
+fn plausibility_row(
+    rec: &crate::record::Recording,
+    pred: &crate::record::Prediction,
+    name: &str,
+    skel: &crate::body::Skeleton,
+) -> crate::eval::plausibility::PlausibilityRow {
+    use crate::eval::plausibility::{PlausibilityRow, plausibility};
+    let ground_truth = rec.ground_truth.as_ref().map(|gt| {
+        let poses: Vec<_> = (0..gt.len()).map(|f| gt.pose(skel, f)).collect();
+        plausibility(gt, &crate::poser::features::contact_labels(&poses), skel)
+    });
+    PlausibilityRow {
+        name: name.into(),
+        prediction: plausibility(&pred.motion, &pred.contacts, skel),
+        ground_truth,
+    }
 }
 
 pub(super) fn uwb_noise(files: &[PathBuf], markdown: Option<&Path>) -> anyhow::Result<()> {

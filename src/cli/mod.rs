@@ -80,7 +80,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Export a recording: to Rerun (.rrd or a viewer), BVH, AMASS-style npz, CSV.
     Export(export::ExportArgs),
-    /// Score a recording's prediction against its ground truth.
+    /// Score a recording's prediction against its ground truth, and say what physics says of
+    /// it (the feet on one floor, floating, sinking, sliding), with or without ground truth.
     Metrics {
         /// One or more posed recordings: a row each, then the mean over them (e.g. a dataset's
         /// test split imported with `import-dataset`).

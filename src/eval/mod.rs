@@ -4,6 +4,7 @@
 
 pub mod infer;
 pub mod metrics;
+pub mod plausibility;
 pub mod report;
 pub mod run;
 pub mod uwb_noise;

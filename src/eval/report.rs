@@ -13,6 +13,10 @@ pub struct EvalReport {
     pub mean: SequenceMetrics,
     /// Inference time per frame, ms (one core unless said otherwise).
     pub ms_per_frame: Option<f64>,
+    /// What physics says of each recording's motion (`ultrapose metrics`; recordings without
+    /// ground truth have only this).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub plausibility: Vec<super::plausibility::PlausibilityRow>,
 }
 
 pub const UNITS: &str = "SIP and angle error in degrees, JPE in cm, jitter in km/s³ (the unit of the paper's tables), TE@2m/5m in m, UWB violation in cm";
@@ -63,6 +67,7 @@ impl EvalReport {
             rows,
             mean,
             ms_per_frame,
+            plausibility: Vec::new(),
         }
     }
 

@@ -1,12 +1,14 @@
 //! The root's step from the foot on the ground. The network predicts the root's translation and,
 //! beside it, which feet are in contact; a translation predicted frame by frame drifts, while a
-//! foot in contact does not move. So each emitted frame takes the network's root step, and where
-//! a foot is surely in contact, the step that keeps that foot where it was (x and z). The offset
-//! this adds to the network's path passes a causal smoother, so a contact that starts or ends
-//! does not show as a jerk. Both drivers run it on the poses they emit, in order.
+//! foot in contact does not move and stands on the floor. So each emitted frame takes the
+//! network's root step, and where a foot is surely in contact, the step that keeps that foot
+//! where it was (x and z) with its sole on the floor (y): one floor, the height of the sole of
+//! the first foot surely in contact. The offset this adds to the network's path passes a causal
+//! smoother, so a contact that starts or ends does not show as a jerk. Both drivers run it on
+//! the poses they emit, in order.
 
 use crate::body::forward_kinematics;
-use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, Skeleton};
+use crate::body::skeleton::{ANKLE_HEIGHT, CONTACT_JOINTS, FOOT_HEIGHT, NUM_JOINTS, Skeleton};
 use glam::{Quat, Vec3};
 
 /// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
@@ -34,11 +36,18 @@ struct Before {
     feet: [Vec3; 2],
 }
 
+/// The lower of a foot's ankle and toe, less their heights above the sole when standing.
+fn sole(ankle: Vec3, toe: Vec3) -> f32 {
+    (ankle.y - ANKLE_HEIGHT).min(toe.y - FOOT_HEIGHT)
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct ContactRoot {
     before: Option<Before>,
     /// The smoother's two stages of the offset from the network's root.
     stages: [Vec3; 2],
+    /// The floor's height: the sole of the first foot surely in contact.
+    floor: Option<f32>,
 }
 
 impl ContactRoot {
@@ -58,16 +67,18 @@ impl ContactRoot {
         };
         let fk = forward_kinematics(skel, local_rot, guess);
         let feet = FEET.map(|(ankle, toe)| 0.5 * (fk.joints[ankle] + fk.joints[toe]));
+        let soles = FEET.map(|(ankle, toe)| sole(fk.joints[ankle], fk.joints[toe]));
         let mut held = guess;
-        if let Some(b) = self.before {
-            let sure = |k: usize| contacts[2 * k].max(contacts[2 * k + 1]);
-            let foot = (0..2)
-                .filter(|&k| sure(k) > CONTACT_THRESHOLD)
-                .max_by(|&i, &j| sure(i).total_cmp(&sure(j)));
-            if let Some(k) = foot {
+        let sure = |k: usize| contacts[2 * k].max(contacts[2 * k + 1]);
+        let foot = (0..2)
+            .filter(|&k| sure(k) > CONTACT_THRESHOLD)
+            .max_by(|&i, &j| sure(i).total_cmp(&sure(j)));
+        if let Some(k) = foot {
+            if let Some(b) = self.before {
                 let slip = feet[k] - b.feet[k];
                 held -= Vec3::new(slip.x, 0.0, slip.z);
             }
+            held.y += *self.floor.get_or_insert(soles[k]) - soles[k];
         }
         let shift = held - guess;
         self.before = Some(Before {
@@ -79,7 +90,7 @@ impl ContactRoot {
         let [a, b] = &mut self.stages;
         *a = w * (held - network) + (1.0 - w) * *a;
         *b = w * *a + (1.0 - w) * *b;
-        network + Vec3::new(b.x, 0.0, b.z)
+        network + *b
     }
 }
 
@@ -110,7 +121,13 @@ mod tests {
             "held root moved {} m",
             last.x
         );
-        assert!((last.y - 0.9).abs() < 1e-6, "height is the network's");
+        assert!((last.y - 0.9).abs() < 1e-6, "the foot stays on its floor");
+        // the network's root sinks 1 cm a frame: the foot in contact keeps it on the floor
+        let mut stage = ContactRoot::default();
+        for root in sliding(Vec3::new(0.0, -0.01, 0.0), 300) {
+            last = stage.apply(skel, &STANDING, [1.0, 1.0, 0.0, 0.0], root);
+        }
+        assert!((last.y - (0.9 - 0.01 * lag)).abs() < 1e-3, "{}", last.y);
         // without a sure contact the network's path stands
         let mut stage = ContactRoot::default();
         for root in sliding(Vec3::new(0.01, 0.0, 0.0), 50) {
