@@ -33,4 +33,13 @@ if [ -d "$real" ]; then
     bin=$PWD/target/release/ultrapose shots=$PWD/screenshots
     (cd "$tmp" && xvfb-run -a -s "-screen 0 1600x1000x24" "$bin" view dot.mcap --frame 200 --screenshot "$shots/real-dot.png")
     (cd "$tmp" && xvfb-run -a -s "-screen 0 1600x1000x24" "$bin" view mtw.mcap --frame 900 --screenshot "$shots/real-mtw.png")
+    # both sets at three moments each (docs/method.md, "Real sensor files"), and what physics
+    # says of their poses
+    sets=$PWD/docs/real-sets
+    for shot in "dot 100 1.7s" "dot 252 4.2s" "dot 348 5.8s" "mtw 300 5s" "mtw 900 15s" "mtw 1400 23.3s"; do
+        read -r name frame at <<< "$shot"
+        (cd "$tmp" && xvfb-run -a -s "-screen 0 1600x1000x24" "$bin" view "$name.mcap" --frame "$frame" --screenshot "$sets/$name-$at.png")
+    done
+    for name in dot mtw; do "$bin" infer "$tmp/$name.mcap" -o "$tmp/$name-posed.mcap" > /dev/null; done
+    (cd "$tmp" && "$bin" metrics dot-posed.mcap mtw-posed.mcap)
 fi
