@@ -297,7 +297,10 @@ impl<'a> OnlinePoser<'a> {
             self.correction.apply(&mut correction, stretch);
             // a correction is only as good as the ranges it fits: on noisy ranges it shakes
             // the pose more than it fixes it, so it counts as far as the ranges are trusted
-            let trust = self.range_trust.mean_trust();
+            let trust = match settings.noise_aware {
+                true => self.range_trust.mean_trust(),
+                false => 1.0,
+            };
             for (x, c) in row.iter_mut().zip(&correction) {
                 *x += trust * c;
             }
