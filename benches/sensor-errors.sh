@@ -26,8 +26,11 @@ echo "== 10-minute drift session" >&2
 "$bin" synth "$clip" --noise drift --seed 0 --loop-to-seconds 600 -o "$out/long.mcap" > /dev/null
 for driver in offline online; do
     flag=$([ "$driver" = online ] && echo --online || true)
-    "$bin" infer "$out/long.mcap" -o "$out/long-$driver.mcap" $flag > /dev/null
-    "$bin" metrics "$out/long-$driver.mcap" --json "$out/long-$driver.json" > /dev/null
+    for correction in true false; do
+        run=$driver-$correction
+        "$bin" infer "$out/long.mcap" -o "$out/long-$run.mcap" $flag --heading-drift $correction > /dev/null
+        "$bin" metrics "$out/long-$run.mcap" --json "$out/long-$run.json" > /dev/null
+    done
 done
 python3 - "$out" "$corpus" "$(git rev-parse --short HEAD)" "${conditions[@]}" > docs/sensor-errors.md <<'PY'
 import json, sys
@@ -59,12 +62,17 @@ for c in conds:
     print(f"| {label.get(c, c)} (`{c}`) | {g['jpe_cm']:.2f} / {g['sip_deg']:.2f} | "
           f"{a['jpe_cm']:.2f} / {a['sip_deg']:.2f} | {o['jpe_cm']:.2f} / {o['sip_deg']:.2f} | "
           f"{g['jitter']:.3f} / {o['jitter']:.3f} ({g['jitter_gt']:.3f}) |")
-curves = {d: json.load(open(f"{out}/long-{d}.json"))["rows"][0]["jpe_by_minute_cm"]
-          for d in ("offline", "online")}
+runs = {"offline": "offline-true", "online": "online-true",
+        "offline, uncorrected (`--heading-drift false`)": "offline-false",
+        "online, uncorrected": "online-false"}
+curves = {d: json.load(open(f"{out}/long-{r}.json"))["rows"][0]["jpe_by_minute_cm"]
+          for d, r in runs.items()}
 print("\n## A 10-minute session with heading drift\n")
 print("CMU 06_02 (a validation clip) looped to 10 minutes, `--noise drift` (each sensor's heading")
 print("drifting at its own 1.5–4.5 °/min), posed by `infer` and `infer --online`; `metrics` gives")
-print("the JPE of each minute (cm). Nothing corrects the drift yet: the error grows with it.\n")
+print("the JPE of each minute (cm). The knee and wrist sensors' heading drift is corrected from")
+print("their hinges from the 30th second on (`poser::heading_drift`); without it the error grows")
+print("with the drift.\n")
 print("| driver | " + " | ".join(f"min {m + 1}" for m in range(len(curves["offline"]))) + " | min 10 / min 1 |")
 print("|---|" + "---|" * (len(curves["offline"]) + 1))
 for d, c in curves.items():

@@ -159,6 +159,10 @@ pub struct SamplingArgs {
     /// so the measured shanks and forearms fix the thighs' and upper arms' twist.
     #[arg(long)]
     pub hinge_weight: Option<f32>,
+    /// Heading-drift correction (true or false): each knee and wrist sensor's heading drift,
+    /// seen by its hinge against the posed limb, taken off from a session's 30th second on.
+    #[arg(long)]
+    pub heading_drift: Option<bool>,
 }
 
 impl SamplingArgs {
@@ -206,6 +210,9 @@ impl SamplingArgs {
         }
         if let Some(v) = self.hinge_weight {
             s.hinge_weight = v;
+        }
+        if let Some(v) = self.heading_drift {
+            s.heading_drift = v;
         }
         s
     }

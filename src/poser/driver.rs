@@ -12,6 +12,7 @@ use super::config::{IMU_DIM, MOTION_DIM, PoserConfig};
 use super::contact_root::ContactRoot;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
 use super::guidance::Guidance;
+use super::heading_drift::HeadingDrift;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
 use super::range_trust::{RESAMPLE_BELOW, window_trust};
@@ -370,6 +371,8 @@ pub struct SequencePoser<'a> {
     contact_root: ContactRoot,
     /// Frames that had no UWB pair at all, so the poser ran on the IMUs alone.
     pub imu_only_frames: usize,
+    /// The limb sensors' heading drift, learned from each window's poses for the next.
+    heading: HeadingDrift,
 }
 
 impl<'a> SequencePoser<'a> {
@@ -390,6 +393,7 @@ impl<'a> SequencePoser<'a> {
             weights: gaussian_weights(SMOOTHING_SIGMA),
             contact_root: ContactRoot::default(),
             imu_only_frames: 0,
+            heading: HeadingDrift::new(&poser.skeleton),
         }
     }
 
@@ -397,7 +401,10 @@ impl<'a> SequencePoser<'a> {
     pub fn push(&mut self, frame: &SensorFrame) -> Result<Vec<PosedFrame>> {
         let cfg = &self.poser.net().config;
         // bad numbers are marked invalid here, before anything (guidance included) reads them
-        let (f, _) = frame.sanitized();
+        let (mut f, _) = frame.sanitized();
+        if self.settings.heading_drift {
+            f = self.heading.correct(&f);
+        }
         let inp = inputs(std::slice::from_ref(&f), cfg, &mut self.tracker, None);
         self.imu_only_frames += inp.imu_only;
         self.frames.push(f);
@@ -438,6 +445,13 @@ impl<'a> SequencePoser<'a> {
         let (rows, cond) = self.poser.window(&inputs, &settings)?;
         let t = self.frames.len();
         let ms = (start.elapsed().as_secs_f64() * 1000.0 / t as f64) as f32;
+        if self.settings.heading_drift {
+            for (row, f) in rows.iter().zip(&self.frames) {
+                let (local_rot, root, _) = self.poser.decode(row);
+                self.heading
+                    .observe(&self.poser.skeleton, f, &local_rot, root);
+            }
+        }
         let h = self.poser.net().config.history;
         self.history.extend_from_slice(&rows);
         let excess = self.history.len().saturating_sub(h);

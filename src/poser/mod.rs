@@ -15,6 +15,7 @@ pub mod driver;
 pub mod features;
 pub mod frame_driver;
 pub mod guidance;
+pub mod heading_drift;
 pub mod model;
 pub mod online;
 pub mod range_trust;

@@ -22,6 +22,7 @@ use super::contact_root::ContactRoot;
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION};
 use super::guidance::Guidance;
+use super::heading_drift::HeadingDrift;
 use super::range_trust::RangeTrust;
 use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
@@ -152,6 +153,8 @@ pub struct OnlinePoser<'a> {
     contact_root: ContactRoot,
     /// How far each pair's ranges have been trusted (the noise-aware guidance).
     range_trust: RangeTrust,
+    /// The limb sensors' heading drift, learned from the poses.
+    heading: HeadingDrift,
 }
 
 impl<'a> OnlinePoser<'a> {
@@ -172,6 +175,7 @@ impl<'a> OnlinePoser<'a> {
             recent: VecDeque::new(),
             contact_root: ContactRoot::default(),
             range_trust: RangeTrust::default(),
+            heading: HeadingDrift::new(&poser.skeleton),
             settings,
         })
     }
@@ -224,7 +228,10 @@ impl<'a> OnlinePoser<'a> {
     pub fn push(&mut self, frame: &SensorFrame) -> Result<Option<PosedFrame>> {
         let start = std::time::Instant::now();
         let cfg = &self.poser.model.net.config;
-        let (f, _) = frame.sanitized();
+        let (mut f, _) = frame.sanitized();
+        if self.settings.sample.heading_drift {
+            f = self.heading.correct(&f);
+        }
         self.orientation_noise.push(&f);
         let predicted = self.last_distances.filter(|_| f.valid_pairs() < 15);
         let inp = inputs(
@@ -324,6 +331,10 @@ impl<'a> OnlinePoser<'a> {
         // the newest pose fills the pairs the next frame misses
         let (local_rot, root, _) = self.poser.decode(&row);
         let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
+        if self.settings.sample.heading_drift {
+            self.heading
+                .observe(&self.poser.skeleton, &f, &local_rot, root);
+        }
         let posed = site_distances(&self.poser.sites.positions(&pose));
         self.last_distances = Some(posed);
         self.range_trust.push(&f, &posed);

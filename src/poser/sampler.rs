@@ -55,6 +55,11 @@ pub struct SampleSettings {
     /// measured shanks and forearms.
     #[serde(default = "default_hinge_weight")]
     pub hinge_weight: f32,
+    /// Heading-drift correction: each knee and wrist sensor's heading drift, seen by its hinge
+    /// against the posed limb, taken off its orientation from a session's 30th second on
+    /// ([`super::heading_drift`]).
+    #[serde(default = "default_heading_drift")]
+    pub heading_drift: bool,
     /// σ (frames) of the smoothing of the refinement's total correction: not a setting of its
     /// own but [`CORRECTION_SIGMA`], widened for noisy orientations by
     /// [`Self::for_orientation_noise`].
@@ -63,6 +68,10 @@ pub struct SampleSettings {
 }
 
 fn default_noise_aware() -> bool {
+    true
+}
+
+fn default_heading_drift() -> bool {
     true
 }
 
@@ -175,6 +184,7 @@ impl Default for SampleSettings {
             orientation_weight: default_orientation_weight(),
             noise_aware: default_noise_aware(),
             hinge_weight: default_hinge_weight(),
+            heading_drift: default_heading_drift(),
             correction_sigma: CORRECTION_SIGMA,
         }
     }
