@@ -448,8 +448,8 @@ impl<'a> SequencePoser<'a> {
         if self.settings.heading_drift {
             for (row, f) in rows.iter().zip(&self.frames) {
                 let (local_rot, root, _) = self.poser.decode(row);
-                self.heading
-                    .observe(&self.poser.skeleton, f, &local_rot, root);
+                let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
+                self.heading.observe(f, &pose);
             }
         }
         let h = self.poser.net().config.history;

@@ -12,9 +12,9 @@
 //! is taken off the sensor's orientation and acceleration by an integrator, which drives the
 //! change to zero whatever the share.
 
-use crate::body::forward_kinematics;
+use crate::body::Pose;
 use crate::body::sensors::NUM_SENSORS;
-use crate::body::skeleton::{HINGES, HingeAxes, NUM_JOINTS, Skeleton};
+use crate::body::skeleton::{HINGES, HingeAxes, Skeleton};
 use crate::signals::SensorFrame;
 use glam::{Quat, Vec3};
 
@@ -77,14 +77,8 @@ impl HeadingDrift {
     }
 
     /// Takes a posed frame: the corrected frame it was posed from and its pose.
-    pub fn observe(
-        &mut self,
-        skel: &Skeleton,
-        frame: &SensorFrame,
-        local_rot: &[Quat; NUM_JOINTS],
-        root: Vec3,
-    ) {
-        let joints = forward_kinematics(skel, local_rot, root).joints;
+    pub fn observe(&mut self, frame: &SensorFrame, pose: &Pose) {
+        let joints = &pose.joints;
         self.frames += 1;
         let forget = 1.0 - 1.0 / MEMORY_FRAMES;
         for (k, &(limb, child, _, _)) in HINGES.iter().enumerate() {
@@ -122,7 +116,8 @@ impl HeadingDrift {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::body::skeleton::joint;
+    use crate::body::forward_kinematics;
+    use crate::body::skeleton::{NUM_JOINTS, joint};
 
     /// Ten minutes of a left leg swinging straight from the hip (a straight knee keeps its
     /// hinge square), posed exactly, its shank's sensor drifting 3 °/min after the first 30 s;
@@ -142,7 +137,7 @@ mod tests {
             f.imu_valid[2] = true;
             f.ori[2] = Quat::from_rotation_y(truth) * pose.global_rot[joint::L_KNEE];
             let corrected = drift.correct(&f);
-            drift.observe(skel, &corrected, &local, Vec3::ZERO);
+            drift.observe(&corrected, &pose);
             if (n + 1) % 3600 == 0 {
                 out.push((drift.corrections()[2], truth));
             }

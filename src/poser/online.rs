@@ -332,8 +332,7 @@ impl<'a> OnlinePoser<'a> {
         let (local_rot, root, _) = self.poser.decode(&row);
         let pose = crate::body::forward_kinematics(&self.poser.skeleton, &local_rot, root);
         if self.settings.sample.heading_drift {
-            self.heading
-                .observe(&self.poser.skeleton, &f, &local_rot, root);
+            self.heading.observe(&f, &pose);
         }
         let posed = site_distances(&self.poser.sites.positions(&pose));
         self.last_distances = Some(posed);
