@@ -228,11 +228,7 @@ impl<'a> OnlinePoser<'a> {
     pub fn push(&mut self, frame: &SensorFrame) -> Result<Option<PosedFrame>> {
         let start = std::time::Instant::now();
         let cfg = &self.poser.model.net.config;
-        let (mut f, _) = frame.sanitized();
-        if self.settings.sample.heading_drift {
-            f = self.heading.correct(&f);
-        }
-        self.orientation_noise.push(&f);
+        let f = self.take(frame);
         let predicted = self.last_distances.filter(|_| f.valid_pairs() < 15);
         let inp = inputs(
             std::slice::from_ref(&f),
@@ -296,21 +292,14 @@ impl<'a> OnlinePoser<'a> {
         let mut row = [0.0f32; MOTION_DIM];
         row.copy_from_slice(&x.flatten_all()?.to_vec1::<f32>()?);
         if let Some(g) = guide.as_ref().filter(|_| settings.lambda != 0.0) {
-            let mut correction = row;
-            refine(g, &mut correction, 1, &settings, cfg.diffusion_steps);
-            for (c, x) in correction.iter_mut().zip(&row) {
-                *c -= x;
-            }
-            self.correction.apply(&mut correction, stretch);
-            // a correction is only as good as the ranges it fits: on noisy ranges it shakes
-            // the pose more than it fixes it, so it counts as far as the ranges are trusted
+            // a correction counts as far as the ranges it fits are trusted
             let trust = match settings.noise_aware {
                 true => self.range_trust.mean_trust(),
                 false => 1.0,
             };
-            for (x, c) in row.iter_mut().zip(&correction) {
-                *x += trust * c;
-            }
+            let steps = cfg.diffusion_steps;
+            let smoother = (&mut self.correction, stretch);
+            refine_row(g, &mut row, &settings, steps, smoother, trust);
         }
         // relative to the window's anchor → absolute
         row[TRANSLATION] += window.anchor.x;
@@ -352,6 +341,17 @@ impl<'a> OnlinePoser<'a> {
             let posed = self.centred(centre, start);
             self.held(posed)
         }))
+    }
+
+    /// A new frame as the driver reads it: sanitized, its headings corrected, its orientation
+    /// noise counted.
+    fn take(&mut self, frame: &SensorFrame) -> SensorFrame {
+        let (mut f, _) = frame.sanitized();
+        if self.settings.sample.heading_drift {
+            f = self.heading.correct(&f);
+        }
+        self.orientation_noise.push(&f);
+        f
     }
 
     /// `posed` with its root on the path of the feet in contact ([`ContactRoot`]).
@@ -437,6 +437,29 @@ fn emit(
         },
         layout,
         oriented,
+    }
+}
+
+/// The guidance's refinement of a sampled row over `steps` diffusion steps: its correction
+/// smoothed over the rows before (by `smoother`, `stretch` times its design's lag) and added at
+/// `weight`: on noisy ranges the correction shakes the pose more than it fixes it, so it is
+/// weighed by the ranges' trust.
+fn refine_row(
+    guide: &Guidance,
+    row: &mut [f32; MOTION_DIM],
+    settings: &SampleSettings,
+    steps: usize,
+    (smoother, stretch): (&mut Smoother, f32),
+    weight: f32,
+) {
+    let mut correction = *row;
+    refine(guide, &mut correction, 1, settings, steps);
+    for (c, x) in correction.iter_mut().zip(row.iter()) {
+        *c -= x;
+    }
+    smoother.apply(&mut correction, stretch);
+    for (x, c) in row.iter_mut().zip(&correction) {
+        *x += weight * c;
     }
 }
 
