@@ -143,6 +143,12 @@ pub const CONTACT_JOINTS: [usize; 4] = [7, 10, 8, 11];
 pub const ANKLE_HEIGHT: f32 = 0.08;
 pub const FOOT_HEIGHT: f32 = 0.02;
 
+/// A foot's sole height from its ankle and toe-base joints: the lower of the two less its height
+/// above the sole when standing.
+pub fn sole_height(ankle: Vec3, toe: Vec3) -> f32 {
+    (ankle.y - ANKLE_HEIGHT).min(toe.y - FOOT_HEIGHT)
+}
+
 /// Rest-pose joint positions for one body shape, with the pelvis at the origin (articulate
 /// convention: the root joint sits exactly at the root translation).
 #[derive(Clone, Debug, PartialEq)]

@@ -3,11 +3,10 @@
 //! figures of a ground truth say what a real motion scores (a jump floats, a pivot slides a
 //! little).
 //!
-//! A foot's sole height is the lower of its ankle's and toe's, less their heights above the
-//! sole when standing. The floor is not known: it is estimated as the median sole height of the
+//! A foot's sole height is `skeleton::sole_height`. The floor is not known: it is estimated as the median sole height of the
 //! feet in contact (the lower sole where nothing is in contact at all).
 
-use crate::body::skeleton::{ANKLE_HEIGHT, CONTACT_JOINTS, FOOT_HEIGHT, Skeleton};
+use crate::body::skeleton::{CONTACT_JOINTS, Skeleton, sole_height};
 use crate::body::{Motion, forward_kinematics};
 use serde::{Deserialize, Serialize};
 
@@ -95,9 +94,8 @@ fn feet(motion: &Motion, skel: &Skeleton) -> Vec<([f32; 2], [glam::Vec2; 2])> {
             let j = forward_kinematics(skel, &motion.local_rot[f], motion.root[f]).joints;
             let side = |k: usize| {
                 let (ankle, toe) = (j[CONTACT_JOINTS[2 * k]], j[CONTACT_JOINTS[2 * k + 1]]);
-                let sole = (ankle.y - ANKLE_HEIGHT).min(toe.y - FOOT_HEIGHT);
                 let mid = 0.5 * (ankle + toe);
-                (sole, glam::Vec2::new(mid.x, mid.z))
+                (sole_height(ankle, toe), glam::Vec2::new(mid.x, mid.z))
             };
             let (l, r) = (side(0), side(1));
             ([l.0, r.0], [l.1, r.1])

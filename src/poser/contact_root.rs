@@ -8,7 +8,7 @@
 //! the poses they emit, in order.
 
 use crate::body::forward_kinematics;
-use crate::body::skeleton::{ANKLE_HEIGHT, CONTACT_JOINTS, FOOT_HEIGHT, NUM_JOINTS, Skeleton};
+use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, Skeleton, sole_height};
 use glam::{Quat, Vec3};
 
 /// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
@@ -34,11 +34,6 @@ struct Before {
     held: Vec3,
     /// Each foot (mean of ankle and toe) of the held pose.
     feet: [Vec3; 2],
-}
-
-/// The lower of a foot's ankle and toe, less their heights above the sole when standing.
-fn sole(ankle: Vec3, toe: Vec3) -> f32 {
-    (ankle.y - ANKLE_HEIGHT).min(toe.y - FOOT_HEIGHT)
 }
 
 #[derive(Clone, Debug, Default)]
@@ -67,7 +62,7 @@ impl ContactRoot {
         };
         let fk = forward_kinematics(skel, local_rot, guess);
         let feet = FEET.map(|(ankle, toe)| 0.5 * (fk.joints[ankle] + fk.joints[toe]));
-        let soles = FEET.map(|(ankle, toe)| sole(fk.joints[ankle], fk.joints[toe]));
+        let soles = FEET.map(|(ankle, toe)| sole_height(fk.joints[ankle], fk.joints[toe]));
         let mut held = guess;
         let sure = |k: usize| contacts[2 * k].max(contacts[2 * k + 1]);
         let foot = (0..2)

@@ -11,7 +11,7 @@
 //! shortfall, a pair's distance term is weighed by τ² / (τ² + s²) ([`TOLERANCE_M`]); offline a
 //! window whose pairs lose trust is sampled again with it.
 
-use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
+use super::smoothing::{SMOOTHING_SIGMA, smooth_channels};
 use crate::body::sensors::NUM_PAIRS;
 use crate::signals::SensorFrame;
 use std::collections::VecDeque;
@@ -40,20 +40,13 @@ fn shortfall(r: f32, neighbours: impl Iterator<Item = f32>) -> f32 {
 /// Each pair's trust over a sampled window: its frames and the distances between the posed
 /// sensors of each.
 pub fn window_trust(frames: &[SensorFrame], posed: &[[f32; NUM_PAIRS]]) -> [f32; NUM_PAIRS] {
-    let weights = gaussian_weights(SMOOTHING_SIGMA);
-    let radius = weights.len() / 2;
+    let mut smooth: Vec<f32> = posed.iter().flatten().copied().collect();
+    smooth_channels(&mut smooth, NUM_PAIRS, 0..NUM_PAIRS, SMOOTHING_SIGMA);
     let mut residuals: [Vec<f32>; NUM_PAIRS] = std::array::from_fn(|_| Vec::new());
     for (i, f) in frames.iter().enumerate() {
         let fresh = f.fresh_pairs(i.checked_sub(1).map(|p| &frames[p]));
         for k in (0..NUM_PAIRS).filter(|&k| fresh[k]) {
-            let smooth: f32 = weights
-                .iter()
-                .enumerate()
-                .map(|(j, w)| {
-                    w * posed[reflect((i + j) as isize - radius as isize, posed.len())][k]
-                })
-                .sum();
-            residuals[k].push(f.dist[k] - smooth);
+            residuals[k].push(f.dist[k] - smooth[i * NUM_PAIRS + k]);
         }
     }
     residuals.map(|r| trust_of(mean_square_shortfall(&r)))
