@@ -7,7 +7,7 @@ use std::hint::black_box;
 use ultrapose::body::{SensorSites, Skeleton, forward_kinematics};
 use ultrapose::layout::{canonicalize, mds};
 use ultrapose::poser::config::{COND_DIM, MOTION_DIM};
-use ultrapose::poser::guidance::Guidance;
+use ultrapose::poser::guidance::{Guidance, WHOLE_TRUST};
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
 use ultrapose::record::Recording;
 use ultrapose::signals::NoiseModel;
@@ -54,7 +54,7 @@ fn kernels(c: &mut Criterion) {
         skel,
         &sites,
         &rec.frames[..w],
-        true,
+        Some(&WHOLE_TRUST),
         &model.info.sampling,
         w,
         model.info.config.joint_rotations,

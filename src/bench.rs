@@ -5,7 +5,7 @@ use crate::body::{SensorSites, Skeleton, forward_kinematics};
 use crate::layout::{canonicalize, mds};
 use crate::poser::config::MOTION_DIM;
 use crate::poser::driver::{Hooks, Poser};
-use crate::poser::guidance::Guidance;
+use crate::poser::guidance::{Guidance, WHOLE_TRUST};
 use crate::poser::model::LoadedModel;
 use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::{SampleSettings, Sampler};
@@ -301,7 +301,7 @@ fn kernels(
         &skel,
         &sites,
         &frames[..w],
-        true,
+        Some(&WHOLE_TRUST),
         &model.info.sampling,
         w,
         rotations,

@@ -11,7 +11,7 @@
 use super::config::{IMU_DIM, MOTION_DIM, PoserConfig};
 use super::contact_root::ContactRoot;
 use super::features::{self, CONTACT, TRANSLATION, decode_frame};
-use super::guidance::Guidance;
+use super::guidance::{Guidance, WHOLE_TRUST};
 use super::heading_drift::HeadingDrift;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
@@ -213,15 +213,14 @@ impl Poser {
             &self.skeleton,
             &self.sites,
             frames,
-            self.net().config.use_uwb,
+            self.net()
+                .config
+                .use_uwb
+                .then_some(trust.unwrap_or(&WHOLE_TRUST)),
             settings,
             self.net().config.window,
             self.net().config.joint_rotations,
-        )
-        .map(|g| match trust {
-            Some(t) => g.trusting(t),
-            None => g,
-        });
+        );
         let model = WindowModel {
             net: self.net(),
             prefix: self.net().denoiser.window_prefix(&cond, &history)?,

@@ -21,14 +21,14 @@ use super::config::MOTION_DIM;
 use super::contact_root::ContactRoot;
 use super::driver::{FramePose, PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION};
-use super::guidance::Guidance;
+use super::guidance::{Guidance, WHOLE_TRUST};
 use super::heading_drift::HeadingDrift;
 use super::range_trust::RangeTrust;
 use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
 use super::stream::{FrameCondition, FrameNet, LstmState};
-use crate::body::sensors::NUM_SENSORS;
 use crate::body::sensors::site_distances;
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::signals::SensorFrame;
 use crate::signals::estimate::OrientationNoise;
@@ -258,19 +258,19 @@ impl<'a> OnlinePoser<'a> {
         let stretch = 1.0 / settings.orientation_trust(sigma).sqrt();
         // each frame is guided on its own: a distance held from the frame before is still the
         // newest evidence for it (the offline window counts each sample once)
+        let trust = match settings.noise_aware {
+            true => self.range_trust.trust(),
+            false => WHOLE_TRUST,
+        };
         let guide = Guidance::new(
             &self.poser.skeleton,
             &self.poser.sites,
             std::slice::from_ref(&f),
-            cfg.use_uwb,
+            cfg.use_uwb.then_some(&trust),
             &settings.for_orientation_noise(sigma),
             cfg.window,
             cfg.joint_rotations,
-        )
-        .map(|g| match settings.noise_aware {
-            true => g.trusting(&self.range_trust.trust()),
-            false => g,
-        });
+        );
         let model = RowModel {
             net: &self.net,
             cond: &cond,
@@ -293,13 +293,10 @@ impl<'a> OnlinePoser<'a> {
         row.copy_from_slice(&x.flatten_all()?.to_vec1::<f32>()?);
         if let Some(g) = guide.as_ref().filter(|_| settings.lambda != 0.0) {
             // a correction counts as far as the ranges it fits are trusted
-            let trust = match settings.noise_aware {
-                true => self.range_trust.mean_trust(),
-                false => 1.0,
-            };
+            let weight = trust.iter().sum::<f32>() / NUM_PAIRS as f32;
             let steps = cfg.diffusion_steps;
             let smoother = (&mut self.correction, stretch);
-            refine_row(g, &mut row, &settings, steps, smoother, trust);
+            refine_row(g, &mut row, &settings, steps, smoother, weight);
         }
         // relative to the window's anchor → absolute
         row[TRANSLATION] += window.anchor.x;

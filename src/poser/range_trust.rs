@@ -102,11 +102,6 @@ impl RangeTrust {
     pub fn trust(&self) -> [f32; NUM_PAIRS] {
         self.mean_square.map(trust_of)
     }
-
-    /// The pairs' mean trust.
-    pub fn mean_trust(&self) -> f32 {
-        self.trust().iter().sum::<f32>() / NUM_PAIRS as f32
-    }
 }
 
 #[cfg(test)]

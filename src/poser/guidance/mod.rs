@@ -59,6 +59,9 @@ pub const OUTLIER_BAND: f32 = 0.1;
 /// 7.46, at 2.02 → 2.10 cm clean and 5.56 → 5.60 under `uip` (docs/method.md).
 pub const OUTLIER_SCALE: f32 = 2.0;
 
+/// Every pair's distance trusted whole.
+pub const WHOLE_TRUST: [f32; NUM_PAIRS] = [1.0; NUM_PAIRS];
+
 /// Norms below this are clamped in the 6D decoding (as the tensor decoder does).
 const NORM_FLOOR: f32 = 1e-8;
 
@@ -103,12 +106,16 @@ pub struct Guidance {
 
 /// How much each pair's distance is trusted: with `noise_aware`, in proportion to 1/σ² of the
 /// noise model's per-pair table (normalised to a mean weight of 1), and only where the sample is
-/// fresh (a held repeat is not new evidence); otherwise 1 for every valid pair.
+/// fresh (a held repeat is not new evidence); otherwise 1 for every valid pair. Each times the
+/// pair's `trust` (none: no distance counts).
 fn distance_weights(
     frames: &[SensorFrame],
-    use_distances: bool,
+    trust: Option<&[f32; NUM_PAIRS]>,
     noise_aware: bool,
 ) -> Vec<[f32; NUM_PAIRS]> {
+    let Some(trust) = trust else {
+        return vec![[0.0; NUM_PAIRS]; frames.len()];
+    };
     let inv_var = UWB_PAIR_SIGMA.map(|s| 1.0 / (s * s));
     let mean_inv_var = inv_var.iter().sum::<f32>() / NUM_PAIRS as f32;
     frames
@@ -120,10 +127,10 @@ fn distance_weights(
             } else {
                 f.uwb_valid
             };
-            std::array::from_fn(|k| match (counted[k] && use_distances, noise_aware) {
+            std::array::from_fn(|k| match (counted[k], noise_aware) {
                 (false, _) => 0.0,
-                (true, true) => inv_var[k] / mean_inv_var,
-                (true, false) => 1.0,
+                (true, true) => trust[k] * inv_var[k] / mean_inv_var,
+                (true, false) => trust[k],
             })
         })
         .collect()
@@ -190,8 +197,10 @@ fn outer(a: Vec3, b: Vec3) -> Mat3 {
 
 impl Guidance {
     /// Targets from the frames of one window; `None` when nothing in them can guide. The
-    /// distances count only with `use_distances` (a model that was trained with UWB); the
-    /// orientation weight and the gradient's smoothing come from `settings`.
+    /// distances count only with `distances` (a model that was trained with UWB), each pair's
+    /// weighed by its trust there ([`WHOLE_TRUST`], or the session's measured
+    /// [`super::range_trust`]); the orientation weight and the gradient's smoothing come from
+    /// `settings`.
     /// `full_window`: the model's window length T_w, which the loss is normalised by whatever the
     /// length of this window. The reference's windows are always full; dividing by a short
     /// window's own length would guide each of its frames harder (21× for the 8 frames that end
@@ -200,13 +209,13 @@ impl Guidance {
         skel: &Skeleton,
         sites: &SensorSites,
         frames: &[SensorFrame],
-        use_distances: bool,
+        distances: Option<&[f32; NUM_PAIRS]>,
         settings: &SampleSettings,
         full_window: usize,
         rotations: JointRotations,
     ) -> Option<Self> {
         let orientation_weight = settings.orientation_weight;
-        let has_pairs = use_distances && frames.iter().any(|f| f.valid_pairs() > 0);
+        let has_pairs = distances.is_some() && frames.iter().any(|f| f.valid_pairs() > 0);
         let has_orientations = orientation_weight > 0.0
             && frames
                 .iter()
@@ -258,7 +267,7 @@ impl Guidance {
             needed: (0..NUM_JOINTS).filter(|&j| needed_flag[j]).collect(),
             sites: site_terms,
             measured: frames.iter().map(|f| f.dist).collect(),
-            mask: distance_weights(frames, use_distances, settings.noise_aware),
+            mask: distance_weights(frames, distances, settings.noise_aware),
             outlier_scale: UWB_PAIR_SIGMA.map(|s| s * OUTLIER_SCALE),
             outlier_from: if settings.noise_aware {
                 UWB_PAIR_SIGMA.map(|s| s * OUTLIER_BAND)
@@ -279,17 +288,6 @@ impl Guidance {
         };
         guidance.blocks = lanes::Block::all(&guidance);
         Some(guidance)
-    }
-
-    /// The guidance with each pair's distance term weighed by `trust[k]` (in [0, 1]).
-    pub fn trusting(mut self, trust: &[f32; NUM_PAIRS]) -> Self {
-        for m in self.mask.iter_mut() {
-            for (w, t) in m.iter_mut().zip(trust) {
-                *w *= t;
-            }
-        }
-        self.blocks = lanes::Block::all(&self);
-        self
     }
 
     /// Frame `n`'s share of `L` at its x̂₀ row `x` (151); with `grad`, also writes `∂L/∂x` there
