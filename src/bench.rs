@@ -488,6 +488,7 @@ fn live_latency(
         calibrate: None,
         fuser: Default::default(),
         status_every_s: 1e9,
+        slimevr: None,
         admission: Default::default(),
     };
     let stop = std::sync::atomic::AtomicBool::new(false);

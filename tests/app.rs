@@ -347,6 +347,7 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         calibrate: Some(CalibrationPose::TPose),
         fuser: Default::default(),
         status_every_s: 1e9,
+        slimevr: None,
         admission: Default::default(),
     };
     let poser = Poser::new(LoadedModel::load(std::path::Path::new(DEFAULT_MODEL)).unwrap());

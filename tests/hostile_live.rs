@@ -36,6 +36,7 @@ fn session(listen: SocketAddr, record: Option<&Path>, key: Option<SessionKey>) -
         calibrate: None,
         fuser: Default::default(),
         status_every_s: 0.25,
+        slimevr: None,
         admission: AdmissionSettings {
             key,
             allow: Vec::new(),

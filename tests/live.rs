@@ -51,6 +51,7 @@ fn replay_and_check(lookahead: usize) {
         calibrate: None,
         fuser: Default::default(),
         status_every_s: 1.0,
+        slimevr: None,
         admission: Default::default(),
     };
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
@@ -383,6 +384,7 @@ fn recording_session(listen: std::net::SocketAddr, out: &Path) -> LiveOptions {
         calibrate: None,
         fuser: Default::default(),
         status_every_s: 1.0,
+        slimevr: None,
         admission: Default::default(),
     }
 }
@@ -430,6 +432,7 @@ fn a_session_takes_only_its_own_sensors() {
         let listen: std::net::SocketAddr = free_loopback_addr().parse().unwrap();
         let out = dir.path().join(format!("signed-{signed}.mcap"));
         let opts = LiveOptions {
+            slimevr: None,
             admission: AdmissionSettings {
                 key: signed.then(|| key.clone()),
                 allow: Vec::new(),

@@ -72,6 +72,7 @@ impl LiveClient {
                     calibrate: None,
                     fuser: Default::default(),
                     status_every_s: f64::INFINITY,
+                    slimevr: None,
                     admission: Default::default(),
                 };
                 let result = crate::live::session::run_with(

@@ -34,8 +34,19 @@ pub(super) struct LiveArgs {
     pub(super) key: Option<PathBuf>,
     /// Take only this device from this address (DEVICE@IP or DEVICE@IP:PORT; repeat for each).
     /// Without it, each device is bound to the address its first datagram comes from.
+    /// With --slimevr, DEVICE is the site's tracker: 1 + its index in lw, rw, lk, rk, head, root.
     #[arg(long)]
     pub(super) allow: Vec<crate::live::admission::AllowedSource>,
+    /// Be the SlimeVR trackers' server on this address instead (stop the SlimeVR server first;
+    /// 127.0.0.1:6969 unless given; 0.0.0.0:6969 takes trackers on the network, which find it
+    /// by broadcast). Without UWB the shipped IMU-only model poses, unless --model is given.
+    #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:6969", conflicts_with_all = ["listen", "key"])]
+    pub(super) slimevr: Option<std::net::SocketAddr>,
+    /// A SlimeVR tracker's site: TRACKER=SITE, TRACKER its MAC (the status line lists them) or
+    /// IP, with /SENSOR for a tracker's second IMU; SITE one of lw, rw, lk, rk, head, root.
+    /// Without it a tracker goes to the body position it was given in the SlimeVR server.
+    #[arg(long, requires = "slimevr")]
+    pub(super) map: Vec<crate::live::slimevr::server::TrackerAssignment>,
     #[command(flatten)]
     pub(super) sampling: SamplingArgs,
 }
@@ -63,8 +74,22 @@ pub(super) struct ReplayArgs {
     #[arg(long, default_value_t = 3)]
     pub(super) uwb_every: usize,
     /// Sign every datagram with the session key in this file.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "as_")]
     pub(super) key: Option<PathBuf>,
+    /// Send as six SlimeVR trackers would (to a `live --slimevr` session), without UWB.
+    #[arg(long = "as", value_enum, default_value = "ultrapose")]
+    pub(super) as_: SenderKind,
+    /// With --as slimevr: one tracker silent for a while, SITE@FROM-TO in seconds (it comes
+    /// back with a new handshake).
+    #[arg(long, requires = "as_")]
+    pub(super) outage: Option<crate::live::slimevr::replay::Outage>,
+}
+
+/// What a replay sends as.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum SenderKind {
+    Ultrapose,
+    Slimevr,
 }
 
 fn session_key(
@@ -77,9 +102,14 @@ fn session_key(
 pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     use crate::live::session::{LiveOptions, LiveReport, run_with};
     // the online policy's settings, as `infer --online` poses
-    let (poser, settings) = super::load_poser(&args.sampling, true)?;
+    let mut sampling = args.sampling.clone();
+    if args.slimevr.is_some() {
+        sampling.model = super::model_without_uwb(&sampling.model);
+    }
+    let (poser, settings) = super::load_poser(&sampling, true)?;
+    let listen = args.slimevr.unwrap_or(args.listen);
     let opts = LiveOptions {
-        listen: args.listen,
+        listen,
         record: args.record.clone(),
         duration_s: args.duration,
         idle_timeout_s: args.idle_timeout,
@@ -91,6 +121,7 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         calibrate: args.calibrate,
         fuser: Default::default(),
         status_every_s: 1.0,
+        slimevr: args.slimevr.map(|_| args.map.clone()),
         admission: crate::live::session::AdmissionSettings {
             key: session_key(args.key.as_ref())?,
             allow: args.allow.clone(),
@@ -104,8 +135,14 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         .or_default()
         .insert("settings".into(), serde_json::to_string(&settings)?);
     println!(
-        "listening on {} (online driver, {} {} steps, λ {}, lookahead {} frames: +{:.0} ms latency)",
-        args.listen,
+        "listening on {}{} (model {}, online driver, {} {} steps, λ {}, lookahead {} frames: +{:.0} ms latency)",
+        listen,
+        if args.slimevr.is_some() {
+            " as the SlimeVR trackers' server"
+        } else {
+            ""
+        },
+        poser.model.info.name,
         settings.sampler,
         settings.steps,
         settings.lambda,
@@ -235,6 +272,13 @@ fn stop_on_interrupt() {
 }
 
 pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+    if a.as_ == SenderKind::Slimevr {
+        return replay_slimevr(&a);
+    }
+    anyhow::ensure!(
+        a.outage.is_none(),
+        "--outage: only a replay --as slimevr has trackers to cut off"
+    );
     let imp = crate::live::replay::Impairments {
         loss: a.loss,
         jitter_ms: a.jitter_ms,
@@ -251,6 +295,20 @@ pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     println!(
         "sent {} datagrams to {} ({} dropped, {} reordered)",
         stats.sent, a.to, stats.dropped, stats.reordered
+    );
+    Ok(())
+}
+
+/// A recording sent as six SlimeVR trackers.
+fn replay_slimevr(a: &ReplayArgs) -> anyhow::Result<()> {
+    let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
+    let mut sender = crate::live::slimevr::replay::SlimeReplayer::connect(a.to, a.rate, a.outage)
+        .map_err(sending)?;
+    crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
+    let stats = sender.finish();
+    println!(
+        "sent {} bundles as six SlimeVR trackers to {} ({} held back by the outage)",
+        stats.sent, a.to, stats.dropped
     );
     Ok(())
 }

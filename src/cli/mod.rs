@@ -125,7 +125,8 @@ enum Command {
 
 #[derive(clap::Args, Clone, Default, PartialEq)]
 pub struct SamplingArgs {
-    /// Model directory.
+    /// Model directory (a live SlimeVR session, or a recording without UWB, is posed by the
+    /// shipped IMU-only model unless one is given).
     #[arg(long, default_value = crate::poser::model::DEFAULT_MODEL)]
     pub model: PathBuf,
     #[arg(long, value_enum)]
@@ -302,6 +303,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     out,
                 },
         } => import::corpus_build(&manifest, &split, &out),
+    }
+}
+
+/// The model that poses a session or recording without UWB: the shipped IMU-only model where
+/// `model` is the default one (and the IMU-only one is there), else `model`.
+pub fn model_without_uwb(model: &std::path::Path) -> PathBuf {
+    use crate::poser::model::{DEFAULT_MODEL, IMU_ONLY_MODEL};
+    let shipped = crate::assets::resolve(std::path::Path::new(IMU_ONLY_MODEL));
+    if model == std::path::Path::new(DEFAULT_MODEL) && shipped.join("config.json").exists() {
+        PathBuf::from(IMU_ONLY_MODEL)
+    } else {
+        model.to_owned()
     }
 }
 

@@ -37,9 +37,11 @@ pub(super) struct TrainArgs {
     #[arg(long)]
     pub(super) steps_per_epoch: Option<usize>,
     /// Train an ablation of the paper's model: without the layouts (no-spl), without the
-    /// Rotation Estimator, or without UWB at all (imu-only).
-    #[arg(long, value_enum, default_value = "full")]
-    pub(super) ablation: crate::poser::Ablation,
+    /// Rotation Estimator, or without UWB at all (imu-only). With --resume from another model:
+    /// that model's denoiser carried into the ablation (its Rotation Estimator dropped), so an
+    /// IMU-only model starts from what the full one learned of the IMUs.
+    #[arg(long, value_enum)]
+    pub(super) ablation: Option<crate::poser::Ablation>,
     /// `regression`: the same network trained as a deterministic regressor (x_t always zero),
     /// the baseline that says whether the diffusion objective or the budget limits the model.
     #[arg(long, value_enum, default_value = "diffusion")]
@@ -107,7 +109,10 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| "model".into());
     let mut model = match &args.resume {
-        Some(dir) => LoadedModel::load(dir)?,
+        Some(dir) => match args.ablation {
+            Some(a) if *dir != args.out => LoadedModel::load_as(dir, a)?,
+            _ => LoadedModel::load(dir)?,
+        },
         None => {
             let mut cfg = crate::poser::PoserConfig::preset(&args.config)
                 .with_context(|| {
@@ -116,7 +121,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
                         args.config
                     )
                 })?
-                .with_ablation(args.ablation);
+                .with_ablation(args.ablation.unwrap_or_default());
             cfg.objective = args.objective;
             cfg.joint_rotations = args.joint_rotations;
             cfg.sensor_skip = args.sensor_skip;

@@ -16,3 +16,4 @@ pub mod refuse;
 pub mod replay;
 pub mod sequence;
 pub mod session;
+pub mod slimevr;

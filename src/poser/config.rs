@@ -69,8 +69,9 @@ fn yes() -> bool {
 }
 
 /// The model variants of the paper's ablations.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Ablation {
+    #[default]
     Full,
     NoSpl,
     NoRotationEstimator,

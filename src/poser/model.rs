@@ -12,6 +12,9 @@ use std::path::{Path, PathBuf};
 
 /// Where the README's main command finds its model.
 pub const DEFAULT_MODEL: &str = "assets/models/udp-compact";
+/// The shipped model for sensor sets without UWB (SlimeVR and most hobby sets): the default
+/// one's denoiser trained on without the ranges.
+pub const IMU_ONLY_MODEL: &str = "assets/models/udp-compact-imu";
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainingRecord {
@@ -76,12 +79,24 @@ impl LoadedModel {
     /// Loads a model directory (a shipped one such as [`DEFAULT_MODEL`] from wherever the binary
     /// runs, see `assets`).
     pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        Self::load_with(dir, |_| {})
+    }
+
+    /// Loads the model in `dir` as the ablation `ablation` of its configuration: the weights
+    /// the ablation has (the denoiser's) from the file, the rest dropped. The start of an
+    /// ablation trained on from a full model.
+    pub fn load_as(dir: &Path, ablation: super::Ablation) -> anyhow::Result<Self> {
+        Self::load_with(dir, |c| *c = c.clone().with_ablation(ablation))
+    }
+
+    fn load_with(dir: &Path, edit: impl FnOnce(&mut PoserConfig)) -> anyhow::Result<Self> {
         let dir = &crate::assets::resolve(dir);
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path)
             .map_err(|e| err(&cfg_path, format!("cannot read model config: {e}")))?;
-        let info: ModelInfo = serde_json::from_str(&text)
+        let mut info: ModelInfo = serde_json::from_str(&text)
             .map_err(|e| err(&cfg_path, format!("not a model config: {e}")))?;
+        edit(&mut info.config);
         let mut model = Self::init(&info.name, info.config.clone(), info.sampling.clone())?;
         model.info = info;
         let weights = dir.join("model.safetensors");

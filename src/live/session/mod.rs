@@ -7,8 +7,9 @@ use super::admission::{Admission, AllowedSource};
 use super::calibration::{Calibration, CalibrationPose, CalibrationProgress, Calibrator};
 use super::clock::{cpu_seconds, unix_ns};
 use super::fuser::{FusedFrame, Fuser, FuserConfig};
-use super::receiver::{Received, Receiver_, spawn_receiver};
+use super::receiver::{Received, Wire, spawn_receiver};
 use super::recorder::Recorder;
+use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::online::{OnlinePoser, OnlineSettings};
 use crate::poser::sampler::SampleSettings;
@@ -22,6 +23,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 pub use super::receiver::QUEUE_CAPACITY;
+
+mod status;
+mod trackers;
+use status::{count_into, status_line};
 
 /// Frames that may wait unshown while the poser is behind: half a second at 60 Hz.
 const MAX_WAITING: usize = 30;
@@ -38,6 +43,9 @@ pub struct LiveOptions {
     pub status_every_s: f64,
     /// Who may feed the session: the session key and the allowed sources.
     pub admission: AdmissionSettings,
+    /// Listen as the SlimeVR trackers' server instead, the trackers assigned to sites by these
+    /// entries (and by the body positions they announce).
+    pub slimevr: Option<Vec<TrackerAssignment>>,
 }
 
 /// The session key (only datagrams signed with it are taken) and the allowed sources (none
@@ -93,17 +101,6 @@ impl LiveReport {
         s.sort_by(f64::total_cmp);
         s[((s.len() - 1) as f64 * p).round() as usize]
     }
-}
-
-/// What the receiver dropped, and whom it took, into `report`.
-fn count_into(recv: &Receiver_, report: &mut LiveReport) {
-    report.malformed = recv.malformed.load(Ordering::Relaxed);
-    report.queue_dropped = recv.dropped.load(Ordering::Relaxed);
-    let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
-    report.taken = adm.taken;
-    report.refused = adm.refused_total();
-    report.refused_by_source = adm.refused_summary();
-    report.sources = adm.sources();
 }
 
 /// What a caller tells a running session (the app's live panel).
@@ -177,8 +174,13 @@ pub fn run_with(
     on_event: &mut dyn FnMut(SessionEvent),
 ) -> anyhow::Result<LiveReport> {
     let admission = Admission::new(opts.admission.key.clone(), opts.admission.allow.clone());
-    let recv = spawn_receiver(opts.listen, admission)
+    let wire = match &opts.slimevr {
+        Some(map) => Wire::SlimeVr(SlimeServer::new(map.clone())),
+        None => Wire::Ultrapose,
+    };
+    let recv = spawn_receiver(opts.listen, admission, wire)
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
+    let mut trackers = trackers::TrackerWatch::default();
     let mut fuser = Fuser::new(opts.fuser);
     let mut posing = Posing::new(poser, opts, &mut metadata)?;
     let mut cal = Calibrator::new(opts.calibrate);
@@ -216,6 +218,14 @@ pub fn run_with(
             }
             Err(RecvTimeoutError::Disconnected) => break,
         }
+        if let Some(server) = &recv.slimevr {
+            trackers.poll(
+                server,
+                &mut cal,
+                (&mut posing.recorder, &mut metadata),
+                on_event,
+            );
+        }
         // when frames wait, the poser is behind real time: pose only the newest
         let newest = pending.iter().rposition(|f| f.gap.is_none());
         for (i, f) in pending.drain(..).enumerate() {
@@ -239,6 +249,7 @@ pub fn run_with(
                 let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
                 posing.process(&f, pose_it, cal.in_use())?
             };
+            trackers.frame_done(&f);
             let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
             on_event(SessionEvent::Frame(Box::new(LiveFrame {
                 index: f.index,
@@ -274,6 +285,7 @@ pub fn run_with(
             posing.process(&f, true, cal.in_use())?;
         }
     }
+    trackers.finish(&mut posing.recorder, &mut metadata);
     let mut report = posing.close()?;
     count_into(&recv, &mut report);
     report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
@@ -506,63 +518,4 @@ fn write_pose(
     settings: &crate::record::proto::PoseSettings,
 ) {
     recorder.write(|w| w.write_prediction(index, time, ready_ns, &p.pose, settings));
-}
-
-/// Sources and devices a status line names one by one; the rest are counted, so the line stays
-/// short whatever arrives.
-const STATUS_NAMED: usize = 4;
-
-/// The one-line status of a running session.
-fn status_line(fuser: &Fuser, report: &LiveReport, recv: &Receiver_) -> String {
-    let named = |mut items: Vec<String>, what: &str| {
-        if items.len() > STATUS_NAMED {
-            let more = items.len() - STATUS_NAMED;
-            items.truncate(STATUS_NAMED);
-            items.push(format!("{more} more {what}"));
-        }
-        items
-    };
-    let refused = {
-        let adm = recv.admission.lock().unwrap_or_else(|e| e.into_inner());
-        match adm.refused_summary() {
-            r if r.is_empty() => String::new(),
-            r => format!("; refused {}", named(r, "sources").join(", ")),
-        }
-    };
-    let devices: Vec<String> = fuser
-        .devices
-        .iter()
-        .map(|(id, s)| {
-            format!(
-                "device {id}: {} packets, {} lost{}{}{}",
-                s.packets,
-                s.lost,
-                match s.off_clock {
-                    0 => String::new(),
-                    n => format!(", {n} off the clock"),
-                },
-                match s.invalid_samples {
-                    0 => String::new(),
-                    n => format!(", {n} invalid samples"),
-                },
-                s.battery_percent
-                    .map_or(String::new(), |b| format!(", battery {b} %"))
-            )
-        })
-        .collect();
-    format!(
-        "live: {} frames ({} gaps, {} posed, {} behind of which {} posed late), latency p50 {:.1} ms p99 {:.1} ms, inference {:.1} ms; {}; {} malformed, {} dropped from the queue{}",
-        report.frames,
-        report.gaps,
-        report.posed,
-        report.behind,
-        report.posed_late,
-        LiveReport::percentile(&report.latency_ms, 0.5),
-        LiveReport::percentile(&report.latency_ms, 0.99),
-        LiveReport::percentile(&report.inference_ms, 0.5),
-        named(devices, "devices").join("; "),
-        recv.malformed.load(Ordering::Relaxed),
-        recv.dropped.load(Ordering::Relaxed),
-        refused
-    )
 }
