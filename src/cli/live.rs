@@ -47,6 +47,10 @@ pub(super) struct LiveArgs {
     /// Without it a tracker goes to the body position it was given in the SlimeVR server.
     #[arg(long, requires = "slimevr")]
     pub(super) map: Vec<crate::live::slimevr::server::TrackerAssignment>,
+    /// Send each posed frame to a VMC receiver at HOST:PORT (VSeeFace, VMagicMirror, EVMC4U,
+    /// VMC4UE, VMC4B; they listen on 39539) as one OSC bundle.
+    #[arg(long)]
+    pub(super) vmc: Option<std::net::SocketAddr>,
     #[command(flatten)]
     pub(super) sampling: SamplingArgs,
 }
@@ -156,7 +160,16 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     }
     stop_on_interrupt();
     let mut print = EventPrinter::default();
-    let r = run_with(&poser, &opts, meta, &STOP, None, &mut |e| print.event(e))?;
+    let mut vmc = match args.vmc {
+        Some(to) => Some(VmcOut::new(to)?),
+        None => None,
+    };
+    let r = run_with(&poser, &opts, meta, &STOP, None, &mut |e| {
+        if let (Some(v), crate::live::session::SessionEvent::Frame(f)) = (&mut vmc, &e) {
+            v.frame(f);
+        }
+        print.event(e)
+    })?;
     println!(
         "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
         r.frames,
@@ -178,6 +191,9 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         r.wall_seconds
     );
     println!("{} datagrams taken from {}", r.taken, r.sources.join(", "));
+    if let Some(v) = &vmc {
+        v.summary();
+    }
     if r.off_clock + r.invalid_samples > 0 {
         println!(
             "{} packets off the session's clock (refused), {} IMU samples not a rotation or an acceleration (taken as missing)",
@@ -311,6 +327,51 @@ fn replay_slimevr(a: &ReplayArgs) -> anyhow::Result<()> {
         stats.sent, a.to, stats.dropped
     );
     Ok(())
+}
+
+/// A live session's poses out to a VMC receiver, and how long each took from pose to datagram.
+struct VmcOut {
+    sender: crate::live::vmc::VmcSender,
+    /// Pose ready → datagram sent, ms.
+    send_ms: Vec<f64>,
+    failed: u64,
+}
+
+impl VmcOut {
+    fn new(to: std::net::SocketAddr) -> anyhow::Result<Self> {
+        let skel = crate::body::Skeleton::smpl_male();
+        Ok(VmcOut {
+            sender: crate::live::vmc::VmcSender::new(to, skel)
+                .map_err(|e| anyhow::anyhow!("VMC output to {to}: {e}"))?,
+            send_ms: Vec::new(),
+            failed: 0,
+        })
+    }
+
+    fn frame(&mut self, f: &crate::live::session::LiveFrame) {
+        let (Some(p), Some(ready)) = (&f.pose, f.ready_ns) else {
+            return;
+        };
+        match self.sender.send(&p.pose) {
+            Ok(()) => {
+                let ms = crate::live::clock::unix_ns().saturating_sub(ready) as f64 / 1e6;
+                self.send_ms.push(ms);
+            }
+            // no receiver (yet): the frame is lost to it, posing goes on
+            Err(_) => self.failed += 1,
+        }
+    }
+
+    fn summary(&self) {
+        use crate::live::session::LiveReport;
+        println!(
+            "sent {} VMC bundles ({} sends failed); pose ready → sent median {:.3} ms, p99 {:.3} ms",
+            self.sender.sent,
+            self.failed,
+            LiveReport::percentile(&self.send_ms, 0.5),
+            LiveReport::percentile(&self.send_ms, 0.99)
+        );
+    }
 }
 
 /// Prints a session's status lines and its calibration's steps as they happen.

@@ -17,3 +17,4 @@ pub mod replay;
 pub mod sequence;
 pub mod session;
 pub mod slimevr;
+pub mod vmc;

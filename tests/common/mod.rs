@@ -24,17 +24,7 @@ pub fn ultrapose_in(dir: Option<&std::path::Path>, args: &[&str]) -> String {
 
 /// Runs a Python check script; `Ok(false)` when Python or its modules are missing here.
 pub fn python(script: &str, args: &[&str], modules: &[&str]) -> bool {
-    let probe = format!("import {}", modules.join(", "));
-    let have = Command::new("python3")
-        .args(["-c", &probe])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !have {
-        assert!(
-            std::env::var_os("ULTRAPOSE_REQUIRE_TOOLS").is_none(),
-            "python3 with {modules:?} is required (ULTRAPOSE_REQUIRE_TOOLS is set)"
-        );
-        eprintln!("skipped: python3 with {modules:?} not installed (run .ci/run to install)");
+    if !has_python(modules) {
         return false;
     }
     let out = Command::new("python3")
@@ -48,6 +38,25 @@ pub fn python(script: &str, args: &[&str], modules: &[&str]) -> bool {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(out.status.success(), "{script} failed");
+    true
+}
+
+/// Whether python3 with `modules` is here; where it is not, said, and a failure when
+/// ULTRAPOSE_REQUIRE_TOOLS is set (CI).
+pub fn has_python(modules: &[&str]) -> bool {
+    let probe = format!("import {}", modules.join(", "));
+    let have = Command::new("python3")
+        .args(["-c", &probe])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(
+            std::env::var_os("ULTRAPOSE_REQUIRE_TOOLS").is_none(),
+            "python3 with {modules:?} is required (ULTRAPOSE_REQUIRE_TOOLS is set)"
+        );
+        eprintln!("skipped: python3 with {modules:?} not installed (run .ci/run to install)");
+        return false;
+    }
     true
 }
 
