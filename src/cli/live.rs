@@ -51,6 +51,12 @@ pub(super) struct LiveArgs {
     /// VMC4UE, VMC4B; they listen on 39539) as one OSC bundle.
     #[arg(long)]
     pub(super) vmc: Option<std::net::SocketAddr>,
+    /// Log each posed frame to a Rerun viewer as it is posed: `spawn` a new one, `connect` to the
+    /// running one, or `connect=URL` (e.g. rerun+http://127.0.0.1:9876/proxy). A viewer slower
+    /// than the poser loses frames, never delays posing.
+    #[cfg(feature = "rerun")]
+    #[arg(long)]
+    pub(super) rerun: Option<LiveRerunTarget>,
     #[command(flatten)]
     pub(super) sampling: SamplingArgs,
 }
@@ -87,6 +93,43 @@ pub(super) struct ReplayArgs {
     /// back with a new handshake).
     #[arg(long, requires = "as_")]
     pub(super) outage: Option<crate::live::slimevr::replay::Outage>,
+}
+
+/// Where `live --rerun` logs.
+#[cfg(feature = "rerun")]
+#[derive(Clone, Debug)]
+pub(super) enum LiveRerunTarget {
+    Spawn,
+    Connect(Option<String>),
+}
+
+#[cfg(feature = "rerun")]
+impl std::str::FromStr for LiveRerunTarget {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.split_once('=') {
+            _ if s == "spawn" => Ok(LiveRerunTarget::Spawn),
+            _ if s == "connect" => Ok(LiveRerunTarget::Connect(None)),
+            Some(("connect", url)) if !url.is_empty() => {
+                Ok(LiveRerunTarget::Connect(Some(url.to_owned())))
+            }
+            _ => Err(format!(
+                "'{s}': expected spawn, connect or connect=URL (e.g. connect=rerun+http://127.0.0.1:9876/proxy)"
+            )),
+        }
+    }
+}
+
+#[cfg(feature = "rerun")]
+impl LiveRerunTarget {
+    fn target(&self) -> crate::record::rerun_log::Target {
+        use crate::record::rerun_log::Target;
+        match self {
+            LiveRerunTarget::Spawn => Target::Spawn,
+            LiveRerunTarget::Connect(url) => Target::Connect(url.clone()),
+        }
+    }
 }
 
 /// What a replay sends as.
@@ -164,12 +207,30 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         Some(to) => Some(VmcOut::new(to)?),
         None => None,
     };
+    #[cfg(feature = "rerun")]
+    let mut rerun = match &args.rerun {
+        Some(t) => Some(crate::live::rerun_out::LiveRerun::new(t.target())?),
+        None => None,
+    };
     let r = run_with(&poser, &opts, meta, &STOP, None, &mut |e| {
-        if let (Some(v), crate::live::session::SessionEvent::Frame(f)) = (&mut vmc, &e) {
+        use crate::live::session::SessionEvent;
+        if let (Some(v), SessionEvent::Frame(f)) = (&mut vmc, &e) {
             v.frame(f);
+        }
+        #[cfg(feature = "rerun")]
+        match (&mut rerun, &e) {
+            (Some(r), SessionEvent::Frame(f)) => r.frame(f),
+            (Some(r), SessionEvent::Status(line)) => r.status(line),
+            _ => {}
         }
         print.event(e)
     })?;
+    #[cfg(feature = "rerun")]
+    if let Some(r) = rerun {
+        let dropped = r.dropped.load(std::sync::atomic::Ordering::Relaxed);
+        let logged = r.finish()?;
+        println!("logged {logged} frames to Rerun ({dropped} dropped while the viewer was behind)");
+    }
     println!(
         "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
         r.frames,

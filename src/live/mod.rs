@@ -14,6 +14,8 @@ mod receiver;
 pub mod recorder;
 pub mod refuse;
 pub mod replay;
+#[cfg(feature = "rerun")]
+pub mod rerun_out;
 pub mod sequence;
 pub mod session;
 pub mod slimevr;
