@@ -83,7 +83,14 @@ pub(super) struct EvalArgs {
 }
 
 /// Poses a recording as a stream (`eval::infer_recording`) and says how fast.
-pub(super) fn infer(args: InferArgs) -> anyhow::Result<()> {
+pub(super) fn infer(mut args: InferArgs) -> anyhow::Result<()> {
+    if !has_uwb(&args.file)? {
+        let model = super::model_without_uwb(&args.driver.sampling.model);
+        if model != args.driver.sampling.model {
+            println!("{}: no UWB in it: posed by the IMU-only model", args.file.display());
+            args.driver.sampling.model = model;
+        }
+    }
     let (poser, settings, kind) = args.driver.load()?;
     let done = crate::eval::infer_recording(
         &args.file,
@@ -120,6 +127,30 @@ pub(super) fn infer(args: InferArgs) -> anyhow::Result<()> {
         })?;
     }
     Ok(())
+}
+
+/// Whether any frame of the recording at `path` has a valid UWB distance (read up to the first).
+fn has_uwb(path: &std::path::Path) -> anyhow::Result<bool> {
+    /// What stops the pass at the first frame with UWB.
+    #[derive(Debug)]
+    enum Scan {
+        Found,
+        Failed(crate::record::mcap_io::RecordError),
+    }
+    impl From<crate::record::mcap_io::RecordError> for Scan {
+        fn from(e: crate::record::mcap_io::RecordError) -> Self {
+            Scan::Failed(e)
+        }
+    }
+    let scan = crate::record::stream_frames(path, |f| match f.sensor.uwb_valid.iter().any(|v| *v) {
+        true => Err(Scan::Found),
+        false => Ok(()),
+    });
+    match scan {
+        Ok(_) => Ok(false),
+        Err(Scan::Found) => Ok(true),
+        Err(Scan::Failed(e)) => Err(e.into()),
+    }
 }
 
 pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
