@@ -492,13 +492,36 @@ fn live_latency(
         admission: Default::default(),
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
+    // each pose also goes out as a VMC bundle, to a socket that takes it as a receiver would
+    let sink = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    let mut vmc =
+        crate::live::vmc::VmcSender::new(sink.local_addr()?, crate::body::Skeleton::smpl_male())?;
+    let mut vmc_ms = Vec::new();
+    let mut on_event = |e: crate::live::session::SessionEvent| {
+        if let crate::live::session::SessionEvent::Frame(f) = e
+            && let (Some(p), Some(ready)) = (&f.pose, f.ready_ns)
+            && vmc.send(&p.pose).is_ok()
+        {
+            vmc_ms.push(crate::live::clock::unix_ns().saturating_sub(ready) as f64 / 1e6);
+        }
+    };
     let report = std::thread::scope(|s| -> anyhow::Result<LiveReport> {
-        let h = s.spawn(|| crate::live::session::run(poser, &opts, Default::default(), &stop));
+        let h = s.spawn(|| {
+            crate::live::session::run_with(
+                poser,
+                &opts,
+                Default::default(),
+                &stop,
+                None,
+                &mut on_event,
+            )
+        });
         std::thread::sleep(std::time::Duration::from_millis(200));
         crate::live::replay::replay(rec, listen, 1.0, 3, &Default::default())?;
         h.join()
             .map_err(|_| anyhow::anyhow!("live session panicked"))?
     })?;
+    drop(sink);
     push(
         "live end-to-end latency, median",
         LiveReport::percentile(&report.latency_ms, 0.5),
@@ -522,6 +545,16 @@ fn live_latency(
         LiveReport::percentile(&report.latency_ms, 0.99),
         "ms",
         String::new(),
+    );
+    push(
+        "live pose ready to VMC datagram sent, p99",
+        LiveReport::percentile(&vmc_ms, 0.99),
+        "ms",
+        format!(
+            "median {:.3} ms over {} bundles",
+            LiveReport::percentile(&vmc_ms, 0.5),
+            vmc_ms.len()
+        ),
     );
     push(
         "live CPU",
