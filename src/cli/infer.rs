@@ -87,7 +87,10 @@ pub(super) fn infer(mut args: InferArgs) -> anyhow::Result<()> {
     if !has_uwb(&args.file)? {
         let model = super::model_without_uwb(&args.driver.sampling.model);
         if model != args.driver.sampling.model {
-            println!("{}: no UWB in it: posed by the IMU-only model", args.file.display());
+            println!(
+                "{}: no UWB in it: posed by the IMU-only model",
+                args.file.display()
+            );
             args.driver.sampling.model = model;
         }
     }
@@ -142,10 +145,11 @@ fn has_uwb(path: &std::path::Path) -> anyhow::Result<bool> {
             Scan::Failed(e)
         }
     }
-    let scan = crate::record::stream_frames(path, |f| match f.sensor.uwb_valid.iter().any(|v| *v) {
-        true => Err(Scan::Found),
-        false => Ok(()),
-    });
+    let scan =
+        crate::record::stream_frames(path, |f| match f.sensor.uwb_valid.iter().any(|v| *v) {
+            true => Err(Scan::Found),
+            false => Ok(()),
+        });
     match scan {
         Ok(_) => Ok(false),
         Err(Scan::Found) => Ok(true),
