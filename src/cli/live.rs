@@ -410,14 +410,8 @@ impl VmcOut {
     }
 
     fn frame(&mut self, f: &crate::live::session::LiveFrame) {
-        let (Some(p), Some(ready)) = (&f.pose, f.ready_ns) else {
-            return;
-        };
-        match self.sender.send(&p.pose) {
-            Ok(()) => {
-                let ms = crate::live::clock::unix_ns().saturating_sub(ready) as f64 / 1e6;
-                self.send_ms.push(ms);
-            }
+        match self.sender.send_frame(f) {
+            Ok(ms) => self.send_ms.extend(ms),
             // no receiver (yet): the frame is lost to it, posing goes on
             Err(_) => self.failed += 1,
         }

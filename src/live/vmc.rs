@@ -13,6 +13,8 @@
 //! `p ↦ (−x, y, z)`, `q = (x, y, z, w) ↦ (x, −y, −z, w)`, the same for every bone.
 
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
+use crate::live::clock::unix_ns;
+use crate::live::session::LiveFrame;
 use crate::poser::driver::FramePose;
 use glam::{Quat, Vec3};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
@@ -152,6 +154,16 @@ impl VmcSender {
         self.sock.send_to(&bytes, self.to)?;
         self.sent += 1;
         Ok(())
+    }
+
+    /// Sends a live session's frame where it was posed: how long after its pose was ready the
+    /// datagram went, ms (`None`: a frame without a pose).
+    pub fn send_frame(&mut self, f: &LiveFrame) -> std::io::Result<Option<f64>> {
+        let (Some(p), Some(ready)) = (&f.pose, f.ready_ns) else {
+            return Ok(None);
+        };
+        self.send(&p.pose)?;
+        Ok(Some(unix_ns().saturating_sub(ready) as f64 / 1e6))
     }
 }
 

@@ -209,7 +209,11 @@ fn every_packet_type_a_tracker_sends_is_read() {
         ),
     ];
     for (bytes, want) in cases {
-        assert_eq!(parse(&bytes).unwrap().packets, [want.clone()], "{want:?}");
+        assert_eq!(
+            parse(&bytes).unwrap().packets,
+            std::slice::from_ref(&want),
+            "{want:?}"
+        );
     }
 }
 
@@ -224,10 +228,10 @@ fn short_truncated_and_nested_datagrams_are_errors() {
             len: 8
         })
     );
-    let nested = tracker::bundle(2, &[tracker::bundle(1, &[rotation.clone()])]);
+    let nested = tracker::bundle(2, &[tracker::bundle(1, std::slice::from_ref(&rotation))]);
     assert_eq!(parse(&nested), Err(SlimeError::NestedBundle));
     // an entry longer than what is left is cut to it; empty entries are skipped
-    let mut b = tracker::bundle(3, &[rotation.clone()]);
+    let mut b = tracker::bundle(3, std::slice::from_ref(&rotation));
     b.extend_from_slice(&[0, 0, 0, 40, 0, 0, 0, 0]);
     assert_eq!(parse(&b).unwrap().packets.len(), 2);
 }

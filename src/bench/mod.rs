@@ -14,6 +14,9 @@ use candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
+mod live;
+use live::live_latency;
+
 #[derive(Serialize, Deserialize)]
 pub struct Row {
     pub what: String,
@@ -462,104 +465,6 @@ fn training_step(
         ROW_TRAIN_THROUGHPUT,
         tokens as f64 / el,
         "tokens/s",
-        String::new(),
-    );
-    Ok(())
-}
-
-/// The demo replayed at 60 Hz over loopback into an in-process live session.
-fn live_latency(
-    poser: &Poser,
-    rec: &Recording,
-    online: &OnlineSettings,
-    push: &mut impl FnMut(&str, f64, &str, String),
-) -> anyhow::Result<()> {
-    use crate::live::session::{LiveOptions, LiveReport};
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let listen: std::net::SocketAddr = format!("127.0.0.1:{port}").parse()?;
-    let opts = LiveOptions {
-        listen,
-        record: None,
-        duration_s: Some(60.0),
-        idle_timeout_s: 1.0,
-        online: online.clone(),
-        calibrate: None,
-        fuser: Default::default(),
-        status_every_s: 1e9,
-        slimevr: None,
-        admission: Default::default(),
-    };
-    let stop = std::sync::atomic::AtomicBool::new(false);
-    // each pose also goes out as a VMC bundle, to a socket that takes it as a receiver would
-    let sink = std::net::UdpSocket::bind("127.0.0.1:0")?;
-    let mut vmc =
-        crate::live::vmc::VmcSender::new(sink.local_addr()?, crate::body::Skeleton::smpl_male())?;
-    let mut vmc_ms = Vec::new();
-    let mut on_event = |e: crate::live::session::SessionEvent| {
-        if let crate::live::session::SessionEvent::Frame(f) = e
-            && let (Some(p), Some(ready)) = (&f.pose, f.ready_ns)
-            && vmc.send(&p.pose).is_ok()
-        {
-            vmc_ms.push(crate::live::clock::unix_ns().saturating_sub(ready) as f64 / 1e6);
-        }
-    };
-    let report = std::thread::scope(|s| -> anyhow::Result<LiveReport> {
-        let h = s.spawn(|| {
-            crate::live::session::run_with(
-                poser,
-                &opts,
-                Default::default(),
-                &stop,
-                None,
-                &mut on_event,
-            )
-        });
-        std::thread::sleep(std::time::Duration::from_millis(200));
-        crate::live::replay::replay(rec, listen, 1.0, 3, &Default::default())?;
-        h.join()
-            .map_err(|_| anyhow::anyhow!("live session panicked"))?
-    })?;
-    drop(sink);
-    push(
-        "live end-to-end latency, median",
-        LiveReport::percentile(&report.latency_ms, 0.5),
-        "ms",
-        format!(
-            "{} frames at 60 Hz over loopback UDP, capture to pose, late poses included",
-            report.frames
-        ),
-    );
-    push(
-        "live frames posed on arrival",
-        100.0 * report.posed as f64 / report.frames.max(1) as f64,
-        "%",
-        format!(
-            "{} waited while the poser was behind; {} of them recorded with the next shown frame",
-            report.behind, report.posed_late
-        ),
-    );
-    push(
-        "live end-to-end latency, p99",
-        LiveReport::percentile(&report.latency_ms, 0.99),
-        "ms",
-        String::new(),
-    );
-    push(
-        "live pose ready to VMC datagram sent, p99",
-        LiveReport::percentile(&vmc_ms, 0.99),
-        "ms",
-        format!(
-            "median {:.3} ms over {} bundles",
-            LiveReport::percentile(&vmc_ms, 0.5),
-            vmc_ms.len()
-        ),
-    );
-    push(
-        "live CPU",
-        100.0 * report.cpu_seconds / report.wall_seconds.max(1e-9),
-        "% of a core",
         String::new(),
     );
     Ok(())
