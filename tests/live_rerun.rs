@@ -5,6 +5,7 @@
 
 mod common;
 
+use std::os::unix::process::CommandExt;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -23,7 +24,6 @@ fn a_rerun_server_receives_every_frame_a_live_session_logs() {
     if !common::has_python(&["rerun"]) {
         return;
     }
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let received = dir.path().join("received.rrd");
     let grpc = std::net::TcpListener::bind("127.0.0.1:0")
@@ -31,10 +31,12 @@ fn a_rerun_server_receives_every_frame_a_live_session_logs() {
         .local_addr()
         .unwrap()
         .port();
+    // in a group of its own: `rerun` is a wrapper that starts the server as its child
     let mut server = Command::new("rerun")
         .args(["--port", &grpc.to_string(), "--save"])
         .arg(&received)
         .stderr(Stdio::null())
+        .process_group(0)
         .spawn()
         .unwrap();
     let start = Instant::now();
@@ -42,47 +44,15 @@ fn a_rerun_server_receives_every_frame_a_live_session_logs() {
         assert!(start.elapsed() < Duration::from_secs(30), "no Rerun server");
         std::thread::sleep(Duration::from_millis(100));
     }
-    let live = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
-    let session = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
-        .current_dir(root)
-        .args(["live", "--idle-timeout", "1.5", "--duration", "60"])
-        .args(["--listen", &live.to_string()])
-        .args([
-            "--rerun",
-            &format!("connect=rerun+http://127.0.0.1:{grpc}/proxy"),
-        ])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    common::ultrapose_in(
-        None,
-        &[
-            "replay",
-            "recordings/demo.mcap",
-            "--to",
-            &live.to_string(),
-            "--rate",
-            "2",
-        ],
-    );
-    let out = session.wait_with_output().unwrap();
-    let printed = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{printed}");
-    let line = printed
-        .lines()
-        .find(|l| l.starts_with("logged "))
-        .unwrap_or_else(|| panic!("no Rerun summary in {printed}"));
-    eprintln!("{line}");
-    let logged: usize = line.split_whitespace().nth(1).unwrap().parse().unwrap();
-    assert!(logged > 250, "{line}");
-    // the server writes its file out when interrupted, as a user stops it
+    let url = format!("connect=rerun+http://127.0.0.1:{grpc}/proxy");
+    let printed = common::live_session_on_the_demo(&["--rerun", &url]);
+    let logged = common::count_on_line(&printed, "logged ") as usize;
+    assert!(logged > 250, "{logged} frames");
+    // the server has written what it received once the session has flushed and gone; stopped,
+    // its file lacks only the footer, which `rrd merge` writes
     std::thread::sleep(Duration::from_secs(1));
-    // SAFETY: a signal to the child we started
-    unsafe { libc::kill(server.id() as libc::pid_t, libc::SIGINT) };
+    // SAFETY: a signal to the process group of the child we started
+    unsafe { libc::kill(-(server.id() as libc::pid_t), libc::SIGTERM) };
     server.wait().unwrap();
     let merged = dir.path().join("merged.rrd");
     rerun(&[

@@ -3,6 +3,8 @@
 //! UWB), one tracker cut off for a second and back with a new handshake, into a live session that
 //! is their server; its recording is then checked.
 
+mod common;
+
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use ultrapose::body::{SensorSites, Skeleton};
@@ -20,12 +22,7 @@ fn six_slimevr_trackers_are_posed_and_a_lost_one_is_marked() {
     let gt = demo.ground_truth.as_ref().unwrap().slice(0..frames);
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("slimevr.mcap");
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let listen: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let listen = common::free_udp_addr();
     let opts = LiveOptions {
         listen,
         record: Some(out.clone()),

@@ -147,7 +147,7 @@ fn session_key(
 }
 
 pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
-    use crate::live::session::{LiveOptions, LiveReport, run_with};
+    use crate::live::session::{LiveOptions, run_with};
     // the online policy's settings, as `infer --online` poses
     let mut sampling = args.sampling.clone();
     if args.slimevr.is_some() {
@@ -203,71 +203,13 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     }
     stop_on_interrupt();
     let mut print = EventPrinter::default();
-    let mut vmc = match args.vmc {
-        Some(to) => Some(VmcOut::new(to)?),
-        None => None,
-    };
-    #[cfg(feature = "rerun")]
-    let mut rerun = match &args.rerun {
-        Some(t) => Some(crate::live::rerun_out::LiveRerun::new(t.target())?),
-        None => None,
-    };
+    let mut outputs = Outputs::new(&args)?;
     let r = run_with(&poser, &opts, meta, &STOP, None, &mut |e| {
-        use crate::live::session::SessionEvent;
-        if let (Some(v), SessionEvent::Frame(f)) = (&mut vmc, &e) {
-            v.frame(f);
-        }
-        #[cfg(feature = "rerun")]
-        match (&mut rerun, &e) {
-            (Some(r), SessionEvent::Frame(f)) => r.frame(f),
-            (Some(r), SessionEvent::Status(line)) => r.status(line),
-            _ => {}
-        }
+        outputs.event(&e);
         print.event(e)
     })?;
-    #[cfg(feature = "rerun")]
-    if let Some(r) = rerun {
-        let dropped = r.dropped.load(std::sync::atomic::Ordering::Relaxed);
-        let logged = r.finish()?;
-        println!("logged {logged} frames to Rerun ({dropped} dropped while the viewer was behind)");
-    }
-    println!(
-        "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
-        r.frames,
-        r.posed,
-        r.behind,
-        r.posed_late,
-        r.gaps,
-        r.lost_packets,
-        r.malformed,
-        r.queue_dropped
-    );
-    println!(
-        "end-to-end latency (capture → pose) median {:.1} ms, p99 {:.1} ms; inference median {:.1} ms, p99 {:.1} ms; CPU {:.0} % of one core over {:.1} s",
-        LiveReport::percentile(&r.latency_ms, 0.5),
-        LiveReport::percentile(&r.latency_ms, 0.99),
-        LiveReport::percentile(&r.inference_ms, 0.5),
-        LiveReport::percentile(&r.inference_ms, 0.99),
-        100.0 * r.cpu_seconds / r.wall_seconds.max(1e-9),
-        r.wall_seconds
-    );
-    println!("{} datagrams taken from {}", r.taken, r.sources.join(", "));
-    if let Some(v) = &vmc {
-        v.summary();
-    }
-    if r.off_clock + r.invalid_samples > 0 {
-        println!(
-            "{} packets off the session's clock (refused), {} IMU samples not a rotation or an acceleration (taken as missing)",
-            r.off_clock, r.invalid_samples
-        );
-    }
-    if r.refused > 0 {
-        println!(
-            "refused {} datagrams: {}",
-            r.refused,
-            r.refused_by_source.join("; ")
-        );
-    }
+    outputs.finish()?;
+    print_report(&r);
     if r.record_error.is_some() {
         // the error itself, with the path, was said when it happened
         let parts: Vec<String> = r
@@ -388,6 +330,95 @@ fn replay_slimevr(a: &ReplayArgs) -> anyhow::Result<()> {
         stats.sent, a.to, stats.dropped
     );
     Ok(())
+}
+
+/// The counts of a finished session.
+fn print_report(r: &crate::live::session::LiveReport) {
+    use crate::live::session::LiveReport;
+    println!(
+        "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
+        r.frames,
+        r.posed,
+        r.behind,
+        r.posed_late,
+        r.gaps,
+        r.lost_packets,
+        r.malformed,
+        r.queue_dropped
+    );
+    println!(
+        "end-to-end latency (capture → pose) median {:.1} ms, p99 {:.1} ms; inference median {:.1} ms, p99 {:.1} ms; CPU {:.0} % of one core over {:.1} s",
+        LiveReport::percentile(&r.latency_ms, 0.5),
+        LiveReport::percentile(&r.latency_ms, 0.99),
+        LiveReport::percentile(&r.inference_ms, 0.5),
+        LiveReport::percentile(&r.inference_ms, 0.99),
+        100.0 * r.cpu_seconds / r.wall_seconds.max(1e-9),
+        r.wall_seconds
+    );
+    println!("{} datagrams taken from {}", r.taken, r.sources.join(", "));
+    if r.off_clock + r.invalid_samples > 0 {
+        println!(
+            "{} packets off the session's clock (refused), {} IMU samples not a rotation or an acceleration (taken as missing)",
+            r.off_clock, r.invalid_samples
+        );
+    }
+    if r.refused > 0 {
+        println!(
+            "refused {} datagrams: {}",
+            r.refused,
+            r.refused_by_source.join("; ")
+        );
+    }
+}
+
+/// Where a live session's poses go besides its recording: a VMC receiver, a Rerun viewer.
+struct Outputs {
+    vmc: Option<VmcOut>,
+    #[cfg(feature = "rerun")]
+    rerun: Option<crate::live::rerun_out::LiveRerun>,
+}
+
+impl Outputs {
+    fn new(args: &LiveArgs) -> anyhow::Result<Self> {
+        Ok(Outputs {
+            vmc: args.vmc.map(VmcOut::new).transpose()?,
+            #[cfg(feature = "rerun")]
+            rerun: args
+                .rerun
+                .as_ref()
+                .map(|t| crate::live::rerun_out::LiveRerun::new(t.target()))
+                .transpose()?,
+        })
+    }
+
+    fn event(&mut self, e: &crate::live::session::SessionEvent) {
+        use crate::live::session::SessionEvent;
+        if let (Some(v), SessionEvent::Frame(f)) = (&mut self.vmc, e) {
+            v.frame(f);
+        }
+        #[cfg(feature = "rerun")]
+        match (&mut self.rerun, e) {
+            (Some(r), SessionEvent::Frame(f)) => r.frame(f),
+            (Some(r), SessionEvent::Status(line)) => r.status(line),
+            _ => {}
+        }
+    }
+
+    /// Flushes what is still queued and says what went out.
+    fn finish(self) -> anyhow::Result<()> {
+        #[cfg(feature = "rerun")]
+        if let Some(r) = self.rerun {
+            let dropped = r.dropped.load(std::sync::atomic::Ordering::Relaxed);
+            let logged = r.finish()?;
+            println!(
+                "logged {logged} frames to Rerun ({dropped} dropped while the viewer was behind)"
+            );
+        }
+        if let Some(v) = &self.vmc {
+            v.summary();
+        }
+        Ok(())
+    }
 }
 
 /// A live session's poses out to a VMC receiver, and how long each took from pose to datagram.

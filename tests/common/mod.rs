@@ -22,6 +22,64 @@ pub fn ultrapose_in(dir: Option<&std::path::Path>, args: &[&str]) -> String {
     String::from_utf8(out.stdout).unwrap()
 }
 
+/// A loopback UDP address nothing listens on (at the time of asking).
+pub fn free_udp_addr() -> std::net::SocketAddr {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// Runs `ultrapose live` with `args` on a free address while the demo is replayed into it at
+/// twice real time; the session must succeed. Returns what it printed.
+pub fn live_session_on_the_demo(args: &[&str]) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let listen = free_udp_addr().to_string();
+    let session = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
+        .current_dir(root)
+        .args([
+            "live",
+            "--idle-timeout",
+            "1.5",
+            "--duration",
+            "60",
+            "--listen",
+            &listen,
+        ])
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let replay = [
+        "replay",
+        "recordings/demo.mcap",
+        "--to",
+        &listen,
+        "--rate",
+        "2",
+    ];
+    ultrapose_in(None, &replay);
+    let out = session.wait_with_output().unwrap();
+    let printed = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "{printed}");
+    printed
+}
+
+/// The number after `prefix` on the line of `printed` that starts with it (`sent 303 VMC…`).
+pub fn count_on_line(printed: &str, prefix: &str) -> u64 {
+    let line = printed
+        .lines()
+        .find(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("no line starting '{prefix}' in {printed}"));
+    eprintln!("{line}");
+    line[prefix.len()..]
+        .split_whitespace()
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count after '{prefix}' in {line}"))
+}
+
 /// Runs a Python check script; `Ok(false)` when Python or its modules are missing here.
 pub fn python(script: &str, args: &[&str], modules: &[&str]) -> bool {
     if !has_python(modules) {

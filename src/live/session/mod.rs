@@ -173,13 +173,7 @@ pub fn run_with(
     control: Option<&Receiver<LiveControl>>,
     on_event: &mut dyn FnMut(SessionEvent),
 ) -> anyhow::Result<LiveReport> {
-    let admission = Admission::new(opts.admission.key.clone(), opts.admission.allow.clone());
-    let wire = match &opts.slimevr {
-        Some(map) => Wire::SlimeVr(SlimeServer::new(map.clone())),
-        None => Wire::Ultrapose,
-    };
-    let recv = spawn_receiver(opts.listen, admission, wire)
-        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
+    let recv = listen(opts)?;
     let mut trackers = trackers::TrackerWatch::default();
     let mut fuser = Fuser::new(opts.fuser);
     let mut posing = Posing::new(poser, opts, &mut metadata)?;
@@ -218,14 +212,8 @@ pub fn run_with(
             }
             Err(RecvTimeoutError::Disconnected) => break,
         }
-        if let Some(server) = &recv.slimevr {
-            trackers.poll(
-                server,
-                &mut cal,
-                (&mut posing.recorder, &mut metadata),
-                on_event,
-            );
-        }
+        let recorder = (&mut posing.recorder, &mut metadata);
+        trackers.poll(recv.slimevr.as_deref(), &mut cal, recorder, on_event);
         // when frames wait, the poser is behind real time: pose only the newest
         let newest = pending.iter().rposition(|f| f.gap.is_none());
         for (i, f) in pending.drain(..).enumerate() {
@@ -287,14 +275,22 @@ pub fn run_with(
     }
     trackers.finish(&mut posing.recorder, &mut metadata);
     let mut report = posing.close()?;
-    count_into(&recv, &mut report);
-    report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
-    report.off_clock = fuser.devices.values().map(|d| d.off_clock).sum();
-    report.invalid_samples = fuser.devices.values().map(|d| d.invalid_samples).sum();
+    count_into(&recv, &fuser, &mut report);
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;
     report.calibration = cal.in_use().copied();
     Ok(report)
+}
+
+/// The session's receiver on its address, speaking its wire, taking whom its admission takes.
+fn listen(opts: &LiveOptions) -> anyhow::Result<super::receiver::Receiver_> {
+    let admission = Admission::new(opts.admission.key.clone(), opts.admission.allow.clone());
+    let wire = match &opts.slimevr {
+        Some(map) => Wire::SlimeVr(SlimeServer::new(map.clone())),
+        None => Wire::Ultrapose,
+    };
+    spawn_receiver(opts.listen, admission, wire)
+        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))
 }
 
 /// Applies what the caller sent; whether it asked to resume a stopped recording.

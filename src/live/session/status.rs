@@ -6,8 +6,11 @@ use crate::live::receiver::Receiver_;
 use crate::live::slimevr::server::SlimeServer;
 use std::sync::atomic::Ordering;
 
-/// What the receiver dropped, and whom it took, into `report`.
-pub(super) fn count_into(recv: &Receiver_, report: &mut LiveReport) {
+/// What the receiver and the fuser dropped, and whom they took, into `report`.
+pub(super) fn count_into(recv: &Receiver_, fuser: &Fuser, report: &mut LiveReport) {
+    report.lost_packets = fuser.devices.values().map(|d| d.lost).sum();
+    report.off_clock = fuser.devices.values().map(|d| d.off_clock).sum();
+    report.invalid_samples = fuser.devices.values().map(|d| d.invalid_samples).sum();
     report.malformed = recv.malformed.load(Ordering::Relaxed);
     if let Some(server) = &recv.slimevr {
         report.malformed += server

@@ -34,14 +34,15 @@ struct TrackerLoss {
 }
 
 impl TrackerWatch {
-    /// What the trackers' server saw since the last call.
+    /// What the trackers' server (where the session has one) saw since the last call.
     pub(super) fn poll(
         &mut self,
-        server: &Mutex<SlimeServer>,
+        server: Option<&Mutex<SlimeServer>>,
         cal: &mut Calibrator,
         (recorder, metadata): (&mut Recorder, &mut Metadata),
         on_event: &mut dyn FnMut(SessionEvent),
     ) {
+        let Some(server) = server else { return };
         let events = server
             .lock()
             .unwrap_or_else(|e| e.into_inner())
