@@ -802,3 +802,38 @@ fn camera_bookmarks_and_the_trajectory_view() {
     h.get_by_label("ground truth (m)");
     h.get_by_label("prediction (m)");
 }
+
+#[test]
+fn a_slimevr_session_in_the_app_lists_its_trackers_with_their_sites() {
+    use ultrapose::live::slimevr::replay::SlimeReplayer;
+    let (demo, _) =
+        ultrapose::record::read_recording(std::path::Path::new("recordings/demo.mcap")).unwrap();
+    let listen = free_address();
+    let mut h = harness(AppOptions {
+        live: Some(listen),
+        live_slimevr: true,
+        ..options()
+    });
+    h.run_steps(2);
+    std::thread::scope(|s| {
+        let sender = s.spawn(|| {
+            let mut r = SlimeReplayer::connect(listen, 1.0, None).unwrap();
+            for f in &demo.frames[..240] {
+                r.push(f).unwrap();
+            }
+        });
+        step_until(&mut h, "six trackers posed", |a| {
+            let v = a.live_view().unwrap();
+            v.trackers.len() == 6 && v.pose.is_some()
+        });
+        // each on the site its body position gave, listed by site, with its battery
+        let trackers = h.state().live_view().unwrap().trackers.clone();
+        for (k, t) in trackers.iter().enumerate() {
+            assert_eq!(t.site, Some(k), "{t:?}");
+            assert_eq!(t.battery_percent, Some(80));
+        }
+        h.run_steps(2);
+        h.get_by_label("02:55:50:00:00:02/0");
+        sender.join().unwrap();
+    });
+}

@@ -35,8 +35,9 @@ fn six_slimevr_trackers_are_posed_and_a_lost_one_is_marked() {
         slimevr: Some(vec![]),
         admission: Default::default(),
     };
-    let model =
-        ultrapose::cli::model_without_uwb(Path::new(ultrapose::poser::model::DEFAULT_MODEL));
+    let model = ultrapose::poser::model::model_without_uwb(Path::new(
+        ultrapose::poser::model::DEFAULT_MODEL,
+    ));
     let poser = Poser::new(LoadedModel::load(&model).unwrap());
     let stop = AtomicBool::new(false);
     // the left knee's tracker is silent from the first second to 2.2 s

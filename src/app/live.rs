@@ -36,16 +36,39 @@ pub struct LiveClient {
     pub record: Option<PathBuf>,
 }
 
+/// Where a live session listens, what it speaks, and where it records and streams.
+#[derive(Clone, Debug)]
+pub struct LiveSetup {
+    pub listen: SocketAddr,
+    pub record: Option<PathBuf>,
+    /// Be the SlimeVR trackers' server (the IMU-only model poses unless one was chosen).
+    pub slimevr: bool,
+    /// Send each pose to a VMC receiver there.
+    pub vmc: Option<SocketAddr>,
+}
+
 impl LiveClient {
     /// Starts a session posing with `online`'s window and sampling settings. The model loads on
     /// the session's thread; a model that does not load ends the session with why.
     pub fn start(
         model_dir: PathBuf,
-        listen: SocketAddr,
-        record: Option<PathBuf>,
+        setup: LiveSetup,
         online: OnlineSettings,
         notify: impl Fn() + Send + 'static,
     ) -> anyhow::Result<Self> {
+        let LiveSetup {
+            listen,
+            record,
+            slimevr,
+            vmc,
+        } = setup;
+        let model_dir = match slimevr {
+            true => crate::poser::model::model_without_uwb(&model_dir),
+            false => model_dir,
+        };
+        let mut vmc = vmc
+            .map(|to| crate::live::vmc::VmcSender::new(to, crate::body::Skeleton::smpl_male()))
+            .transpose()?;
         // frames the UI has not taken yet are dropped rather than piling up
         let (tx, rx) = bounded(256);
         let (control, control_rx) = unbounded();
@@ -72,7 +95,7 @@ impl LiveClient {
                     calibrate: None,
                     fuser: Default::default(),
                     status_every_s: f64::INFINITY,
-                    slimevr: None,
+                    slimevr: slimevr.then(Vec::new),
                     admission: Default::default(),
                 };
                 let result = crate::live::session::run_with(
@@ -82,6 +105,10 @@ impl LiveClient {
                     &s,
                     Some(&control_rx),
                     &mut |event| {
+                        if let (Some(v), SessionEvent::Frame(f)) = (&mut vmc, &event) {
+                            // a receiver not there loses the frame, nothing else
+                            let _ = v.send_frame(f);
+                        }
                         // the status line is the CLI's; the panel shows the frames' own figures
                         let event = match event {
                             SessionEvent::Frame(f) => LiveEvent::Frame(f),
@@ -123,6 +150,45 @@ impl LiveClient {
     }
 }
 
+/// The "Live capture" dialog's fields, as typed.
+pub struct LiveDialog {
+    pub listen: String,
+    pub record: String,
+    pub slimevr: bool,
+    pub vmc: String,
+}
+
+impl Default for LiveDialog {
+    fn default() -> Self {
+        LiveDialog {
+            listen: "127.0.0.1:9870".into(),
+            record: String::new(),
+            slimevr: false,
+            vmc: String::new(),
+        }
+    }
+}
+
+impl LiveDialog {
+    /// The session the fields ask for, or which field is wrong.
+    pub fn setup(&self) -> Result<LiveSetup, String> {
+        let addr = |what: &str, s: &str| {
+            s.trim()
+                .parse::<SocketAddr>()
+                .map_err(|e| format!("{what} '{s}': {e}"))
+        };
+        let vmc = self.vmc.trim();
+        Ok(LiveSetup {
+            listen: addr("listen address", &self.listen)?,
+            record: (!self.record.trim().is_empty()).then(|| PathBuf::from(self.record.trim())),
+            slimevr: self.slimevr,
+            vmc: (!vmc.is_empty())
+                .then(|| addr("VMC address", vmc))
+                .transpose()?,
+        })
+    }
+}
+
 /// What the view shows of a live session.
 #[derive(Default)]
 pub struct LiveView {
@@ -154,6 +220,8 @@ pub struct LiveView {
     rate_base: std::collections::BTreeMap<u16, (std::time::Instant, u64)>,
     /// Per device, packets per second over the last second or so.
     pub rates: std::collections::BTreeMap<u16, f64>,
+    /// The SlimeVR trackers, in a SlimeVR session.
+    pub trackers: Vec<crate::live::slimevr::server::TrackerStatus>,
 }
 
 /// A device that sent nothing for this long is shown as stopped.
@@ -206,6 +274,7 @@ impl LiveView {
         }
         self.frame = Some(f.frame);
         self.devices = f.devices;
+        self.trackers = f.trackers;
         self.index = f.index;
         if let Some(s) = f.settings {
             self.settings = Some(s);
@@ -354,6 +423,9 @@ impl LiveView {
                 ui.end_row();
             }
         });
+        if let Some(a) = self.trackers_ui(ui) {
+            asked = Some(a);
+        }
         if let Some(f) = &self.frame {
             ui.label(format!(
                 "sensors: {}; UWB pairs valid: {} of 15",
@@ -371,5 +443,76 @@ impl LiveView {
             ));
         }
         asked
+    }
+
+    /// The SlimeVR trackers, each with a site to choose: the assignment asked for, if any.
+    fn trackers_ui(&self, ui: &mut egui::Ui) -> Option<LiveControl> {
+        use crate::live::slimevr::server::TrackerAssignment;
+        let names = crate::body::SENSOR_NAMES;
+        let mut asked = None;
+        if self.trackers.is_empty() {
+            return None;
+        }
+        egui::Grid::new("trackers").striped(true).show(ui, |ui| {
+            for h in ["tracker", "site", "battery", "signal", ""] {
+                ui.label(h);
+            }
+            ui.end_row();
+            for t in &self.trackers {
+                ui.label(format!("{}/{}", t.id, t.sensor));
+                let shown = t.site.map_or("none", |s| names[s]);
+                egui::ComboBox::from_id_salt(("site", &t.id, t.sensor))
+                    .selected_text(shown)
+                    .show_ui(ui, |ui| {
+                        for (site, name) in names.iter().enumerate() {
+                            if ui.selectable_label(t.site == Some(site), *name).clicked() {
+                                asked = Some(LiveControl::AssignTracker(TrackerAssignment {
+                                    key: t.key,
+                                    sensor: t.sensor,
+                                    site,
+                                }));
+                            }
+                        }
+                    });
+                ui.label(t.battery_percent.map_or("–".into(), |b| format!("{b} %")));
+                ui.label(t.rssi_dbm.map_or("–".into(), |r| format!("{r} dBm")));
+                if t.connected {
+                    ui.label(format!("{} rotations", t.rotations));
+                } else {
+                    ui.colored_label(egui::Color32::from_rgb(255, 110, 100), "lost");
+                }
+                ui.end_row();
+            }
+        });
+        asked
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_dialog_asks_for_a_slimevr_session_streaming_to_vmc_or_names_the_bad_field() {
+        let d = LiveDialog {
+            listen: "0.0.0.0:6969".into(),
+            record: " s.mcap ".into(),
+            slimevr: true,
+            vmc: "127.0.0.1:39539".into(),
+        };
+        let s = d.setup().unwrap();
+        assert!(s.slimevr);
+        assert_eq!(s.record, Some(PathBuf::from("s.mcap")));
+        assert_eq!(s.vmc, Some("127.0.0.1:39539".parse().unwrap()));
+        assert_eq!(LiveDialog::default().setup().unwrap().vmc, None);
+        let bad = LiveDialog {
+            vmc: "vseeface".into(),
+            ..LiveDialog::default()
+        };
+        assert!(
+            bad.setup()
+                .unwrap_err()
+                .starts_with("VMC address 'vseeface'")
+        );
     }
 }

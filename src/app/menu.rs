@@ -53,7 +53,7 @@ impl UltraposeApp {
                         client.stop();
                     }
                 } else if ui.button("Live…").clicked() {
-                    self.live_dialog = Some(("127.0.0.1:9870".into(), String::new()));
+                    self.live_dialog = Some(super::live::LiveDialog::default());
                 }
                 ui.separator();
                 ui.label(&self.state.status);

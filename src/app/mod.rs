@@ -48,6 +48,10 @@ pub struct AppOptions {
     pub live: Option<std::net::SocketAddr>,
     /// Record that session to this file.
     pub live_record: Option<PathBuf>,
+    /// That session is the SlimeVR trackers' server.
+    pub live_slimevr: bool,
+    /// It streams its poses to a VMC receiver there.
+    pub live_vmc: Option<std::net::SocketAddr>,
     /// An SMPL model file (`.npz`) for drawing the skinned body.
     pub smpl_model: Option<PathBuf>,
     /// The UWB pair whose distances the timeline plots from the start.
@@ -88,7 +92,7 @@ pub struct UltraposeApp {
     /// the panel shows and changes the online poser's).
     settings_before_live: Option<crate::poser::sampler::SampleSettings>,
     /// The "start live" dialog: listen address and recording path being edited.
-    live_dialog: Option<(String, String)>,
+    live_dialog: Option<live::LiveDialog>,
     /// Triangles the viewport drew in the last frame.
     pub drawn_triangles: usize,
     /// Set until the recording given at start has opened; then the start frame is sought and,
@@ -150,9 +154,14 @@ impl UltraposeApp {
         if let Some(d) = app.options.folder.clone() {
             app.open_folder(&d);
         }
-        if let Some(addr) = app.options.live {
-            let record = app.options.live_record.clone();
-            if let Err(e) = app.start_live(&cc.egui_ctx, addr, record) {
+        if let Some(listen) = app.options.live {
+            let setup = live::LiveSetup {
+                listen,
+                record: app.options.live_record.clone(),
+                slimevr: app.options.live_slimevr,
+                vmc: app.options.live_vmc,
+            };
+            if let Err(e) = app.start_live(&cc.egui_ctx, setup) {
                 app.state.error = Some(format!("{e:#}"));
             }
         }
@@ -166,18 +175,13 @@ impl UltraposeApp {
 
     /// Starts a live session posing with the model panel's settings under the online policy;
     /// the panel then shows and changes what the live poser uses.
-    fn start_live(
-        &mut self,
-        ctx: &egui::Context,
-        addr: std::net::SocketAddr,
-        record: Option<PathBuf>,
-    ) -> anyhow::Result<()> {
+    fn start_live(&mut self, ctx: &egui::Context, setup: live::LiveSetup) -> anyhow::Result<()> {
         let online = crate::poser::online::OnlineSettings::for_model(&self.state.model.settings);
         let c = ctx.clone();
+        let addr = setup.listen;
         let client = live::LiveClient::start(
             self.options.model.clone(),
-            addr,
-            record,
+            setup,
             online.clone(),
             move || c.request_repaint(),
         )?;
@@ -357,7 +361,7 @@ impl UltraposeApp {
     }
 
     fn live_dialog(&mut self, ctx: &egui::Context) {
-        let Some((listen, record)) = self.live_dialog.as_mut() else {
+        let Some(d) = self.live_dialog.as_mut() else {
             return;
         };
         let mut open = true;
@@ -365,26 +369,34 @@ impl UltraposeApp {
         egui::Window::new("Live capture").open(&mut open).collapsible(false).show(ctx, |ui| {
             ui.horizontal(|ui| {
                 ui.label("listen on (UDP)");
-                ui.text_edit_singleline(listen);
+                ui.text_edit_singleline(&mut d.listen);
             });
+            let slimevr = ui.checkbox(&mut d.slimevr, "SlimeVR trackers (as their server, port 6969)");
+            if slimevr.changed() {
+                d.listen = if d.slimevr { "127.0.0.1:6969" } else { "127.0.0.1:9870" }.into();
+            }
             ui.horizontal(|ui| {
                 ui.label("record to (optional .mcap)");
-                ui.text_edit_singleline(record);
+                ui.text_edit_singleline(&mut d.record);
             });
-            ui.label("Send datagrams in the ultrapose live protocol (docs/live-protocol.md), e.g. `ultrapose replay recordings/demo.mcap --to <address>`.");
+            ui.horizontal(|ui| {
+                ui.label("stream to VMC (optional host:port, e.g. 127.0.0.1:39539)");
+                ui.text_edit_singleline(&mut d.vmc);
+            });
+            ui.label(if d.slimevr {
+                "Stop the SlimeVR server and point the trackers here (0.0.0.0:6969 takes them from the network); assign each to its site in the live panel (docs/trackers.md)."
+            } else {
+                "Send datagrams in the ultrapose live protocol (docs/live-protocol.md), e.g. `ultrapose replay recordings/demo.mcap --to <address>`."
+            });
             start = ui.button("start").clicked();
         });
         if start {
-            let (listen, record) = (listen.clone(), record.clone());
-            match listen.parse::<std::net::SocketAddr>() {
-                Err(e) => self.state.error = Some(format!("listen address '{listen}': {e}")),
-                Ok(addr) => {
-                    let rec = (!record.trim().is_empty()).then(|| PathBuf::from(record.trim()));
-                    match self.start_live(ctx, addr, rec) {
-                        Ok(()) => self.live_dialog = None,
-                        Err(e) => self.state.error = Some(format!("{e:#}")),
-                    }
-                }
+            match d.setup() {
+                Err(e) => self.state.error = Some(e),
+                Ok(setup) => match self.start_live(ctx, setup) {
+                    Ok(()) => self.live_dialog = None,
+                    Err(e) => self.state.error = Some(format!("{e:#}")),
+                },
             }
         } else if !open {
             self.live_dialog = None;

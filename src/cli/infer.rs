@@ -85,7 +85,7 @@ pub(super) struct EvalArgs {
 /// Poses a recording as a stream (`eval::infer_recording`) and says how fast.
 pub(super) fn infer(mut args: InferArgs) -> anyhow::Result<()> {
     if !has_uwb(&args.file)? {
-        let model = super::model_without_uwb(&args.driver.sampling.model);
+        let model = crate::poser::model::model_without_uwb(&args.driver.sampling.model);
         if model != args.driver.sampling.model {
             println!(
                 "{}: no UWB in it: posed by the IMU-only model",

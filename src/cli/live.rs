@@ -151,7 +151,7 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     // the online policy's settings, as `infer --online` poses
     let mut sampling = args.sampling.clone();
     if args.slimevr.is_some() {
-        sampling.model = super::model_without_uwb(&sampling.model);
+        sampling.model = crate::poser::model::model_without_uwb(&sampling.model);
     }
     let (poser, settings) = super::load_poser(&sampling, true)?;
     let listen = args.slimevr.unwrap_or(args.listen);

@@ -306,18 +306,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// The model that poses a session or recording without UWB: the shipped IMU-only model where
-/// `model` is the default one (and the IMU-only one is there), else `model`.
-pub fn model_without_uwb(model: &std::path::Path) -> PathBuf {
-    use crate::poser::model::{DEFAULT_MODEL, IMU_ONLY_MODEL};
-    let shipped = crate::assets::resolve(std::path::Path::new(IMU_ONLY_MODEL));
-    if model == std::path::Path::new(DEFAULT_MODEL) && shipped.join("config.json").exists() {
-        PathBuf::from(IMU_ONLY_MODEL)
-    } else {
-        model.to_owned()
-    }
-}
-
 /// Loads the poser for the sampling arguments, over the model's defaults or, for the online
 /// driver, the online policy's.
 pub fn load_poser(

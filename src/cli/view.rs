@@ -27,6 +27,12 @@ pub(super) struct ViewArgs {
     /// Record that live session to this file (.mcap).
     #[arg(long, requires = "live")]
     pub(super) live_record: Option<PathBuf>,
+    /// That live session is the SlimeVR trackers' server (docs/trackers.md).
+    #[arg(long, requires = "live")]
+    pub(super) live_slimevr: bool,
+    /// Stream that live session's poses to a VMC receiver at HOST:PORT.
+    #[arg(long, requires = "live")]
+    pub(super) live_vmc: Option<std::net::SocketAddr>,
     /// SMPL model file (.npz, converted once from the official .pkl) to draw the skinned body.
     #[arg(long)]
     pub(super) smpl_model: Option<PathBuf>,
@@ -93,6 +99,8 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         smpl_model: args.smpl_model,
         live: args.live,
         live_record: args.live_record,
+        live_slimevr: args.live_slimevr,
+        live_vmc: args.live_vmc,
         pair: args.pair,
         both_runs: args.both_runs,
         joint_heatmap: args.joint_heatmap,

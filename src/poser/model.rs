@@ -46,6 +46,17 @@ pub struct ModelInfo {
     pub training: TrainingRecord,
 }
 
+/// The model that poses a session or recording without UWB: the shipped IMU-only model where
+/// `model` is the default one (and the IMU-only one is there), else `model`.
+pub fn model_without_uwb(model: &Path) -> PathBuf {
+    let shipped = crate::assets::resolve(Path::new(IMU_ONLY_MODEL));
+    if model == Path::new(DEFAULT_MODEL) && shipped.join("config.json").exists() {
+        PathBuf::from(IMU_ONLY_MODEL)
+    } else {
+        model.to_owned()
+    }
+}
+
 pub struct LoadedModel {
     pub dir: PathBuf,
     pub info: ModelInfo,

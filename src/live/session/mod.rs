@@ -114,6 +114,8 @@ pub enum LiveControl {
     ResetHeading,
     /// Try now to resume a recording stopped by a write error, in a new file.
     ResumeRecording,
+    /// Put a SlimeVR tracker on a site, from its next rotation on.
+    AssignTracker(TrackerAssignment),
 }
 
 /// What the session reports about each finished frame (for the app's live view and status).
@@ -134,6 +136,8 @@ pub struct LiveFrame {
     /// The calibration in use from this frame on, where it changed here (a calibration ended,
     /// or the heading was reset).
     pub calibrated: Option<Calibration>,
+    /// The SlimeVR trackers, in a SlimeVR session.
+    pub trackers: Vec<super::slimevr::server::TrackerStatus>,
 }
 
 /// What a running session tells its caller as it goes.
@@ -218,7 +222,7 @@ pub fn run_with(
         let newest = pending.iter().rposition(|f| f.gap.is_none());
         for (i, f) in pending.drain(..).enumerate() {
             // what the caller asked applies from the next frame on
-            let resume_asked = apply_controls(control, &mut posing, &mut cal);
+            let resume_asked = apply_controls(control, &mut posing, &mut cal, &recv);
             if let Some(msg) = posing.recorder.resume_if_due(f.index, resume_asked) {
                 on_event(SessionEvent::RecordingResumed(msg));
             }
@@ -250,6 +254,7 @@ pub fn run_with(
                 settings: posing.settings_applied.take(),
                 calibration: progress,
                 calibrated: new_calibration,
+                trackers: trackers::statuses(recv.slimevr.as_deref()),
             })));
         }
         // a status line always follows a flush: what it counts is on disk
@@ -298,6 +303,7 @@ fn apply_controls(
     control: Option<&Receiver<LiveControl>>,
     posing: &mut Posing,
     cal: &mut Calibrator,
+    recv: &super::receiver::Receiver_,
 ) -> bool {
     let mut resume = false;
     for c in control.into_iter().flat_map(|c| c.try_iter()) {
@@ -306,6 +312,11 @@ fn apply_controls(
             LiveControl::Calibrate(pose) => cal.start(pose),
             LiveControl::ResetHeading => cal.reset_heading(),
             LiveControl::ResumeRecording => resume = true,
+            LiveControl::AssignTracker(a) => {
+                if let Some(server) = &recv.slimevr {
+                    server.lock().unwrap_or_else(|e| e.into_inner()).assign(a);
+                }
+            }
         }
     }
     resume

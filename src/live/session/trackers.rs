@@ -9,11 +9,18 @@ use crate::live::calibration::Calibrator;
 use crate::live::clock::unix_ns;
 use crate::live::fuser::{FusedFrame, SLOT_NS};
 use crate::live::recorder::Recorder;
-use crate::live::slimevr::server::{SlimeServer, TrackerEvent};
+use crate::live::slimevr::server::{SlimeServer, TrackerEvent, TrackerStatus};
 use crate::record::recording::Metadata;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::sync::Mutex;
+
+/// The trackers of the session's server, where it has one.
+pub(super) fn statuses(server: Option<&Mutex<SlimeServer>>) -> Vec<TrackerStatus> {
+    server.map_or(Vec::new(), |s| {
+        s.lock().unwrap_or_else(|e| e.into_inner()).trackers()
+    })
+}
 
 #[derive(Default)]
 pub(super) struct TrackerWatch {

@@ -111,6 +111,8 @@ pub fn format_mac(mac: &[u8; 6]) -> String {
 /// A tracker as the session shows it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackerStatus {
+    /// Who it is, as a map entry takes it.
+    pub key: TrackerKey,
     /// The device's MAC, or its address where it sent none.
     pub id: String,
     pub address: SocketAddr,
@@ -471,6 +473,22 @@ impl SlimeServer {
         out
     }
 
+    /// Puts a tracker on a site from its next rotation on (and keeps it there if it reconnects),
+    /// in place of what the map or its body position said.
+    pub fn assign(&mut self, a: TrackerAssignment) {
+        self.map.retain(|m| (m.key, m.sensor) != (a.key, a.sensor));
+        self.map.insert(0, a);
+        for (addr, dev) in &mut self.devices {
+            let key_matches = match a.key {
+                TrackerKey::Mac(mac) => mac == dev.handshake.mac,
+                TrackerKey::Ip(ip) => ip == addr.ip(),
+            };
+            if let Some(s) = dev.sensors.get_mut(&a.sensor).filter(|_| key_matches) {
+                s.site = Some(a.site);
+            }
+        }
+    }
+
     /// What happened since the last call.
     pub fn take_events(&mut self) -> Vec<TrackerEvent> {
         std::mem::take(&mut self.events)
@@ -483,6 +501,10 @@ impl SlimeServer {
             .iter()
             .flat_map(|(addr, dev)| {
                 dev.sensors.iter().map(move |(k, s)| TrackerStatus {
+                    key: match dev.handshake.mac {
+                        [0, 0, 0, 0, 0, 0] => TrackerKey::Ip(addr.ip()),
+                        mac => TrackerKey::Mac(mac),
+                    },
                     id: dev.id(*addr),
                     address: *addr,
                     sensor: *k,

@@ -217,3 +217,20 @@ fn map_entries_name_a_mac_or_an_ip_a_sensor_and_a_site() {
         assert!(e.contains(bad), "{e}");
     }
 }
+
+#[test]
+fn a_tracker_assigned_while_running_poses_its_new_site() {
+    let mut s = connected(vec![], 7000, 9);
+    let key = s.trackers()[0].key;
+    s.assign(TrackerAssignment {
+        key,
+        sensor: 0,
+        site: 3,
+    });
+    let t = s.take(&data(2, Quat::IDENTITY, Vec3::ZERO), addr(7000), MS);
+    assert_eq!(t.packets[0].device, 4, "the right knee's tracker now");
+    // and it stays there when the tracker restarts
+    s.take(&hello(0x58), addr(7000), 2 * MS);
+    s.take(&tracker::sensor_info(1, 0, 16, 9), addr(7000), 3 * MS);
+    assert_eq!(s.trackers()[0].site, Some(3));
+}
