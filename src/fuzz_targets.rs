@@ -92,6 +92,29 @@ pub fn xsens_relay(data: &[u8]) {
     let _ = crate::live::adapters::xsens_relay(data, &[0, 1, 2, 3, 4, 5], 1, 0);
 }
 
+/// SlimeVR datagrams from one tracker that has shaken hands: `data` cut at each 0xA5 byte into
+/// datagrams, a millisecond apart, into the trackers' server, its packets encoded as the session
+/// records them.
+pub fn slimevr(data: &[u8]) {
+    use crate::live::slimevr::{packets, server::SlimeServer};
+    let mut server = SlimeServer::new(vec![]);
+    let from = std::net::SocketAddr::from(([127, 0, 0, 1], packets::PORT));
+    let hello = packets::Handshake {
+        protocol: 22,
+        firmware: "0.6.0".into(),
+        ..Default::default()
+    };
+    server.take(&packets::tracker::handshake(&hello), from, 0);
+    for (k, d) in data.split(|&b| b == 0xA5).enumerate() {
+        let now = (k as u64 + 1) * 1_000_000;
+        for p in server.take(d, from, now).packets {
+            crate::live::protocol::encode(&p);
+        }
+        server.keepalive(now);
+    }
+    let _ = (server.trackers(), server.take_events());
+}
+
 /// A line of the DW3000 distance firmware.
 pub fn dw3000_line(data: &[u8]) {
     let map = |id: u32| (id < 6).then_some(id as u8);
@@ -145,7 +168,7 @@ pub fn xsens_mtw_txt(data: &[u8]) {
     sensor_file(data, crate::record::sensor_files::xsens_mtw::parse);
 }
 
-pub const TARGETS: [(&str, fn(&[u8])); 11] = [
+pub const TARGETS: [(&str, fn(&[u8])); 12] = [
     ("bvh", bvh),
     ("asf_amc", asf_amc),
     ("amass_npz", amass_npz),
@@ -153,6 +176,7 @@ pub const TARGETS: [(&str, fn(&[u8])); 11] = [
     ("datagram", datagram),
     ("fuser", fuser),
     ("xsens_relay", xsens_relay),
+    ("slimevr", slimevr),
     ("dw3000_line", dw3000_line),
     ("research_pickle", research_pickle),
     ("xsens_dot_csv", xsens_dot_csv),
