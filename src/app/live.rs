@@ -45,6 +45,8 @@ pub struct LiveSetup {
     pub slimevr: bool,
     /// Send each pose to a VMC receiver there.
     pub vmc: Option<SocketAddr>,
+    /// Log each posed frame to a new Rerun viewer.
+    pub rerun: bool,
 }
 
 impl LiveClient {
@@ -61,6 +63,7 @@ impl LiveClient {
             record,
             slimevr,
             vmc,
+            rerun,
         } = setup;
         let model_dir = match slimevr {
             true => crate::poser::model::model_without_uwb(&model_dir),
@@ -68,6 +71,11 @@ impl LiveClient {
         };
         let mut vmc = vmc
             .map(|to| crate::live::vmc::VmcSender::new(to, crate::body::Skeleton::smpl_male()))
+            .transpose()?;
+        let mut rerun = rerun
+            .then(|| {
+                crate::live::rerun_out::LiveRerun::new(crate::record::rerun_log::Target::Spawn)
+            })
             .transpose()?;
         // frames the UI has not taken yet are dropped rather than piling up
         let (tx, rx) = bounded(256);
@@ -105,9 +113,14 @@ impl LiveClient {
                     &s,
                     Some(&control_rx),
                     &mut |event| {
-                        if let (Some(v), SessionEvent::Frame(f)) = (&mut vmc, &event) {
+                        if let SessionEvent::Frame(f) = &event {
                             // a receiver not there loses the frame, nothing else
-                            let _ = v.send_frame(f);
+                            if let Some(v) = &mut vmc {
+                                let _ = v.send_frame(f);
+                            }
+                            if let Some(r) = &mut rerun {
+                                r.frame(f);
+                            }
                         }
                         // the status line is the CLI's; the panel shows the frames' own figures
                         let event = match event {
@@ -120,12 +133,18 @@ impl LiveClient {
                         notify();
                     },
                 );
+                let logged = rerun.map(|r| r.finish());
                 let summary = result
                     .map(|r: LiveReport| {
                         format!(
                             "live session ended: {} frames, {} posed ({} more posed late while behind), {} gaps, {} packets lost",
                             r.frames, r.posed, r.posed_late, r.gaps, r.lost_packets
                         )
+                    })
+                    .map(|line| match logged {
+                        Some(Ok(n)) => format!("{line}; {n} frames logged to Rerun"),
+                        Some(Err(e)) => format!("{line}; logging to Rerun failed: {e:#}"),
+                        None => line,
                     })
                     .map_err(|e| format!("{e:#}"));
                 let _ = tx.send(LiveEvent::Ended(summary));
@@ -156,6 +175,7 @@ pub struct LiveDialog {
     pub record: String,
     pub slimevr: bool,
     pub vmc: String,
+    pub rerun: bool,
 }
 
 impl Default for LiveDialog {
@@ -165,6 +185,7 @@ impl Default for LiveDialog {
             record: String::new(),
             slimevr: false,
             vmc: String::new(),
+            rerun: false,
         }
     }
 }
@@ -182,6 +203,7 @@ impl LiveDialog {
             listen: addr("listen address", &self.listen)?,
             record: (!self.record.trim().is_empty()).then(|| PathBuf::from(self.record.trim())),
             slimevr: self.slimevr,
+            rerun: self.rerun,
             vmc: (!vmc.is_empty())
                 .then(|| addr("VMC address", vmc))
                 .transpose()?,
@@ -499,6 +521,7 @@ mod tests {
             record: " s.mcap ".into(),
             slimevr: true,
             vmc: "127.0.0.1:39539".into(),
+            rerun: false,
         };
         let s = d.setup().unwrap();
         assert!(s.slimevr);

@@ -160,6 +160,7 @@ impl UltraposeApp {
                 record: app.options.live_record.clone(),
                 slimevr: app.options.live_slimevr,
                 vmc: app.options.live_vmc,
+                rerun: false,
             };
             if let Err(e) = app.start_live(&cc.egui_ctx, setup) {
                 app.state.error = Some(format!("{e:#}"));
@@ -383,6 +384,7 @@ impl UltraposeApp {
                 ui.label("stream to VMC (optional host:port, e.g. 127.0.0.1:39539)");
                 ui.text_edit_singleline(&mut d.vmc);
             });
+            ui.checkbox(&mut d.rerun, "log each pose to a new Rerun viewer (`rerun` on PATH)");
             ui.label(if d.slimevr {
                 "Stop the SlimeVR server and point the trackers here (0.0.0.0:6969 takes them from the network); assign each to its site in the live panel (docs/trackers.md)."
             } else {
