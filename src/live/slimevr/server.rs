@@ -11,7 +11,7 @@
 //! acceleration (gravity removed, m/s²) is in the sensor's own frame; firmware before protocol
 //! 22 sent it turned by +90° about z, which the server undoes and so does this.
 
-use super::packets::{self, Handshake, SlimeError, TrackerPacket, action, server as reply};
+use super::packets::{self, Handshake, TrackerPacket, action, server as reply};
 use crate::body::sensors::{NUM_SENSORS, SENSOR_NAMES};
 use crate::live::protocol::{ImuSample, Packet, Payload, acc_flags};
 use glam::{Quat, Vec3};
@@ -163,7 +163,7 @@ pub struct SlimeCounts {
     pub unknown: BTreeMap<i32, u64>,
 }
 
-/// What a datagram made: replies to send back, the session's packets, what happened.
+/// What a datagram made: replies to send back to its tracker, and the session's packets.
 #[derive(Debug, Default)]
 pub struct Taken {
     pub replies: Vec<Vec<u8>>,
@@ -239,7 +239,7 @@ impl SlimeServer {
         let mut out = Taken::default();
         let d = match packets::parse(b) {
             Ok(d) => d,
-            Err(SlimeError::Short(_) | SlimeError::Truncated { .. } | SlimeError::NestedBundle) => {
+            Err(_) => {
                 self.counts.malformed += 1;
                 return out;
             }
