@@ -296,7 +296,9 @@ impl LiveView {
         }
         self.frame = Some(f.frame);
         self.devices = f.devices;
-        self.trackers = f.trackers;
+        if !f.trackers.is_empty() {
+            self.trackers = f.trackers;
+        }
         self.index = f.index;
         if let Some(s) = f.settings {
             self.settings = Some(s);

@@ -151,7 +151,8 @@ fn receive_slimevr(
             let _ = sock.send_to(r, from);
         }
         for p in taken.packets {
-            intake.offer(p.clone(), &encode(&p), from, now);
+            let datagram = encode(&p);
+            intake.offer(p, &datagram, from, now);
         }
     }
 }

@@ -136,7 +136,8 @@ pub struct LiveFrame {
     /// The calibration in use from this frame on, where it changed here (a calibration ended,
     /// or the heading was reset).
     pub calibrated: Option<Calibration>,
-    /// The SlimeVR trackers, in a SlimeVR session.
+    /// The SlimeVR trackers, in a SlimeVR session, every half second (empty on the frames
+    /// between: trackers are never forgotten, so an empty list is never news).
     pub trackers: Vec<super::slimevr::server::TrackerStatus>,
 }
 
@@ -254,7 +255,7 @@ pub fn run_with(
                 settings: posing.settings_applied.take(),
                 calibration: progress,
                 calibrated: new_calibration,
-                trackers: trackers::statuses(recv.slimevr.as_deref()),
+                trackers: trackers::statuses(recv.slimevr.as_deref(), f.index),
             })));
         }
         // a status line always follows a flush: what it counts is on disk

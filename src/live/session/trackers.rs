@@ -15,11 +15,19 @@ use serde::Serialize;
 use std::collections::HashMap;
 use std::sync::Mutex;
 
-/// The trackers of the session's server, where it has one.
-pub(super) fn statuses(server: Option<&Mutex<SlimeServer>>) -> Vec<TrackerStatus> {
-    server.map_or(Vec::new(), |s| {
-        s.lock().unwrap_or_else(|e| e.into_inner()).trackers()
-    })
+/// Frames between two lists of the trackers: their state changes slowly, and a list per frame
+/// would lock the receiver's server and copy every tracker 60 times a second.
+pub const TRACKERS_EVERY: u64 = 30;
+
+/// The trackers of the session's server, where it has one, on every [`TRACKERS_EVERY`]th frame
+/// (`index`); none on the others.
+pub(super) fn statuses(server: Option<&Mutex<SlimeServer>>, index: u64) -> Vec<TrackerStatus> {
+    match server {
+        Some(s) if index % TRACKERS_EVERY == 0 => {
+            s.lock().unwrap_or_else(|e| e.into_inner()).trackers()
+        }
+        _ => Vec::new(),
+    }
 }
 
 #[derive(Default)]

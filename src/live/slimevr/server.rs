@@ -354,7 +354,6 @@ impl SlimeServer {
         rotations: &mut BTreeMap<u8, Quat>,
         out: &mut Taken,
     ) {
-        let id = dev.label(from);
         match p {
             TrackerPacket::Rotation { sensor, q } => {
                 rotations.insert(sensor, q);
@@ -394,7 +393,9 @@ impl SlimeServer {
             TrackerPacket::SignalStrength(rssi) => dev.rssi = Some(rssi),
             TrackerPacket::FeatureFlags => out.replies.push(reply::feature_flags()),
             TrackerPacket::UserAction(action::RESET_FULL | action::RESET_YAW) => {
-                self.events.push(TrackerEvent::ResetHeading { id })
+                self.events.push(TrackerEvent::ResetHeading {
+                    id: dev.label(from),
+                })
             }
             TrackerPacket::Unknown(kind) => {
                 let n = self.counts.unknown.len();
