@@ -408,7 +408,7 @@ impl Outputs {
     fn finish(self) -> anyhow::Result<()> {
         #[cfg(feature = "rerun")]
         if let Some(r) = self.rerun {
-            let dropped = r.dropped.load(std::sync::atomic::Ordering::Relaxed);
+            let dropped = r.dropped;
             let logged = r.finish()?;
             println!(
                 "logged {logged} frames to Rerun ({dropped} dropped while the viewer was behind)"

@@ -9,8 +9,6 @@ use crate::body::fk::forward_kinematics;
 use crate::live::session::LiveFrame;
 use crate::record::rerun_log::{RerunLogger, Target};
 use crossbeam_channel::{Sender, TrySendError, bounded};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 
 /// Frames waiting for the logger; beyond them frames are dropped.
@@ -24,7 +22,8 @@ enum Item {
 pub struct LiveRerun {
     tx: Option<Sender<Item>>,
     thread: Option<JoinHandle<anyhow::Result<u64>>>,
-    pub dropped: Arc<AtomicU64>,
+    /// Frames and lines the queue had no room for.
+    pub dropped: u64,
     /// The newest frame queued: index and sensor time, where status lines are logged.
     last: (u64, f64),
 }
@@ -67,7 +66,7 @@ impl LiveRerun {
         Ok(LiveRerun {
             tx: Some(tx),
             thread: Some(thread),
-            dropped: Arc::new(AtomicU64::new(0)),
+            dropped: 0,
             last: (0, 0.0),
         })
     }
@@ -87,10 +86,10 @@ impl LiveRerun {
         self.offer(Item::Status(index, t, line.to_owned()));
     }
 
-    fn offer(&self, item: Item) {
+    fn offer(&mut self, item: Item) {
         let Some(tx) = &self.tx else { return };
         if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(item) {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+            self.dropped += 1;
         }
     }
 
