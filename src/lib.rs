@@ -21,5 +21,6 @@ pub mod poser;
 pub mod provenance;
 pub mod record;
 pub mod results;
+pub mod settings;
 pub mod signals;
 pub mod staged;

@@ -12,6 +12,7 @@ const LEVELS: &[(&str, usize)] = &[
     ("body", 0),
     ("bounded", 0),
     ("staged", 0),
+    ("settings", 0),
     ("motion_io", 1),
     ("signals", 2),
     ("layout", 3),

@@ -7,8 +7,8 @@ use ultrapose::live::fuser::{Fuser, FuserConfig, SLOT_NS};
 use ultrapose::live::protocol::{ImuSample, Packet, Payload};
 use ultrapose::poser::driver::{Hooks, Poser};
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
-use ultrapose::poser::sampler::SampleSettings;
 use ultrapose::record::read_recording;
+use ultrapose::settings::SampleSettings;
 
 fn demo_frames(n: usize) -> Vec<ultrapose::signals::SensorFrame> {
     let (rec, _) = read_recording(Path::new("recordings/demo.mcap")).unwrap();

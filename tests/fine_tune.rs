@@ -7,9 +7,9 @@ mod common;
 use std::process::Command;
 use ultrapose::poser::PoserConfig;
 use ultrapose::poser::model::LoadedModel;
-use ultrapose::poser::sampler::SampleSettings;
 use ultrapose::record::Recording;
 use ultrapose::record::write_recording;
+use ultrapose::settings::SampleSettings;
 
 #[test]
 fn fine_tuning_on_recordings_lowers_their_validation_loss() {

@@ -31,7 +31,7 @@ fn the_third_minutes_error_from_drift_is_mostly_corrected() {
         SensorSites::from_offsets(Skeleton::smpl_male()),
     );
     let minute = |heading_drift: bool| {
-        let settings = ultrapose::poser::sampler::SampleSettings {
+        let settings = ultrapose::settings::SampleSettings {
             heading_drift,
             ..poser.model.info.sampling.clone()
         };

@@ -55,7 +55,7 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
     assert_eq!(back.meta("provenance", "source"), Some("06_12"));
     assert_eq!(back.meta("model", "name"), Some("udp-compact"));
     let pred = back.prediction.as_ref().expect("a prediction");
-    assert_eq!(pred.driver, "offline");
+    assert_eq!(pred.driver, ultrapose::settings::DriverKind::Offline);
     assert_eq!(back.scores.len(), rec.frames.len());
 
     // the same poses as the in-memory driver, frame for frame

@@ -9,9 +9,9 @@ use ultrapose::eval::predict;
 use ultrapose::poser::driver::Poser;
 use ultrapose::poser::frame_driver::Driver;
 use ultrapose::poser::model::LoadedModel;
-use ultrapose::poser::sampler::SampleSettings;
 use ultrapose::poser::{JointRotations, PoserConfig};
 use ultrapose::record::read_recording;
+use ultrapose::settings::SampleSettings;
 use ultrapose::signals::normalize::root_relative;
 
 /// Mean angle (degrees) between the posed sensor bones and their measured orientations, both

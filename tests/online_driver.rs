@@ -132,7 +132,7 @@ fn new_sampling_settings_apply_from_the_next_frame_even_with_other_steps() {
     for (i, f) in frames.iter().enumerate() {
         if i == 30 {
             // other steps need other per-step states: a new window starts here
-            online.set_sample_settings(ultrapose::poser::sampler::SampleSettings {
+            online.set_sample_settings(ultrapose::settings::SampleSettings {
                 steps: 5,
                 lambda: 0.0,
                 ..policy.sample.clone()

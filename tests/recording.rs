@@ -7,11 +7,11 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use ultrapose::body::Motion;
 use ultrapose::eval::FrameMetrics;
-use ultrapose::poser::sampler::{SampleSettings, Sampler};
 use ultrapose::record::mcap_io::RecordingWriter;
 use ultrapose::record::recording::{GapMark, SettingsChange};
 use ultrapose::record::write_recording;
 use ultrapose::record::{Prediction, Recording, read_recording};
+use ultrapose::settings::{SampleSettings, Sampler};
 use ultrapose::signals::SampleOrigin;
 use ultrapose::signals::SensorFrame;
 
@@ -91,7 +91,7 @@ fn sample_recording(n: usize) -> Recording {
                 // derived from the signals, not recorded
                 ..SampleSettings::default()
             },
-            driver: "offline".into(),
+            driver: ultrapose::settings::DriverKind::Offline,
             inference_ms: (0..n).map(|i| i as f32 * 0.25).collect(),
         }),
         scores: (0..n)

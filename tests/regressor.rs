@@ -7,9 +7,9 @@ use ultrapose::eval::predict;
 use ultrapose::poser::driver::Poser;
 use ultrapose::poser::frame_driver::Driver;
 use ultrapose::poser::model::LoadedModel;
-use ultrapose::poser::sampler::{SampleSettings, Sampler};
 use ultrapose::poser::{Objective, PoserConfig};
 use ultrapose::record::read_recording;
+use ultrapose::settings::{SampleSettings, Sampler};
 
 fn poser(objective: Objective) -> Poser {
     let cfg = PoserConfig {

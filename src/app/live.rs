@@ -9,7 +9,7 @@ use crate::live::session::{LiveControl, LiveFrame, LiveOptions, LiveReport, Sess
 use crate::poser::driver::Poser;
 use crate::poser::model::LoadedModel;
 use crate::poser::online::OnlineSettings;
-use crate::poser::sampler::SampleSettings;
+use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crossbeam_channel::{Receiver, Sender, bounded, unbounded};
 use std::collections::VecDeque;

@@ -35,7 +35,7 @@ pub struct AppOptions {
     pub recording: Option<PathBuf>,
     pub model: PathBuf,
     /// Sampling settings to start with instead of the model's.
-    pub settings: Option<crate::poser::sampler::SampleSettings>,
+    pub settings: Option<crate::settings::SampleSettings>,
     /// Save a PNG of the window after the first full run and quit (documented screenshot command).
     pub screenshot: Option<PathBuf>,
     /// Start on this frame.
@@ -90,7 +90,7 @@ pub struct UltraposeApp {
     live: Option<(live::LiveClient, live::LiveView)>,
     /// The model panel's settings from before the live session, back when it ends (while live,
     /// the panel shows and changes the online poser's).
-    settings_before_live: Option<crate::poser::sampler::SampleSettings>,
+    settings_before_live: Option<crate::settings::SampleSettings>,
     /// The "start live" dialog: listen address and recording path being edited.
     live_dialog: Option<live::LiveDialog>,
     /// Triangles the viewport drew in the last frame.
@@ -299,7 +299,7 @@ impl UltraposeApp {
                     .as_ref()
                     .map_or(String::new(), |w| w.model_name.clone()),
                 settings: run.settings.clone(),
-                driver: "offline".into(),
+                driver: crate::settings::DriverKind::Offline,
                 inference_ms: vec![
                     (run.seconds * 1000.0 / run.motion.len().max(1) as f64) as f32;
                     run.motion.len()

@@ -7,7 +7,7 @@ use crate::body::skeleton::Skeleton;
 use crate::eval::{FrameMetrics, SequenceMetrics, evaluate_sequence, per_frame};
 use crate::poser::driver::{Hooks, PoseError, PosedSequence, Poser};
 use crate::poser::model::LoadedModel;
-use crate::poser::sampler::SampleSettings;
+use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crossbeam_channel::{Receiver, Sender, unbounded};
 use std::ops::Range;

@@ -166,3 +166,26 @@ mod tests {
         }
     }
 }
+
+/// One frame's pose, as the poser makes it and a recording stores it (a prediction or the
+/// ground truth): what record, eval, live and the app carry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FramePose {
+    pub local_rot: [Quat; NUM_JOINTS],
+    pub root: Vec3,
+    pub contacts: [f32; 4],
+    /// Time spent posing it, ms (offline: its window's, shared over the window's frames; 0 for
+    /// ground truth).
+    pub inference_ms: f32,
+}
+
+impl Default for FramePose {
+    fn default() -> Self {
+        FramePose {
+            local_rot: [Quat::IDENTITY; NUM_JOINTS],
+            root: Vec3::ZERO,
+            contacts: [0.0; 4],
+            inference_ms: 0.0,
+        }
+    }
+}

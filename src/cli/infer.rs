@@ -27,7 +27,7 @@ impl DriverArgs {
         &self,
     ) -> anyhow::Result<(
         crate::poser::driver::Poser,
-        crate::poser::sampler::SampleSettings,
+        crate::settings::SampleSettings,
         Driver,
     )> {
         let (poser, settings) = load_poser(&self.sampling, self.online)?;

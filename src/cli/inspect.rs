@@ -68,7 +68,12 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
     if let Some(p) = &summary.prediction_settings {
         println!(
             "prediction  model {}, {} driver, {} {} steps, λ {}, seed {}",
-            p.model, p.driver, p.sampler, p.steps, p.lambda, p.seed
+            p.model,
+            p.driver,
+            p.settings.sampler,
+            p.settings.steps,
+            p.settings.lambda,
+            p.settings.seed
         );
     }
     println!("channels");

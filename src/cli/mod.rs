@@ -9,6 +9,7 @@ mod live;
 mod train;
 mod view;
 
+use crate::settings::{SETTINGS, SampleSettings, SettingError};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -123,99 +124,93 @@ enum Command {
     },
 }
 
-#[derive(clap::Args, Clone, Default, PartialEq)]
+/// The model and the sampling settings given on the command line: one flag per entry of
+/// [`SETTINGS`] (`--guided-max-step` for `guided_max_step`), made from that table, so a new
+/// setting gets its flag without a line here.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct SamplingArgs {
-    /// Model directory (a live SlimeVR session, or a recording without UWB, is posed by the
-    /// shipped IMU-only model unless one is given).
-    #[arg(long, default_value = crate::poser::model::DEFAULT_MODEL)]
+    /// Model directory.
     pub model: PathBuf,
-    #[arg(long, value_enum)]
-    pub sampler: Option<crate::poser::sampler::Sampler>,
-    #[arg(long)]
-    pub steps: Option<usize>,
-    /// Guidance weight λ (0 turns UWB guidance off).
-    #[arg(long = "lambda")]
-    pub lambda: Option<f32>,
-    /// Guidance acts on schedule steps up to this one.
-    #[arg(long)]
-    pub guided_max_step: Option<usize>,
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Steps of guided refinement of the final sample.
-    #[arg(long)]
-    pub refine_steps: Option<usize>,
-    /// Temporal smoothing of the guidance gradient, frames.
-    #[arg(long)]
-    pub guidance_sigma: Option<f32>,
-    /// Weight of the IMU-orientation term of the guidance (0: UWB distances only).
-    #[arg(long)]
-    pub orientation_weight: Option<f32>,
-    /// Noise-aware guidance (true or false): each pair weighed by its expected noise, held
-    /// samples not counted again, measured distances far longer than the pose taken as outliers,
-    /// the orientation term weighed down by the orientations' per-frame noise and each pair by
-    /// its ranging noise that reads short (both read off the session).
-    #[arg(long)]
-    pub noise_aware: Option<bool>,
-    /// Weight of the guidance's hinge prior (0: none): knees and elbows only bend, about one axis,
-    /// so the measured shanks and forearms fix the thighs' and upper arms' twist.
-    #[arg(long)]
-    pub hinge_weight: Option<f32>,
-    /// Heading-drift correction (true or false): each knee and wrist sensor's heading drift,
-    /// seen by its hinge against the posed limb, taken off from a session's 30th second on.
-    #[arg(long)]
-    pub heading_drift: Option<bool>,
+    /// The settings given, by name, as typed (each checked when parsed).
+    pub given: Vec<(&'static str, String)>,
+}
+
+impl clap::FromArgMatches for SamplingArgs {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        let mut args = SamplingArgs::default();
+        args.update_from_arg_matches(matches)?;
+        Ok(args)
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        if let Some(model) = matches.get_one::<PathBuf>("model") {
+            self.model = model.clone();
+        }
+        for setting in SETTINGS {
+            if let Some(value) = matches.get_one::<String>(setting.name) {
+                self.given.retain(|(name, _)| *name != setting.name);
+                self.given.push((setting.name, value.clone()));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl clap::Args for SamplingArgs {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        let model = clap::Arg::new("model")
+            .long("model")
+            .value_name("MODEL")
+            .value_parser(clap::value_parser!(PathBuf))
+            .default_value(crate::poser::model::DEFAULT_MODEL)
+            .help(
+                "Model directory (a live SlimeVR session, or a recording without UWB, is posed \
+                 by the shipped IMU-only model unless one is given)",
+            );
+        SETTINGS.iter().fold(cmd.arg(model), |cmd, setting| {
+            let help = setting
+                .help
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" ");
+            let name = setting.name;
+            let arg = clap::Arg::new(name)
+                .long(name.replace('_', "-"))
+                .value_name(name.to_uppercase())
+                .allow_negative_numbers(true)
+                .help(help.trim_end_matches('.').to_owned())
+                .value_parser(move |text: &str| {
+                    SampleSettings::default()
+                        .set(name, text)
+                        .map(|()| text.to_owned())
+                });
+            cmd.arg(match setting.choices {
+                [] => arg,
+                choices => arg.value_parser(clap::builder::PossibleValuesParser::new(
+                    choices.iter().copied(),
+                )),
+            })
+        })
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
 }
 
 impl SamplingArgs {
     /// Whether any sampling setting was given (the model directory aside).
     pub fn overrides_any(&self) -> bool {
-        let given = SamplingArgs {
-            model: PathBuf::new(),
-            ..self.clone()
-        };
-        given != SamplingArgs::default()
+        !self.given.is_empty()
     }
 
     /// The model's validated defaults, overridden by what was given.
-    pub fn settings(
-        &self,
-        defaults: &crate::poser::sampler::SampleSettings,
-    ) -> crate::poser::sampler::SampleSettings {
+    pub fn settings(&self, defaults: &SampleSettings) -> Result<SampleSettings, SettingError> {
         let mut s = defaults.clone();
-        if let Some(v) = self.sampler {
-            s.sampler = v;
+        for (name, value) in &self.given {
+            s.set(name, value)?;
         }
-        if let Some(v) = self.steps {
-            s.steps = v;
-        }
-        if let Some(v) = self.lambda {
-            s.lambda = v;
-        }
-        if let Some(v) = self.guided_max_step {
-            s.guided_max_step = v;
-        }
-        if let Some(v) = self.seed {
-            s.seed = v;
-        }
-        if let Some(v) = self.refine_steps {
-            s.refine_steps = v;
-        }
-        if let Some(v) = self.guidance_sigma {
-            s.guidance_sigma = v;
-        }
-        if let Some(v) = self.orientation_weight {
-            s.orientation_weight = v;
-        }
-        if let Some(v) = self.noise_aware {
-            s.noise_aware = v;
-        }
-        if let Some(v) = self.hinge_weight {
-            s.hinge_weight = v;
-        }
-        if let Some(v) = self.heading_drift {
-            s.heading_drift = v;
-        }
-        s
+        Ok(s)
     }
 }
 
@@ -311,16 +306,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 pub fn load_poser(
     args: &SamplingArgs,
     online: bool,
-) -> anyhow::Result<(
-    crate::poser::driver::Poser,
-    crate::poser::sampler::SampleSettings,
-)> {
+) -> anyhow::Result<(crate::poser::driver::Poser, crate::settings::SampleSettings)> {
     let model = crate::poser::model::LoadedModel::load(&args.model)?;
     let base = if online {
         crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample
     } else {
         model.info.sampling.clone()
     };
-    let settings = args.settings(&base);
+    let settings = args.settings(&base)?;
     Ok((crate::poser::driver::Poser::new(model), settings))
 }

@@ -126,7 +126,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             cfg.joint_rotations = args.joint_rotations;
             cfg.sensor_skip = args.sensor_skip;
             cfg.limb_fit_skip = args.limb_fit_skip;
-            let mut sampling = crate::poser::sampler::SampleSettings::default();
+            let mut sampling = crate::settings::SampleSettings::default();
             if cfg.regression_step().is_some() {
                 // every step of a chain would give the regressor's same answer
                 sampling.steps = 1;

@@ -82,7 +82,7 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         .then(|| {
             crate::poser::model::LoadedModel::load(&model)
                 .ok()
-                .map(|m| args.sampling.settings(&m.info.sampling))
+                .and_then(|m| args.sampling.settings(&m.info.sampling).ok())
         })
         .flatten();
     crate::app::run(crate::app::AppOptions {

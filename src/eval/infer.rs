@@ -6,10 +6,10 @@
 use super::frame_score;
 use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::frame_driver::{Driver, FrameDriver};
-use crate::poser::sampler::SampleSettings;
 use crate::record::frame_stream::StreamedFrame;
-use crate::record::mcap_io::pose_settings;
+use crate::record::recording::PoseSource;
 use crate::record::{FrameWriter, RecordingWriter, scan_frames, stream_frames};
+use crate::settings::SampleSettings;
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -43,7 +43,11 @@ pub fn infer_recording(
     let start = std::time::Instant::now();
     crate::poser::model::replace_file(out, |tmp| {
         let w = RecordingWriter::create(tmp, &metadata)?;
-        let pose = pose_settings(&poser.model.info.name, kind.name(), settings);
+        let pose = PoseSource {
+            model: poser.model.info.name.clone(),
+            driver: kind.kind(),
+            settings: settings.clone(),
+        };
         // the input's gap marks stay; its settings changes were another posing's
         let mut w = FrameWriter::new(w, &scan.gaps, &[], pose);
         // frames wait here until the driver has posed them (at most a window and a little)

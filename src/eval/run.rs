@@ -5,8 +5,8 @@ use super::{EvalReport, SequenceMetrics, evaluate_sequence};
 use crate::body::{Motion, SensorSites, Skeleton};
 use crate::poser::driver::Poser;
 use crate::poser::frame_driver::{Driver, FrameDriver};
-use crate::poser::sampler::SampleSettings;
 use crate::record::{Prediction, Recording};
+use crate::settings::SampleSettings;
 use crate::signals::{NoiseModel, SensorFrame};
 
 /// Runs the offline or the online driver over a recording's frames.
@@ -16,7 +16,7 @@ pub fn predict(
     settings: &SampleSettings,
     driver: Driver,
 ) -> anyhow::Result<Prediction> {
-    let name = driver.name();
+    let kind = driver.kind();
     let mut driver = FrameDriver::new(poser, settings, driver)?;
     let mut posed = Vec::with_capacity(frames.len());
     for f in frames {
@@ -32,7 +32,7 @@ pub fn predict(
         contacts: posed.iter().map(|p| p.pose.contacts).collect(),
         model: poser.model.info.name.clone(),
         settings: settings.clone(),
-        driver: name.into(),
+        driver: kind,
         inference_ms: posed.iter().map(|p| p.pose.inference_ms).collect(),
     })
 }

@@ -12,10 +12,10 @@
 //! left-handed (y up, the avatar facing +z, its left at −x). The change is the mirror of x,
 //! `p ↦ (−x, y, z)`, `q = (x, y, z, w) ↦ (x, −y, −z, w)`, the same for every bone.
 
+use crate::body::motion::FramePose;
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
 use crate::live::clock::unix_ns;
 use crate::live::session::LiveFrame;
-use crate::poser::driver::FramePose;
 use glam::{Quat, Vec3};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 use std::net::{SocketAddr, UdpSocket};

@@ -16,12 +16,13 @@ use super::heading_drift::HeadingDrift;
 use super::model::LoadedModel;
 use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
 use super::range_trust::{RESAMPLE_BELOW, window_trust};
-use super::sampler::{Guide, SampleSettings, X0Model, sample};
+use super::sampler::{Guide, X0Model, sample};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
-use crate::body::motion::{MODEL_FPS, Motion};
+use crate::body::motion::{FramePose, MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
+use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::estimate::OrientationNoise;
 use candle_core::{DType, Device, Result, Tensor};
@@ -288,29 +289,6 @@ impl Poser {
             imu_only_frames,
             seconds: start.elapsed().as_secs_f64(),
         })
-    }
-}
-
-/// One frame's pose, as the poser makes it and a recording stores it (a prediction or the
-/// ground truth): what record, eval, live and the app carry.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FramePose {
-    pub local_rot: [Quat; NUM_JOINTS],
-    pub root: Vec3,
-    pub contacts: [f32; 4],
-    /// Time spent posing it, ms (offline: its window's, shared over the window's frames; 0 for
-    /// ground truth).
-    pub inference_ms: f32,
-}
-
-impl Default for FramePose {
-    fn default() -> Self {
-        FramePose {
-            local_rot: [Quat::IDENTITY; NUM_JOINTS],
-            root: Vec3::ZERO,
-            contacts: [0.0; 4],
-            inference_ms: 0.0,
-        }
     }
 }
 

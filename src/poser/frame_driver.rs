@@ -3,7 +3,7 @@
 
 use super::driver::{PosedFrame, Poser, SequencePoser};
 use super::online::{OnlinePoser, OnlineSettings};
-use super::sampler::SampleSettings;
+use crate::settings::{DriverKind, SampleSettings};
 use crate::signals::SensorFrame;
 
 /// Which driver poses: the offline one, or the online one with a lookahead of k frames.
@@ -22,11 +22,11 @@ impl Driver {
         }
     }
 
-    /// "offline" or "online", as recordings name the driver.
-    pub fn name(self) -> &'static str {
+    /// Which driver, as recordings name it.
+    pub fn kind(self) -> DriverKind {
         match self {
-            Driver::Offline => "offline",
-            Driver::Online { .. } => "online",
+            Driver::Offline => DriverKind::Offline,
+            Driver::Online { .. } => DriverKind::Online,
         }
     }
 }

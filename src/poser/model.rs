@@ -4,7 +4,7 @@
 use super::config::{COND_DIM, COND_DIM_BEFORE_LIMBS, PoserConfig};
 use super::features::LIMB_OFFSET;
 use super::networks::PoserNet;
-use super::sampler::SampleSettings;
+use crate::settings::SampleSettings;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};

@@ -19,17 +19,19 @@
 
 use super::config::MOTION_DIM;
 use super::contact_root::ContactRoot;
-use super::driver::{FramePose, PosedFrame, Poser, inputs};
+use super::driver::{PosedFrame, Poser, inputs};
 use super::features::{CONTACT, TRANSLATION};
 use super::guidance::{Guidance, WHOLE_TRUST};
 use super::heading_drift::HeadingDrift;
 use super::range_trust::RangeTrust;
-use super::sampler::{Guide, SampleSettings, X0Model, refine, sample, schedule};
+use super::sampler::{Guide, X0Model, refine, sample, schedule};
 use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
 use super::stream::{FrameCondition, FrameNet, LstmState};
+use crate::body::motion::FramePose;
 use crate::body::sensors::site_distances;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::layout::{LayoutPair, LayoutTracker};
+use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::estimate::OrientationNoise;
 use candle_core::{Device, Result, Tensor};

@@ -1,14 +1,13 @@
 //! Streamed frames gathered into [`Recording`]s: a whole file (`read_recording`), or a block at a
 //! time for the exports, each block continuing the poses held from the last.
 
-use super::frame_stream::{StreamedFrame, sample_settings, stream_frames_from};
+use super::frame_stream::{StreamedFrame, stream_frames_from};
 use super::mcap_io::RecordError;
 use super::mcap_read::{ReadReport, open};
-use super::proto;
-use super::recording::{FrameMetrics, Prediction, Recording};
+use super::recording::{FrameMetrics, PoseSource, Prediction, Recording};
+use crate::body::motion::FramePose;
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::skeleton::NUM_JOINTS;
-use crate::poser::driver::FramePose;
 use crate::signals::{SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
 use std::io::{Read, Seek};
@@ -63,7 +62,7 @@ pub struct Collector {
     prediction: HeldPoses,
     scores: Vec<FrameMetrics>,
     any_score: bool,
-    settings: Option<proto::PoseSettings>,
+    settings: Option<PoseSource>,
 }
 
 impl Collector {
@@ -96,7 +95,7 @@ impl Collector {
             Prediction {
                 motion,
                 contacts,
-                settings: sample_settings(&s),
+                settings: s.settings,
                 model: s.model,
                 driver: s.driver,
                 inference_ms: ms,

@@ -2,17 +2,16 @@
 //! frame order, so memory is bounded by a reorder window, not by the recording's length. Frame
 //! numbers that never arrived become empty (invalid) frames with a gap mark.
 
-use super::mcap_io::{RecordError, ns, wxyz_quat};
+use super::mcap_io::{RecordError, ns, pose_source, wxyz_quat};
 use super::mcap_read::{ReadReport, for_each_message_in, open};
 use super::proto;
 use super::recording::FrameMetrics;
-use super::recording::{GapMark, Metadata, SettingsChange};
+use super::recording::{GapMark, Metadata, PoseSource, SettingsChange};
 use super::topics;
+use crate::body::motion::FramePose;
 use crate::body::motion::MODEL_FPS;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::body::skeleton::NUM_JOINTS;
-pub use crate::poser::driver::FramePose;
-use crate::poser::sampler::{SampleSettings, Sampler};
 use crate::signals::{SampleOrigin, SampleOrigins, SensorFrame};
 use glam::{Quat, Vec3};
 use prost::Message;
@@ -31,7 +30,7 @@ pub struct StreamedFrame {
     pub prediction: Option<FramePose>,
     pub score: Option<FrameMetrics>,
     /// The prediction's settings, on the first frame with a prediction.
-    pub prediction_settings: Option<proto::PoseSettings>,
+    pub prediction_settings: Option<PoseSource>,
     /// How each sample was made, where the file says (live recordings).
     pub origins: Option<SampleOrigins>,
 }
@@ -46,7 +45,7 @@ pub struct StreamSummary {
     /// Where the sampling settings changed while posing, by frame.
     pub settings_changes: Vec<SettingsChange>,
     /// Settings of the first predicted pose.
-    pub prediction_settings: Option<proto::PoseSettings>,
+    pub prediction_settings: Option<PoseSource>,
     pub frames: u64,
     pub has_ground_truth: bool,
     pub has_prediction: bool,
@@ -98,7 +97,7 @@ struct Sequencer<F> {
     missing_gaps: Vec<GapMark>,
     late: usize,
     /// Settings of the first prediction, until they are handed on with its frame.
-    settings: Option<proto::PoseSettings>,
+    settings: Option<PoseSource>,
     settings_sent: bool,
     has_ground_truth: bool,
     has_prediction: bool,
@@ -230,8 +229,8 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                     inference_ms: m.inference_ms,
                 };
                 let gt = topic == topics::GT_POSE;
-                if !gt && self.settings.is_none() {
-                    self.settings = m.settings;
+                if let (false, None, Some(s)) = (gt, &self.settings, &m.settings) {
+                    self.settings = Some(pose_source(s).map_err(bad)?);
                 }
                 if let Some(p) = self.parts(m.frame, false)? {
                     if gt {
@@ -266,7 +265,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                 self.settings_changes.push(SettingsChange {
                     frame: m.frame,
                     sensor_time: m.sensor_time,
-                    settings: sample_settings(&s),
+                    settings: pose_source(&s).map_err(bad)?.settings,
                 });
             }
             _ => {}
@@ -432,24 +431,4 @@ pub fn stream_frames<E: From<RecordError>>(
 /// One pass over a file that only gathers its [`StreamSummary`].
 pub fn scan_frames(path: &Path) -> Result<StreamSummary, RecordError> {
     stream_frames(path, |_| Ok::<_, RecordError>(()))
-}
-
-pub(super) fn sample_settings(s: &proto::PoseSettings) -> SampleSettings {
-    SampleSettings {
-        sampler: if s.sampler == "ddpm" {
-            Sampler::Ddpm
-        } else {
-            Sampler::Ddim
-        },
-        steps: s.steps as usize,
-        lambda: s.lambda,
-        guided_max_step: s.guided_max_step as usize,
-        seed: s.seed,
-        guidance_sigma: s.guidance_sigma,
-        refine_steps: s.refine_steps as usize,
-        orientation_weight: s.orientation_weight,
-        noise_aware: s.noise_aware,
-        hinge_weight: s.hinge_weight,
-        ..SampleSettings::default()
-    }
 }

@@ -6,8 +6,8 @@
 use super::frame_stream::StreamedFrame;
 use super::mcap_io::{RecordError, RecordingWriter, ns, pose_settings};
 use super::proto;
-use super::recording::{GapMark, Recording, SettingsChange};
-use crate::poser::driver::FramePose;
+use super::recording::{GapMark, PoseSource, Recording, SettingsChange};
+use crate::body::motion::FramePose;
 use std::io::{Seek, Write};
 use std::iter::Peekable;
 use std::path::Path;
@@ -18,6 +18,8 @@ pub struct FrameWriter<'a, W: Write + Seek> {
     gaps: Peekable<Iter<'a, GapMark>>,
     changes: Peekable<Iter<'a, SettingsChange>>,
     /// What the predictions were made with (model, driver, sampling).
+    source: PoseSource,
+    /// The same as the file writes it.
     pose: proto::PoseSettings,
 }
 
@@ -26,13 +28,14 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
         w: RecordingWriter<W>,
         gaps: &'a [GapMark],
         changes: &'a [SettingsChange],
-        pose: proto::PoseSettings,
+        source: PoseSource,
     ) -> Self {
         FrameWriter {
             w,
             gaps: gaps.iter().peekable(),
             changes: changes.iter().peekable(),
-            pose,
+            pose: pose_settings(&source.model, source.driver, &source.settings),
+            source,
         }
     }
 
@@ -43,7 +46,7 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
             w.write_gap(g, recv)?;
         }
         while let Some(c) = self.changes.next_if(|c| c.frame <= i) {
-            let s = pose_settings(&self.pose.model, &self.pose.driver, &c.settings);
+            let s = pose_settings(&self.source.model, self.source.driver, &c.settings);
             w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
         }
         w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;
@@ -90,9 +93,10 @@ pub fn write_staged(
 }
 
 fn write_whole(path: &Path, rec: &Recording) -> Result<(), RecordError> {
-    let pose = rec.prediction.as_ref().map_or_else(Default::default, |p| {
-        pose_settings(&p.model, &p.driver, &p.settings)
-    });
+    let pose = rec
+        .prediction
+        .as_ref()
+        .map_or_else(Default::default, |p| p.source());
     let w = RecordingWriter::create(path, &rec.metadata)?;
     let mut w = FrameWriter::new(w, &rec.gaps, &rec.settings_changes, pose);
     for (i, sensor) in rec.frames.iter().enumerate() {

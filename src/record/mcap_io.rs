@@ -7,13 +7,13 @@ use super::foxglove_geometry as geo;
 use super::latched::{Failure, Latched};
 use super::proto;
 use super::recording::FrameMetrics;
-use super::recording::{GapMark, Metadata};
+use super::recording::{GapMark, Metadata, PoseSource};
 use super::topics;
 use crate::body::fk::forward_kinematics;
+use crate::body::motion::FramePose;
 use crate::body::sensors::SensorSites;
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
-use crate::poser::driver::FramePose;
-use crate::poser::sampler::SampleSettings;
+use crate::settings::{DriverKind, SampleSettings, Sampler, SettingValue};
 use crate::signals::{SampleOrigins, SensorFrame};
 use foxglove::Encode;
 use glam::{Quat, Vec3};
@@ -84,6 +84,9 @@ pub struct RecordingWriter<W: Write + Seek> {
     /// The caller's frame number that is this file's frame 0 (a live recording resumed into a
     /// new file continues the session's numbering; the file counts from 0).
     first_frame: u64,
+    /// Whether a predicted pose has carried the settings yet (the first does; changes come as
+    /// their own messages).
+    settings_written: bool,
 }
 
 impl RecordingWriter<BufWriter<std::fs::File>> {
@@ -193,6 +196,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             bones,
             last_frame: None,
             first_frame: 0,
+            settings_written: false,
         })
     }
 
@@ -329,8 +333,8 @@ impl<W: Write + Seek> RecordingWriter<W> {
         Ok(())
     }
 
-    /// A predicted pose with the settings and time that produced it, its skeleton, and the UWB
-    /// pairs coloured by how far the pose's sensor distances are from the measured ones.
+    /// A predicted pose with the time that produced it (and, the file's first, the settings), its
+    /// skeleton, and the UWB pairs coloured by how far the pose's sensor distances are from the measured ones.
     #[allow(clippy::too_many_arguments)]
     pub fn write_prediction(
         &mut self,
@@ -345,7 +349,9 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let p = forward_kinematics(&self.skel, local, root);
         let mut msg = Self::body_pose(self.frame(index), time, local, root, &p);
         msg.contact = pose.contacts.to_vec();
-        msg.settings = Some(settings.clone());
+        if !std::mem::replace(&mut self.settings_written, true) {
+            msg.settings = Some(settings.clone());
+        }
         msg.inference_ms = pose.inference_ms;
         self.put(self.ch.pred_pose, receive_ns, t, &msg.encode_to_vec())?;
         self.put_fox(
@@ -480,21 +486,50 @@ impl<W: Write + Seek> RecordingWriter<W> {
 }
 
 /// The settings a predicted pose carries: which model, driver and sampling produced it.
-pub fn pose_settings(model: &str, driver: &str, s: &SampleSettings) -> proto::PoseSettings {
+pub fn pose_settings(model: &str, driver: DriverKind, s: &SampleSettings) -> proto::PoseSettings {
     proto::PoseSettings {
         model: model.to_owned(),
-        sampler: s.sampler.to_string(),
-        steps: s.steps as u32,
-        lambda: s.lambda,
-        guided_max_step: s.guided_max_step as u32,
-        seed: s.seed,
-        driver: driver.to_owned(),
-        guidance_sigma: s.guidance_sigma,
-        refine_steps: s.refine_steps as u32,
-        orientation_weight: s.orientation_weight,
-        noise_aware: s.noise_aware,
-        hinge_weight: s.hinge_weight,
+        driver: driver.name().to_owned(),
+        settings: serde_json::to_string(s).expect("settings serialise"),
+        ..Default::default()
     }
+}
+
+/// What a file says made its predicted poses; an unknown driver, sampler or setting is an
+/// error naming it.
+pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, String> {
+    let driver = DriverKind::parse(&p.driver).map_err(|e| format!("pose settings: {e}"))?;
+    let settings = match p.settings.as_str() {
+        "" => legacy_settings(p)?,
+        json => serde_json::from_str(json).map_err(|e| format!("pose settings: {e}"))?,
+    };
+    settings
+        .validate()
+        .map_err(|e| format!("pose settings: {e}"))?;
+    Ok(PoseSource {
+        model: p.model.clone(),
+        driver,
+        settings,
+    })
+}
+
+/// The settings as files from before the `settings` field carried them.
+fn legacy_settings(p: &proto::PoseSettings) -> Result<SampleSettings, String> {
+    let sampler = Sampler::parse(&p.sampler)
+        .map_err(|why| format!("pose settings: sampler `{}` {why}", p.sampler))?;
+    Ok(SampleSettings {
+        sampler,
+        steps: p.steps as usize,
+        lambda: p.lambda,
+        guided_max_step: p.guided_max_step as usize,
+        seed: p.seed,
+        guidance_sigma: p.guidance_sigma,
+        refine_steps: p.refine_steps as usize,
+        orientation_weight: p.orientation_weight,
+        noise_aware: p.noise_aware,
+        hinge_weight: p.hinge_weight,
+        ..SampleSettings::default()
+    })
 }
 
 /// `ok`, unless the file under the writer failed ([`Latched`]): then that error.
@@ -502,5 +537,60 @@ fn checked<T>(failure: &Failure, ok: T) -> Result<T, RecordError> {
     match failure.lock().expect("not poisoned").take() {
         Some(e) => Err(io_err(e)),
         None => Ok(ok),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_settings_read_back_as_written_and_name_what_is_wrong() {
+        let settings = SampleSettings {
+            lambda: 7.5,
+            heading_drift: false,
+            ..Default::default()
+        };
+        let written = pose_settings("m", DriverKind::Online, &settings);
+        let read = pose_source(&written).unwrap();
+        assert_eq!(
+            (read.model.as_str(), read.driver),
+            ("m", DriverKind::Online)
+        );
+        assert_eq!(read.settings, settings);
+        let unknown = proto::PoseSettings {
+            settings: r#"{"lambda": 1.0, "warp": 2}"#.into(),
+            ..written.clone()
+        };
+        assert!(pose_source(&unknown).unwrap_err().contains("warp"));
+        let out_of_range = proto::PoseSettings {
+            settings: r#"{"lambda": -1.0}"#.into(),
+            ..written.clone()
+        };
+        assert!(pose_source(&out_of_range).unwrap_err().contains("`lambda`"));
+        let driver = proto::PoseSettings {
+            driver: "batch".into(),
+            ..written
+        };
+        assert!(pose_source(&driver).unwrap_err().contains("`batch`"));
+        // a file from before the settings field: its own fields, and its sampler checked
+        let legacy = proto::PoseSettings {
+            model: "m".into(),
+            driver: "offline".into(),
+            sampler: "ddpm".into(),
+            steps: 50,
+            lambda: 3.0,
+            ..Default::default()
+        };
+        let read = pose_source(&legacy).unwrap().settings;
+        assert_eq!(
+            (read.sampler, read.steps, read.lambda),
+            (Sampler::Ddpm, 50, 3.0)
+        );
+        let legacy = proto::PoseSettings {
+            sampler: "euler".into(),
+            ..legacy
+        };
+        assert!(pose_source(&legacy).unwrap_err().contains("`euler`"));
     }
 }

@@ -2,7 +2,7 @@
 //! per-frame scores and capture metadata.
 
 use crate::body::motion::Motion;
-use crate::poser::sampler::SampleSettings;
+use crate::settings::{DriverKind, SampleSettings};
 use crate::signals::{SampleOrigins, SensorFrame};
 use std::collections::BTreeMap;
 
@@ -15,9 +15,27 @@ pub struct Prediction {
     pub contacts: Vec<[f32; 4]>,
     pub model: String,
     pub settings: SampleSettings,
-    /// "offline" or "online".
-    pub driver: String,
+    pub driver: DriverKind,
     pub inference_ms: Vec<f32>,
+}
+
+impl Prediction {
+    /// What made it.
+    pub fn source(&self) -> PoseSource {
+        PoseSource {
+            model: self.model.clone(),
+            driver: self.driver,
+            settings: self.settings.clone(),
+        }
+    }
+}
+
+/// What made a predicted pose: the model, the driver and the sampling settings.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PoseSource {
+    pub model: String,
+    pub driver: DriverKind,
+    pub settings: SampleSettings,
 }
 
 #[derive(Clone, Debug, PartialEq)]

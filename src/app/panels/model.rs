@@ -3,7 +3,7 @@
 
 use crate::app::state::AppState;
 use crate::eval::SequenceMetrics;
-use crate::poser::sampler::Sampler;
+use crate::settings::Sampler;
 
 #[derive(Default)]
 pub struct ModelPanel;

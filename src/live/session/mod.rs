@@ -12,9 +12,9 @@ use super::recorder::Recorder;
 use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::driver::{PosedFrame, Poser};
 use crate::poser::online::{OnlinePoser, OnlineSettings};
-use crate::poser::sampler::SampleSettings;
 use crate::record::mcap_io::pose_settings;
 use crate::record::recording::{GapMark, Metadata};
+use crate::settings::{DriverKind, SampleSettings};
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -364,7 +364,11 @@ impl<'p> Posing<'p> {
                 Some(p) if opts.calibrate.is_none() => Recorder::create(p, metadata)?,
                 _ => Recorder::default(),
             },
-            settings: pose_settings(&poser.model.info.name, "online", &opts.online.sample),
+            settings: pose_settings(
+                &poser.model.info.name,
+                DriverKind::Online,
+                &opts.online.sample,
+            ),
             settings_changed: None,
             settings_applied: None,
             report: LiveReport::default(),
@@ -396,7 +400,7 @@ impl<'p> Posing<'p> {
 
     /// New sampling settings, for the next frame on.
     fn change_settings(&mut self, s: SampleSettings) {
-        self.settings = pose_settings(&self.settings.model, "online", &s);
+        self.settings = pose_settings(&self.settings.model, DriverKind::Online, &s);
         self.online.set_sample_settings(s.clone());
         self.settings_changed = Some(s);
     }

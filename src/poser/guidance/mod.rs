@@ -30,12 +30,13 @@
 use super::config::{JointRotations, MOTION_DIM};
 use super::features::TRANSLATION;
 use super::kernels::Isa;
-use super::sampler::{Guide, SampleSettings};
+use super::sampler::Guide;
 use super::smoothing::{Padded, gaussian_weights};
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
 use crate::body::skeleton::{HINGES, HingeAxes, NUM_JOINTS, PARENTS, Skeleton};
+use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::noise::UWB_PAIR_SIGMA;
 use crate::signals::normalize::root_relative;
