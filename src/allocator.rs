@@ -10,8 +10,8 @@ pub const KEEP_FREED_MS: i64 = 30_000;
 
 /// A training step frees and allocates again tensors of tens of MB a second or two apart; at
 /// mimalloc's default delay of 1 s their pages went back to the kernel and were faulted in and
-/// zeroed again every step (a fifth of a step, `ultrapose bench`'s training row: 2.2 → 1.9 s).
-/// 30 s keeps them across steps and still returns what an idle app no longer uses.
+/// zeroed again every step (`ultrapose bench`'s training row shows what that costs). 30 s keeps
+/// them across steps and still returns what an idle app no longer uses.
 pub fn keep_freed_pages() {
     // SAFETY: setting an option is allowed at any time; `PURGE_DELAY` is checked by a test.
     unsafe { libmimalloc_sys::mi_option_set(PURGE_DELAY, KEEP_FREED_MS as _) };

@@ -329,8 +329,8 @@ mod tests {
         let s = SampleSettings::default();
         let w = |s: &SampleSettings, sigma| s.for_orientation_noise(sigma).orientation_weight;
         let widths = |s: &SampleSettings, sigma| s.for_orientation_noise(sigma).correction_sigma;
-        // uip's 0.15 rad against the 0.1 rad the term is there to fix: 0.01 / 0.0325 of w_R,
-        // and the refinement's correction smoothed over √3.25 as many frames
+        // uip's per-frame noise σ with the term's σ_T: σ_T² / (σ_T² + σ²) of w_R, and the
+        // refinement's correction smoothed over the square root of its inverse as many frames
         assert!((w(&s, Some(0.15)) - 10.0 * 0.01 / 0.0325).abs() < 1e-4);
         assert!((widths(&s, Some(0.15)) - CORRECTION_SIGMA * 3.25f32.sqrt()).abs() < 1e-4);
         assert!((w(&s, Some(0.001)) - 10.0).abs() < 1e-2);

@@ -161,3 +161,71 @@ fn files_and_functions_stay_short() {
     }
     assert!(over.is_empty(), "too long:\n{}", over.join("\n"));
 }
+
+/// Whether a comment's text outside `code spans` (a format's example is code) reads as a
+/// measurement: two or more decimal figures, and a unit after a figure or a comparison
+/// (`2.58 against 1.69 cm`, `0.65 ms/frame → 0.78`).
+fn holds_measured_figures(comment: &str) -> bool {
+    const UNITS: &[&str] = &["cm", "mm", "ms", "m²", "m", "°", "km/s", "s", "%"];
+    let prose = comment.split('`').step_by(2).collect::<Vec<_>>().join(" ");
+    let chars: Vec<char> = prose.chars().collect();
+    let (mut decimals, mut with_unit) = (0, false);
+    let mut i = 0;
+    while i < chars.len() {
+        let starts = chars[i].is_ascii_digit()
+            && (i == 0 || !(chars[i - 1].is_alphanumeric() || chars[i - 1] == '.'));
+        if !starts {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
+            i += 1;
+        }
+        let number: String = chars[start..i].iter().collect();
+        decimals += usize::from(number.trim_end_matches('.').contains('.'));
+        let rest: String = chars[i..].iter().collect();
+        with_unit |= UNITS.iter().any(|u| {
+            rest.trim_start()
+                .strip_prefix(u)
+                .is_some_and(|after| !after.starts_with(|c: char| c.is_ascii_alphabetic()))
+        });
+    }
+    decimals >= 2 && (with_unit || prose.contains('→') || prose.contains("against"))
+}
+
+#[test]
+fn comments_say_why_not_what_a_run_measured() {
+    // measurements go stale with the next training run: they live in the docs a command
+    // regenerates (docs/results.md, docs/method.md), and a comment links the section
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    rust_files(&root.join("src"), &mut files);
+    rust_files(&root.join("tests"), &mut files);
+    let mut found = Vec::new();
+    for file in &files {
+        let text = std::fs::read_to_string(file).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            let Some((_, comment)) = line.split_once("//") else {
+                continue;
+            };
+            if holds_measured_figures(comment) {
+                let rel = file.strip_prefix(root).unwrap().display();
+                found.push(format!("{rel}:{}: {}", n + 1, line.trim()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "comments holding measured figures (move them to the docs):\n{}",
+        found.join("\n")
+    );
+    assert!(holds_measured_figures(" skip: 2.58 against 1.69 cm here"));
+    assert!(holds_measured_figures(
+        " 0.0014 / 0.0040 / 0.011 m² (p10 / median / p90)"
+    ));
+    assert!(!holds_measured_figures(
+        " `lk 0.04 m/s² 0.3°` per sensor, σ 2 frames"
+    ));
+    assert!(!holds_measured_figures(" 0.7 rad about (1,2,3)/√14"));
+}

@@ -105,11 +105,9 @@ fn replay_and_check(lookahead: usize) {
         (report.posed + report.behind) as usize + gap_frames.len(),
         rec.frames.len()
     );
-    // accuracy: within 40 % and half a centimetre of the online driver on the clean clip
-    // (about a tenth of the IMU packets are lost and their samples filled in, which the sensor
-    // skip passes straight into the measured bones: 2.58 against 1.69 cm here, 1.82 against
-    // 1.15 with the lookahead; the local-rotation model, the default before: 2.98 against 2.23
-    // and 2.31 against 1.72)
+    // accuracy: within 40 % and half a centimetre of the online driver on the clean clip (about
+    // a tenth of the IMU packets are lost and their samples filled in, which the sensor skip
+    // passes straight into the measured bones, so the live poses are the worse)
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
     let n = rec.frames.len().min(gt.len());

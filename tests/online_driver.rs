@@ -74,10 +74,8 @@ fn online_root_translation_stays_coherent_on_a_long_clip() {
         "online root step {step_on:.3} m exceeds ground truth's {step_gt:.3} m + 5 cm"
     );
     // the online driver samples the offline driver's windows frame by frame, so its root
-    // follows the same trajectory (0.65 m against 0.72 m here with the skip model and the feet
-    // holding the root; without the feet 1.42 against 1.14 m, which this bound rejects; the
-    // local-rotation model 1.00 against 1.00 m, 1.96 against 1.99 with the feet); the defect
-    // this guards against drifted 37 m in 20 s
+    // follows the same trajectory, within a tenth and 10 cm; the defect this guards against
+    // (windows that each started their root afresh) drifted tens of metres in 20 s
     assert!(
         te_on <= 1.1 * te_off + 0.1,
         "online translation error {te_on:.2} m against offline {te_off:.2} m"

@@ -67,8 +67,7 @@ pub fn evaluate_clips(
         indicatif::ProgressBar::hidden()
     };
     // one clip per core, each on one thread: a batch-1 window gains nothing from a second
-    // thread (the pool's hand-offs cost more than they share: 0.78 against 0.65 ms/frame), and
-    // the clips are independent
+    // thread (the pool's hand-offs cost more than they share), and the clips are independent
     let score = |i: usize| -> anyhow::Result<(SequenceMetrics, f64, usize)> {
         let (name, motion) = &pass.clips[i];
         let rec = Recording::synthesized(

@@ -75,15 +75,14 @@ struct Limb {
     hinge: Vec3,
 }
 
-/// The fit cost (m²) at which [`limb_trust`] halves. On every fourth validation clip (`cargo run
-/// --release --example body_fit [-- --uip]`) the better reflection's cost is 0.0014 / 0.0040 /
-/// 0.011 m² (p10 / median / p90) with clean sensors and 0.041 / 0.19 / 0.64 under `uip`, whose
-/// limbs are 28–40° off.
+/// The fit cost (m²) at which [`limb_trust`] halves: between what clean sensors' layouts cost
+/// and what noisy ones do, whose limbs are far off (`cargo run --release --example body_fit [--
+/// --uip]` prints both spreads; docs/method.md, "The limbs from the layout").
 pub const LIMB_TRUST_COST: f32 = 0.02;
 
 /// How much of the limbs a layout fitted at `cost` (m²) gives ([`BodyFit::limbs`]):
-/// `1 / (1 + (cost / c)²)`, c = [`LIMB_TRUST_COST`]: 0.96 at clean sensors' median cost, 0.01
-/// at `uip`'s.
+/// `1 / (1 + (cost / c)²)`, c = [`LIMB_TRUST_COST`]: nearly all at clean sensors' costs, little
+/// at noisy ones'.
 pub fn limb_trust(cost: f32) -> f32 {
     1.0 / (1.0 + (cost / LIMB_TRUST_COST).powi(2))
 }

@@ -12,8 +12,9 @@ use crate::body::skeleton::{CONTACT_JOINTS, NUM_JOINTS, Skeleton, sole_height};
 use glam::{Quat, Vec3};
 
 /// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
-/// foot: on all 202 validation clips 0.95 left the least drift (0.9: TE@2m 0.396 against 0.383 m
-/// for the skip model; the value as a weight drifted more than no correction, docs/method.md).
+/// foot: a foot held only where the network is sure leaves the root least drift; a lower
+/// threshold, or the value as a weight, holds feet that slide (docs/method.md, "The root from
+/// the feet").
 pub const CONTACT_THRESHOLD: f32 = 0.95;
 
 /// Weight of each stage of the two-stage exponential smoother of the offset (lag 18 frames).

@@ -47,17 +47,17 @@ mod lanes;
 /// Where a measured distance exceeds the pose's by more than this share of its pair's σ, the
 /// excess counts less than squared ([`OUTLIER_SCALE`]). UWB errors lengthen ranges (the `uip`
 /// noise is positive-only, NLOS and body shadowing add path, real DWM1001 ranges read 4–10 cm
-/// long), so a range longer than the pose is weak evidence and a shorter one strong: a tenth of σ
-/// (0.45–1.35 cm) against a whole σ took the validation split from 3.63 to 3.46 cm clean (at
-/// λ 20), from 7.31 to 5.89 under `uip` and from 15.76 to 14.08 under `nlos` (docs/method.md).
+/// long), so a range longer than the pose is weak evidence and a shorter one strong: a band of
+/// a tenth of σ posed better than a whole σ clean and under every noise model (docs/method.md,
+/// "The noise-aware distance term").
 pub const OUTLIER_BAND: f32 = 0.1;
 
 /// Past the band an outlier's pull fades: the loss grows as h (h + 2c u / (c + u)) for an excess
 /// u, its slope 2h at the band (Huber's) and a quarter of it at u = c, with c this many of its
 /// pair's σ; the loss is bounded. Body shadowing adds 5-30 cm to a pair for as long as the
-/// torso is in the way, and a pull that does not fade (Huber's) bent the pose toward it: all
-/// 202 validation clips under `nlos` went 13.03 cm guided against 9.53 alone; with c = 2σ
-/// 7.46, at 2.02 → 2.10 cm clean and 5.56 → 5.60 under `uip` (docs/method.md).
+/// torso is in the way, and a pull that does not fade (Huber's) bent the pose toward it, worse
+/// than no guidance under `nlos`; fading past 2σ costs clean and `uip` ranges little
+/// (docs/method.md, "Body shadowing, and a pull that fades").
 pub const OUTLIER_SCALE: f32 = 2.0;
 
 /// Every pair's distance trusted whole.
@@ -412,7 +412,7 @@ impl Guidance {
             "one x̂₀ row per frame"
         );
         // on the calling thread: a second thread's hand-offs cost more than a window's frames
-        // (0.10-0.12 ms against 0.05 on one, 170 frames)
+        // take on one (docs/method.md, "The guidance in SIMD lanes")
         let frame_gradients = |raw: &mut [f32]| {
             self.frames(Isa::best(), x0, raw, None);
             raw.iter_mut().for_each(|v| *v = -*v);
