@@ -248,6 +248,10 @@ sample_settings! {
     /// Heading-drift correction: each knee and wrist sensor's heading drift, seen by its hinge
     /// against the posed limb, taken off its orientation from a session's 30th second on.
     heading_drift: bool = true;
+    /// Orientation filter (the online driver): each sensor's orientation filtered at constant
+    /// angular velocity for the per-frame noise read off the stream, so noisy orientations do
+    /// not shake the pose; clean ones pass almost untouched.
+    orientation_filter: bool = true;
 }
 
 /// σ (frames) of the smoothing of the refinement's total correction. Fitting each frame's

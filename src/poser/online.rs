@@ -16,6 +16,11 @@
 //! exponential smoothers ([`Smoother`]) whose lag grows by 1/√trust for noisy orientations, as the
 //! offline refinement's smoothing widens; and where a new window's first row lands off the
 //! trajectory before it, the root blends over from one to the other instead of stepping.
+//!
+//! Noisy orientations are filtered before the network sees them
+//! ([`crate::signals::orientation_filter`]): the offline driver's smoothing over both sides takes
+//! their frame-to-frame noise out of its poses, and a causal smoother of the poses alone would
+//! have to lag far behind to do as much.
 
 use super::config::MOTION_DIM;
 use super::contact_root::ContactRoot;
@@ -34,6 +39,7 @@ use crate::layout::{LayoutPair, LayoutTracker};
 use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::estimate::OrientationNoise;
+use crate::signals::orientation_filter::{OrientationFilter, TURN_CHANGE};
 use candle_core::{Device, Result, Tensor};
 use glam::Vec3;
 use std::cell::RefCell;
@@ -149,6 +155,8 @@ pub struct OnlinePoser<'a> {
     weights: Vec<f32>,
     /// The orientations' per-frame noise over the last seconds (the noise-aware guidance).
     orientation_noise: OrientationNoise,
+    /// The orientations filtered for their noise.
+    orientation_filter: OrientationFilter,
     /// With a lookahead k: the last 2k + 1 rows before smoothing, with their layouts.
     recent: VecDeque<([f32; MOTION_DIM], Option<LayoutPair>, [Vec3; NUM_SENSORS])>,
     /// The root's steps from the feet in contact, over the emitted poses.
@@ -170,6 +178,7 @@ impl<'a> OnlinePoser<'a> {
             poses: Smoother::new(settings.smoothing, 0..TRANSLATION),
             last_distances: None,
             orientation_noise: OrientationNoise::default(),
+            orientation_filter: Default::default(),
             count: 0,
             correction: Smoother::new(CORRECTION_SMOOTHING, 0..MOTION_DIM),
             root_offset: [0.0; 3],
@@ -343,13 +352,17 @@ impl<'a> OnlinePoser<'a> {
     }
 
     /// A new frame as the driver reads it: sanitized, its headings corrected, its orientation
-    /// noise counted.
+    /// noise counted and filtered.
     fn take(&mut self, frame: &SensorFrame) -> SensorFrame {
         let (mut f, _) = frame.sanitized();
         if self.settings.sample.heading_drift {
             f = self.heading.correct(&f);
         }
         self.orientation_noise.push(&f);
+        if self.settings.sample.orientation_filter {
+            let sigma = self.orientation_noise.sigma();
+            self.orientation_filter.apply(&mut f, sigma, TURN_CHANGE);
+        }
         f
     }
 

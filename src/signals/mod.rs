@@ -6,6 +6,7 @@ pub mod estimate;
 pub mod frame;
 pub mod noise;
 pub mod normalize;
+pub mod orientation_filter;
 pub mod real_noise;
 pub mod synth;
 

@@ -83,6 +83,10 @@ impl ModelPanel {
         );
         ui.checkbox(&mut s.noise_aware, "noise-aware distances")
             .on_hover_text("each pair weighed by its expected noise (σ of the UIP table), held samples not counted again, a measured distance far longer than the pose taken as an outlier; the orientation term weighed down by the orientations' per-frame noise, read off the signals");
+        ui.checkbox(&mut s.heading_drift, "heading-drift correction")
+            .on_hover_text("each knee and wrist sensor's heading drift, seen by its hinge against the posed limb, taken off from a session's 30th second on");
+        ui.checkbox(&mut s.orientation_filter, "filter noisy orientations")
+            .on_hover_text("online: each sensor's orientation filtered at constant angular velocity for the noise read off the stream, so noisy orientations do not shake the pose");
         ui.add(egui::DragValue::new(&mut s.seed).prefix("seed "));
         let changed = *s != before;
         ui.horizontal(|ui| {
