@@ -6,9 +6,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use ultrapose::body::{SensorSites, Skeleton, forward_kinematics};
 use ultrapose::layout::{canonicalize, mds};
-use ultrapose::poser::config::{COND_DIM, MOTION_DIM};
-use ultrapose::poser::guidance::{Guidance, WHOLE_TRUST};
+use ultrapose::poser::model::config::{COND_DIM, MOTION_DIM};
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
+use ultrapose::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
 use ultrapose::record::Recording;
 use ultrapose::signals::NoiseModel;
 

@@ -331,9 +331,9 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
     use ultrapose::live::calibration::CalibrationPose;
     use ultrapose::live::replay::{Impairments, replay};
     use ultrapose::live::session::{LiveOptions, run};
-    use ultrapose::poser::driver::Poser;
+    use ultrapose::poser::drive::offline::Poser;
+    use ultrapose::poser::drive::online::OnlineSettings;
     use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
-    use ultrapose::poser::online::OnlineSettings;
     let rec = tpose_start();
 
     // the command line's calibration (`live --calibrate t-pose`) on the same replay

@@ -93,6 +93,57 @@ fn no_module_imports_one_above_it() {
     );
 }
 
+/// The poser's rooms and their levels: sampling runs the model, the drivers and training run both.
+const POSER_ROOMS: &[(&str, usize)] = &[("model", 0), ("sampling", 1), ("drive", 2), ("train", 2)];
+
+#[test]
+fn no_poser_room_imports_one_above_it() {
+    let poser = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/poser");
+    let room_level = |room: &str| {
+        POSER_ROOMS
+            .iter()
+            .find(|(r, _)| *r == room)
+            .map(|(_, l)| *l)
+    };
+    let mut files = Vec::new();
+    rust_files(&poser, &mut files);
+    let mut upward = Vec::new();
+    for file in &files {
+        let rel = file.strip_prefix(&poser).unwrap();
+        let room = rel
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_string_lossy();
+        if room == "mod.rs" {
+            continue;
+        }
+        let own =
+            room_level(&room).unwrap_or_else(|| panic!("poser/{}: not a room", rel.display()));
+        let text = std::fs::read_to_string(file).unwrap();
+        for (i, _) in text.match_indices("crate::poser::") {
+            let used: String = text[i + 14..]
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
+            if let Some(l) = room_level(&used).filter(|&l| l > own) {
+                upward.push(format!(
+                    "poser/{} ({room}) uses poser::{used}",
+                    rel.display()
+                ));
+            }
+        }
+    }
+    upward.sort();
+    upward.dedup();
+    assert!(
+        upward.is_empty(),
+        "poser rooms reaching up:\n{}",
+        upward.join("\n")
+    );
+}
+
 /// Files of `src/` may have up to this many lines.
 const MAX_FILE_LINES: usize = 600;
 /// Functions may have up to this many lines.

@@ -5,7 +5,7 @@ use glam::{Quat, Vec3};
 use std::path::Path;
 use ultrapose::live::fuser::{Fuser, FuserConfig, SLOT_NS};
 use ultrapose::live::protocol::{ImuSample, Packet, Payload};
-use ultrapose::poser::driver::{Hooks, Poser};
+use ultrapose::poser::drive::offline::{Hooks, Poser};
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
 use ultrapose::record::read_recording;
 use ultrapose::settings::SampleSettings;

@@ -5,8 +5,8 @@
 mod common;
 
 use std::process::Command;
-use ultrapose::poser::PoserConfig;
 use ultrapose::poser::model::LoadedModel;
+use ultrapose::poser::model::config::PoserConfig;
 use ultrapose::record::Recording;
 use ultrapose::record::write_recording;
 use ultrapose::settings::SampleSettings;

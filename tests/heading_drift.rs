@@ -7,8 +7,8 @@ use std::path::Path;
 use ultrapose::body::{SensorSites, Skeleton};
 use ultrapose::eval::{evaluate_sequence, predict};
 use ultrapose::motion_io::{ImportOptions, import};
-use ultrapose::poser::driver::Poser;
-use ultrapose::poser::frame_driver::Driver;
+use ultrapose::poser::drive::frame_driver::Driver;
+use ultrapose::poser::drive::offline::Poser;
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
 use ultrapose::record::Recording;
 

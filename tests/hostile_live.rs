@@ -11,9 +11,9 @@ use ultrapose::live::replay::{Impairments, Replayer};
 use ultrapose::live::session::{
     AdmissionSettings, LiveOptions, LiveReport, SessionEvent, run_with,
 };
-use ultrapose::poser::driver::Poser;
+use ultrapose::poser::drive::offline::Poser;
+use ultrapose::poser::drive::online::OnlineSettings;
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
-use ultrapose::poser::online::OnlineSettings;
 use ultrapose::record::{Recording, read_recording};
 
 fn clip(frames: usize) -> Recording {

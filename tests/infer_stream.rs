@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 use std::process::Command;
-use ultrapose::poser::driver::Poser;
+use ultrapose::poser::drive::offline::Poser;
 use ultrapose::poser::model::LoadedModel;
 use ultrapose::record::recording::GapMark;
 use ultrapose::record::write_recording;
@@ -66,7 +66,7 @@ fn infer_in_place_matches_posing_in_memory_and_keeps_the_rest() {
         &poser,
         &rec.frames,
         &settings,
-        ultrapose::poser::frame_driver::Driver::Offline,
+        ultrapose::poser::drive::frame_driver::Driver::Offline,
     )
     .unwrap();
     assert_eq!(pred.motion.len(), whole.motion.len());

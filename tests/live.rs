@@ -7,9 +7,9 @@ use ultrapose::body::{SensorSites, Skeleton};
 use ultrapose::eval::per_frame;
 use ultrapose::live::replay::{Impairments, replay};
 use ultrapose::live::session::{LiveOptions, run};
-use ultrapose::poser::driver::Poser;
+use ultrapose::poser::drive::offline::Poser;
+use ultrapose::poser::drive::online::{OnlinePoser, OnlineSettings};
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
-use ultrapose::poser::online::{OnlinePoser, OnlineSettings};
 use ultrapose::record::read_recording;
 
 #[test]

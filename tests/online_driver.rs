@@ -5,10 +5,10 @@
 use std::path::Path;
 use ultrapose::body::Motion;
 use ultrapose::eval::predict;
-use ultrapose::poser::driver::Poser;
-use ultrapose::poser::frame_driver::Driver;
+use ultrapose::poser::drive::frame_driver::Driver;
+use ultrapose::poser::drive::offline::Poser;
+use ultrapose::poser::drive::online::OnlineSettings;
 use ultrapose::poser::model::{DEFAULT_MODEL, LoadedModel};
-use ultrapose::poser::online::OnlineSettings;
 use ultrapose::record::{Recording, read_recording};
 use ultrapose::signals::NoiseModel;
 
@@ -101,7 +101,7 @@ fn demo_frames(n: usize) -> (Poser, Vec<ultrapose::signals::SensorFrame>) {
 
 #[test]
 fn a_lookahead_delays_every_pose_by_its_frames_and_the_end_flushes_them() {
-    use ultrapose::poser::online::OnlinePoser;
+    use ultrapose::poser::drive::online::OnlinePoser;
     let (poser, frames) = demo_frames(40);
     let settings = OnlineSettings {
         lookahead: 5,
@@ -122,7 +122,7 @@ fn a_lookahead_delays_every_pose_by_its_frames_and_the_end_flushes_them() {
 
 #[test]
 fn new_sampling_settings_apply_from_the_next_frame_even_with_other_steps() {
-    use ultrapose::poser::online::OnlinePoser;
+    use ultrapose::poser::drive::online::OnlinePoser;
     let (poser, frames) = demo_frames(60);
     let policy = OnlineSettings::for_model(&poser.model.info.sampling);
     let mut online = OnlinePoser::new(&poser, policy.clone()).unwrap();

@@ -4,10 +4,10 @@
 
 use std::path::Path;
 use ultrapose::eval::predict;
-use ultrapose::poser::driver::Poser;
-use ultrapose::poser::frame_driver::Driver;
+use ultrapose::poser::drive::frame_driver::Driver;
+use ultrapose::poser::drive::offline::Poser;
 use ultrapose::poser::model::LoadedModel;
-use ultrapose::poser::{Objective, PoserConfig};
+use ultrapose::poser::model::config::{Objective, PoserConfig};
 use ultrapose::record::read_recording;
 use ultrapose::settings::{SampleSettings, Sampler};
 

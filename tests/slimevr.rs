@@ -11,7 +11,7 @@ use ultrapose::body::{SensorSites, Skeleton};
 use ultrapose::eval::per_frame;
 use ultrapose::live::session::{LiveOptions, run};
 use ultrapose::live::slimevr::replay::{Outage, SlimeReplayer};
-use ultrapose::poser::driver::Poser;
+use ultrapose::poser::drive::offline::Poser;
 use ultrapose::poser::model::LoadedModel;
 use ultrapose::record::read_recording;
 

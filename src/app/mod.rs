@@ -177,7 +177,8 @@ impl UltraposeApp {
     /// Starts a live session posing with the model panel's settings under the online policy;
     /// the panel then shows and changes what the live poser uses.
     fn start_live(&mut self, ctx: &egui::Context, setup: live::LiveSetup) -> anyhow::Result<()> {
-        let online = crate::poser::online::OnlineSettings::for_model(&self.state.model.settings);
+        let online =
+            crate::poser::drive::online::OnlineSettings::for_model(&self.state.model.settings);
         let c = ctx.clone();
         let addr = setup.listen;
         let client = live::LiveClient::start(

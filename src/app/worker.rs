@@ -5,7 +5,7 @@ use crate::body::motion::Motion;
 use crate::body::sensors::SensorSites;
 use crate::body::skeleton::Skeleton;
 use crate::eval::{FrameMetrics, SequenceMetrics, evaluate_sequence, per_frame};
-use crate::poser::driver::{Hooks, PoseError, PosedSequence, Poser};
+use crate::poser::drive::offline::{Hooks, PoseError, PosedSequence, Poser};
 use crate::poser::model::LoadedModel;
 use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;

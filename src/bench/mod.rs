@@ -3,11 +3,11 @@
 
 use crate::body::{SensorSites, Skeleton, forward_kinematics};
 use crate::layout::{canonicalize, mds};
-use crate::poser::config::MOTION_DIM;
-use crate::poser::driver::{Hooks, Poser};
-use crate::poser::guidance::{Guidance, WHOLE_TRUST};
+use crate::poser::drive::offline::{Hooks, Poser};
+use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
 use crate::poser::model::LoadedModel;
-use crate::poser::online::{OnlinePoser, OnlineSettings};
+use crate::poser::model::config::MOTION_DIM;
+use crate::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
 use crate::record::Recording;
 use crate::settings::{SampleSettings, Sampler};
 use candle_core::{DType, Device, Tensor};
@@ -257,11 +257,16 @@ fn kernels(
     let dev = Device::Cpu;
     let w = cfg.window.min(n);
     let x = Tensor::randn(0f32, 1.0, (w, 1, MOTION_DIM), &dev)?;
-    let cond = Tensor::randn(0f32, 1.0, (w, 1, crate::poser::config::COND_DIM), &dev)?;
+    let cond = Tensor::randn(
+        0f32,
+        1.0,
+        (w, 1, crate::poser::model::config::COND_DIM),
+        &dev,
+    )?;
     let hist = Tensor::zeros((cfg.history, 1, MOTION_DIM), DType::F32, &dev)?;
     let steps = Tensor::new(&[10u32], &dev)?;
-    let isa = crate::poser::kernels::Isa::best();
-    let kernel = match crate::poser::kernels::Recurrent::half_on(isa) {
+    let isa = crate::poser::model::kernels::Isa::best();
+    let kernel = match crate::poser::model::kernels::Recurrent::half_on(isa) {
         true => format!("{}, W_hh in f16", isa.name()),
         false => isa.name().to_owned(),
     };
@@ -287,9 +292,23 @@ fn kernels(
             ),
         );
     }
-    let layout = Tensor::randn(0f32, 1.0, (w, 1, crate::poser::networks::LAYOUT_DIM), &dev)?;
-    let x_imu = Tensor::randn(0f32, 1.0, (w, 1, crate::poser::config::IMU_DIM), &dev)?;
-    let betas = Tensor::zeros((w, 1, crate::poser::networks::BETA_DIM), DType::F32, &dev)?;
+    let layout = Tensor::randn(
+        0f32,
+        1.0,
+        (w, 1, crate::poser::model::networks::LAYOUT_DIM),
+        &dev,
+    )?;
+    let x_imu = Tensor::randn(
+        0f32,
+        1.0,
+        (w, 1, crate::poser::model::config::IMU_DIM),
+        &dev,
+    )?;
+    let betas = Tensor::zeros(
+        (w, 1, crate::poser::model::networks::BETA_DIM),
+        DType::F32,
+        &dev,
+    )?;
     let t = time(20, || {
         model.net.condition(&x_imu, &layout, &betas, false).unwrap()
     });
@@ -422,7 +441,7 @@ fn online_driver(
 
 /// One training step at the default batch on windows of the recording's motion.
 fn training_step(
-    cfg: &crate::poser::PoserConfig,
+    cfg: &crate::poser::model::config::PoserConfig,
     gt: &crate::body::Motion,
     push: &mut Push,
 ) -> anyhow::Result<()> {
@@ -432,7 +451,7 @@ fn training_step(
     let train_model = LoadedModel::init("bench", cfg.clone(), Default::default())?;
     let src = WindowSource::new(std::slice::from_ref(&gt), None, &train_model, &ts)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-    let sched = crate::poser::schedule::Schedule::sqrt(cfg.diffusion_steps);
+    let sched = crate::poser::sampling::schedule::Schedule::sqrt(cfg.diffusion_steps);
     let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
     let batch = src.batch(ts.batch, &mut rng, true);
     let mut step = || -> anyhow::Result<()> {

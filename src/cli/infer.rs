@@ -3,7 +3,7 @@
 use super::export::{ExportArgs, RerunViewer, export};
 use super::{SamplingArgs, load_poser};
 use crate::motion_io::{self, ImportOptions};
-use crate::poser::frame_driver::Driver;
+use crate::poser::drive::frame_driver::Driver;
 use anyhow::Context;
 use std::path::PathBuf;
 
@@ -26,7 +26,7 @@ impl DriverArgs {
     fn load(
         &self,
     ) -> anyhow::Result<(
-        crate::poser::driver::Poser,
+        crate::poser::drive::offline::Poser,
         crate::settings::SampleSettings,
         Driver,
     )> {

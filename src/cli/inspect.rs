@@ -205,7 +205,11 @@ fn plausibility_row(
     use crate::eval::plausibility::{PlausibilityRow, plausibility};
     let ground_truth = rec.ground_truth.as_ref().map(|gt| {
         let poses: Vec<_> = (0..gt.len()).map(|f| gt.pose(skel, f)).collect();
-        plausibility(gt, &crate::poser::features::contact_labels(&poses), skel)
+        plausibility(
+            gt,
+            &crate::poser::model::features::contact_labels(&poses),
+            skel,
+        )
     });
     PlausibilityRow {
         name: name.into(),

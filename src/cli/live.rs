@@ -22,7 +22,7 @@ pub(super) struct LiveArgs {
     pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
     /// Weight of each new pose in each of the online smoother's two stages (1 = none; its lag is
     /// 2(1 − w)/w frames).
-    #[arg(long, default_value_t = crate::poser::online::ONLINE_SMOOTHING)]
+    #[arg(long, default_value_t = crate::poser::drive::online::ONLINE_SMOOTHING)]
     pub(super) smoothing: f32,
     /// Frames each pose waits for the frames after it (each adds 1/60 s of latency and smooths
     /// the pose over both sides instead).
@@ -160,7 +160,7 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         duration_s: args.duration,
         idle_timeout_s: args.idle_timeout,
-        online: crate::poser::online::OnlineSettings {
+        online: crate::poser::drive::online::OnlineSettings {
             sample: settings.clone(),
             smoothing: args.smoothing,
             lookahead: args.lookahead,

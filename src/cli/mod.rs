@@ -306,13 +306,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 pub fn load_poser(
     args: &SamplingArgs,
     online: bool,
-) -> anyhow::Result<(crate::poser::driver::Poser, crate::settings::SampleSettings)> {
+) -> anyhow::Result<(
+    crate::poser::drive::offline::Poser,
+    crate::settings::SampleSettings,
+)> {
     let model = crate::poser::model::LoadedModel::load(&args.model)?;
     let base = if online {
-        crate::poser::online::OnlineSettings::for_model(&model.info.sampling).sample
+        crate::poser::drive::online::OnlineSettings::for_model(&model.info.sampling).sample
     } else {
         model.info.sampling.clone()
     };
     let settings = args.settings(&base)?;
-    Ok((crate::poser::driver::Poser::new(model), settings))
+    Ok((crate::poser::drive::offline::Poser::new(model), settings))
 }

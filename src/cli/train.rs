@@ -41,15 +41,15 @@ pub(super) struct TrainArgs {
     /// that model's denoiser carried into the ablation (its Rotation Estimator dropped), so an
     /// IMU-only model starts from what the full one learned of the IMUs.
     #[arg(long, value_enum)]
-    pub(super) ablation: Option<crate::poser::Ablation>,
+    pub(super) ablation: Option<crate::poser::model::config::Ablation>,
     /// `regression`: the same network trained as a deterministic regressor (x_t always zero),
     /// the baseline that says whether the diffusion objective or the budget limits the model.
     #[arg(long, value_enum, default_value = "diffusion")]
-    pub(super) objective: crate::poser::Objective,
+    pub(super) objective: crate::poser::model::config::Objective,
     /// The frame of the joint rotations the network predicts: local (SMPL's, the reference's)
     /// or root-relative (TransPose's: a sensor's bone is its measured orientation).
     #[arg(long, value_enum, default_value = "local")]
-    pub(super) joint_rotations: crate::poser::JointRotations,
+    pub(super) joint_rotations: crate::poser::model::config::JointRotations,
     /// With root-relative rotations: the sensors' bones are predicted as corrections to their
     /// measured orientations (a skip connection around the denoiser).
     #[arg(long)]
@@ -114,7 +114,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             _ => LoadedModel::load(dir)?,
         },
         None => {
-            let mut cfg = crate::poser::PoserConfig::preset(&args.config)
+            let mut cfg = crate::poser::model::config::PoserConfig::preset(&args.config)
                 .with_context(|| {
                     format!(
                         "unknown --config '{}' (expected compact, paper or tiny)",
@@ -154,7 +154,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         "training {} ({} preset, {} parameters) on {} clips ({:.1} min) for {} epochs",
         model.info.name,
         model.info.config.preset,
-        crate::poser::networks::parameter_count(&model.info.config)?,
+        crate::poser::model::networks::parameter_count(&model.info.config)?,
         corpus.info.clips.len(),
         corpus.minutes(),
         settings.epochs

@@ -4,8 +4,8 @@
 //! end, so `out` may name the input and a failed run leaves no half-written recording.
 
 use super::frame_score;
-use crate::poser::driver::{PosedFrame, Poser};
-use crate::poser::frame_driver::{Driver, FrameDriver};
+use crate::poser::drive::frame_driver::{Driver, FrameDriver};
+use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::record::frame_stream::StreamedFrame;
 use crate::record::recording::PoseSource;
 use crate::record::{FrameWriter, RecordingWriter, scan_frames, stream_frames};

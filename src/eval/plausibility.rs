@@ -166,7 +166,7 @@ pub fn plausibility(motion: &Motion, contacts: &[[f32; 4]], skel: &Skeleton) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::poser::features::contact_labels;
+    use crate::poser::model::features::contact_labels;
 
     fn clip() -> Motion {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/demo.mcap");

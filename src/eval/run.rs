@@ -3,8 +3,8 @@
 
 use super::{EvalReport, SequenceMetrics, evaluate_sequence};
 use crate::body::{Motion, SensorSites, Skeleton};
-use crate::poser::driver::Poser;
-use crate::poser::frame_driver::{Driver, FrameDriver};
+use crate::poser::drive::frame_driver::{Driver, FrameDriver};
+use crate::poser::drive::offline::Poser;
 use crate::record::{Prediction, Recording};
 use crate::settings::SampleSettings;
 use crate::signals::{NoiseModel, SensorFrame};
@@ -167,7 +167,7 @@ pub fn score_checkpoint(
         clips,
         noise: &crate::signals::NoiseModel::clean(),
         noise_seed: 0,
-        driver: crate::poser::frame_driver::Driver::Offline,
+        driver: crate::poser::drive::frame_driver::Driver::Offline,
         progress: false,
     };
     let score = |s: &SampleSettings| evaluate_clips(&poser, s, &pass, serde_json::Value::Null);

@@ -2,7 +2,7 @@
 //! the measured runs alone (so `ultrapose results --from-json` writes the same bytes again).
 
 use super::{Results, Run, is_network_alone};
-use crate::poser::JointRotations;
+use crate::poser::model::config::JointRotations;
 use std::fmt::Write;
 
 fn row(s: &mut String, label: &str, r: &Run) {

@@ -5,9 +5,9 @@
 
 use crate::body::Motion;
 use crate::eval::{EvalPass, EvalReport, evaluate_clips};
-use crate::poser::driver::Poser;
+use crate::poser::drive::offline::Poser;
+use crate::poser::model::config::{Ablation, Objective};
 use crate::poser::model::{LoadedModel, ModelInfo};
-use crate::poser::{Ablation, Objective};
 use crate::settings::{SampleSettings, Sampler};
 use crate::signals::NoiseModel;
 use serde::{Deserialize, Serialize};
@@ -166,7 +166,7 @@ impl Evaluator {
             clips: &clips,
             noise: &model,
             noise_seed: 0,
-            driver: crate::poser::frame_driver::Driver::pick(online, 0),
+            driver: crate::poser::drive::frame_driver::Driver::pick(online, 0),
             progress: false,
         };
         let mut report = evaluate_clips(poser, sample, &pass, serde_json::to_value(sample)?)?;
@@ -262,7 +262,8 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
             false,
         )?);
     }
-    let online = crate::poser::online::OnlineSettings::for_model(&poser.model.info.sampling).sample;
+    let online =
+        crate::poser::drive::online::OnlineSettings::for_model(&poser.model.info.sampling).sample;
     out.samplers.push(ev.run(
         &poser,
         &format!("online, {}", sampler_label(&online)),

@@ -7,10 +7,10 @@ use crate::body::sensors::{ROOT_SENSOR, SensorSites};
 use crate::body::skeleton::Skeleton;
 use crate::layout::LayoutTracker;
 use crate::motion_io::resample::resample;
-use crate::poser::config::{IMU_DIM, MOTION_DIM, PoserConfig};
-use crate::poser::features::{self, SITES_DIM, encode_frame};
 use crate::poser::model::LoadedModel;
-use crate::poser::networks::LAYOUT_DIM;
+use crate::poser::model::config::{IMU_DIM, MOTION_DIM, PoserConfig};
+use crate::poser::model::features::{self, SITES_DIM, encode_frame};
+use crate::poser::model::networks::LAYOUT_DIM;
 use crate::signals::noise::{NoiseKind, NoiseModel, REAL};
 use crate::signals::{SensorFrame, synthesize};
 use glam::{Quat, Vec3};
@@ -413,8 +413,8 @@ mod tests {
     #[test]
     fn a_missing_sensor_leaves_its_imu_and_its_pairs_out_of_the_condition() {
         use crate::body::sensors::{NUM_SENSORS, PAIRS};
-        use crate::poser::features::{ORIENTATION_OFFSET, UWB_OFFSET};
-        let cfg = crate::poser::PoserConfig::tiny();
+        use crate::poser::model::features::{ORIENTATION_OFFSET, UWB_OFFSET};
+        let cfg = crate::poser::model::config::PoserConfig::tiny();
         let model = LoadedModel::init("t", cfg.clone(), Default::default()).unwrap();
         let n = cfg.history + cfg.window + 2 * ACC_MARGIN + 5;
         let rots = (0..n)

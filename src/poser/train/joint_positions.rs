@@ -5,9 +5,9 @@
 //! turns both alike.
 
 use crate::body::skeleton::{NUM_JOINTS, PARENTS, Skeleton};
-use crate::poser::config::JointRotations;
-use crate::poser::features::TRANSLATION;
-use crate::poser::rotations::rot6d_to_matrix;
+use crate::poser::model::config::JointRotations;
+use crate::poser::model::features::TRANSLATION;
+use crate::poser::model::rotations::rot6d_to_matrix;
 use candle_core::{D, Device, Result, Tensor};
 
 /// Joint positions (…, 24, 3) in metres of the motion rows `x` (…, 151) whose rotations are in
@@ -82,8 +82,8 @@ fn make_skeleton_tensors(dev: &Device) -> Result<(Tensor, Tensor, Tensor)> {
 mod tests {
     use super::*;
     use crate::body::forward_kinematics;
-    use crate::poser::config::MOTION_DIM;
-    use crate::poser::features::encode_frame;
+    use crate::poser::model::config::MOTION_DIM;
+    use crate::poser::model::features::encode_frame;
     use glam::{Quat, Vec3};
 
     #[test]

@@ -2,11 +2,11 @@
 //! joint-position loss, and the validation loss.
 
 use crate::body::sensors::NUM_SENSORS;
-use crate::poser::config::{IMU_DIM, MOTION_DIM};
-use crate::poser::features::{CONTACT, TRANSLATION};
 use crate::poser::model::LoadedModel;
-use crate::poser::networks::{BETA_DIM, LAYOUT_DIM};
-use crate::poser::schedule::Schedule;
+use crate::poser::model::config::{IMU_DIM, MOTION_DIM};
+use crate::poser::model::features::{CONTACT, TRANSLATION};
+use crate::poser::model::networks::{BETA_DIM, LAYOUT_DIM};
+use crate::poser::sampling::schedule::Schedule;
 use candle_core::{D, DType, Device, Result, Tensor};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -229,8 +229,8 @@ pub fn validation_loss(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::poser::config::{Objective, PoserConfig};
-    use crate::poser::features::SITES_DIM;
+    use crate::poser::model::config::{Objective, PoserConfig};
+    use crate::poser::model::features::SITES_DIM;
     use rand::Rng;
 
     /// A batch of random numbers in the shapes of `cfg`'s windows.
@@ -288,7 +288,7 @@ mod tests {
 
     #[test]
     fn the_layout_loss_teaches_the_rotation_estimator_where_the_sensors_are() -> Result<()> {
-        use crate::poser::config::Ablation;
+        use crate::poser::model::config::Ablation;
         use crate::poser::train::Adam;
         let mut rng = StdRng::seed_from_u64(5);
         let cfg = PoserConfig::tiny();

@@ -21,7 +21,7 @@ pub use loss::{
 pub use optim::Adam;
 
 use super::model::{LoadedModel, TrainingRecord};
-use super::schedule::Schedule;
+use crate::poser::sampling::schedule::Schedule;
 use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 

@@ -72,7 +72,7 @@ impl Adam {
             var.set(&(w - (mhat / denom)? * self.lr)?.detach())?;
         }
         // the inference kernels' packed copies of these weights are stale now
-        crate::poser::kernels::weights_changed();
+        crate::poser::model::kernels::weights_changed();
         Ok(norm)
     }
 

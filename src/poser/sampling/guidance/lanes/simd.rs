@@ -117,7 +117,7 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     #[derive(Clone, Copy)]
-    pub(in crate::poser::guidance::lanes) struct Avx2(__m256);
+    pub(in crate::poser::sampling::guidance::lanes) struct Avx2(__m256);
 
     // SAFETY (every method): reached only inside `frames_avx2`, compiled for and run on AVX2.
     impl Simd for Avx2 {

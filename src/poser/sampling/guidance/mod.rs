@@ -27,15 +27,15 @@
 //! calls it a few hundred times per window. The tests check it against candle autograd of the
 //! same loss written with tensor ops, and against finite differences.
 
-use super::config::{JointRotations, MOTION_DIM};
-use super::features::TRANSLATION;
-use super::kernels::Isa;
 use super::sampler::Guide;
 use super::smoothing::{Padded, gaussian_weights};
 use crate::body::sensors::{
     NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS, SensorSites,
 };
 use crate::body::skeleton::{HINGES, HingeAxes, NUM_JOINTS, PARENTS, Skeleton};
+use crate::poser::model::config::{JointRotations, MOTION_DIM};
+use crate::poser::model::features::TRANSLATION;
+use crate::poser::model::kernels::Isa;
 use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::noise::UWB_PAIR_SIGMA;

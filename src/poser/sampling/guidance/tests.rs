@@ -3,8 +3,8 @@
 use super::*;
 use crate::body::Motion;
 use crate::body::rotation::axis_angle_to_quat;
-use crate::poser::features::{decode_frame, encode_frame};
-use crate::poser::rotations::rot6d_to_matrix;
+use crate::poser::model::features::{decode_frame, encode_frame};
+use crate::poser::model::rotations::rot6d_to_matrix;
 use crate::signals::synthesize;
 use candle_core::{D, Device, IndexOp, Result, Tensor, Var};
 use glam::Quat;
@@ -373,7 +373,7 @@ fn the_gradient_is_smoothed_over_time_as_the_smoothing_helper_does() {
     let (raw, _) = setup(12, 12, &unsmoothed(10.0));
     let x = perturbed(&x0, 0.1, 4);
     let mut want = gradient(&raw, &x);
-    super::super::smoothing::smooth_channels(&mut want, MOTION_DIM, 0..MOTION_DIM, 3.0);
+    crate::poser::sampling::smoothing::smooth_channels(&mut want, MOTION_DIM, 0..MOTION_DIM, 3.0);
     for (a, b) in gradient(&smooth, &x).iter().zip(&want) {
         assert!((a - b).abs() < 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
     }

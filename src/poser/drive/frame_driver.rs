@@ -1,7 +1,7 @@
 //! Either driver behind one interface, frames in and posed frames out, for the commands that
 //! pose recordings (`infer`, `eval`, `bench`) whichever driver the user picks.
 
-use super::driver::{PosedFrame, Poser, SequencePoser};
+use super::offline::{PosedFrame, Poser, SequencePoser};
 use super::online::{OnlinePoser, OnlineSettings};
 use crate::settings::{DriverKind, SampleSettings};
 use crate::signals::SensorFrame;

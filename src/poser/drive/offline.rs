@@ -8,20 +8,20 @@
 //! The model was trained that way (see `train`), so continuity across windows comes from the
 //! network and not only from stitching.
 
-use super::config::{IMU_DIM, MOTION_DIM, PoserConfig};
 use super::contact_root::ContactRoot;
-use super::features::{self, CONTACT, TRANSLATION, decode_frame};
-use super::guidance::{Guidance, WHOLE_TRUST};
 use super::heading_drift::HeadingDrift;
-use super::model::LoadedModel;
-use super::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
-use super::range_trust::{RESAMPLE_BELOW, window_trust};
-use super::sampler::{Guide, X0Model, sample};
-use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::body::motion::{FramePose, MODEL_FPS, Motion};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, SensorSites};
 use crate::body::skeleton::{NUM_JOINTS, Skeleton};
 use crate::layout::{LayoutPair, LayoutTracker};
+use crate::poser::model::LoadedModel;
+use crate::poser::model::config::{IMU_DIM, MOTION_DIM, PoserConfig};
+use crate::poser::model::features::{self, CONTACT, TRANSLATION, decode_frame};
+use crate::poser::model::networks::{BETA_DIM, LAYOUT_DIM, PoserNet, WindowPrefix};
+use crate::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
+use crate::poser::sampling::range_trust::{RESAMPLE_BELOW, window_trust};
+use crate::poser::sampling::sampler::{Guide, X0Model, sample};
+use crate::poser::sampling::smoothing::{SMOOTHING_SIGMA, gaussian_weights, reflect};
 use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::estimate::OrientationNoise;

@@ -96,7 +96,7 @@ fn smooth_rows(
     cols: std::ops::Range<usize>,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if crate::poser::kernels::Isa::best() != crate::poser::kernels::Isa::Portable {
+    if crate::poser::model::kernels::Isa::best() != crate::poser::model::kernels::Isa::Portable {
         // SAFETY: a path other than the portable one means the CPU has AVX2 and FMA.
         return unsafe { smooth_rows_avx2(weights, padded, dst, width, cols) };
     }
@@ -267,8 +267,8 @@ mod tests {
                 smooth_rows_lanes(&w, &padded.data, &mut portable, width, cols.clone());
                 assert_eq!(portable, plain, "portable: {cols:?}");
                 #[cfg(target_arch = "x86_64")]
-                if crate::poser::kernels::Isa::available()
-                    .contains(&crate::poser::kernels::Isa::Avx2)
+                if crate::poser::model::kernels::Isa::available()
+                    .contains(&crate::poser::model::kernels::Isa::Avx2)
                 {
                     let mut avx2 = src.clone();
                     // SAFETY: the CPU has AVX2 and FMA (checked above)

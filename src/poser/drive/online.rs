@@ -3,7 +3,7 @@
 //! It runs the offline driver's windows causally. Both networks are causal LSTMs, so a window's
 //! row for frame i depends only on the frames up to i; the driver keeps, for every diffusion
 //! step of the sampler, the denoiser's LSTM state after the window's frames so far
-//! ([`super::stream`]), and samples each new frame as one more row of the current window:
+//! ([`crate::poser::model::stream`]), and samples each new frame as one more row of the current window:
 //! the reverse chain runs over that row alone, each step advancing its own state by one token,
 //! then the guidance refines it. A window starts every `window` frames (the model's 170) after
 //! the last 30 rows as history, as offline; within a window the translation is one coherent
@@ -22,20 +22,20 @@
 //! their frame-to-frame noise out of its poses, and a causal smoother of the poses alone would
 //! have to lag far behind to do as much.
 
-use super::config::MOTION_DIM;
 use super::contact_root::ContactRoot;
-use super::driver::{PosedFrame, Poser, inputs};
-use super::features::{CONTACT, TRANSLATION};
-use super::guidance::{Guidance, WHOLE_TRUST};
 use super::heading_drift::HeadingDrift;
-use super::range_trust::RangeTrust;
-use super::sampler::{Guide, X0Model, refine, sample, schedule};
-use super::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
-use super::stream::{FrameCondition, FrameNet, LstmState};
+use super::offline::{PosedFrame, Poser, inputs};
 use crate::body::motion::FramePose;
 use crate::body::sensors::site_distances;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::layout::{LayoutPair, LayoutTracker};
+use crate::poser::model::config::MOTION_DIM;
+use crate::poser::model::features::{CONTACT, TRANSLATION};
+use crate::poser::model::stream::{FrameCondition, FrameNet, LstmState};
+use crate::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
+use crate::poser::sampling::range_trust::RangeTrust;
+use crate::poser::sampling::sampler::{Guide, X0Model, refine, sample, schedule};
+use crate::poser::sampling::smoothing::{SMOOTHING_SIGMA, gaussian_weights};
 use crate::settings::SampleSettings;
 use crate::signals::SensorFrame;
 use crate::signals::estimate::OrientationNoise;

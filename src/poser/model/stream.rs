@@ -309,7 +309,7 @@ const _: () = assert!(IMU_DIM + LAYOUT_DIM + BETA_DIM == COND_DIM);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::poser::config::PoserConfig;
+    use crate::poser::model::config::PoserConfig;
     use candle_core::{D, DType, Device};
     use candle_nn::VarBuilder;
 
@@ -375,7 +375,7 @@ mod tests {
         frame_by_frame_denoising_matches_the_window_pass_of(net(Ablation::Full)?)?;
         // with the sensor skip, both paths add the same measured rows
         frame_by_frame_denoising_matches_the_window_pass_of(net_of(PoserConfig {
-            joint_rotations: crate::poser::JointRotations::RootRelative,
+            joint_rotations: crate::poser::model::config::JointRotations::RootRelative,
             sensor_skip: true,
             ..PoserConfig::tiny()
         })?)

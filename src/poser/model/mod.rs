@@ -1,9 +1,20 @@
-//! Model directories: `assets/models/<name>/model.safetensors` (weights by name) and
-//! `config.json` (sizes, sampling defaults, and how the model was trained).
+//! The model: the paper's networks in candle (`networks`: the Rotation Estimator and the LSTM
+//! denoiser; `lstm`, and the batch-1 `kernels` they run on), the same networks one frame at a time
+//! (`stream`), the motion and condition vectors they read and write (`features`, `rotations`),
+//! their sizes (`config`), and model directories: `assets/models/<name>/model.safetensors`
+//! (weights by name) and `config.json` (sizes, sampling defaults, and how the model was trained).
 
-use super::config::{COND_DIM, COND_DIM_BEFORE_LIMBS, PoserConfig};
-use super::features::LIMB_OFFSET;
-use super::networks::PoserNet;
+pub mod config;
+pub mod features;
+pub mod kernels;
+pub mod lstm;
+pub mod networks;
+pub mod rotations;
+pub mod stream;
+
+use self::config::{COND_DIM, COND_DIM_BEFORE_LIMBS, PoserConfig};
+use self::features::LIMB_OFFSET;
+use self::networks::PoserNet;
 use crate::settings::SampleSettings;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -96,7 +107,7 @@ impl LoadedModel {
     /// Loads the model in `dir` as the ablation `ablation` of its configuration: the weights
     /// the ablation has (the denoiser's) from the file, the rest dropped. The start of an
     /// ablation trained on from a full model.
-    pub fn load_as(dir: &Path, ablation: super::Ablation) -> anyhow::Result<Self> {
+    pub fn load_as(dir: &Path, ablation: config::Ablation) -> anyhow::Result<Self> {
         Self::load_with(dir, |c| *c = c.clone().with_ablation(ablation))
     }
 

@@ -15,7 +15,7 @@ fn the_inference_linear_matches_candle_and_follows_weight_updates() -> Result<()
     for var in vm.all_vars() {
         var.set(&(var.as_tensor() * 2.0)?)?;
     }
-    crate::poser::kernels::weights_changed();
+    crate::poser::model::kernels::weights_changed();
     assert!(close(&lin.apply(&x, false)?, &lin.forward(&x)?)? < 1e-5);
     Ok(())
 }
@@ -24,7 +24,7 @@ fn the_inference_linear_matches_candle_and_follows_weight_updates() -> Result<()
 fn paper_preset_has_the_reference_parameter_count() {
     // the reference's, plus the input columns of x_imu's fitted limb rows (24) in the
     // condition embedding (512) and the Rotation Estimator's first layer (512)
-    let limbs = COND_DIM - super::super::config::COND_DIM_BEFORE_LIMBS;
+    let limbs = COND_DIM - crate::poser::model::config::COND_DIM_BEFORE_LIMBS;
     let paper = parameter_count(&PoserConfig::paper()).unwrap();
     assert_eq!(paper, 11_436_207 + limbs * (512 + 512));
     let imu_only = PoserConfig::paper().with_ablation(Ablation::ImuOnly);

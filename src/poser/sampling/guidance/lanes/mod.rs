@@ -8,8 +8,8 @@
 use super::{Guidance, NORM_FLOOR};
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, ROOT_SENSOR, SENSOR_JOINTS};
 use crate::body::skeleton::{NUM_JOINTS, PARENTS};
-use crate::poser::config::MOTION_DIM;
-use crate::poser::kernels::Isa;
+use crate::poser::model::config::MOTION_DIM;
+use crate::poser::model::kernels::Isa;
 use glam::{Mat3, Vec3};
 use simd::{Lanes, Simd};
 

@@ -6,7 +6,7 @@
 //! into, nor copied, which for the compact denoiser is 52 MB a layer each way.
 
 use super::{contiguous, with_data};
-use crate::poser::kernels::{Isa, Packed, project_add, sigmoid, tanh};
+use crate::poser::model::kernels::{Isa, Packed, project_add, sigmoid, tanh};
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
