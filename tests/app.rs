@@ -434,23 +434,25 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         .find(|c| c.settings.lambda == 0.0)
         .expect("the change event");
     assert_eq!(change.frame, seen);
-    let mut lambdas = Vec::new();
+    // the first pose carries the settings it started with; the change is its own event
+    let mut carried = Vec::new();
     ultrapose::record::mcap_read::for_each_message(
         &out,
         |topic, _, _, data| {
             if topic == "/pred/pose" {
                 let p = ultrapose::record::proto::BodyPose::decode(data).unwrap();
-                lambdas.push((p.frame, p.settings.unwrap().lambda));
+                carried.extend(p.settings.map(|s| (p.frame, s)));
             }
             Ok(())
         },
         |_| {},
     )
     .unwrap();
-    assert!(lambdas.iter().any(|&(f, _)| f < seen));
-    for (f, l) in lambdas {
-        assert_eq!(l, if f < seen { lambda0 } else { 0.0 }, "frame {f}");
-    }
+    assert_eq!(carried.len(), 1, "settings on the first pose only");
+    let first = ultrapose::record::mcap_io::pose_source(&carried[0].1).unwrap();
+    assert!(carried[0].0 < seen);
+    assert_eq!(first.settings.lambda, lambda0);
+    assert_eq!(back.prediction.as_ref().unwrap().settings.lambda, lambda0);
     let sites = ultrapose::body::SensorSites::from_offsets(ultrapose::body::Skeleton::smpl_male());
     let violation = |range: std::ops::Range<usize>| {
         let pred = back.prediction.as_ref().unwrap();
@@ -836,4 +838,63 @@ fn a_slimevr_session_in_the_app_lists_its_trackers_with_their_sites() {
         h.get_by_label("02:55:50:00:00:02/0");
         sender.join().unwrap();
     });
+}
+
+/// The Hips' rotation (x, y, z, w) in each VMC bundle received within `wait`.
+fn vmc_hips(rx: &std::net::UdpSocket, wait: Duration) -> Vec<[f32; 4]> {
+    rx.set_read_timeout(Some(wait)).unwrap();
+    let mut got = Vec::new();
+    let mut buf = [0u8; 65536];
+    while let Ok(n) = rx.recv(&mut buf) {
+        let (_, packet) = rosc::decoder::decode_udp(&buf[..n]).unwrap();
+        let rosc::OscPacket::Bundle(bundle) = packet else {
+            panic!("a VMC frame is one bundle");
+        };
+        let hips = bundle.content.iter().find_map(|p| match p {
+            rosc::OscPacket::Message(m)
+                if m.addr == "/VMC/Ext/Bone/Pos"
+                    && m.args.first() == Some(&rosc::OscType::String("Hips".into())) =>
+            {
+                Some(std::array::from_fn(|i| {
+                    m.args[4 + i].clone().float().unwrap()
+                }))
+            }
+            _ => None,
+        });
+        got.push(hips.expect("the bundle has the hips"));
+    }
+    got
+}
+
+/// "Stream to VMC…": the frames the timeline shows reach a VMC receiver as they come up, once
+/// each, as the prediction's pose of that frame; stopping stops them.
+#[test]
+fn the_poses_shown_stream_to_vmc() {
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut h = harness(AppOptions {
+        vmc: Some(rx.local_addr().unwrap()),
+        ..options()
+    });
+    wait_for_files(&mut h);
+    let _ = vmc_hips(&rx, Duration::from_millis(300));
+    let before = h.state().vmc.sent().unwrap();
+    for f in [10, 11, 11, 12] {
+        h.state_mut().state.timeline.seek(f, 10_000);
+        h.run_steps(2);
+    }
+    let got = vmc_hips(&rx, Duration::from_millis(500));
+    assert_eq!(got.len(), 3, "frames 10, 11 and 12 once each");
+    let run = h.state().state.current.as_ref().unwrap();
+    for (q, f) in got.iter().zip([10, 11, 12]) {
+        let want = ultrapose::live::vmc::unity_rotation(run.motion.local_rot[f][0].normalize());
+        let got = glam::Quat::from_array(*q);
+        assert!(got.angle_between(want) < 1e-4, "frame {f}");
+    }
+    assert_eq!(h.state().vmc.sent(), Some(before + 3));
+    h.get_by_label_contains("Stop VMC").click();
+    h.run_steps(2);
+    h.state_mut().state.timeline.seek(20, 10_000);
+    h.run_steps(2);
+    assert!(vmc_hips(&rx, Duration::from_millis(300)).is_empty());
+    h.get_by_label("Stream to VMC…");
 }

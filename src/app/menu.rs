@@ -47,6 +47,7 @@ impl UltraposeApp {
                 {
                     self.files.show(Purpose::ExportVideo, "viewport.mp4");
                 }
+                self.vmc.menu_button(ui, has);
                 ui.toggle_value(&mut self.show_layout, "Spatial layout");
                 if let Some((client, _)) = &self.live {
                     if ui.button("Stop live").clicked() {

@@ -15,6 +15,7 @@ pub mod scene;
 pub mod state;
 pub mod video;
 mod viewport;
+mod vmc_out;
 pub mod worker;
 
 use crate::body::sensors::SensorSites;
@@ -52,6 +53,8 @@ pub struct AppOptions {
     pub live_slimevr: bool,
     /// It streams its poses to a VMC receiver there.
     pub live_vmc: Option<std::net::SocketAddr>,
+    /// Stream the poses shown to this VMC receiver from the start ("Stream to VMC…").
+    pub vmc: Option<std::net::SocketAddr>,
     /// An SMPL model file (`.npz`) for drawing the skinned body.
     pub smpl_model: Option<PathBuf>,
     /// The UWB pair whose distances the timeline plots from the start.
@@ -93,6 +96,8 @@ pub struct UltraposeApp {
     settings_before_live: Option<crate::settings::SampleSettings>,
     /// The "start live" dialog: listen address and recording path being edited.
     live_dialog: Option<live::LiveDialog>,
+    /// The poses shown, streamed to avatar software.
+    pub vmc: vmc_out::VmcOut,
     /// Triangles the viewport drew in the last frame.
     pub drawn_triangles: usize,
     /// Set until the recording given at start has opened; then the start frame is sought and,
@@ -139,11 +144,17 @@ impl UltraposeApp {
             live: None,
             settings_before_live: None,
             live_dialog: None,
+            vmc: Default::default(),
             drawn_triangles: 0,
             startup_open: false,
             options,
         };
         app.state.error = error;
+        if let Some(to) = app.options.vmc
+            && let Err(e) = app.vmc.start(to)
+        {
+            app.state.error = Some(format!("VMC: {e}"));
+        }
         if let Some(p) = app.options.smpl_model.clone() {
             app.open_smpl_model(&p);
         }
@@ -512,6 +523,7 @@ impl eframe::App for UltraposeApp {
             self.request_screenshot(&ctx, path, crop);
         }
         self.live_dialog(&ctx);
+        self.vmc_out(&ctx);
         if self.live.is_some() {
             ctx.request_repaint();
         }

@@ -33,6 +33,10 @@ pub(super) struct ViewArgs {
     /// Stream that live session's poses to a VMC receiver at HOST:PORT.
     #[arg(long, requires = "live")]
     pub(super) live_vmc: Option<std::net::SocketAddr>,
+    /// Stream the poses shown (the recording's prediction, as it plays) to a VMC receiver at
+    /// HOST:PORT (VSeeFace, VMagicMirror, Unity, Unreal, Blender; docs/trackers.md).
+    #[arg(long)]
+    pub(super) vmc: Option<std::net::SocketAddr>,
     /// SMPL model file (.npz, converted once from the official .pkl) to draw the skinned body.
     #[arg(long)]
     pub(super) smpl_model: Option<PathBuf>,
@@ -101,6 +105,7 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         live_record: args.live_record,
         live_slimevr: args.live_slimevr,
         live_vmc: args.live_vmc,
+        vmc: args.vmc,
         pair: args.pair,
         both_runs: args.both_runs,
         joint_heatmap: args.joint_heatmap,
