@@ -57,6 +57,30 @@ impl std::fmt::Display for DriverKind {
     }
 }
 
+/// A closed set of values named by words: a command's choices, a file's words. The library's
+/// enums name their values here (no command-line crate in the core types); the command line
+/// builds its choices, with their help, from [`Named::NAMES`].
+pub trait Named: Sized + Copy + PartialEq + 'static {
+    /// Each value with its word and a line of help.
+    const NAMES: &'static [(Self, &'static str, &'static str)];
+
+    /// The value's word.
+    fn word(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(v, _, _)| *v == self)
+            .map_or("", |(_, w, _)| w)
+    }
+
+    /// The value a word names.
+    fn from_word(word: &str) -> Option<Self> {
+        Self::NAMES
+            .iter()
+            .find(|(_, w, _)| *w == word)
+            .map(|(v, _, _)| *v)
+    }
+}
+
 /// A setting given a value it cannot take, or a name no setting has.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SettingError {

@@ -127,7 +127,7 @@ fn no_poser_room_imports_one_above_it() {
                 .chars()
                 .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
                 .collect();
-            if let Some(l) = room_level(&used).filter(|&l| l > own) {
+            if room_level(&used).is_some_and(|l| l > own) {
                 upward.push(format!(
                     "poser/{} ({room}) uses poser::{used}",
                     rel.display()

@@ -49,7 +49,7 @@ pub(super) struct ImportSensorsArgs {
     #[arg(long, value_parser = crate::record::sensor_files::parse_map_entry)]
     pub(super) map: Vec<(String, Option<usize>)>,
     /// Calibrate on a still pose at the start (sensor-to-bone alignment and heading reset).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::named::<crate::live::calibration::CalibrationPose>())]
     pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
     /// The still span to calibrate on, seconds from the start: FROM..TO.
     #[arg(long, default_value = "0..1", value_parser = parse_span)]

@@ -18,7 +18,7 @@ pub(super) struct LiveArgs {
     #[arg(long, default_value_t = 2.0)]
     pub(super) idle_timeout: f64,
     /// Calibrate on the first second of still data in this pose.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::named::<crate::live::calibration::CalibrationPose>())]
     pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
     /// Weight of each new pose in each of the online smoother's two stages (1 = none; its lag is
     /// 2(1 − w)/w frames).

@@ -9,7 +9,7 @@ mod live;
 mod train;
 mod view;
 
-use crate::settings::{SETTINGS, SampleSettings, SettingError};
+use crate::settings::{Named, SETTINGS, SampleSettings, SettingError};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,20 +42,20 @@ enum Command {
     /// distances are synthesized from the ground-truth body.
     ImportDataset {
         file: PathBuf,
-        #[arg(long, value_enum)]
+        #[arg(long, value_parser = named::<crate::record::research::ResearchFormat>())]
         format: crate::record::research::ResearchFormat,
         /// Stored index of each of lw, rw, lk, rk, head, root (default: the format's).
         /// `-o` names the recording, or for `processed-pt` the folder for its takes.
         #[arg(long, value_parser = crate::record::research::parse_order)]
         sensor_order: Option<[usize; 6]>,
         /// Unit of the stored accelerations.
-        #[arg(long, value_enum, default_value_t)]
+        #[arg(long, value_parser = named::<crate::record::research::AccUnit>(), default_value = "metres-per-second2")]
         acc_unit: crate::record::research::AccUnit,
         /// Import a whole split as the reference splits the dataset: FILE is then the dataset's
         /// folder (DIP_IMU/, TotalCapture_Real_60FPS/, UIP-DB's subjects, or the folder of a
         /// processed split: `<split>.pt`, or GIP-DB's `<split>/person{1,2}/<split>.pt`) and `-o`
         /// the folder for its takes.
-        #[arg(long, value_enum)]
+        #[arg(long, value_parser = named::<crate::record::research_splits::Split>())]
         split: Option<crate::record::research_splits::Split>,
         #[arg(short, long)]
         out: PathBuf,
@@ -212,6 +212,18 @@ impl SamplingArgs {
         }
         Ok(s)
     }
+}
+
+/// The command line's parser of a library enum's words ([`Named`]), its choices and their help
+/// listed as clap lists a value enum's.
+pub fn named<T: Named + Clone + Send + Sync>() -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(
+        T::NAMES
+            .iter()
+            .map(|(_, w, h)| PossibleValue::new(*w).help(*h)),
+    )
+    .try_map(|word: String| T::from_word(&word).ok_or("not one of the choices"))
 }
 
 /// The demo recording the app opens by default.

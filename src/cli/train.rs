@@ -40,15 +40,15 @@ pub(super) struct TrainArgs {
     /// Rotation Estimator, or without UWB at all (imu-only). With --resume from another model:
     /// that model's denoiser carried into the ablation (its Rotation Estimator dropped), so an
     /// IMU-only model starts from what the full one learned of the IMUs.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::named::<crate::poser::model::config::Ablation>())]
     pub(super) ablation: Option<crate::poser::model::config::Ablation>,
     /// `regression`: the same network trained as a deterministic regressor (x_t always zero),
     /// the baseline that says whether the diffusion objective or the budget limits the model.
-    #[arg(long, value_enum, default_value = "diffusion")]
+    #[arg(long, value_parser = super::named::<crate::poser::model::config::Objective>(), default_value = "diffusion")]
     pub(super) objective: crate::poser::model::config::Objective,
     /// The frame of the joint rotations the network predicts: local (SMPL's, the reference's)
     /// or root-relative (TransPose's: a sensor's bone is its measured orientation).
-    #[arg(long, value_enum, default_value = "local")]
+    #[arg(long, value_parser = super::named::<crate::poser::model::config::JointRotations>(), default_value = "local")]
     pub(super) joint_rotations: crate::poser::model::config::JointRotations,
     /// With root-relative rotations: the sensors' bones are predicted as corrections to their
     /// measured orientations (a skip connection around the denoiser).

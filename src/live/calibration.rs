@@ -9,7 +9,7 @@ use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum CalibrationPose {
     /// Arms out to the sides, palms down: SMPL's rest pose.
     TPose,
@@ -38,6 +38,17 @@ pub struct Calibration {
 
 fn all_present() -> [bool; NUM_SENSORS] {
     [true; NUM_SENSORS]
+}
+
+impl crate::settings::Named for CalibrationPose {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            CalibrationPose::TPose,
+            "t-pose",
+            "arms out to the sides, palms down",
+        ),
+        (CalibrationPose::NPose, "n-pose", "arms down along the body"),
+    ];
 }
 
 /// Standard deviation above which a sensor was not still enough to calibrate on, m/s².

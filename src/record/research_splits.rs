@@ -5,11 +5,19 @@
 use super::research::ResearchFormat;
 use std::path::{Path, PathBuf};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Split {
     Train,
     Validation,
     Test,
+}
+
+impl crate::settings::Named for Split {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (Split::Train, "train", "the reference's training files"),
+        (Split::Validation, "validation", "its validation files"),
+        (Split::Test, "test", "its test files"),
+    ];
 }
 
 impl Split {

@@ -1,5 +1,6 @@
 //! Sizes and settings of the poser networks, read from and written to a model's `config.json`.
 
+use crate::settings::Named;
 use serde::{Deserialize, Serialize};
 
 /// Per-frame widths of the model's vectors (see `features`).
@@ -69,7 +70,7 @@ fn yes() -> bool {
 }
 
 /// The model variants of the paper's ablations.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Ablation {
     #[default]
     Full,
@@ -79,7 +80,7 @@ pub enum Ablation {
 }
 
 /// What the denoiser is trained to do.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Objective {
     /// Predict x̂₀ from a noisy x_t at a diffusion step (the paper's model).
@@ -91,7 +92,7 @@ pub enum Objective {
 }
 
 /// What x₀'s rows 1–23 hold (row 0 is the root's global orientation either way).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum JointRotations {
     /// Each joint's rotation relative to its parent.
@@ -100,6 +101,53 @@ pub enum JointRotations {
     /// Each joint's rotation in the root's frame, W₀⁻¹W_j. A sensor's bone is then the
     /// measured root-relative orientation itself, not a product with its unmeasured parents'.
     RootRelative,
+}
+
+impl Named for Ablation {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (Ablation::Full, "full", "the whole model"),
+        (
+            Ablation::NoSpl,
+            "no-spl",
+            "the distances reach the network, the layouts do not",
+        ),
+        (
+            Ablation::NoRotationEstimator,
+            "no-rotation-estimator",
+            "the canonical layouts enter unoriented",
+        ),
+        (Ablation::ImuOnly, "imu-only", "no UWB at all"),
+    ];
+}
+
+impl Named for Objective {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            Objective::Diffusion,
+            "diffusion",
+            "the paper's model: x̂₀ from a noisy x_t",
+        ),
+        (
+            Objective::Regression,
+            "regression",
+            "the same network as a deterministic regressor",
+        ),
+    ];
+}
+
+impl Named for JointRotations {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            JointRotations::Local,
+            "local",
+            "each joint relative to its parent (SMPL's)",
+        ),
+        (
+            JointRotations::RootRelative,
+            "root-relative",
+            "each joint in the root's frame (TransPose's)",
+        ),
+    ];
 }
 
 impl PoserConfig {

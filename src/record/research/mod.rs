@@ -17,7 +17,7 @@ use crate::motion_io::{ImportError, read_bytes};
 use std::path::Path;
 
 /// Which dataset a file comes from: the keys it holds and the sensors it stores.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ResearchFormat {
     /// DIP-IMU `s_XX/*.pkl`: `imu_acc` (F,17,3), `imu_ori` (F,17,3,3), `gt` (F,72).
     DipImu,
@@ -30,6 +30,38 @@ pub enum ResearchFormat {
     /// `person{1,2}/<split>.pt`, DIP and TotalCapture `test.pt`): a dict of per-take lists `acc`
     /// (F,6,3), `ori` (F,6,3,3), `pose` (F,24,3), `tran` (F,3), `vuwb` (F,6,6), in our order.
     ProcessedPt,
+}
+
+impl crate::settings::Named for ResearchFormat {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (ResearchFormat::DipImu, "dip-imu", "DIP-IMU s_XX/*.pkl"),
+        (
+            ResearchFormat::TotalCapture,
+            "total-capture",
+            "TotalCapture in the DIP layout",
+        ),
+        (
+            ResearchFormat::UipDb,
+            "uip-db",
+            "a UIP-DB take, with its measured UWB",
+        ),
+        (
+            ResearchFormat::ProcessedPt,
+            "processed-pt",
+            "a processed split saved with torch.save (UIP-DB, GIP-DB, DIP, TotalCapture)",
+        ),
+    ];
+}
+
+impl crate::settings::Named for AccUnit {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            AccUnit::MetresPerSecond2,
+            "metres-per-second2",
+            "m/s² (the datasets' own unit)",
+        ),
+        (AccUnit::G, "g", "units of g = 9.81 m/s²"),
+    ];
 }
 
 /// Where a format keeps what we read.
@@ -113,7 +145,7 @@ impl ResearchFormat {
     }
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum AccUnit {
     /// m/s² (the datasets' own unit)
     #[default]
