@@ -11,7 +11,6 @@ pub mod assets;
 pub mod bench;
 pub mod body;
 pub mod bounded;
-pub mod cli;
 pub mod eval;
 pub mod fuzz_targets;
 pub mod layout;

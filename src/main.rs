@@ -1,5 +1,7 @@
 // Large tensors are allocated and freed every training step; mimalloc keeps those pages instead
 // of returning them to the kernel and faulting them in again (for how long: `allocator`).
+mod cli;
+
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -17,5 +19,5 @@ fn main() -> std::process::ExitCode {
     unsafe {
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
-    ultrapose::cli::main()
+    cli::main()
 }

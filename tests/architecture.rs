@@ -23,6 +23,7 @@ const LEVELS: &[(&str, usize)] = &[
     ("app", 8),
     ("bench", 9),
     ("results", 10),
+    // the binary's own modules (declared in main.rs, using the library by its name)
     ("cli", 11),
     ("fuzz_targets", 11),
 ];
@@ -279,4 +280,23 @@ fn comments_say_why_not_what_a_run_measured() {
         " `lk 0.04 m/s² 0.3°` per sensor, σ 2 frames"
     ));
     assert!(!holds_measured_figures(" 0.7 rad about (1,2,3)/√14"));
+}
+
+#[test]
+fn the_library_has_no_command_line_crate() {
+    // the command line is the binary's (`src/cli/`); the library's types name their own words
+    // (`settings::Named`) for any front end to use
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let using: Vec<String> = files
+        .iter()
+        .filter(|f| !f.starts_with(src.join("cli")) && !f.ends_with("main.rs"))
+        .filter(|f| {
+            let text = std::fs::read_to_string(f).unwrap();
+            text.contains("clap::") || text.contains("use clap")
+        })
+        .map(|f| f.strip_prefix(&src).unwrap().display().to_string())
+        .collect();
+    assert!(using.is_empty(), "clap in the library: {using:?}");
 }

@@ -1,7 +1,7 @@
 //! `ultrapose export`: a recording to Rerun, BVH, AMASS-style npz or CSV, streamed a block at a time.
 
-use crate::record::export_stream::{self, ExportTargets};
 use std::path::PathBuf;
+use ultrapose::record::export_stream::{self, ExportTargets};
 
 #[derive(clap::Args)]
 pub(super) struct ExportArgs {

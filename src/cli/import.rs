@@ -1,8 +1,8 @@
 //! Bringing data in: `import`, `import-sensors`, `synth`, `import-dataset` and `corpus build`.
 
-use crate::motion_io::{self, ImportOptions};
 use anyhow::Context;
 use std::path::PathBuf;
+use ultrapose::motion_io::{self, ImportOptions};
 
 #[derive(clap::Args)]
 pub(super) struct ImportArgs {
@@ -46,11 +46,11 @@ pub(super) struct ImportSensorsArgs {
     /// KEY=SITE: the files whose name holds KEY (a serial, a segment name) are sensor SITE (lw,
     /// rw, lk, rk, head, root, or skip). Without it a file named for a body segment (Pelvis,
     /// LTibia, RShank, Head, LWrist, …) goes to that segment's site.
-    #[arg(long, value_parser = crate::record::sensor_files::parse_map_entry)]
+    #[arg(long, value_parser = ultrapose::record::sensor_files::parse_map_entry)]
     pub(super) map: Vec<(String, Option<usize>)>,
     /// Calibrate on a still pose at the start (sensor-to-bone alignment and heading reset).
-    #[arg(long, value_parser = super::named::<crate::live::calibration::CalibrationPose>())]
-    pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
+    #[arg(long, value_parser = super::named::<ultrapose::live::calibration::CalibrationPose>())]
+    pub(super) calibrate: Option<ultrapose::live::calibration::CalibrationPose>,
     /// The still span to calibrate on, seconds from the start: FROM..TO.
     #[arg(long, default_value = "0..1", value_parser = parse_span)]
     pub(super) still: (f64, f64),
@@ -66,8 +66,8 @@ fn parse_span(s: &str) -> Result<(f64, f64), String> {
 }
 
 pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
-    use crate::body::sensors::SENSOR_NAMES;
-    use crate::record::sensor_files as files;
+    use ultrapose::body::sensors::SENSOR_NAMES;
+    use ultrapose::record::sensor_files as files;
     let tracks = args
         .files
         .iter()
@@ -79,11 +79,11 @@ pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
     }
     let calibrate = args
         .calibrate
-        .map(|pose| crate::live::file_import::CalibrateOn {
+        .map(|pose| ultrapose::live::file_import::CalibrateOn {
             pose,
             still: args.still,
         });
-    let done = crate::live::file_import::assemble(&tracks, &sites, calibrate)?;
+    let done = ultrapose::live::file_import::assemble(&tracks, &sites, calibrate)?;
     let rec = &done.recording;
     for ((t, s), invalid) in tracks.iter().zip(&sites).zip(&done.invalid_samples) {
         if let Some(s) = s {
@@ -113,12 +113,12 @@ pub(super) fn import_sensors(args: ImportSensorsArgs) -> anyhow::Result<()> {
             c.residual_line()
         );
     }
-    let mut counts = crate::signals::frame::OriginCounts::default();
+    let mut counts = ultrapose::signals::frame::OriginCounts::default();
     rec.origins.iter().for_each(|o| counts.add(Some(o)));
     if let Some((imu, _)) = counts.lines() {
         println!("IMU samples: {imu}");
     }
-    crate::record::write_recording(&args.out, rec)?;
+    ultrapose::record::write_recording(&args.out, rec)?;
     println!(
         "{}: {} frames, {:.2} s, {} gap marks",
         args.out.display(),
@@ -186,7 +186,7 @@ pub(super) fn synth(args: SynthArgs) -> anyhow::Result<()> {
         seconds,
         loop_to_seconds,
     } = args;
-    let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
+    let noise: ultrapose::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
     let clip = motion_io::import(&file, &ImportOptions { fps, asf })?;
     let mut motion = clip.motion;
     if let Some(s) = seconds {
@@ -196,7 +196,7 @@ pub(super) fn synth(args: SynthArgs) -> anyhow::Result<()> {
     if let Some(total) = loop_to_seconds {
         motion = motion.looped((total * motion.fps) as usize);
     }
-    let rec = crate::record::Recording::synthesized(
+    let rec = ultrapose::record::Recording::synthesized(
         &motion,
         &noise,
         seed,
@@ -206,7 +206,7 @@ pub(super) fn synth(args: SynthArgs) -> anyhow::Result<()> {
             ("rig", clip.rig.clone()),
         ],
     );
-    crate::record::write_recording(&out, &rec)?;
+    ultrapose::record::write_recording(&out, &rec)?;
     println!(
         "{}: {} frames ({:.2} s), noise {noise}, seed {seed}",
         out.display(),
@@ -251,11 +251,11 @@ pub(super) fn corpus_build(
 /// (many takes) the folder that receives `<take>.mcap` for each.
 pub(super) fn import_dataset(
     file: &std::path::Path,
-    opts: &crate::record::research::ResearchOptions,
+    opts: &ultrapose::record::research::ResearchOptions,
     out: &std::path::Path,
 ) -> anyhow::Result<()> {
-    let takes = crate::record::research::import_research(file, opts)?;
-    let split = opts.format == crate::record::research::ResearchFormat::ProcessedPt;
+    let takes = ultrapose::record::research::import_research(file, opts)?;
+    let split = opts.format == ultrapose::record::research::ResearchFormat::ProcessedPt;
     if split {
         std::fs::create_dir_all(out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
@@ -275,16 +275,16 @@ pub(super) fn import_dataset(
 /// and skipped; the others are written, and the command then fails saying how many were skipped.
 pub(super) fn import_dataset_split(
     root: &std::path::Path,
-    opts: &crate::record::research::ResearchOptions,
-    split: crate::record::research_splits::Split,
+    opts: &ultrapose::record::research::ResearchOptions,
+    split: ultrapose::record::research_splits::Split,
     out: &std::path::Path,
 ) -> anyhow::Result<()> {
-    use crate::record::research_splits::{split_files, take_name};
+    use ultrapose::record::research_splits::{split_files, take_name};
     let files = split_files(opts.format, root, split).map_err(|e| anyhow::anyhow!(e))?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let (mut takes, mut skipped) = (0, 0);
     for file in &files {
-        match crate::record::research::import_research(file, opts) {
+        match ultrapose::record::research::import_research(file, opts) {
             Ok(imported) => {
                 for mut take in imported {
                     let name = take_name(root, file, &take.name);
@@ -319,16 +319,16 @@ pub(super) fn import_dataset_split(
 /// Writes one imported take and prints what its checks found.
 pub(super) fn write_take(
     path: &std::path::Path,
-    take: &crate::record::research::ResearchImport,
+    take: &ultrapose::record::research::ResearchImport,
     source: &std::path::Path,
 ) -> anyhow::Result<()> {
     let r = &take.report;
-    crate::record::write_recording(path, &take.recording)?;
+    ultrapose::record::write_recording(path, &take.recording)?;
     println!(
         "{}: {} frames ({:.1} s) from {}",
         path.display(),
         r.frames,
-        r.frames as f32 / crate::body::motion::MODEL_FPS,
+        r.frames as f32 / ultrapose::body::motion::MODEL_FPS,
         source.display()
     );
     println!(

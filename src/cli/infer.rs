@@ -2,10 +2,10 @@
 
 use super::export::{ExportArgs, RerunViewer, export};
 use super::{SamplingArgs, load_poser};
-use crate::motion_io::{self, ImportOptions};
-use crate::poser::drive::frame_driver::Driver;
 use anyhow::Context;
 use std::path::PathBuf;
+use ultrapose::motion_io::{self, ImportOptions};
+use ultrapose::poser::drive::frame_driver::Driver;
 
 /// The sampling settings and which driver poses.
 #[derive(clap::Args)]
@@ -26,8 +26,8 @@ impl DriverArgs {
     fn load(
         &self,
     ) -> anyhow::Result<(
-        crate::poser::drive::offline::Poser,
-        crate::settings::SampleSettings,
+        ultrapose::poser::drive::offline::Poser,
+        ultrapose::settings::SampleSettings,
         Driver,
     )> {
         let (poser, settings) = load_poser(&self.sampling, self.online)?;
@@ -85,7 +85,7 @@ pub(super) struct EvalArgs {
 /// Poses a recording as a stream (`eval::infer_recording`) and says how fast.
 pub(super) fn infer(mut args: InferArgs) -> anyhow::Result<()> {
     if !has_uwb(&args.file)? {
-        let model = crate::poser::model::model_without_uwb(&args.driver.sampling.model);
+        let model = ultrapose::poser::model::model_without_uwb(&args.driver.sampling.model);
         if model != args.driver.sampling.model {
             println!(
                 "{}: no UWB in it: posed by the IMU-only model",
@@ -95,7 +95,7 @@ pub(super) fn infer(mut args: InferArgs) -> anyhow::Result<()> {
         }
     }
     let (poser, settings, kind) = args.driver.load()?;
-    let done = crate::eval::infer_recording(
+    let done = ultrapose::eval::infer_recording(
         &args.file,
         &args.out,
         &poser,
@@ -114,7 +114,7 @@ pub(super) fn infer(mut args: InferArgs) -> anyhow::Result<()> {
         settings.lambda,
         secs,
         secs * 1000.0 / n,
-        n / crate::body::motion::MODEL_FPS as f64 / secs
+        n / ultrapose::body::motion::MODEL_FPS as f64 / secs
     );
     if args.rrd.is_some() || args.rerun.is_some() {
         // the Rerun log streams from the recording just written, as `export` does
@@ -138,15 +138,15 @@ fn has_uwb(path: &std::path::Path) -> anyhow::Result<bool> {
     #[derive(Debug)]
     enum Scan {
         Found,
-        Failed(crate::record::mcap_io::RecordError),
+        Failed(ultrapose::record::mcap_io::RecordError),
     }
-    impl From<crate::record::mcap_io::RecordError> for Scan {
-        fn from(e: crate::record::mcap_io::RecordError) -> Self {
+    impl From<ultrapose::record::mcap_io::RecordError> for Scan {
+        fn from(e: ultrapose::record::mcap_io::RecordError) -> Self {
             Scan::Failed(e)
         }
     }
     let scan =
-        crate::record::stream_frames(path, |f| match f.sensor.uwb_valid.iter().any(|v| *v) {
+        ultrapose::record::stream_frames(path, |f| match f.sensor.uwb_valid.iter().any(|v| *v) {
             true => Err(Scan::Found),
             false => Ok(()),
         });
@@ -158,10 +158,10 @@ fn has_uwb(path: &std::path::Path) -> anyhow::Result<bool> {
 }
 
 pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
-    let noise: crate::signals::NoiseModel = args.noise.parse().map_err(anyhow::Error::msg)?;
-    let clips: Vec<(String, crate::body::Motion)> = match &args.corpus {
+    let noise: ultrapose::signals::NoiseModel = args.noise.parse().map_err(anyhow::Error::msg)?;
+    let clips: Vec<(String, ultrapose::body::Motion)> = match &args.corpus {
         Some(c) => {
-            let corpus = crate::motion_io::corpus::Corpus::load(c)?;
+            let corpus = ultrapose::motion_io::corpus::Corpus::load(c)?;
             corpus
                 .info
                 .clips
@@ -184,9 +184,9 @@ pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
     if clips.is_empty() {
         anyhow::bail!("nothing to evaluate: give --corpus FILE or --clips FILES");
     }
-    let clips = crate::eval::run::spread(&clips, args.limit);
+    let clips = ultrapose::eval::run::spread(&clips, args.limit);
     let (poser, settings, driver) = args.driver.load()?;
-    let pass = crate::eval::EvalPass {
+    let pass = ultrapose::eval::EvalPass {
         clips: &clips,
         noise: &noise,
         noise_seed: args.noise_seed,
@@ -204,11 +204,11 @@ pub(super) fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "clips": clips.len(),
         "source": args.corpus.as_ref().map(|c| c.display().to_string()).unwrap_or_else(|| "clips".into()),
         "threads": rayon::current_num_threads(),
-        "git_commit": crate::provenance::git_commit(),
+        "git_commit": ultrapose::provenance::git_commit(),
     });
-    let report = crate::eval::evaluate_clips(&poser, &settings, &pass, described)?;
+    let report = ultrapose::eval::evaluate_clips(&poser, &settings, &pass, described)?;
     if args.record_in_model {
-        let mut model = crate::poser::model::LoadedModel::load(&args.driver.sampling.model)?;
+        let mut model = ultrapose::poser::model::LoadedModel::load(&args.driver.sampling.model)?;
         model.info.training.validation = Some(serde_json::json!({
             "settings": report.settings,
             "units": report.units,

@@ -4,7 +4,7 @@ use anyhow::Context;
 use std::path::{Path, PathBuf};
 
 pub(super) fn recover(file: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
-    let done = crate::record::recover::recover(file, out)?;
+    let done = ultrapose::record::recover::recover(file, out)?;
     let report = &done.report;
     let what = match (report.damage(), report.truncated) {
         (Some(d), _) => d,
@@ -24,8 +24,8 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
     // one streaming pass: the recording is never held in memory
     let (mut frames, mut first_time, mut last_time) = (0usize, None, 0.0);
     let (mut gt, mut pred, mut scores, mut invalid_imu, mut no_uwb) = (false, false, false, 0, 0);
-    let mut origins = crate::signals::frame::OriginCounts::default();
-    let summary = crate::record::stream_frames(file, |f| {
+    let mut origins = ultrapose::signals::frame::OriginCounts::default();
+    let summary = ultrapose::record::stream_frames(file, |f| {
         origins.add(f.origins.as_ref());
         frames += 1;
         first_time.get_or_insert(f.sensor.time);
@@ -35,7 +35,7 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
         scores |= f.score.is_some();
         invalid_imu += f.sensor.imu_valid.iter().any(|v| !v) as usize;
         no_uwb += (f.sensor.valid_pairs() == 0) as usize;
-        Ok::<_, crate::record::mcap_io::RecordError>(())
+        Ok::<_, ultrapose::record::mcap_io::RecordError>(())
     })?;
     let report = &summary.report;
     if frames == 0 {
@@ -51,10 +51,10 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
         println!(
             "warning     {} messages arrived more than {} frames out of order and were skipped",
             summary.late_messages,
-            crate::record::frame_stream::REORDER_FRAMES
+            ultrapose::record::frame_stream::REORDER_FRAMES
         );
     }
-    let fps = crate::body::motion::MODEL_FPS;
+    let fps = ultrapose::body::motion::MODEL_FPS;
     println!(
         "frames      {frames} ({:.2} s at {fps} fps)",
         last_time - first_time.unwrap_or(0.0) + 1.0 / fps as f64
@@ -128,12 +128,12 @@ pub(super) fn metrics(
     json: Option<&std::path::Path>,
     measured_only: bool,
 ) -> anyhow::Result<()> {
-    let skel = crate::body::Skeleton::smpl_male();
-    let sites = crate::body::SensorSites::from_offsets(skel);
+    let skel = ultrapose::body::Skeleton::smpl_male();
+    let sites = ultrapose::body::SensorSites::from_offsets(skel);
     let (mut rows, mut ms, mut frames) = (Vec::new(), 0.0, 0usize);
     let (mut settings, mut measured, mut plausible) = (Vec::new(), Vec::new(), Vec::new());
     for file in files {
-        let (rec, _) = crate::record::read_recording(file)?;
+        let (rec, _) = ultrapose::record::read_recording(file)?;
         let name = file
             .file_name()
             .map(|n| n.to_string_lossy().to_string())
@@ -148,9 +148,9 @@ pub(super) fn metrics(
         let Some(gt) = rec.ground_truth.as_ref() else {
             continue;
         };
-        rows.push(crate::eval::score_recording(&rec, &name).expect("posed, as said above"));
+        rows.push(ultrapose::eval::score_recording(&rec, &name).expect("posed, as said above"));
         if measured_only {
-            let score = crate::eval::metrics::measured_frames_score(
+            let score = ultrapose::eval::metrics::measured_frames_score(
                 &pred.motion,
                 gt,
                 &rec.frames,
@@ -169,14 +169,18 @@ pub(super) fn metrics(
         _ => serde_json::Value::Array(settings),
     };
     let scored = !rows.is_empty();
-    let mut report = crate::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
+    let mut report =
+        ultrapose::eval::EvalReport::new(settings, rows, Some(ms / frames.max(1) as f64));
     report.plausibility = plausible;
     if scored {
         print!("{}{}", report.table(true), report.minute_lines());
     } else {
         println!("no ground truth to score against: what physics says of the motion");
     }
-    print!("{}", crate::eval::plausibility::table(&report.plausibility));
+    print!(
+        "{}",
+        ultrapose::eval::plausibility::table(&report.plausibility)
+    );
     for (name, frames, score) in measured {
         match score {
             Some((n, m)) => println!(
@@ -197,17 +201,17 @@ pub(super) fn metrics(
 
 /// What physics says of a recording's prediction, and of its ground truth where it has one.
 fn plausibility_row(
-    rec: &crate::record::Recording,
-    pred: &crate::record::Prediction,
+    rec: &ultrapose::record::Recording,
+    pred: &ultrapose::record::Prediction,
     name: &str,
-    skel: &crate::body::Skeleton,
-) -> crate::eval::plausibility::PlausibilityRow {
-    use crate::eval::plausibility::{PlausibilityRow, plausibility};
+    skel: &ultrapose::body::Skeleton,
+) -> ultrapose::eval::plausibility::PlausibilityRow {
+    use ultrapose::eval::plausibility::{PlausibilityRow, plausibility};
     let ground_truth = rec.ground_truth.as_ref().map(|gt| {
         let poses: Vec<_> = (0..gt.len()).map(|f| gt.pose(skel, f)).collect();
         plausibility(
             gt,
-            &crate::poser::model::features::contact_labels(&poses),
+            &ultrapose::poser::model::features::contact_labels(&poses),
             skel,
         )
     });
@@ -219,10 +223,10 @@ fn plausibility_row(
 }
 
 pub(super) fn uwb_noise(files: &[PathBuf], markdown: Option<&Path>) -> anyhow::Result<()> {
-    use crate::eval::uwb_noise;
+    use ultrapose::eval::uwb_noise;
     let logs = files
         .iter()
-        .map(|f| crate::record::sensor_files::dwm1001::read(f))
+        .map(|f| ultrapose::record::sensor_files::dwm1001::read(f))
         .collect::<Result<Vec<_>, _>>()?;
     let real = uwb_noise::real_rows(&logs);
     let models = uwb_noise::model_rows(200_000, 0);

@@ -18,11 +18,11 @@ pub(super) struct LiveArgs {
     #[arg(long, default_value_t = 2.0)]
     pub(super) idle_timeout: f64,
     /// Calibrate on the first second of still data in this pose.
-    #[arg(long, value_parser = super::named::<crate::live::calibration::CalibrationPose>())]
-    pub(super) calibrate: Option<crate::live::calibration::CalibrationPose>,
+    #[arg(long, value_parser = super::named::<ultrapose::live::calibration::CalibrationPose>())]
+    pub(super) calibrate: Option<ultrapose::live::calibration::CalibrationPose>,
     /// Weight of each new pose in each of the online smoother's two stages (1 = none; its lag is
     /// 2(1 − w)/w frames).
-    #[arg(long, default_value_t = crate::poser::drive::online::ONLINE_SMOOTHING)]
+    #[arg(long, default_value_t = ultrapose::poser::drive::online::ONLINE_SMOOTHING)]
     pub(super) smoothing: f32,
     /// Frames each pose waits for the frames after it (each adds 1/60 s of latency and smooths
     /// the pose over both sides instead).
@@ -36,7 +36,7 @@ pub(super) struct LiveArgs {
     /// Without it, each device is bound to the address its first datagram comes from.
     /// With --slimevr, DEVICE is the site's tracker: 1 + its index in lw, rw, lk, rk, head, root.
     #[arg(long)]
-    pub(super) allow: Vec<crate::live::admission::AllowedSource>,
+    pub(super) allow: Vec<ultrapose::live::admission::AllowedSource>,
     /// Be the SlimeVR trackers' server on this address instead (stop the SlimeVR server first;
     /// 127.0.0.1:6969 unless given; 0.0.0.0:6969 takes trackers on the network, which find it
     /// by broadcast). Without UWB the shipped IMU-only model poses, unless --model is given.
@@ -46,7 +46,7 @@ pub(super) struct LiveArgs {
     /// IP, with /SENSOR for a tracker's second IMU; SITE one of lw, rw, lk, rk, head, root.
     /// Without it a tracker goes to the body position it was given in the SlimeVR server.
     #[arg(long, requires = "slimevr")]
-    pub(super) map: Vec<crate::live::slimevr::server::TrackerAssignment>,
+    pub(super) map: Vec<ultrapose::live::slimevr::server::TrackerAssignment>,
     /// Send each posed frame to a VMC receiver at HOST:PORT (VSeeFace, VMagicMirror, EVMC4U,
     /// VMC4UE, VMC4B; they listen on 39539) as one OSC bundle.
     #[arg(long)]
@@ -92,7 +92,7 @@ pub(super) struct ReplayArgs {
     /// With --as slimevr: one tracker silent for a while, SITE@FROM-TO in seconds (it comes
     /// back with a new handshake).
     #[arg(long, requires = "as_")]
-    pub(super) outage: Option<crate::live::slimevr::replay::Outage>,
+    pub(super) outage: Option<ultrapose::live::slimevr::replay::Outage>,
 }
 
 /// Where `live --rerun` logs.
@@ -123,8 +123,8 @@ impl std::str::FromStr for LiveRerunTarget {
 
 #[cfg(feature = "rerun")]
 impl LiveRerunTarget {
-    fn target(&self) -> crate::record::rerun_log::Target {
-        use crate::record::rerun_log::Target;
+    fn target(&self) -> ultrapose::record::rerun_log::Target {
+        use ultrapose::record::rerun_log::Target;
         match self {
             LiveRerunTarget::Spawn => Target::Spawn,
             LiveRerunTarget::Connect(url) => Target::Connect(url.clone()),
@@ -141,17 +141,17 @@ pub(super) enum SenderKind {
 
 fn session_key(
     file: Option<&PathBuf>,
-) -> anyhow::Result<Option<crate::live::protocol::SessionKey>> {
-    file.map(|f| crate::live::protocol::SessionKey::from_file(f).map_err(anyhow::Error::msg))
+) -> anyhow::Result<Option<ultrapose::live::protocol::SessionKey>> {
+    file.map(|f| ultrapose::live::protocol::SessionKey::from_file(f).map_err(anyhow::Error::msg))
         .transpose()
 }
 
 pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
-    use crate::live::session::{LiveOptions, run_with};
+    use ultrapose::live::session::{LiveOptions, run_with};
     // the online policy's settings, as `infer --online` poses
     let mut sampling = args.sampling.clone();
     if args.slimevr.is_some() {
-        sampling.model = crate::poser::model::model_without_uwb(&sampling.model);
+        sampling.model = ultrapose::poser::model::model_without_uwb(&sampling.model);
     }
     let (poser, settings) = super::load_poser(&sampling, true)?;
     let listen = args.slimevr.unwrap_or(args.listen);
@@ -160,7 +160,7 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         duration_s: args.duration,
         idle_timeout_s: args.idle_timeout,
-        online: crate::poser::drive::online::OnlineSettings {
+        online: ultrapose::poser::drive::online::OnlineSettings {
             sample: settings.clone(),
             smoothing: args.smoothing,
             lookahead: args.lookahead,
@@ -169,12 +169,12 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
         fuser: Default::default(),
         status_every_s: 1.0,
         slimevr: args.slimevr.map(|_| args.map.clone()),
-        admission: crate::live::session::AdmissionSettings {
+        admission: ultrapose::live::session::AdmissionSettings {
             key: session_key(args.key.as_ref())?,
             allow: args.allow.clone(),
         },
     };
-    let mut meta = crate::record::recording::Metadata::new();
+    let mut meta = ultrapose::record::recording::Metadata::new();
     meta.entry("model".into())
         .or_default()
         .insert("name".into(), poser.model.info.name.clone());
@@ -249,7 +249,7 @@ pub(super) struct RefuseArgs {
 }
 
 pub(super) fn refuse(a: RefuseArgs) -> anyhow::Result<()> {
-    let mut config = crate::live::fuser::FuserConfig::default();
+    let mut config = ultrapose::live::fuser::FuserConfig::default();
     let ns = |ms: f64| (ms * 1e6).round().max(0.0) as u64;
     for (given, field) in [
         (a.reorder_ms, &mut config.reorder_ns),
@@ -261,7 +261,7 @@ pub(super) fn refuse(a: RefuseArgs) -> anyhow::Result<()> {
             *field = ns(ms);
         }
     }
-    let done = crate::live::refuse::refuse(&a.file, &a.out, config)?;
+    let done = ultrapose::live::refuse::refuse(&a.file, &a.out, config)?;
     println!(
         "{}: {} frames fused from {} datagrams of {} ({config:?})",
         a.out.display(),
@@ -298,7 +298,7 @@ pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         a.outage.is_none(),
         "--outage: only a replay --as slimevr has trackers to cut off"
     );
-    let imp = crate::live::replay::Impairments {
+    let imp = ultrapose::live::replay::Impairments {
         loss: a.loss,
         jitter_ms: a.jitter_ms,
         reorder: a.reorder,
@@ -306,10 +306,10 @@ pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     };
     let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
     // frames are sent as they are read: a recording of any length replays in bounded memory
-    let mut sender = crate::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp)
+    let mut sender = ultrapose::live::replay::Replayer::new(a.to, a.rate, a.uwb_every, &imp)
         .map_err(sending)?
         .signed(session_key(a.key.as_ref())?);
-    crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
+    ultrapose::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
     let stats = sender.finish().map_err(sending)?;
     println!(
         "sent {} datagrams to {} ({} dropped, {} reordered)",
@@ -321,9 +321,10 @@ pub(super) fn replay(a: ReplayArgs) -> anyhow::Result<()> {
 /// A recording sent as six SlimeVR trackers.
 fn replay_slimevr(a: &ReplayArgs) -> anyhow::Result<()> {
     let sending = |e: std::io::Error| anyhow::anyhow!("sending to {}: {e}", a.to);
-    let mut sender = crate::live::slimevr::replay::SlimeReplayer::connect(a.to, a.rate, a.outage)
-        .map_err(sending)?;
-    crate::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
+    let mut sender =
+        ultrapose::live::slimevr::replay::SlimeReplayer::connect(a.to, a.rate, a.outage)
+            .map_err(sending)?;
+    ultrapose::record::stream_frames(&a.file, |f| sender.push(&f.sensor).map_err(sending))?;
     let stats = sender.finish();
     println!(
         "sent {} bundles as six SlimeVR trackers to {} ({} held back by the outage)",
@@ -333,8 +334,8 @@ fn replay_slimevr(a: &ReplayArgs) -> anyhow::Result<()> {
 }
 
 /// The counts of a finished session.
-fn print_report(r: &crate::live::session::LiveReport) {
-    use crate::live::session::LiveReport;
+fn print_report(r: &ultrapose::live::session::LiveReport) {
+    use ultrapose::live::session::LiveReport;
     println!(
         "{} frames: {} posed, {} taken while the poser was behind ({} recorded with the next shown frame), {} gaps; {} packets lost, {} malformed, {} dropped from the queue",
         r.frames,
@@ -375,7 +376,7 @@ fn print_report(r: &crate::live::session::LiveReport) {
 struct Outputs {
     vmc: Option<VmcOut>,
     #[cfg(feature = "rerun")]
-    rerun: Option<crate::live::rerun_out::LiveRerun>,
+    rerun: Option<ultrapose::live::rerun_out::LiveRerun>,
 }
 
 impl Outputs {
@@ -386,13 +387,13 @@ impl Outputs {
             rerun: args
                 .rerun
                 .as_ref()
-                .map(|t| crate::live::rerun_out::LiveRerun::new(t.target()))
+                .map(|t| ultrapose::live::rerun_out::LiveRerun::new(t.target()))
                 .transpose()?,
         })
     }
 
-    fn event(&mut self, e: &crate::live::session::SessionEvent) {
-        use crate::live::session::SessionEvent;
+    fn event(&mut self, e: &ultrapose::live::session::SessionEvent) {
+        use ultrapose::live::session::SessionEvent;
         if let (Some(v), SessionEvent::Frame(f)) = (&mut self.vmc, e) {
             v.frame(f);
         }
@@ -423,7 +424,7 @@ impl Outputs {
 
 /// A live session's poses out to a VMC receiver, and how long each took from pose to datagram.
 struct VmcOut {
-    sender: crate::live::vmc::VmcSender,
+    sender: ultrapose::live::vmc::VmcSender,
     /// Pose ready → datagram sent, ms.
     send_ms: Vec<f64>,
     failed: u64,
@@ -431,16 +432,16 @@ struct VmcOut {
 
 impl VmcOut {
     fn new(to: std::net::SocketAddr) -> anyhow::Result<Self> {
-        let skel = crate::body::Skeleton::smpl_male();
+        let skel = ultrapose::body::Skeleton::smpl_male();
         Ok(VmcOut {
-            sender: crate::live::vmc::VmcSender::new(to, skel)
+            sender: ultrapose::live::vmc::VmcSender::new(to, skel)
                 .map_err(|e| anyhow::anyhow!("VMC output to {to}: {e}"))?,
             send_ms: Vec::new(),
             failed: 0,
         })
     }
 
-    fn frame(&mut self, f: &crate::live::session::LiveFrame) {
+    fn frame(&mut self, f: &ultrapose::live::session::LiveFrame) {
         match self.sender.send_frame(f) {
             Ok(ms) => self.send_ms.extend(ms),
             // no receiver (yet): the frame is lost to it, posing goes on
@@ -449,7 +450,7 @@ impl VmcOut {
     }
 
     fn summary(&self) {
-        use crate::live::session::LiveReport;
+        use ultrapose::live::session::LiveReport;
         println!(
             "sent {} VMC bundles ({} sends failed); pose ready → sent median {:.3} ms, p99 {:.3} ms",
             self.sender.sent,
@@ -467,9 +468,9 @@ struct EventPrinter {
 }
 
 impl EventPrinter {
-    fn event(&mut self, event: crate::live::session::SessionEvent) {
-        use crate::live::calibration::CalibrationProgress;
-        use crate::live::session::SessionEvent;
+    fn event(&mut self, event: ultrapose::live::session::SessionEvent) {
+        use ultrapose::live::calibration::CalibrationProgress;
+        use ultrapose::live::session::SessionEvent;
         match event {
             SessionEvent::Status(line) => println!("{line}"),
             SessionEvent::RecordingStopped(why) => eprintln!("error: {why}"),

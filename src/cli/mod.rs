@@ -9,10 +9,10 @@ mod live;
 mod train;
 mod view;
 
-use crate::settings::{Named, SETTINGS, SampleSettings, SettingError};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use ultrapose::settings::{Named, SETTINGS, SampleSettings, SettingError};
 
 #[derive(Parser)]
 #[command(
@@ -42,21 +42,21 @@ enum Command {
     /// distances are synthesized from the ground-truth body.
     ImportDataset {
         file: PathBuf,
-        #[arg(long, value_parser = named::<crate::record::research::ResearchFormat>())]
-        format: crate::record::research::ResearchFormat,
+        #[arg(long, value_parser = named::<ultrapose::record::research::ResearchFormat>())]
+        format: ultrapose::record::research::ResearchFormat,
         /// Stored index of each of lw, rw, lk, rk, head, root (default: the format's).
         /// `-o` names the recording, or for `processed-pt` the folder for its takes.
-        #[arg(long, value_parser = crate::record::research::parse_order)]
+        #[arg(long, value_parser = ultrapose::record::research::parse_order)]
         sensor_order: Option<[usize; 6]>,
         /// Unit of the stored accelerations.
-        #[arg(long, value_parser = named::<crate::record::research::AccUnit>(), default_value = "metres-per-second2")]
-        acc_unit: crate::record::research::AccUnit,
+        #[arg(long, value_parser = named::<ultrapose::record::research::AccUnit>(), default_value = "metres-per-second2")]
+        acc_unit: ultrapose::record::research::AccUnit,
         /// Import a whole split as the reference splits the dataset: FILE is then the dataset's
         /// folder (DIP_IMU/, TotalCapture_Real_60FPS/, UIP-DB's subjects, or the folder of a
         /// processed split: `<split>.pt`, or GIP-DB's `<split>/person{1,2}/<split>.pt`) and `-o`
         /// the folder for its takes.
-        #[arg(long, value_parser = named::<crate::record::research_splits::Split>())]
-        split: Option<crate::record::research_splits::Split>,
+        #[arg(long, value_parser = named::<ultrapose::record::research_splits::Split>())]
+        split: Option<ultrapose::record::research_splits::Split>,
         #[arg(short, long)]
         out: PathBuf,
     },
@@ -162,7 +162,7 @@ impl clap::Args for SamplingArgs {
             .long("model")
             .value_name("MODEL")
             .value_parser(clap::value_parser!(PathBuf))
-            .default_value(crate::poser::model::DEFAULT_MODEL)
+            .default_value(ultrapose::poser::model::DEFAULT_MODEL)
             .help(
                 "Model directory (a live SlimeVR session, or a recording without UWB, is posed \
                  by the shipped IMU-only model unless one is given)",
@@ -256,7 +256,7 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     if let Some(d) = cli.data_dir {
-        crate::assets::set_data_dir(d);
+        ultrapose::assets::set_data_dir(d);
     }
     match cli
         .command
@@ -271,7 +271,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             split,
             out,
         } => {
-            let opts = crate::record::research::ResearchOptions {
+            let opts = ultrapose::record::research::ResearchOptions {
                 format,
                 sensor_order,
                 acc_unit,
@@ -319,15 +319,18 @@ pub fn load_poser(
     args: &SamplingArgs,
     online: bool,
 ) -> anyhow::Result<(
-    crate::poser::drive::offline::Poser,
-    crate::settings::SampleSettings,
+    ultrapose::poser::drive::offline::Poser,
+    ultrapose::settings::SampleSettings,
 )> {
-    let model = crate::poser::model::LoadedModel::load(&args.model)?;
+    let model = ultrapose::poser::model::LoadedModel::load(&args.model)?;
     let base = if online {
-        crate::poser::drive::online::OnlineSettings::for_model(&model.info.sampling).sample
+        ultrapose::poser::drive::online::OnlineSettings::for_model(&model.info.sampling).sample
     } else {
         model.info.sampling.clone()
     };
     let settings = args.settings(&base)?;
-    Ok((crate::poser::drive::offline::Poser::new(model), settings))
+    Ok((
+        ultrapose::poser::drive::offline::Poser::new(model),
+        settings,
+    ))
 }

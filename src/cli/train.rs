@@ -40,16 +40,16 @@ pub(super) struct TrainArgs {
     /// Rotation Estimator, or without UWB at all (imu-only). With --resume from another model:
     /// that model's denoiser carried into the ablation (its Rotation Estimator dropped), so an
     /// IMU-only model starts from what the full one learned of the IMUs.
-    #[arg(long, value_parser = super::named::<crate::poser::model::config::Ablation>())]
-    pub(super) ablation: Option<crate::poser::model::config::Ablation>,
+    #[arg(long, value_parser = super::named::<ultrapose::poser::model::config::Ablation>())]
+    pub(super) ablation: Option<ultrapose::poser::model::config::Ablation>,
     /// `regression`: the same network trained as a deterministic regressor (x_t always zero),
     /// the baseline that says whether the diffusion objective or the budget limits the model.
-    #[arg(long, value_parser = super::named::<crate::poser::model::config::Objective>(), default_value = "diffusion")]
-    pub(super) objective: crate::poser::model::config::Objective,
+    #[arg(long, value_parser = super::named::<ultrapose::poser::model::config::Objective>(), default_value = "diffusion")]
+    pub(super) objective: ultrapose::poser::model::config::Objective,
     /// The frame of the joint rotations the network predicts: local (SMPL's, the reference's)
     /// or root-relative (TransPose's: a sensor's bone is its measured orientation).
-    #[arg(long, value_parser = super::named::<crate::poser::model::config::JointRotations>(), default_value = "local")]
-    pub(super) joint_rotations: crate::poser::model::config::JointRotations,
+    #[arg(long, value_parser = super::named::<ultrapose::poser::model::config::JointRotations>(), default_value = "local")]
+    pub(super) joint_rotations: ultrapose::poser::model::config::JointRotations,
     /// With root-relative rotations: the sensors' bones are predicted as corrections to their
     /// measured orientations (a skip connection around the denoiser).
     #[arg(long)]
@@ -85,9 +85,9 @@ pub(super) struct TrainArgs {
 }
 
 pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
-    use crate::motion_io::corpus::Corpus;
-    use crate::poser::model::LoadedModel;
-    use crate::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
+    use ultrapose::motion_io::corpus::Corpus;
+    use ultrapose::poser::model::LoadedModel;
+    use ultrapose::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
     if !args.recordings.is_empty() {
         return fine_tune(args);
     }
@@ -114,7 +114,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             _ => LoadedModel::load(dir)?,
         },
         None => {
-            let mut cfg = crate::poser::model::config::PoserConfig::preset(&args.config)
+            let mut cfg = ultrapose::poser::model::config::PoserConfig::preset(&args.config)
                 .with_context(|| {
                     format!(
                         "unknown --config '{}' (expected compact, paper or tiny)",
@@ -126,7 +126,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             cfg.joint_rotations = args.joint_rotations;
             cfg.sensor_skip = args.sensor_skip;
             cfg.limb_fit_skip = args.limb_fit_skip;
-            let mut sampling = crate::settings::SampleSettings::default();
+            let mut sampling = ultrapose::settings::SampleSettings::default();
             if cfg.regression_step().is_some() {
                 // every step of a chain would give the regressor's same answer
                 sampling.steps = 1;
@@ -154,7 +154,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         "training {} ({} preset, {} parameters) on {} clips ({:.1} min) for {} epochs",
         model.info.name,
         model.info.config.preset,
-        crate::poser::model::networks::parameter_count(&model.info.config)?,
+        ultrapose::poser::model::networks::parameter_count(&model.info.config)?,
         corpus.info.clips.len(),
         corpus.minutes(),
         settings.epochs
@@ -164,16 +164,16 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
         .map(|v| v.motions.clone())
         .unwrap_or_default();
     let frames: Vec<usize> = corpus.motions.iter().map(|m| m.len()).collect();
-    let weights = crate::poser::train::dataset_weights(&corpus.dataset_groups(), &frames);
+    let weights = ultrapose::poser::train::dataset_weights(&corpus.dataset_groups(), &frames);
     // each epoch: the checkpoint samples a spread of validation clips, as `ultrapose eval` would
-    let clips = crate::eval::run::checkpoint_clips(&val_motions);
+    let clips = ultrapose::eval::run::checkpoint_clips(&val_motions);
     let on_epoch = |dir: &std::path::Path,
-                    _: &crate::poser::train::EpochLog|
+                    _: &ultrapose::poser::train::EpochLog|
      -> anyhow::Result<Option<serde_json::Value>> {
         if clips.is_empty() {
             return Ok(None);
         }
-        let (r, alone) = crate::eval::run::score_checkpoint(dir, &clips)?;
+        let (r, alone) = ultrapose::eval::run::score_checkpoint(dir, &clips)?;
         let alone = alone.mean;
         println!(
             "          validation sample: JPE {:.2} cm, SIP {:.2}°, UWB violation {:.2} cm; network alone JPE {:.2} cm, SIP {:.2}°",
@@ -210,7 +210,7 @@ fn share(s: &str) -> Result<f64, String> {
 /// Training settings from the command line over `settings`.
 pub(super) fn apply_train_args(
     args: &TrainArgs,
-    settings: &mut crate::poser::train::TrainSettings,
+    settings: &mut ultrapose::poser::train::TrainSettings,
 ) {
     if let Some(e) = args.epochs {
         settings.epochs = e;
@@ -246,11 +246,11 @@ pub(super) fn apply_train_args(
 /// Fine-tuning a trained model on recordings with measured sensors (the paper's step for UIP-DB
 /// and GIP-DB): a new model directory whose record names the recordings it learned from.
 pub(super) fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
-    use crate::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
-    let train_recs = crate::record::read_training_pairs(&args.recordings)?;
-    let val_recs = crate::record::read_training_pairs(&args.validation_recordings)?;
+    use ultrapose::poser::train::{TrainSettings, WindowSource, prepare_run_dir, train};
+    let train_recs = ultrapose::record::read_training_pairs(&args.recordings)?;
+    let val_recs = ultrapose::record::read_training_pairs(&args.validation_recordings)?;
     let resume = args.resume.clone().expect("clap requires --resume");
-    let mut model = crate::poser::model::LoadedModel::load(&resume)?;
+    let mut model = ultrapose::poser::model::LoadedModel::load(&resume)?;
     let mut settings = TrainSettings {
         // the paper's noisy real-data configuration
         weight_decay: 4e-5,
@@ -291,7 +291,7 @@ pub(super) fn fine_tune(args: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_done(out: &std::path::Path, state: &crate::poser::train::TrainState) {
+fn print_done(out: &std::path::Path, state: &ultrapose::poser::train::TrainState) {
     println!(
         "{}: {} epochs, {} steps, {:.0} s",
         out.display(),

@@ -57,7 +57,7 @@ pub(super) struct ViewArgs {
 
 /// `lw-head` (or `lw–head`): the index of that pair.
 fn parse_pair(s: &str) -> Result<usize, String> {
-    use crate::body::sensors::{SENSOR_NAMES, pair_index};
+    use ultrapose::body::sensors::{SENSOR_NAMES, pair_index};
     let bad =
         || format!("'{s}' is not a pair of sites (e.g. lw-head; sites lw rw lk rk head root)");
     let (a, b) = s.split_once(['-', '–']).ok_or_else(bad)?;
@@ -76,7 +76,7 @@ pub(super) fn view(_: ViewArgs) -> anyhow::Result<()> {
 #[cfg(feature = "app")]
 pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
     let model = if args.sampling.model.as_os_str().is_empty() {
-        PathBuf::from(crate::poser::model::DEFAULT_MODEL)
+        PathBuf::from(ultrapose::poser::model::DEFAULT_MODEL)
     } else {
         args.sampling.model.clone()
     };
@@ -84,12 +84,12 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         .sampling
         .overrides_any()
         .then(|| {
-            crate::poser::model::LoadedModel::load(&model)
+            ultrapose::poser::model::LoadedModel::load(&model)
                 .ok()
                 .and_then(|m| args.sampling.settings(&m.info.sampling).ok())
         })
         .flatten();
-    crate::app::run(crate::app::AppOptions {
+    ultrapose::app::run(ultrapose::app::AppOptions {
         recording: Some(
             args.file
                 .unwrap_or_else(|| PathBuf::from(super::DEMO_RECORDING)),
@@ -162,8 +162,8 @@ pub(super) fn render(_: RenderArgs) -> anyhow::Result<()> {
 /// Renders the viewport of every frame offscreen and encodes an MP4, with a progress bar.
 #[cfg(feature = "app")]
 pub(super) fn render(args: RenderArgs) -> anyhow::Result<()> {
-    use crate::app::state::{Arrangement, RunsShown};
-    let opts = crate::app::video::VideoOptions {
+    use ultrapose::app::state::{Arrangement, RunsShown};
+    let opts = ultrapose::app::video::VideoOptions {
         size: args.size,
         arrangement: match args.view {
             VideoView::SideBySide => Arrangement::SideBySide,
@@ -177,7 +177,7 @@ pub(super) fn render(args: RenderArgs) -> anyhow::Result<()> {
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
             .expect("a valid template"),
     );
-    let done = crate::app::video::render_video(&args.file, &args.out, &opts, |k, n| {
+    let done = ultrapose::app::video::render_video(&args.file, &args.out, &opts, |k, n| {
         bar.set_length(n as u64);
         bar.set_position(k as u64);
     })?;
