@@ -66,7 +66,7 @@ pub fn infer_recording(
             w.write(&with_pose(f, p, poser))?;
         }
         w.finish()?;
-        Ok(())
+        Ok::<_, anyhow::Error>(())
     })?;
     Ok(Inferred {
         frames: scan.frames,

@@ -75,13 +75,30 @@ pub struct LoadedModel {
     pub net: PoserNet,
 }
 
-fn err(dir: &Path, msg: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("{}: {msg}", dir.display())
+/// A model directory that cannot be read or written, naming the file and what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("{}: {msg}", file.display())]
+    File { file: PathBuf, msg: String },
+    /// The networks could not be built for the configuration.
+    #[error("model network: {0}")]
+    Network(#[from] candle_core::Error),
+}
+
+fn err(file: &Path, msg: impl std::fmt::Display) -> ModelError {
+    ModelError::File {
+        file: file.to_owned(),
+        msg: msg.to_string(),
+    }
 }
 
 impl LoadedModel {
     /// A freshly initialised model.
-    pub fn init(name: &str, config: PoserConfig, sampling: SampleSettings) -> anyhow::Result<Self> {
+    pub fn init(
+        name: &str,
+        config: PoserConfig,
+        sampling: SampleSettings,
+    ) -> Result<Self, ModelError> {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
         let net = PoserNet::new(vb, &config)?;
@@ -100,31 +117,34 @@ impl LoadedModel {
 
     /// Loads a model directory (a shipped one such as [`DEFAULT_MODEL`] from wherever the binary
     /// runs, see `assets`).
-    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+    pub fn load(dir: &Path) -> Result<Self, ModelError> {
         Self::load_with(dir, |_| {})
     }
 
     /// Loads the model in `dir` as the ablation `ablation` of its configuration: the weights
     /// the ablation has (the denoiser's) from the file, the rest dropped. The start of an
     /// ablation trained on from a full model.
-    pub fn load_as(dir: &Path, ablation: config::Ablation) -> anyhow::Result<Self> {
+    pub fn load_as(dir: &Path, ablation: config::Ablation) -> Result<Self, ModelError> {
         Self::load_with(dir, |c| *c = c.clone().with_ablation(ablation))
     }
 
-    fn load_with(dir: &Path, edit: impl FnOnce(&mut PoserConfig)) -> anyhow::Result<Self> {
+    fn load_with(dir: &Path, edit: impl FnOnce(&mut PoserConfig)) -> Result<Self, ModelError> {
         let dir = &crate::assets::resolve(dir);
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path)
             .map_err(|e| err(&cfg_path, format!("cannot read model config: {e}")))?;
         let mut info: ModelInfo = serde_json::from_str(&text)
             .map_err(|e| err(&cfg_path, format!("not a model config: {e}")))?;
+        info.sampling.validate().map_err(|e| err(&cfg_path, e))?;
         edit(&mut info.config);
         let mut model = Self::init(&info.name, info.config.clone(), info.sampling.clone())?;
         model.info = info;
         let weights = dir.join("model.safetensors");
         load_weights(&model.varmap, &weights)
             .map_err(|e| err(&weights, format!("cannot load weights: {e}")))?;
-        model.flush_subnormal_weights()?;
+        model
+            .flush_subnormal_weights()
+            .map_err(|e| err(&weights, format!("cannot read weights: {e}")))?;
         model.dir = dir.to_owned();
         Ok(model)
     }
@@ -147,19 +167,21 @@ impl LoadedModel {
         Ok(())
     }
 
-    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
         std::fs::create_dir_all(dir).map_err(|e| err(dir, e))?;
         let weights = dir.join("model.safetensors");
-        replace_file(&weights, |tmp| Ok(self.varmap.save(tmp)?))?;
+        replace_file(&weights, |tmp| {
+            self.varmap
+                .save(tmp)
+                .map_err(|e| std::io::Error::other(e.to_string()))
+        })?;
         self.save_config(dir)
     }
 
     /// Rewrites only `config.json` (the weights stay as they are).
-    pub fn save_config(&self, dir: &Path) -> anyhow::Result<()> {
-        let cfg = serde_json::to_string_pretty(&self.info)? + "\n";
-        replace_file(&dir.join("config.json"), |tmp| {
-            Ok(std::fs::write(tmp, &cfg)?)
-        })
+    pub fn save_config(&self, dir: &Path) -> Result<(), ModelError> {
+        let cfg = serde_json::to_string_pretty(&self.info).map_err(|e| err(dir, e))? + "\n";
+        replace_file(&dir.join("config.json"), |tmp| std::fs::write(tmp, &cfg))
     }
 }
 
@@ -201,10 +223,10 @@ pub(crate) fn widened(t: Tensor, dims: &[usize]) -> candle_core::Result<Tensor> 
 
 /// Writes `path` through its temporary ([`crate::staged`]), errors naming the file: a run killed
 /// mid-write leaves the previous file intact.
-pub fn replace_file(
+pub fn replace_file<E: std::fmt::Display + From<std::io::Error>>(
     path: &Path,
-    write: impl FnOnce(&Path) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
+    write: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), ModelError> {
     crate::staged::replace_file(path, write).map_err(|e| err(path, e))
 }
 

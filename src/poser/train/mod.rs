@@ -397,5 +397,6 @@ fn checkpoint(
     model.save(out)?;
     adam.save(&out.join(OPTIMIZER_FILE))?;
     let json = serde_json::to_string_pretty(state)?;
-    super::model::replace_file(&out.join(STATE_FILE), |tmp| Ok(std::fs::write(tmp, &json)?))
+    super::model::replace_file(&out.join(STATE_FILE), |tmp| std::fs::write(tmp, &json))?;
+    Ok(())
 }

@@ -87,8 +87,10 @@ impl Adam {
             Tensor::new(&[self.step as u32], &Device::Cpu)?,
         );
         crate::poser::model::replace_file(path, |tmp| {
-            Ok(candle_core::safetensors::save(&map, tmp)?)
-        })
+            candle_core::safetensors::save(&map, tmp)
+                .map_err(|e| std::io::Error::other(e.to_string()))
+        })?;
+        Ok(())
     }
 
     pub fn load(&mut self, path: &std::path::Path) -> anyhow::Result<()> {
