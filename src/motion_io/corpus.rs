@@ -6,7 +6,7 @@
 //! root translation (m, Y-up), `clip_start` i64 (C + 1) first frame of each clip; header metadata
 //! `ultrapose_corpus` = JSON [`CorpusInfo`].
 
-use super::{ImportOptions, import};
+use super::{ImportError, ImportOptions, import};
 use crate::body::motion::{MODEL_FPS, Motion};
 use crate::body::skeleton::NUM_JOINTS;
 use glam::{Quat, Vec3};
@@ -42,13 +42,23 @@ pub struct ManifestRow {
     pub suggested_split: String,
 }
 
-pub fn read_manifest(path: &Path) -> anyhow::Result<Vec<ManifestRow>> {
-    let mut rdr =
-        csv::Reader::from_path(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+/// `path`'s problem `msg`, as an import error naming it.
+fn invalid(path: &Path, msg: impl std::fmt::Display) -> ImportError {
+    ImportError::Invalid {
+        file: path.to_owned(),
+        msg: msg.to_string(),
+    }
+}
+
+pub fn read_manifest(path: &Path) -> Result<Vec<ManifestRow>, ImportError> {
+    let mut rdr = csv::Reader::from_path(path).map_err(|e| invalid(path, e))?;
     let mut rows = Vec::new();
     for (i, r) in rdr.deserialize().enumerate() {
-        let row: ManifestRow =
-            r.map_err(|e| anyhow::anyhow!("{}: row {}: {e}", path.display(), i + 2))?;
+        let row: ManifestRow = r.map_err(|e| ImportError::Parse {
+            file: path.to_owned(),
+            line: i + 2,
+            msg: e.to_string(),
+        })?;
         rows.push(row);
     }
     Ok(rows)
@@ -129,7 +139,7 @@ impl Corpus {
         m
     }
 
-    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+    pub fn save(&self, path: &Path) -> Result<(), ImportError> {
         let total = self.total_frames();
         let mut rot = Vec::with_capacity(total * NUM_JOINTS * 4);
         let mut root = Vec::with_capacity(total * 3);
@@ -146,35 +156,32 @@ impl Corpus {
         let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let (rot_b, root_b) = (bytes(&rot), bytes(&root));
         let start_b: Vec<u8> = start.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let view =
+            |dtype, shape, data| TensorView::new(dtype, shape, data).map_err(|e| invalid(path, e));
         let views = [
             (
                 "rotations",
-                TensorView::new(Dtype::F32, vec![total, NUM_JOINTS, 4], &rot_b)?,
+                view(Dtype::F32, vec![total, NUM_JOINTS, 4], &rot_b)?,
             ),
-            (
-                "root",
-                TensorView::new(Dtype::F32, vec![total, 3], &root_b)?,
-            ),
-            (
-                "clip_start",
-                TensorView::new(Dtype::I64, vec![start.len()], &start_b)?,
-            ),
+            ("root", view(Dtype::F32, vec![total, 3], &root_b)?),
+            ("clip_start", view(Dtype::I64, vec![start.len()], &start_b)?),
         ];
         let meta = HashMap::from([(
             "ultrapose_corpus".to_owned(),
-            serde_json::to_string(&self.info)?,
+            serde_json::to_string(&self.info).map_err(|e| invalid(path, e))?,
         )]);
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).ok();
         }
         crate::staged::replace_file(path, |tmp| {
             safetensors::serialize_to_file(views, Some(meta), tmp)
-                .map_err(|e| anyhow::anyhow!("{}: cannot write corpus: {e}", path.display()))
+                .map_err(|e| std::io::Error::other(e.to_string()))
         })
+        .map_err(|e| invalid(path, format!("cannot write corpus: {e}")))
     }
 
-    pub fn load(path: &Path) -> anyhow::Result<Corpus> {
-        let ctx = |m: String| anyhow::anyhow!("{}: {m}", path.display());
+    pub fn load(path: &Path) -> Result<Corpus, ImportError> {
+        let ctx = |m: String| invalid(path, m);
         let data = std::fs::read(path).map_err(|e| ctx(format!("cannot read: {e}")))?;
         let (_, meta) = safetensors::SafeTensors::read_metadata(&data)
             .map_err(|e| ctx(format!("not a corpus file: {e}")))?;
@@ -193,7 +200,7 @@ impl Corpus {
             )));
         }
         let st = safetensors::SafeTensors::deserialize(&data).map_err(|e| ctx(e.to_string()))?;
-        let f32s = |name: &str| -> anyhow::Result<Vec<f32>> {
+        let f32s = |name: &str| -> Result<Vec<f32>, ImportError> {
             let t = st
                 .tensor(name)
                 .map_err(|e| ctx(format!("tensor '{name}': {e}")))?;
@@ -254,17 +261,17 @@ pub fn build(
     manifest: &Path,
     split: &str,
     progress: &indicatif::ProgressBar,
-) -> anyhow::Result<Corpus> {
+) -> Result<Corpus, ImportError> {
     let root: PathBuf = manifest.parent().unwrap_or(Path::new(".")).to_owned();
     let rows: Vec<ManifestRow> = read_manifest(manifest)?
         .into_iter()
         .filter(|r| r.suggested_split == split && (r.format == "BVH" || r.format == "AMC"))
         .collect();
     if rows.is_empty() {
-        anyhow::bail!(
-            "{}: no BVH/AMC clips in split '{split}'",
-            manifest.display()
-        );
+        return Err(invalid(
+            manifest,
+            format!("no BVH/AMC clips in split '{split}'"),
+        ));
     }
     progress.set_length(rows.len() as u64);
     let results: Vec<(ManifestRow, Result<(Motion, f32), String>)> = rows
