@@ -123,7 +123,7 @@ impl ReportedModel {
     /// regression.
     pub fn variant(&self) -> String {
         let cfg = &self.info.config;
-        match (cfg.objective, cfg.ablation()) {
+        match (cfg.objective, cfg.ablation) {
             (Objective::Diffusion, a) => format!("{a:?}"),
             (Objective::Regression, Ablation::Full) => "Regressor".into(),
             (Objective::Regression, a) => format!("{a:?} regressor"),

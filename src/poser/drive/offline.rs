@@ -101,7 +101,7 @@ pub(super) fn inputs(
         imu_only: 0,
     };
     for f in frames {
-        let pair = if cfg.use_uwb {
+        let pair = if cfg.ablation.uses_uwb() {
             tracker.push(&f.dist, &f.uwb_valid, predicted).layouts
         } else {
             None
@@ -216,7 +216,8 @@ impl Poser {
             frames,
             self.net()
                 .config
-                .use_uwb
+                .ablation
+                .uses_uwb()
                 .then_some(trust.unwrap_or(&WHOLE_TRUST)),
             settings,
             self.net().config.window,

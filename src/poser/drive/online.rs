@@ -277,7 +277,7 @@ impl<'a> OnlinePoser<'a> {
             &self.poser.skeleton,
             &self.poser.sites,
             std::slice::from_ref(&f),
-            cfg.use_uwb.then_some(&trust),
+            cfg.ablation.uses_uwb().then_some(&trust),
             &settings.for_orientation_noise(sigma),
             cfg.window,
             cfg.joint_rotations,

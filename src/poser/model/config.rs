@@ -31,15 +31,10 @@ pub struct PoserConfig {
     pub diffusion_steps: usize,
     pub denoiser_dropout: f32,
     pub estimator_dropout: f32,
-    /// `false`: the IMU-only baseline; UWB distances and layouts never reach the network.
-    pub use_uwb: bool,
-    /// `false`: the "without SPL" ablation; the distances reach the network, the layouts do not.
-    #[serde(default = "yes")]
-    pub use_spl: bool,
-    /// `false`: the "without Rotation Estimator" ablation; the canonical MDS layouts enter the
-    /// condition unoriented.
-    #[serde(default = "yes")]
-    pub use_rotation_estimator: bool,
+    /// Which of the paper's variants (the file keeps it as its three flags, `use_uwb`,
+    /// `use_spl` and `use_rotation_estimator`).
+    #[serde(flatten, with = "ablation_flags")]
+    pub ablation: Ablation,
     /// What the denoiser learns: the paper's diffusion model, or the deterministic regressor
     /// baseline of the same size.
     #[serde(default)]
@@ -65,8 +60,57 @@ pub struct PoserConfig {
     pub limb_fit_skip: bool,
 }
 
-fn yes() -> bool {
-    true
+/// The ablation as model files write it: three flags, each implying the ones before.
+mod ablation_flags {
+    use super::Ablation;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    fn yes() -> bool {
+        true
+    }
+
+    #[derive(Serialize, Deserialize)]
+    struct Flags {
+        /// `false`: the IMU-only baseline; UWB distances and layouts never reach the network.
+        use_uwb: bool,
+        /// `false`: "without SPL"; the distances reach the network, the layouts do not.
+        #[serde(default = "yes")]
+        use_spl: bool,
+        /// `false`: "without Rotation Estimator"; the canonical layouts enter unoriented.
+        #[serde(default = "yes")]
+        use_rotation_estimator: bool,
+    }
+
+    pub fn serialize<S: Serializer>(a: &Ablation, s: S) -> Result<S::Ok, S::Error> {
+        Flags {
+            use_uwb: a.uses_uwb(),
+            use_spl: a.uses_layouts(),
+            use_rotation_estimator: *a == Ablation::Full,
+        }
+        .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Ablation, D::Error> {
+        let f = Flags::deserialize(d)?;
+        Ok(match (f.use_uwb, f.use_spl, f.use_rotation_estimator) {
+            (false, _, _) => Ablation::ImuOnly,
+            (true, false, _) => Ablation::NoSpl,
+            (true, true, false) => Ablation::NoRotationEstimator,
+            (true, true, true) => Ablation::Full,
+        })
+    }
+}
+
+impl Ablation {
+    /// Whether UWB distances reach the network.
+    pub fn uses_uwb(self) -> bool {
+        self != Ablation::ImuOnly
+    }
+
+    /// Whether the spatial layouts reach the network.
+    pub fn uses_layouts(self) -> bool {
+        self.uses_uwb() && self != Ablation::NoSpl
+    }
 }
 
 /// The model variants of the paper's ablations.
@@ -164,9 +208,7 @@ impl PoserConfig {
             diffusion_steps: 50,
             denoiser_dropout: 0.4,
             estimator_dropout: 0.2,
-            use_uwb: true,
-            use_spl: true,
-            use_rotation_estimator: true,
+            ablation: Ablation::Full,
             objective: Objective::Diffusion,
             joint_rotations: JointRotations::Local,
             sensor_skip: false,
@@ -207,11 +249,8 @@ impl PoserConfig {
         }
     }
 
-    pub fn with_ablation(mut self, ablation: Ablation) -> Self {
-        self.use_uwb = ablation != Ablation::ImuOnly;
-        self.use_spl = self.use_uwb && ablation != Ablation::NoSpl;
-        self.use_rotation_estimator = self.use_spl && ablation != Ablation::NoRotationEstimator;
-        self
+    pub fn with_ablation(self, ablation: Ablation) -> Self {
+        PoserConfig { ablation, ..self }
     }
 
     /// For a regressor, the one step token its denoiser ever sees (the chain's noisiest, where
@@ -220,14 +259,35 @@ impl PoserConfig {
         (self.objective == Objective::Regression).then(|| self.diffusion_steps.max(1) - 1)
     }
 
-    /// Which variant this configuration is.
-    pub fn ablation(&self) -> Ablation {
-        match (self.use_uwb, self.use_spl, self.use_rotation_estimator) {
-            (false, _, _) => Ablation::ImuOnly,
-            (true, false, _) => Ablation::NoSpl,
-            (true, true, false) => Ablation::NoRotationEstimator,
-            (true, true, true) => Ablation::Full,
+    /// Whether the sizes make a network: every width, depth and window positive, the history
+    /// shorter than the window, dropout a probability.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("latent", self.latent),
+            ("denoiser_layers", self.denoiser_layers),
+            ("estimator_hidden", self.estimator_hidden),
+            ("estimator_layers", self.estimator_layers),
+            ("window", self.window),
+            ("diffusion_steps", self.diffusion_steps),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(format!("model config: `{name}` must be at least 1"));
         }
+        if self.history >= self.window {
+            return Err(format!(
+                "model config: `history` ({}) must be shorter than `window` ({})",
+                self.history, self.window
+            ));
+        }
+        for (name, p) in [
+            ("denoiser_dropout", self.denoiser_dropout),
+            ("estimator_dropout", self.estimator_dropout),
+        ] {
+            if !(0.0..1.0).contains(&p) {
+                return Err(format!("model config: `{name}` ({p}) must be in [0, 1)"));
+            }
+        }
+        Ok(())
     }
 
     pub fn preset(name: &str) -> Option<Self> {
@@ -237,5 +297,49 @@ impl PoserConfig {
             "tiny" => Some(Self::tiny()),
             _ => None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ablation_reads_and_writes_as_the_model_files_flags() {
+        for dir in ["udp-compact", "udp-compact-imu"] {
+            let path = format!(
+                "{}/assets/models/{dir}/config.json",
+                env!("CARGO_MANIFEST_DIR")
+            );
+            let file: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+            let cfg: PoserConfig = serde_json::from_value(file["config"].clone()).unwrap();
+            let written: serde_json::Value =
+                serde_json::from_str(&serde_json::to_string(&cfg).unwrap()).unwrap();
+            assert_eq!(written, file["config"], "{dir}");
+            let want = if dir.ends_with("imu") {
+                Ablation::ImuOnly
+            } else {
+                Ablation::Full
+            };
+            assert_eq!(cfg.ablation, want);
+        }
+        for a in [
+            Ablation::Full,
+            Ablation::NoSpl,
+            Ablation::NoRotationEstimator,
+            Ablation::ImuOnly,
+        ] {
+            let cfg = PoserConfig::tiny().with_ablation(a);
+            let back: PoserConfig =
+                serde_json::from_value(serde_json::to_value(&cfg).unwrap()).unwrap();
+            assert_eq!(back, cfg);
+        }
+        let bad = PoserConfig {
+            history: 20,
+            ..PoserConfig::tiny()
+        };
+        assert!(bad.validate().unwrap_err().contains("`history`"));
+        assert!(PoserConfig::compact().validate().is_ok());
     }
 }

@@ -69,9 +69,9 @@ pub fn frame_inputs(
     cfg: &PoserConfig,
 ) -> ([f32; IMU_DIM], [f32; LAYOUT_DIM]) {
     let rel = root_relative(f);
-    let mut x_imu = imu_features(f, &rel, cfg.use_uwb);
+    let mut x_imu = imu_features(f, &rel, cfg.ablation.uses_uwb());
     // the limbs come from the layout, which the no-SPL ablation keeps from the network
-    let limbs = cfg.limb_fit_skip && cfg.use_spl;
+    let limbs = cfg.limb_fit_skip && cfg.ablation.uses_layouts();
     let mut candidates = pair.map(|p| (p.resolved, p.mirrored));
     if let Some(p) = pair.filter(|_| cfg.body_fit_layout || limbs) {
         let fit = BodyFit::new(&rel.ori, &f.imu_valid);

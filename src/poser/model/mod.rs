@@ -136,6 +136,7 @@ impl LoadedModel {
         let mut info: ModelInfo = serde_json::from_str(&text)
             .map_err(|e| err(&cfg_path, format!("not a model config: {e}")))?;
         info.sampling.validate().map_err(|e| err(&cfg_path, e))?;
+        info.config.validate().map_err(|e| err(&cfg_path, e))?;
         edit(&mut info.config);
         let mut model = Self::init(&info.name, info.config.clone(), info.sampling.clone())?;
         model.info = info;

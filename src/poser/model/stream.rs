@@ -190,7 +190,7 @@ impl FrameNet {
                 }),
                 None => None,
             },
-            raw_layout: net.config.ablation() == Ablation::NoRotationEstimator,
+            raw_layout: net.config.ablation == Ablation::NoRotationEstimator,
             denoiser: DenoiserRows {
                 pose_embedding: Dense::new(&d.pose_embedding)?,
                 cond_embedding: Dense::new(&d.cond_embedding)?,

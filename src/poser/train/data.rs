@@ -322,7 +322,7 @@ impl WindowSource {
         let contacts = features::contact_labels(poses);
         let mut tracker = LayoutTracker::default();
         for (n, f) in frames.iter().enumerate() {
-            let pair = if self.config.use_uwb {
+            let pair = if self.config.ablation.uses_uwb() {
                 tracker.push(&f.dist, &f.uwb_valid, None).layouts
             } else {
                 None

@@ -354,7 +354,7 @@ impl PoserNet {
     pub fn new(vb: VarBuilder, cfg: &PoserConfig) -> Result<Self> {
         Ok(PoserNet {
             config: cfg.clone(),
-            estimator: if cfg.ablation() == Ablation::Full {
+            estimator: if cfg.ablation == Ablation::Full {
                 Some(RotationEstimator::new(
                     vb.pp("init_rot_err_estimator"),
                     cfg,
@@ -381,7 +381,7 @@ impl PoserNet {
                 let input = Tensor::cat(&[x_imu, layout, betas], D::Minus1)?;
                 RotationEstimator::orient(&est.forward(&input, train)?, layout)?
             }
-            None if self.config.ablation() == Ablation::NoRotationEstimator => layout.clone(),
+            None if self.config.ablation == Ablation::NoRotationEstimator => layout.clone(),
             None => layout.zeros_like()?,
         };
         Tensor::cat(&[x_imu, &oriented, betas], D::Minus1)

@@ -40,7 +40,7 @@ fn ablations_change_only_the_layout_part_of_the_condition() -> Result<()> {
     let betas = Tensor::zeros((t, b, BETA_DIM), DType::F32, &dev)?;
     let part = |ablation| -> Result<Tensor> {
         let cfg = PoserConfig::tiny().with_ablation(ablation);
-        assert_eq!(cfg.ablation(), ablation);
+        assert_eq!(cfg.ablation, ablation);
         let vm = candle_nn::VarMap::new();
         let net = PoserNet::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), &cfg)?;
         assert_eq!(net.estimator.is_some(), ablation == Ablation::Full);
