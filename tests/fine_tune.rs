@@ -31,14 +31,10 @@ fn fine_tuning_on_recordings_lowers_their_validation_loss() {
         files.push(f.to_str().unwrap().to_owned());
     }
     let base = dir.path().join("base");
-    LoadedModel::init(
-        "base",
-        PoserConfig::preset("tiny").unwrap(),
-        SampleSettings::default(),
-    )
-    .unwrap()
-    .save(&base)
-    .unwrap();
+    LoadedModel::init("base", PoserConfig::tiny(), SampleSettings::default())
+        .unwrap()
+        .save(&base)
+        .unwrap();
     let out = dir.path().join("tuned");
     let status = Command::new(env!("CARGO_BIN_EXE_ultrapose"))
         .args(["train", "--resume", base.to_str().unwrap(), "--recordings"])

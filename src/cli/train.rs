@@ -1,13 +1,12 @@
 //! `ultrapose train`: a new model, a resumed one, or a fine-tune on recordings.
 
-use anyhow::Context;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub(super) struct TrainArgs {
-    /// Size preset (compact, paper, tiny) for a new model.
-    #[arg(long, default_value = "compact")]
-    pub(super) config: String,
+    /// Size preset for a new model.
+    #[arg(long, value_parser = super::named::<ultrapose::poser::model::config::Preset>(), default_value = "compact")]
+    pub(super) config: ultrapose::poser::model::config::Preset,
     /// Training corpus (from `ultrapose corpus build`).
     #[arg(long, required_unless_present = "recordings")]
     pub(super) corpus: Option<PathBuf>,
@@ -114,13 +113,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
             _ => LoadedModel::load(dir)?,
         },
         None => {
-            let mut cfg = ultrapose::poser::model::config::PoserConfig::preset(&args.config)
-                .with_context(|| {
-                    format!(
-                        "unknown --config '{}' (expected compact, paper or tiny)",
-                        args.config
-                    )
-                })?
+            let mut cfg = ultrapose::poser::model::config::PoserConfig::preset(args.config)
                 .with_ablation(args.ablation.unwrap_or_default());
             cfg.objective = args.objective;
             cfg.joint_rotations = args.joint_rotations;

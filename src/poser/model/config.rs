@@ -60,6 +60,30 @@ pub struct PoserConfig {
     pub limb_fit_skip: bool,
 }
 
+/// The sizes a new model starts from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    Paper,
+    Compact,
+    Tiny,
+}
+
+impl Named for Preset {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            Preset::Compact,
+            "compact",
+            "the shipped size: latent 256, real time on a laptop CPU",
+        ),
+        (
+            Preset::Paper,
+            "paper",
+            "the paper's: latent 512, LSTMs of 512",
+        ),
+        (Preset::Tiny, "tiny", "for tests"),
+    ];
+}
+
 /// The ablation as model files write it: three flags, each implying the ones before.
 mod ablation_flags {
     use super::Ablation;
@@ -290,12 +314,11 @@ impl PoserConfig {
         Ok(())
     }
 
-    pub fn preset(name: &str) -> Option<Self> {
-        match name {
-            "paper" => Some(Self::paper()),
-            "compact" => Some(Self::compact()),
-            "tiny" => Some(Self::tiny()),
-            _ => None,
+    pub fn preset(preset: Preset) -> Self {
+        match preset {
+            Preset::Paper => Self::paper(),
+            Preset::Compact => Self::compact(),
+            Preset::Tiny => Self::tiny(),
         }
     }
 }
