@@ -415,6 +415,8 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
             "the change was sent at frame {seen} and reached the poser at frame {applied}"
         );
         h.get_by_label_contains("posing since frame");
+        // the heading-drift estimate is shown (nothing to take off before the 30th second)
+        h.get_by_label_contains("heading drift: none taken off yet");
         // another second of posing with the new settings, then stop
         step_until(&mut h, "posed motion", |a| {
             a.live_view().unwrap().index > applied + 60
@@ -428,6 +430,13 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
     // the recording: the change event at its frame, the poses' settings changing there, and the
     // poses after it no longer pulled onto the measured distances
     let (back, _) = ultrapose::record::read_recording(&out).unwrap();
+    let drift: std::collections::BTreeMap<String, f32> =
+        serde_json::from_str(&back.metadata["capture"]["heading_drift_deg"]).unwrap();
+    assert_eq!(
+        drift.len(),
+        6,
+        "each sensor's heading drift taken off: {drift:?}"
+    );
     let change = back
         .settings_changes
         .iter()

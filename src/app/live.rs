@@ -244,6 +244,8 @@ pub struct LiveView {
     pub rates: std::collections::BTreeMap<u16, f64>,
     /// The SlimeVR trackers, in a SlimeVR session.
     pub trackers: Vec<crate::live::slimevr::server::TrackerStatus>,
+    /// Each sensor's heading drift taken off so far, degrees.
+    pub heading_drift_deg: Option<[f32; crate::body::sensors::NUM_SENSORS]>,
 }
 
 /// A device that sent nothing for this long is shown as stopped.
@@ -298,6 +300,9 @@ impl LiveView {
         self.devices = f.devices;
         if !f.trackers.is_empty() {
             self.trackers = f.trackers;
+        }
+        if f.heading_drift_deg.is_some() {
+            self.heading_drift_deg = f.heading_drift_deg;
         }
         self.index = f.index;
         if let Some(s) = f.settings {
@@ -449,6 +454,10 @@ impl LiveView {
         });
         if let Some(a) = self.trackers_ui(ui) {
             asked = Some(a);
+        }
+        if let Some(deg) = &self.heading_drift_deg {
+            ui.label(crate::live::session::estimates::heading_drift_line(deg))
+                .on_hover_text("each knee and wrist sensor's heading drift, read off its hinge against the posed limb and taken off its orientation");
         }
         if let Some(f) = &self.frame {
             ui.label(format!(

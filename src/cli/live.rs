@@ -357,6 +357,12 @@ fn print_report(r: &ultrapose::live::session::LiveReport) {
         r.wall_seconds
     );
     println!("{} datagrams taken from {}", r.taken, r.sources.join(", "));
+    if let Some(deg) = &r.heading_drift_deg {
+        println!(
+            "{}",
+            ultrapose::live::session::estimates::heading_drift_line(deg)
+        );
+    }
     if r.off_clock + r.invalid_samples > 0 {
         println!(
             "{} packets off the session's clock (refused), {} IMU samples not a rotation or an acceleration (taken as missing)",

@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 
 pub use super::receiver::QUEUE_CAPACITY;
 
+pub mod estimates;
 mod status;
 mod trackers;
 use status::{count_into, status_line};
@@ -90,6 +91,8 @@ pub struct LiveReport {
     pub record_error: Option<String>,
     /// The files the recording went to: the one asked for, then the parts it resumed in.
     pub record_parts: Vec<PathBuf>,
+    /// Each sensor's heading drift taken off by the end, degrees ([`estimates`]).
+    pub heading_drift_deg: Option<[f32; crate::body::sensors::NUM_SENSORS]>,
 }
 
 impl LiveReport {
@@ -139,6 +142,9 @@ pub struct LiveFrame {
     /// The SlimeVR trackers, in a SlimeVR session, every half second (empty on the frames
     /// between: trackers are never forgotten, so an empty list is never news).
     pub trackers: Vec<super::slimevr::server::TrackerStatus>,
+    /// Each sensor's heading drift taken off so far, degrees, on the frames the trackers'
+    /// list goes with ([`estimates`]).
+    pub heading_drift_deg: Option<[f32; crate::body::sensors::NUM_SENSORS]>,
 }
 
 /// What a running session tells its caller as it goes.
@@ -256,6 +262,9 @@ pub fn run_with(
                 calibration: progress,
                 calibrated: new_calibration,
                 trackers: trackers::statuses(recv.slimevr.as_deref(), f.index),
+                heading_drift_deg: (f.index % trackers::TRACKERS_EVERY == 0)
+                    .then(|| estimates::heading_drift_deg(&posing.online))
+                    .flatten(),
             })));
         }
         // a status line always follows a flush: what it counts is on disk
@@ -280,7 +289,12 @@ pub fn run_with(
         }
     }
     trackers.finish(&mut posing.recorder, &mut metadata);
+    let heading_drift = estimates::heading_drift_deg(&posing.online);
+    if let Some(deg) = &heading_drift {
+        estimates::record_heading_drift(&mut posing.recorder, &mut metadata, deg);
+    }
     let mut report = posing.close()?;
+    report.heading_drift_deg = heading_drift;
     count_into(&recv, &fuser, &mut report);
     report.wall_seconds = start.elapsed().as_secs_f64();
     report.cpu_seconds = cpu_seconds() - cpu0;

@@ -193,6 +193,14 @@ impl<'a> OnlinePoser<'a> {
 
     /// New sampling settings (λ, steps, refinement, …) from the next frame on. A change of the
     /// sampler's steps starts a new window there (its states are per step).
+    /// Each sensor's heading correction so far, rad (`None` with the correction off).
+    pub fn heading_corrections(&self) -> Option<[f32; NUM_SENSORS]> {
+        self.settings
+            .sample
+            .heading_drift
+            .then(|| self.heading.corrections())
+    }
+
     pub fn set_sample_settings(&mut self, sample: SampleSettings) {
         let steps =
             |s: &SampleSettings| schedule(s, self.poser.model.net.config.diffusion_steps).timesteps;
