@@ -455,6 +455,12 @@ impl LiveView {
         if let Some(a) = self.trackers_ui(ui) {
             asked = Some(a);
         }
+        self.sensors_ui(ui);
+        asked
+    }
+
+    /// The newest frame's sensors and pairs, and the heading drift taken off so far.
+    fn sensors_ui(&self, ui: &mut egui::Ui) {
         if let Some(deg) = &self.heading_drift_deg {
             ui.label(crate::live::session::estimates::heading_drift_line(deg))
                 .on_hover_text("each knee and wrist sensor's heading drift, read off its hinge against the posed limb and taken off its orientation");
@@ -475,7 +481,6 @@ impl LiveView {
                 f.valid_pairs()
             ));
         }
-        asked
     }
 
     /// The SlimeVR trackers, each with a site to choose: the assignment asked for, if any.

@@ -18,6 +18,24 @@ pub fn heading_drift_deg(online: &OnlinePoser) -> Option<[f32; NUM_SENSORS]> {
     online.heading_corrections().map(|c| c.map(f32::to_degrees))
 }
 
+/// The estimate a live frame carries: on every [`super::trackers::TRACKERS_EVERY`]th.
+pub fn on_frame(online: &OnlinePoser, index: u64) -> Option<[f32; NUM_SENSORS]> {
+    (index % super::trackers::TRACKERS_EVERY == 0)
+        .then(|| heading_drift_deg(online))
+        .flatten()
+}
+
+/// The session's last estimate, kept in the recording; for the report.
+pub fn finish(
+    online: &OnlinePoser,
+    recorder: &mut Recorder,
+    metadata: &mut Metadata,
+) -> Option<[f32; NUM_SENSORS]> {
+    let deg = heading_drift_deg(online)?;
+    record_heading_drift(recorder, metadata, &deg);
+    Some(deg)
+}
+
 /// One line for the status and the report: the sensors whose heading has been corrected.
 pub fn heading_drift_line(deg: &[f32; NUM_SENSORS]) -> String {
     let corrected: Vec<String> = SENSOR_NAMES
@@ -33,7 +51,7 @@ pub fn heading_drift_line(deg: &[f32; NUM_SENSORS]) -> String {
 }
 
 /// The session's last estimate into the recording's capture metadata.
-pub fn record_heading_drift(
+fn record_heading_drift(
     recorder: &mut Recorder,
     metadata: &mut Metadata,
     deg: &[f32; NUM_SENSORS],

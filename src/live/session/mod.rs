@@ -262,9 +262,7 @@ pub fn run_with(
                 calibration: progress,
                 calibrated: new_calibration,
                 trackers: trackers::statuses(recv.slimevr.as_deref(), f.index),
-                heading_drift_deg: (f.index % trackers::TRACKERS_EVERY == 0)
-                    .then(|| estimates::heading_drift_deg(&posing.online))
-                    .flatten(),
+                heading_drift_deg: estimates::on_frame(&posing.online, f.index),
             })));
         }
         // a status line always follows a flush: what it counts is on disk
@@ -289,10 +287,7 @@ pub fn run_with(
         }
     }
     trackers.finish(&mut posing.recorder, &mut metadata);
-    let heading_drift = estimates::heading_drift_deg(&posing.online);
-    if let Some(deg) = &heading_drift {
-        estimates::record_heading_drift(&mut posing.recorder, &mut metadata, deg);
-    }
+    let heading_drift = estimates::finish(&posing.online, &mut posing.recorder, &mut metadata);
     let mut report = posing.close()?;
     report.heading_drift_deg = heading_drift;
     count_into(&recv, &fuser, &mut report);
