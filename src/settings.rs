@@ -121,23 +121,20 @@ impl SettingValue for f32 {
     }
 }
 
-impl SettingValue for usize {
-    const CHOICES: &'static [&'static str] = &[];
-    fn parse(text: &str) -> Result<Self, String> {
-        text.trim()
-            .parse()
-            .map_err(|_| "is not a whole number ≥ 0".to_owned())
-    }
+macro_rules! whole_number_setting {
+    ($($t:ty),+) => {$(
+        impl SettingValue for $t {
+            const CHOICES: &'static [&'static str] = &[];
+            fn parse(text: &str) -> Result<Self, String> {
+                text.trim()
+                    .parse()
+                    .map_err(|_| "is not a whole number ≥ 0".to_owned())
+            }
+        }
+    )+};
 }
 
-impl SettingValue for u64 {
-    const CHOICES: &'static [&'static str] = &[];
-    fn parse(text: &str) -> Result<Self, String> {
-        text.trim()
-            .parse()
-            .map_err(|_| "is not a whole number ≥ 0".to_owned())
-    }
-}
+whole_number_setting!(usize, u64);
 
 impl SettingValue for bool {
     const CHOICES: &'static [&'static str] = &["true", "false"];

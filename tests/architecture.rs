@@ -28,10 +28,6 @@ const LEVELS: &[(&str, usize)] = &[
     ("fuzz_targets", 11),
 ];
 
-fn level(module: &str) -> Option<usize> {
-    LEVELS.iter().find(|(m, _)| *m == module).map(|(_, l)| *l)
-}
-
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
@@ -43,11 +39,11 @@ fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     }
 }
 
-/// The top-level modules a source file names through `crate::`.
-fn crate_paths(text: &str) -> Vec<String> {
-    text.match_indices("crate::")
+/// The modules a source file names through `prefix` (`crate::`, `crate::poser::`).
+fn paths_under(text: &str, prefix: &str) -> Vec<String> {
+    text.match_indices(prefix)
         .map(|(i, _)| {
-            text[i + 7..]
+            text[i + prefix.len()..]
                 .chars()
                 .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
                 .collect()
@@ -55,28 +51,29 @@ fn crate_paths(text: &str) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn no_module_imports_one_above_it() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+/// Every path through `prefix` in the files under `dir` that names a module of a higher level
+/// (`levels`) than the file's own (its first component under `dir`); files named in `top` are
+/// the folder's own face and are not checked.
+fn upward_imports(dir: &Path, prefix: &str, levels: &[(&str, usize)], top: &[&str]) -> Vec<String> {
+    let level = |m: &str| levels.iter().find(|(n, _)| *n == m).map(|(_, l)| *l);
     let mut files = Vec::new();
-    rust_files(&src, &mut files);
+    rust_files(dir, &mut files);
     let mut upward = Vec::new();
     for file in &files {
-        let rel = file.strip_prefix(&src).unwrap();
-        let module = rel
+        let rel = file.strip_prefix(dir).unwrap();
+        let first = rel
             .components()
             .next()
             .unwrap()
             .as_os_str()
-            .to_string_lossy()
-            .trim_end_matches(".rs")
-            .to_owned();
-        if matches!(module.as_str(), "lib" | "main") {
+            .to_string_lossy();
+        if top.contains(&first.as_ref()) {
             continue;
         }
-        let own = level(&module).unwrap_or_else(|| panic!("{}: not in LEVELS", rel.display()));
+        let module = first.trim_end_matches(".rs");
+        let own = level(module).unwrap_or_else(|| panic!("{}: not in the levels", rel.display()));
         let text = std::fs::read_to_string(file).unwrap();
-        for used in crate_paths(&text) {
+        for used in paths_under(&text, prefix) {
             if let Some(l) = level(&used).filter(|&l| l > own) {
                 upward.push(format!(
                     "{} ({module}, level {own}) uses {used} (level {l})",
@@ -87,6 +84,13 @@ fn no_module_imports_one_above_it() {
     }
     upward.sort();
     upward.dedup();
+    upward
+}
+
+#[test]
+fn no_module_imports_one_above_it() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let upward = upward_imports(&src, "crate::", LEVELS, &["lib.rs", "main.rs"]);
     assert!(
         upward.is_empty(),
         "imports that reach up:\n{}",
@@ -100,44 +104,7 @@ const POSER_ROOMS: &[(&str, usize)] = &[("model", 0), ("sampling", 1), ("drive",
 #[test]
 fn no_poser_room_imports_one_above_it() {
     let poser = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/poser");
-    let room_level = |room: &str| {
-        POSER_ROOMS
-            .iter()
-            .find(|(r, _)| *r == room)
-            .map(|(_, l)| *l)
-    };
-    let mut files = Vec::new();
-    rust_files(&poser, &mut files);
-    let mut upward = Vec::new();
-    for file in &files {
-        let rel = file.strip_prefix(&poser).unwrap();
-        let room = rel
-            .components()
-            .next()
-            .unwrap()
-            .as_os_str()
-            .to_string_lossy();
-        if room == "mod.rs" {
-            continue;
-        }
-        let own =
-            room_level(&room).unwrap_or_else(|| panic!("poser/{}: not a room", rel.display()));
-        let text = std::fs::read_to_string(file).unwrap();
-        for (i, _) in text.match_indices("crate::poser::") {
-            let used: String = text[i + 14..]
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
-            if room_level(&used).is_some_and(|l| l > own) {
-                upward.push(format!(
-                    "poser/{} ({room}) uses poser::{used}",
-                    rel.display()
-                ));
-            }
-        }
-    }
-    upward.sort();
-    upward.dedup();
+    let upward = upward_imports(&poser, "crate::poser::", POSER_ROOMS, &["mod.rs"]);
     assert!(
         upward.is_empty(),
         "poser rooms reaching up:\n{}",
