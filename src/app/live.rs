@@ -467,7 +467,7 @@ impl LiveView {
         }
         if let Some(f) = &self.frame {
             ui.label(format!(
-                "sensors: {}; UWB pairs valid: {} of 15",
+                "sensors: {}; UWB pairs valid: {} of {}",
                 crate::body::SENSOR_NAMES
                     .iter()
                     .zip(f.imu_valid)
@@ -478,7 +478,8 @@ impl LiveView {
                     })
                     .collect::<Vec<_>>()
                     .join(", "),
-                f.valid_pairs()
+                f.valid_pairs(),
+                crate::body::sensors::NUM_PAIRS
             ));
         }
     }

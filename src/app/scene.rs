@@ -210,7 +210,7 @@ impl Geometry {
     pub fn uwb_pairs(
         &mut self,
         sites: &[Vec3; NUM_SENSORS],
-        violation_m: &[Option<f32>; 15],
+        violation_m: &[Option<f32>; crate::body::sensors::NUM_PAIRS],
         threshold_m: f32,
         offset: Vec3,
     ) {

@@ -209,8 +209,8 @@ mod tests {
         ]
     }
 
-    fn matrix(d: &[f32; NUM_PAIRS]) -> [[f32; 6]; 6] {
-        let mut m = [[0.0; 6]; 6];
+    fn matrix(d: &[f32; NUM_PAIRS]) -> [[f32; NUM_SENSORS]; NUM_SENSORS] {
+        let mut m = [[0.0; NUM_SENSORS]; NUM_SENSORS];
         for (k, &(i, j)) in PAIRS.iter().enumerate() {
             m[i][j] = d[k];
             m[j][i] = d[k];
@@ -291,7 +291,7 @@ mod tests {
 
     #[test]
     fn degenerate_layouts_stay_finite() {
-        let zero = [Vec3::ZERO; 6];
+        let zero = [Vec3::ZERO; NUM_SENSORS];
         assert!(canonicalize(&zero).iter().all(|v| v.is_finite()));
         let mut p = notes_points();
         p[4] = Vec3::new(0.0, 0.35, 0.0); // head straight above the pelvis (already on +y)

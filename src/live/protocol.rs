@@ -436,7 +436,7 @@ mod tests {
             capture_ns: 1_234_567_890,
             payload: Payload::Imu {
                 flags: acc_flags::HAS_GYRO | acc_flags::HAS_BATTERY | (1 << acc_flags::UNIT_SHIFT),
-                samples: (0..6)
+                samples: (0..crate::body::sensors::NUM_SENSORS as u8)
                     .map(|s| ImuSample {
                         sensor: s,
                         status: 0,

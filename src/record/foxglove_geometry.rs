@@ -137,7 +137,7 @@ pub fn skeleton_scene(id: &str, p: &Pose, color: Color, ns: u64) -> SceneUpdate 
 /// UWB pairs as lines between sensor sites, coloured green → red by |d̂ − d| up to `scale_m`.
 pub fn uwb_pairs_scene(
     sites: &[Vec3; NUM_SENSORS],
-    violation_m: &[Option<f32>; 15],
+    violation_m: &[Option<f32>; crate::body::sensors::NUM_PAIRS],
     scale_m: f32,
     ns: u64,
 ) -> SceneUpdate {

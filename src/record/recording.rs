@@ -128,7 +128,7 @@ impl Recording {
             ground_truth: Some(motion.clone()),
             ..Default::default()
         };
-        let map: Vec<String> = (0..6)
+        let map: Vec<String> = (0..crate::body::sensors::NUM_SENSORS)
             .map(|s| {
                 format!(
                     "{{\"sensor\":\"{}\",\"joint\":{},\"offset_m\":{:?}}}",

@@ -11,7 +11,7 @@ fn imu(seq: u32, t: u64, yaw: f32) -> Packet {
         capture_ns: t,
         payload: Payload::Imu {
             flags: 0,
-            samples: (0..6)
+            samples: (0..crate::body::sensors::NUM_SENSORS as u8)
                 .map(|s| ImuSample {
                     sensor: s,
                     status: 0,

@@ -92,7 +92,7 @@ pub(super) fn inputs(
     frames: &[SensorFrame],
     cfg: &PoserConfig,
     tracker: &mut LayoutTracker,
-    predicted: Option<&[f32; 15]>,
+    predicted: Option<&[f32; NUM_PAIRS]>,
 ) -> Inputs {
     let mut out = Inputs {
         x_imu: Vec::with_capacity(frames.len() * IMU_DIM),

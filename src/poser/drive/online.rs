@@ -145,7 +145,7 @@ pub struct OnlinePoser<'a> {
     history: VecDeque<[f32; MOTION_DIM]>,
     /// The smoother of the emitted poses' joint rotations (without lookahead).
     poses: Smoother,
-    last_distances: Option<[f32; 15]>,
+    last_distances: Option<[f32; NUM_PAIRS]>,
     count: usize,
     /// The smoother of the refinement's correction.
     correction: Smoother,
@@ -248,7 +248,7 @@ impl<'a> OnlinePoser<'a> {
         let start = std::time::Instant::now();
         let cfg = &self.poser.model.net.config;
         let f = self.take(frame);
-        let predicted = self.last_distances.filter(|_| f.valid_pairs() < 15);
+        let predicted = self.last_distances.filter(|_| f.valid_pairs() < NUM_PAIRS);
         let inp = inputs(
             std::slice::from_ref(&f),
             cfg,

@@ -315,7 +315,7 @@ mod tests {
     fn imu_features_lay_out_the_uwb_matrix() {
         let mut f = SensorFrame::empty(0.0);
         f.imu_valid = [true; NUM_SENSORS];
-        f.uwb_valid = [true; 15];
+        f.uwb_valid = [true; crate::body::sensors::NUM_PAIRS];
         f.dist = std::array::from_fn(|k| k as f32 * 0.1);
         f.uwb_valid[14] = false;
         let x = imu_features(&f, &root_relative(&f), true);
@@ -370,7 +370,7 @@ mod tests {
         f.ori = orientations(&pose);
         f.imu_valid = [true; NUM_SENSORS];
         f.dist = site_distances(&SensorSites::from_offsets(skel).positions(&pose));
-        f.uwb_valid = [true; 15];
+        f.uwb_valid = [true; crate::body::sensors::NUM_PAIRS];
         (pose, f)
     }
 

@@ -312,8 +312,8 @@ impl WindowSource {
             }
             if rng.random_bool(self.uwb_outage_fraction) {
                 for f in frames.iter_mut() {
-                    f.uwb_valid = [false; 15];
-                    f.dist = [0.0; 15];
+                    f.uwb_valid = [false; crate::body::sensors::NUM_PAIRS];
+                    f.dist = [0.0; crate::body::sensors::NUM_PAIRS];
                 }
             }
         }
