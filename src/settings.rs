@@ -41,12 +41,12 @@ impl DriverKind {
         }
     }
 
-    /// The driver a file names; anything else is an error naming what was found.
-    pub fn parse(text: &str) -> Result<DriverKind, String> {
+    /// The driver a file names, if it names one.
+    pub fn parse(text: &str) -> Option<DriverKind> {
         match text {
-            "offline" => Ok(DriverKind::Offline),
-            "online" => Ok(DriverKind::Online),
-            other => Err(format!("`{other}` is not a driver (offline or online)")),
+            "offline" => Some(DriverKind::Offline),
+            "online" => Some(DriverKind::Online),
+            _ => None,
         }
     }
 }
@@ -98,25 +98,23 @@ pub enum SettingError {
 pub trait SettingValue: Sized {
     /// The words it takes, for the help and the CLI's completion; empty for a number.
     const CHOICES: &'static [&'static str];
-    fn parse(text: &str) -> Result<Self, String>;
+    fn parse(text: &str) -> Result<Self, &'static str>;
     /// Whether the value is in range; the reason where not.
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), &'static str> {
         Ok(())
     }
 }
 
 impl SettingValue for f32 {
     const CHOICES: &'static [&'static str] = &[];
-    fn parse(text: &str) -> Result<Self, String> {
-        text.trim()
-            .parse()
-            .map_err(|_| "is not a number".to_owned())
+    fn parse(text: &str) -> Result<Self, &'static str> {
+        text.trim().parse().map_err(|_| "is not a number")
     }
     /// Every real-valued setting is a weight or a width: finite and not negative.
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), &'static str> {
         match self.is_finite() && *self >= 0.0 {
             true => Ok(()),
-            false => Err("must be a finite number ≥ 0".to_owned()),
+            false => Err("must be a finite number ≥ 0"),
         }
     }
 }
@@ -125,10 +123,10 @@ macro_rules! whole_number_setting {
     ($($t:ty),+) => {$(
         impl SettingValue for $t {
             const CHOICES: &'static [&'static str] = &[];
-            fn parse(text: &str) -> Result<Self, String> {
+            fn parse(text: &str) -> Result<Self, &'static str> {
                 text.trim()
                     .parse()
-                    .map_err(|_| "is not a whole number ≥ 0".to_owned())
+                    .map_err(|_| "is not a whole number ≥ 0")
             }
         }
     )+};
@@ -138,22 +136,22 @@ whole_number_setting!(usize, u64);
 
 impl SettingValue for bool {
     const CHOICES: &'static [&'static str] = &["true", "false"];
-    fn parse(text: &str) -> Result<Self, String> {
+    fn parse(text: &str) -> Result<Self, &'static str> {
         match text.trim() {
             "true" => Ok(true),
             "false" => Ok(false),
-            _ => Err("is not true or false".to_owned()),
+            _ => Err("is not true or false"),
         }
     }
 }
 
 impl SettingValue for Sampler {
     const CHOICES: &'static [&'static str] = &["ddpm", "ddim"];
-    fn parse(text: &str) -> Result<Self, String> {
+    fn parse(text: &str) -> Result<Self, &'static str> {
         match text.trim() {
             "ddpm" => Ok(Sampler::Ddpm),
             "ddim" => Ok(Sampler::Ddim),
-            _ => Err("is not a sampler (ddpm or ddim)".to_owned()),
+            _ => Err("is not a sampler (ddpm or ddim)"),
         }
     }
 }
@@ -210,7 +208,7 @@ macro_rules! sample_settings {
                             .map_err(|why| SettingError::Value {
                                 setting: stringify!($name),
                                 value: value.to_owned(),
-                                why,
+                                why: why.to_owned(),
                             })?;
                         self.$name = v;
                     })+
@@ -224,7 +222,7 @@ macro_rules! sample_settings {
                 $(SettingValue::check(&self.$name).map_err(|why| SettingError::Value {
                     setting: stringify!($name),
                     value: format!("{:?}", self.$name),
-                    why,
+                    why: why.to_owned(),
                 })?;)+
                 if self.steps == 0 {
                     return Err(SettingError::Value {

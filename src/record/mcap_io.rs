@@ -498,7 +498,12 @@ pub fn pose_settings(model: &str, driver: DriverKind, s: &SampleSettings) -> pro
 /// What a file says made its predicted poses; an unknown driver, sampler or setting is an
 /// error naming it.
 pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, String> {
-    let driver = DriverKind::parse(&p.driver).map_err(|e| format!("pose settings: {e}"))?;
+    let driver = DriverKind::parse(&p.driver).ok_or_else(|| {
+        format!(
+            "pose settings: `{}` is not a driver (offline or online)",
+            p.driver
+        )
+    })?;
     let settings = match p.settings.as_str() {
         "" => legacy_settings(p)?,
         json => serde_json::from_str(json).map_err(|e| format!("pose settings: {e}"))?,

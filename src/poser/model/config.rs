@@ -60,6 +60,11 @@ pub struct PoserConfig {
     pub limb_fit_skip: bool,
 }
 
+/// Sizes that make no network, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("model config: {0}")]
+pub struct ConfigError(String);
+
 /// The sizes a new model starts from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
@@ -285,7 +290,7 @@ impl PoserConfig {
 
     /// Whether the sizes make a network: every width, depth and window positive, the history
     /// shorter than the window, dropout a probability.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let positive = [
             ("latent", self.latent),
             ("denoiser_layers", self.denoiser_layers),
@@ -295,20 +300,20 @@ impl PoserConfig {
             ("diffusion_steps", self.diffusion_steps),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
-            return Err(format!("model config: `{name}` must be at least 1"));
+            return Err(ConfigError(format!("`{name}` must be at least 1")));
         }
         if self.history >= self.window {
-            return Err(format!(
-                "model config: `history` ({}) must be shorter than `window` ({})",
+            return Err(ConfigError(format!(
+                "`history` ({}) must be shorter than `window` ({})",
                 self.history, self.window
-            ));
+            )));
         }
         for (name, p) in [
             ("denoiser_dropout", self.denoiser_dropout),
             ("estimator_dropout", self.estimator_dropout),
         ] {
             if !(0.0..1.0).contains(&p) {
-                return Err(format!("model config: `{name}` ({p}) must be in [0, 1)"));
+                return Err(ConfigError(format!("`{name}` ({p}) must be in [0, 1)")));
             }
         }
         Ok(())
@@ -362,7 +367,12 @@ mod tests {
             history: 20,
             ..PoserConfig::tiny()
         };
-        assert!(bad.validate().unwrap_err().contains("`history`"));
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("`history`")
+        );
         assert!(PoserConfig::compact().validate().is_ok());
     }
 }
