@@ -458,7 +458,7 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
     )
     .unwrap();
     assert_eq!(carried.len(), 1, "settings on the first pose only");
-    let first = ultrapose::record::mcap_io::pose_source(&carried[0].1).unwrap();
+    let first = ultrapose::record::pose_settings::pose_source(&carried[0].1).unwrap();
     assert!(carried[0].0 < seen);
     assert_eq!(first.settings.lambda, lambda0);
     assert_eq!(back.prediction.as_ref().unwrap().settings.lambda, lambda0);

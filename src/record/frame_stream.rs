@@ -2,8 +2,9 @@
 //! frame order, so memory is bounded by a reorder window, not by the recording's length. Frame
 //! numbers that never arrived become empty (invalid) frames with a gap mark.
 
-use super::mcap_io::{RecordError, ns, pose_source, wxyz_quat};
+use super::mcap_io::{RecordError, ns, wxyz_quat};
 use super::mcap_read::{ReadReport, for_each_message_in, open};
+use super::pose_settings::pose_source;
 use super::proto;
 use super::recording::FrameMetrics;
 use super::recording::{GapMark, Metadata, PoseSource, SettingsChange};

@@ -4,7 +4,8 @@
 //! damaged file still holds them) and `infer` (frames with their new poses).
 
 use super::frame_stream::StreamedFrame;
-use super::mcap_io::{RecordError, RecordingWriter, ns, pose_settings};
+use super::mcap_io::{RecordError, RecordingWriter, ns};
+use super::pose_settings::pose_settings;
 use super::proto;
 use super::recording::{GapMark, PoseSource, Recording, SettingsChange};
 use crate::body::motion::FramePose;

@@ -9,6 +9,7 @@ pub mod frame_writer;
 mod latched;
 pub mod mcap_io;
 pub mod mcap_read;
+pub mod pose_settings;
 pub mod proto;
 pub mod recording;
 pub mod recover;

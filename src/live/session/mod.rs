@@ -12,7 +12,7 @@ use super::recorder::Recorder;
 use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
-use crate::record::mcap_io::pose_settings;
+use crate::record::pose_settings::pose_settings;
 use crate::record::recording::{GapMark, Metadata};
 use crate::settings::{DriverKind, SampleSettings};
 use crossbeam_channel::{Receiver, RecvTimeoutError};

@@ -1,0 +1,114 @@
+//! What made a recording's predicted poses (the model, the driver, the sampling settings) as
+//! its `PoseSettings` messages carry it: the settings as JSON, and the fields files from before
+//! that carried.
+
+use super::proto;
+use super::recording::PoseSource;
+use crate::settings::{DriverKind, SampleSettings, Sampler, SettingValue};
+
+/// The settings a predicted pose carries: which model, driver and sampling produced it.
+pub fn pose_settings(model: &str, driver: DriverKind, s: &SampleSettings) -> proto::PoseSettings {
+    proto::PoseSettings {
+        model: model.to_owned(),
+        driver: driver.name().to_owned(),
+        settings: serde_json::to_string(s).expect("settings serialise"),
+        ..Default::default()
+    }
+}
+
+/// What a file says made its predicted poses; an unknown driver, sampler or setting is an
+/// error naming it.
+pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, String> {
+    let driver = DriverKind::parse(&p.driver).ok_or_else(|| {
+        format!(
+            "pose settings: `{}` is not a driver (offline or online)",
+            p.driver
+        )
+    })?;
+    let settings = match p.settings.as_str() {
+        "" => legacy_settings(p)?,
+        json => serde_json::from_str(json).map_err(|e| format!("pose settings: {e}"))?,
+    };
+    settings
+        .validate()
+        .map_err(|e| format!("pose settings: {e}"))?;
+    Ok(PoseSource {
+        model: p.model.clone(),
+        driver,
+        settings,
+    })
+}
+
+/// The settings as files from before the `settings` field carried them.
+fn legacy_settings(p: &proto::PoseSettings) -> Result<SampleSettings, String> {
+    let sampler = Sampler::parse(&p.sampler)
+        .map_err(|why| format!("pose settings: sampler `{}` {why}", p.sampler))?;
+    Ok(SampleSettings {
+        sampler,
+        steps: p.steps as usize,
+        lambda: p.lambda,
+        guided_max_step: p.guided_max_step as usize,
+        seed: p.seed,
+        guidance_sigma: p.guidance_sigma,
+        refine_steps: p.refine_steps as usize,
+        orientation_weight: p.orientation_weight,
+        noise_aware: p.noise_aware,
+        hinge_weight: p.hinge_weight,
+        ..SampleSettings::default()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_settings_read_back_as_written_and_name_what_is_wrong() {
+        let settings = SampleSettings {
+            lambda: 7.5,
+            heading_drift: false,
+            ..Default::default()
+        };
+        let written = pose_settings("m", DriverKind::Online, &settings);
+        let read = pose_source(&written).unwrap();
+        assert_eq!(
+            (read.model.as_str(), read.driver),
+            ("m", DriverKind::Online)
+        );
+        assert_eq!(read.settings, settings);
+        let unknown = proto::PoseSettings {
+            settings: r#"{"lambda": 1.0, "warp": 2}"#.into(),
+            ..written.clone()
+        };
+        assert!(pose_source(&unknown).unwrap_err().contains("warp"));
+        let out_of_range = proto::PoseSettings {
+            settings: r#"{"lambda": -1.0}"#.into(),
+            ..written.clone()
+        };
+        assert!(pose_source(&out_of_range).unwrap_err().contains("`lambda`"));
+        let driver = proto::PoseSettings {
+            driver: "batch".into(),
+            ..written
+        };
+        assert!(pose_source(&driver).unwrap_err().contains("`batch`"));
+        // a file from before the settings field: its own fields, and its sampler checked
+        let legacy = proto::PoseSettings {
+            model: "m".into(),
+            driver: "offline".into(),
+            sampler: "ddpm".into(),
+            steps: 50,
+            lambda: 3.0,
+            ..Default::default()
+        };
+        let read = pose_source(&legacy).unwrap().settings;
+        assert_eq!(
+            (read.sampler, read.steps, read.lambda),
+            (Sampler::Ddpm, 50, 3.0)
+        );
+        let legacy = proto::PoseSettings {
+            sampler: "euler".into(),
+            ..legacy
+        };
+        assert!(pose_source(&legacy).unwrap_err().contains("`euler`"));
+    }
+}
