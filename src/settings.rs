@@ -15,12 +15,20 @@ pub enum Sampler {
     Ddim,
 }
 
+impl Named for Sampler {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            Sampler::Ddpm,
+            "ddpm",
+            "every step of the schedule's stochastic chain",
+        ),
+        (Sampler::Ddim, "ddim", "a few deterministic steps"),
+    ];
+}
+
 impl std::fmt::Display for Sampler {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Sampler::Ddpm => "ddpm",
-            Sampler::Ddim => "ddim",
-        })
+        f.write_str(self.word())
     }
 }
 
@@ -33,27 +41,24 @@ pub enum DriverKind {
     Online,
 }
 
-impl DriverKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            DriverKind::Offline => "offline",
-            DriverKind::Online => "online",
-        }
-    }
-
-    /// The driver a file names, if it names one.
-    pub fn parse(text: &str) -> Option<DriverKind> {
-        match text {
-            "offline" => Some(DriverKind::Offline),
-            "online" => Some(DriverKind::Online),
-            _ => None,
-        }
-    }
+impl Named for DriverKind {
+    const NAMES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            DriverKind::Offline,
+            "offline",
+            "windows smoothed over both sides",
+        ),
+        (
+            DriverKind::Online,
+            "online",
+            "one pose per frame, no lookahead",
+        ),
+    ];
 }
 
 impl std::fmt::Display for DriverKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        f.write_str(self.word())
     }
 }
 
@@ -96,8 +101,10 @@ pub enum SettingError {
 
 /// A type a setting can have: read from text (the CLI's flags) and range-checked.
 pub trait SettingValue: Sized {
-    /// The words it takes, for the help and the CLI's completion; empty for a number.
-    const CHOICES: &'static [&'static str];
+    /// The words it takes, for the help and the CLI's completion; none for a number.
+    fn choices() -> Vec<&'static str> {
+        Vec::new()
+    }
     fn parse(text: &str) -> Result<Self, &'static str>;
     /// Whether the value is in range; the reason where not.
     fn check(&self) -> Result<(), &'static str> {
@@ -106,7 +113,6 @@ pub trait SettingValue: Sized {
 }
 
 impl SettingValue for f32 {
-    const CHOICES: &'static [&'static str] = &[];
     fn parse(text: &str) -> Result<Self, &'static str> {
         text.trim().parse().map_err(|_| "is not a number")
     }
@@ -122,8 +128,7 @@ impl SettingValue for f32 {
 macro_rules! whole_number_setting {
     ($($t:ty),+) => {$(
         impl SettingValue for $t {
-            const CHOICES: &'static [&'static str] = &[];
-            fn parse(text: &str) -> Result<Self, &'static str> {
+                    fn parse(text: &str) -> Result<Self, &'static str> {
                 text.trim()
                     .parse()
                     .map_err(|_| "is not a whole number ≥ 0")
@@ -134,25 +139,18 @@ macro_rules! whole_number_setting {
 
 whole_number_setting!(usize, u64);
 
-impl SettingValue for bool {
-    const CHOICES: &'static [&'static str] = &["true", "false"];
-    fn parse(text: &str) -> Result<Self, &'static str> {
-        match text.trim() {
-            "true" => Ok(true),
-            "false" => Ok(false),
-            _ => Err("is not true or false"),
-        }
-    }
+impl Named for bool {
+    const NAMES: &'static [(Self, &'static str, &'static str)] =
+        &[(true, "true", "on"), (false, "false", "off")];
 }
 
-impl SettingValue for Sampler {
-    const CHOICES: &'static [&'static str] = &["ddpm", "ddim"];
+/// A setting of words (a sampler, on or off) takes the words its type names.
+impl<T: Named> SettingValue for T {
+    fn choices() -> Vec<&'static str> {
+        T::NAMES.iter().map(|(_, w, _)| *w).collect()
+    }
     fn parse(text: &str) -> Result<Self, &'static str> {
-        match text.trim() {
-            "ddpm" => Ok(Sampler::Ddpm),
-            "ddim" => Ok(Sampler::Ddim),
-            _ => Err("is not a sampler (ddpm or ddim)"),
-        }
+        T::from_word(text.trim()).ok_or("is not one of the words it takes")
     }
 }
 
@@ -163,8 +161,22 @@ pub struct Setting {
     pub name: &'static str,
     /// Its doc comment.
     pub help: &'static str,
-    /// The words it takes; empty for a number.
-    pub choices: &'static [&'static str],
+    /// The words it takes; none for a number.
+    pub choices: fn() -> Vec<&'static str>,
+}
+
+impl Setting {
+    /// Its doc as one line of prose, without the closing full stop: a flag's help, a widget's
+    /// hover text.
+    pub fn text(&self) -> String {
+        let text = self.help.split_whitespace().collect::<Vec<_>>().join(" ");
+        text.trim_end_matches('.').to_owned()
+    }
+
+    /// The setting named `name`.
+    pub fn named(name: &str) -> Option<&'static Setting> {
+        SETTINGS.iter().find(|s| s.name == name)
+    }
 }
 
 macro_rules! sample_settings {
@@ -195,7 +207,7 @@ macro_rules! sample_settings {
         pub const SETTINGS: &[Setting] = &[$(Setting {
             name: stringify!($name),
             help: concat!($($doc, "\n"),+),
-            choices: <$ty as SettingValue>::CHOICES,
+            choices: <$ty as SettingValue>::choices,
         }),+];
 
         impl SampleSettings {

@@ -182,8 +182,8 @@ fn files_and_functions_stay_short() {
 }
 
 /// Whether a comment's text outside `code spans` (a format's example is code) reads as a
-/// measurement: two or more decimal figures, and a unit after a figure or a comparison
-/// (`2.58 against 1.69 cm`, `0.65 ms/frame → 0.78`).
+/// measurement: two or more decimal figures, and a unit after a figure or a comparison (one
+/// figure "against" or "→" another); the assertions at the end of the test below hold examples.
 fn holds_measured_figures(comment: &str) -> bool {
     const UNITS: &[&str] = &["cm", "mm", "ms", "m²", "m", "°", "km/s", "s", "%"];
     let prose = comment.split('`').step_by(2).collect::<Vec<_>>().join(" ");

@@ -18,7 +18,6 @@ pub struct VmcOut {
 
 struct Stream {
     sender: VmcSender,
-    to: SocketAddr,
     /// The last frame sent: a frame shown again (paused) is not sent again.
     last: Option<usize>,
     /// Sends that failed (no receiver listening loses the frame, nothing else).
@@ -30,7 +29,6 @@ impl VmcOut {
     pub fn start(&mut self, to: SocketAddr) -> std::io::Result<()> {
         self.stream = Some(Stream {
             sender: VmcSender::new(to, crate::body::Skeleton::smpl_male())?,
-            to,
             last: None,
             failed: 0,
         });
@@ -65,7 +63,7 @@ impl VmcOut {
     pub fn menu_button(&mut self, ui: &mut egui::Ui, has_recording: bool) {
         match &self.stream {
             Some(s) => {
-                let label = format!("Stop VMC ({}, {} sent)", s.to, s.sender.sent);
+                let label = format!("Stop VMC ({}, {} sent)", s.sender.to(), s.sender.sent);
                 let hover = format!("{} sends failed (no receiver)", s.failed);
                 if ui.button(label).on_hover_text(hover).clicked() {
                     self.stream = None;

@@ -3,6 +3,7 @@
 use anyhow::Context;
 use std::path::PathBuf;
 use ultrapose::motion_io::{self, ImportOptions};
+use ultrapose::settings::Named;
 
 #[derive(clap::Args)]
 pub(super) struct ImportArgs {
@@ -288,7 +289,7 @@ pub(super) fn import_dataset_split(
             Ok(imported) => {
                 for mut take in imported {
                     let name = take_name(root, file, &take.name);
-                    take.recording.set_meta("provenance", "split", split.name());
+                    take.recording.set_meta("provenance", "split", split.word());
                     write_take(&out.join(format!("{name}.mcap")), &take, file)?;
                     takes += 1;
                 }
@@ -301,7 +302,7 @@ pub(super) fn import_dataset_split(
     }
     println!(
         "{} split of {}: {takes} takes from {} files into {}",
-        split.name(),
+        split.word(),
         root.display(),
         files.len() - skipped,
         out.display()
@@ -310,7 +311,7 @@ pub(super) fn import_dataset_split(
         anyhow::bail!(
             "{skipped} of {} files of the {} split could not be imported (named above); the others were",
             files.len(),
-            split.name()
+            split.word()
         );
     }
     Ok(())

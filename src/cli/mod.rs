@@ -168,27 +168,21 @@ impl clap::Args for SamplingArgs {
                  by the shipped IMU-only model unless one is given)",
             );
         SETTINGS.iter().fold(cmd.arg(model), |cmd, setting| {
-            let help = setting
-                .help
-                .split_whitespace()
-                .collect::<Vec<_>>()
-                .join(" ");
             let name = setting.name;
             let arg = clap::Arg::new(name)
                 .long(name.replace('_', "-"))
                 .value_name(name.to_uppercase())
                 .allow_negative_numbers(true)
-                .help(help.trim_end_matches('.').to_owned())
+                .help(setting.text())
                 .value_parser(move |text: &str| {
                     SampleSettings::default()
                         .set(name, text)
                         .map(|()| text.to_owned())
                 });
-            cmd.arg(match setting.choices {
-                [] => arg,
-                choices => arg.value_parser(clap::builder::PossibleValuesParser::new(
-                    choices.iter().copied(),
-                )),
+            let choices = (setting.choices)();
+            cmd.arg(match choices.is_empty() {
+                true => arg,
+                false => arg.value_parser(clap::builder::PossibleValuesParser::new(choices)),
             })
         })
     }

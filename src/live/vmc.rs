@@ -144,6 +144,11 @@ impl VmcSender {
         })
     }
 
+    /// Where it sends.
+    pub fn to(&self) -> SocketAddr {
+        self.to
+    }
+
     /// Sends `pose` as one datagram. A receiver that is not there loses the frame, nothing
     /// else: a send error is returned for the caller to count.
     pub fn send(&mut self, pose: &FramePose) -> std::io::Result<()> {

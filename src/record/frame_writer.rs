@@ -5,7 +5,7 @@
 
 use super::frame_stream::StreamedFrame;
 use super::mcap_io::{RecordError, RecordingWriter, ns};
-use super::pose_settings::pose_settings;
+use super::pose_settings::{pose_settings, with_settings};
 use super::proto;
 use super::recording::{GapMark, PoseSource, Recording, SettingsChange};
 use crate::body::motion::FramePose;
@@ -18,9 +18,7 @@ pub struct FrameWriter<'a, W: Write + Seek> {
     w: RecordingWriter<W>,
     gaps: Peekable<Iter<'a, GapMark>>,
     changes: Peekable<Iter<'a, SettingsChange>>,
-    /// What the predictions were made with (model, driver, sampling).
-    source: PoseSource,
-    /// The same as the file writes it.
+    /// What the predictions were made with (model, driver, sampling), as the file writes it.
     pose: proto::PoseSettings,
 }
 
@@ -36,7 +34,6 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
             gaps: gaps.iter().peekable(),
             changes: changes.iter().peekable(),
             pose: pose_settings(&source.model, source.driver, &source.settings),
-            source,
         }
     }
 
@@ -47,7 +44,7 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
             w.write_gap(g, recv)?;
         }
         while let Some(c) = self.changes.next_if(|c| c.frame <= i) {
-            let s = pose_settings(&self.source.model, self.source.driver, &c.settings);
+            let s = with_settings(&self.pose, &c.settings);
             w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
         }
         w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;

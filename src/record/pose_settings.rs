@@ -4,22 +4,30 @@
 
 use super::proto;
 use super::recording::PoseSource;
-use crate::settings::{DriverKind, SampleSettings, Sampler, SettingValue};
+use crate::settings::{DriverKind, Named, SampleSettings, Sampler, SettingValue};
 
 /// The settings a predicted pose carries: which model, driver and sampling produced it.
 pub fn pose_settings(model: &str, driver: DriverKind, s: &SampleSettings) -> proto::PoseSettings {
     proto::PoseSettings {
         model: model.to_owned(),
-        driver: driver.name().to_owned(),
+        driver: driver.word().to_owned(),
         settings: serde_json::to_string(s).expect("settings serialise"),
         ..Default::default()
+    }
+}
+
+/// The same model and driver with other sampling settings (a settings change).
+pub fn with_settings(p: &proto::PoseSettings, s: &SampleSettings) -> proto::PoseSettings {
+    proto::PoseSettings {
+        settings: serde_json::to_string(s).expect("settings serialise"),
+        ..p.clone()
     }
 }
 
 /// What a file says made its predicted poses; an unknown driver, sampler or setting is an
 /// error naming it.
 pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, String> {
-    let driver = DriverKind::parse(&p.driver).ok_or_else(|| {
+    let driver = DriverKind::from_word(&p.driver).ok_or_else(|| {
         format!(
             "pose settings: `{}` is not a driver (offline or online)",
             p.driver

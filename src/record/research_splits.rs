@@ -3,6 +3,7 @@
 //! take gets so that a whole split can be imported into one folder.
 
 use super::research::ResearchFormat;
+use crate::settings::Named;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -18,16 +19,6 @@ impl crate::settings::Named for Split {
         (Split::Validation, "validation", "its validation files"),
         (Split::Test, "test", "its test files"),
     ];
-}
-
-impl Split {
-    pub fn name(self) -> &'static str {
-        match self {
-            Split::Train => "train",
-            Split::Validation => "validation",
-            Split::Test => "test",
-        }
-    }
 }
 
 /// DIP-IMU subjects `s_01` … `s_10`.
@@ -112,7 +103,7 @@ pub fn split_files(
             files
         }
         ResearchFormat::ProcessedPt => {
-            let n = split.name();
+            let n = split.word();
             let single = root.join(format!("{n}.pt"));
             let persons = [1, 2].map(|p| root.join(format!("{n}/person{p}/{n}.pt")));
             if single.is_file() {
@@ -133,7 +124,7 @@ pub fn split_files(
         return Err(format!(
             "{}: no files of the {} split",
             root.display(),
-            split.name()
+            split.word()
         ));
     }
     Ok(files)

@@ -76,17 +76,17 @@ impl ModelPanel {
         ui.add(egui::Slider::new(&mut s.refine_steps, 0..=400).text("refine steps"));
         ui.add(egui::Slider::new(&mut s.orientation_weight, 0.0..=50.0).text("orientation weight"));
         ui.add(egui::Slider::new(&mut s.hinge_weight, 0.0..=50.0).text("hinge weight"))
-            .on_hover_text("knees and elbows only bend, about one axis: the measured shanks and forearms fix the thighs' and upper arms' twist");
+            .on_hover_text(doc("hinge_weight"));
         ui.add(
             egui::Slider::new(&mut s.guidance_sigma, 0.0..=12.0)
                 .text("guidance smoothing σ (frames)"),
         );
         ui.checkbox(&mut s.noise_aware, "noise-aware distances")
-            .on_hover_text("each pair weighed by its expected noise (σ of the UIP table), held samples not counted again, a measured distance far longer than the pose taken as an outlier; the orientation term weighed down by the orientations' per-frame noise, read off the signals");
+            .on_hover_text(doc("noise_aware"));
         ui.checkbox(&mut s.heading_drift, "heading-drift correction")
-            .on_hover_text("each knee and wrist sensor's heading drift, seen by its hinge against the posed limb, taken off from a session's 30th second on");
+            .on_hover_text(doc("heading_drift"));
         ui.checkbox(&mut s.orientation_filter, "filter noisy orientations")
-            .on_hover_text("online: each sensor's orientation filtered at constant angular velocity for the noise read off the stream, so noisy orientations do not shake the pose");
+            .on_hover_text(doc("orientation_filter"));
         ui.add(egui::DragValue::new(&mut s.seed).prefix("seed "));
         let changed = *s != before;
         ui.horizontal(|ui| {
@@ -133,4 +133,9 @@ impl ModelPanel {
         );
         act
     }
+}
+
+/// A setting's hover text: its doc, as the command line's help gives it.
+fn doc(name: &str) -> String {
+    crate::settings::Setting::named(name).map_or_else(String::new, |s| s.text())
 }

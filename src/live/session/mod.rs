@@ -12,7 +12,7 @@ use super::recorder::Recorder;
 use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
-use crate::record::pose_settings::pose_settings;
+use crate::record::pose_settings::{pose_settings, with_settings};
 use crate::record::recording::{GapMark, Metadata};
 use crate::settings::{DriverKind, SampleSettings};
 use crossbeam_channel::{Receiver, RecvTimeoutError};
@@ -409,7 +409,7 @@ impl<'p> Posing<'p> {
 
     /// New sampling settings, for the next frame on.
     fn change_settings(&mut self, s: SampleSettings) {
-        self.settings = pose_settings(&self.settings.model, DriverKind::Online, &s);
+        self.settings = with_settings(&self.settings, &s);
         self.online.set_sample_settings(s.clone());
         self.settings_changed = Some(s);
     }
