@@ -1,6 +1,8 @@
 // Large tensors are allocated and freed every training step; mimalloc keeps those pages instead
 // of returning them to the kernel and faulting them in again (for how long: `allocator`).
+mod bench;
 mod cli;
+mod results;
 
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;

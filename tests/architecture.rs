@@ -21,12 +21,23 @@ const LEVELS: &[(&str, usize)] = &[
     ("eval", 6),
     ("live", 7),
     ("app", 8),
+    // the binary's own modules (declared in main.rs, using the library by its name)
     ("bench", 9),
     ("results", 10),
-    // the binary's own modules (declared in main.rs, using the library by its name)
     ("cli", 11),
-    ("fuzz_targets", 11),
 ];
+
+/// The modules of `src/` that are the binary's, not the library's.
+const BINARY_MODULES: &[&str] = &["bench", "results", "cli", "main.rs"];
+
+/// The library's source files (those of `src/` outside the binary's modules).
+fn library_files() -> Vec<std::path::PathBuf> {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    files.retain(|f| !BINARY_MODULES.iter().any(|m| f.starts_with(src.join(m))));
+    files
+}
 
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
@@ -253,17 +264,13 @@ fn comments_say_why_not_what_a_run_measured() {
 fn the_library_has_no_command_line_crate() {
     // the command line is the binary's (`src/cli/`); the library's types name their own words
     // (`settings::Named`) for any front end to use
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
-    let using: Vec<String> = files
+    let using: Vec<String> = library_files()
         .iter()
-        .filter(|f| !f.starts_with(src.join("cli")) && !f.ends_with("main.rs"))
         .filter(|f| {
             let text = std::fs::read_to_string(f).unwrap();
             text.contains("clap::") || text.contains("use clap")
         })
-        .map(|f| f.strip_prefix(&src).unwrap().display().to_string())
+        .map(|f| f.display().to_string())
         .collect();
     assert!(using.is_empty(), "clap in the library: {using:?}");
 }

@@ -4,7 +4,9 @@
 
 use rand::{Rng, SeedableRng};
 use std::path::Path;
-use ultrapose::fuzz_targets::TARGETS;
+#[path = "../fuzz/targets.rs"]
+mod targets;
+use targets::TARGETS;
 
 fn mutate(rng: &mut impl Rng, seed: &[u8]) -> Vec<u8> {
     let mut b = seed.to_vec();
@@ -75,7 +77,7 @@ fn fuzzer_findings_stay_fixed() {
     .to_string();
     assert!(err.starts_with("x.mcap: not a readable recording"), "{err}");
     // a DW3000 line that is only its prefix (used to index past the fields)
-    ultrapose::fuzz_targets::dw3000_line(b"Interval:");
+    targets::dw3000_line(b"Interval:");
 }
 
 /// The same run under a 4 GB address-space limit (`ulimit -v 4000000`), in a child of this test

@@ -10,7 +10,7 @@ pub(super) fn live_latency(
     online: &OnlineSettings,
     push: &mut impl FnMut(&str, f64, &str, String),
 ) -> anyhow::Result<()> {
-    use crate::live::session::{LiveOptions, LiveReport};
+    use ultrapose::live::session::{LiveOptions, LiveReport};
     let port = std::net::UdpSocket::bind("127.0.0.1:0")?
         .local_addr()?
         .port();
@@ -31,16 +31,16 @@ pub(super) fn live_latency(
     // each pose also goes out as a VMC bundle, to a socket that takes it as a receiver would
     let sink = std::net::UdpSocket::bind("127.0.0.1:0")?;
     let mut vmc =
-        crate::live::vmc::VmcSender::new(sink.local_addr()?, crate::body::Skeleton::smpl_male())?;
+        ultrapose::live::vmc::VmcSender::new(sink.local_addr()?, ultrapose::body::Skeleton::smpl_male())?;
     let mut vmc_ms = Vec::new();
     let mut on_event = |e| {
-        if let crate::live::session::SessionEvent::Frame(f) = e {
+        if let ultrapose::live::session::SessionEvent::Frame(f) = e {
             vmc_ms.extend(vmc.send_frame(&f).ok().flatten());
         }
     };
     let report = std::thread::scope(|s| -> anyhow::Result<LiveReport> {
         let h = s.spawn(|| {
-            crate::live::session::run_with(
+            ultrapose::live::session::run_with(
                 poser,
                 &opts,
                 Default::default(),
@@ -50,7 +50,7 @@ pub(super) fn live_latency(
             )
         });
         std::thread::sleep(std::time::Duration::from_millis(200));
-        crate::live::replay::replay(rec, listen, 1.0, 3, &Default::default())?;
+        ultrapose::live::replay::replay(rec, listen, 1.0, 3, &Default::default())?;
         h.join()
             .map_err(|_| anyhow::anyhow!("live session panicked"))?
     })?;

@@ -1,15 +1,15 @@
 //! `ultrapose bench`: time the kernels and the drivers on this machine and print a table (and
 //! JSON), so figures can be compared run to run. `RAYON_NUM_THREADS=1` measures one core.
 
-use crate::body::{SensorSites, Skeleton, forward_kinematics};
-use crate::layout::{canonicalize, mds};
-use crate::poser::drive::offline::{Hooks, Poser};
-use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
-use crate::poser::model::LoadedModel;
-use crate::poser::model::config::MOTION_DIM;
-use crate::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
-use crate::record::Recording;
-use crate::settings::{SampleSettings, Sampler};
+use ultrapose::body::{SensorSites, Skeleton, forward_kinematics};
+use ultrapose::layout::{canonicalize, mds};
+use ultrapose::poser::drive::offline::{Hooks, Poser};
+use ultrapose::poser::drive::online::{OnlinePoser, OnlineSettings};
+use ultrapose::poser::model::LoadedModel;
+use ultrapose::poser::model::config::MOTION_DIM;
+use ultrapose::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
+use ultrapose::record::Recording;
+use ultrapose::settings::{SampleSettings, Sampler};
 use candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -46,7 +46,6 @@ impl Row {
 pub struct TorchTwin {
     pub torch: String,
     pub threads: usize,
-    pub latent: usize,
     pub denoiser_step_201_ms: f64,
     pub denoiser_step_61_ms: f64,
     pub estimator_170_ms: f64,
@@ -183,7 +182,7 @@ pub fn run(
     let frames = &rec.frames;
     let n = frames.len();
     let gt = rec.ground_truth.clone().unwrap_or_else(|| {
-        crate::body::Motion::new(
+        ultrapose::body::Motion::new(
             60.0,
             vec![[glam::Quat::IDENTITY; 24]; n],
             vec![glam::Vec3::ZERO; n],
@@ -211,7 +210,7 @@ pub fn run(
         threads: rayon::current_num_threads(),
         model: name,
         recording: recording.into(),
-        git_commit: crate::provenance::git_commit(),
+        git_commit: ultrapose::provenance::git_commit(),
         rows,
         peak_rss_mb: peak,
     })
@@ -224,8 +223,8 @@ type Push<'a> = dyn FnMut(&str, f64, &str, String) + 'a;
 /// Estimator, the guidance gradient.
 fn kernels(
     model: &LoadedModel,
-    frames: &[crate::signals::SensorFrame],
-    gt: &crate::body::Motion,
+    frames: &[ultrapose::signals::SensorFrame],
+    gt: &ultrapose::body::Motion,
     push: &mut Push,
 ) -> anyhow::Result<()> {
     let n = frames.len();
@@ -260,13 +259,13 @@ fn kernels(
     let cond = Tensor::randn(
         0f32,
         1.0,
-        (w, 1, crate::poser::model::config::COND_DIM),
+        (w, 1, ultrapose::poser::model::config::COND_DIM),
         &dev,
     )?;
     let hist = Tensor::zeros((cfg.history, 1, MOTION_DIM), DType::F32, &dev)?;
     let steps = Tensor::new(&[10u32], &dev)?;
-    let isa = crate::poser::model::kernels::Isa::best();
-    let kernel = match crate::poser::model::kernels::Recurrent::half_on(isa) {
+    let isa = ultrapose::poser::model::kernels::Isa::best();
+    let kernel = match ultrapose::poser::model::kernels::Recurrent::half_on(isa) {
         true => format!("{}, W_hh in f16", isa.name()),
         false => isa.name().to_owned(),
     };
@@ -295,17 +294,17 @@ fn kernels(
     let layout = Tensor::randn(
         0f32,
         1.0,
-        (w, 1, crate::poser::model::networks::LAYOUT_DIM),
+        (w, 1, ultrapose::poser::model::networks::LAYOUT_DIM),
         &dev,
     )?;
     let x_imu = Tensor::randn(
         0f32,
         1.0,
-        (w, 1, crate::poser::model::config::IMU_DIM),
+        (w, 1, ultrapose::poser::model::config::IMU_DIM),
         &dev,
     )?;
     let betas = Tensor::zeros(
-        (w, 1, crate::poser::model::networks::BETA_DIM),
+        (w, 1, ultrapose::poser::model::networks::BETA_DIM),
         DType::F32,
         &dev,
     )?;
@@ -344,7 +343,7 @@ fn kernels(
 /// The offline driver over the whole recording, for each sampler, step count and λ.
 fn offline_drivers(
     poser: &Poser,
-    frames: &[crate::signals::SensorFrame],
+    frames: &[ultrapose::signals::SensorFrame],
     push: &mut Push,
 ) -> anyhow::Result<()> {
     let n = frames.len();
@@ -398,7 +397,7 @@ fn offline_drivers(
 /// The online driver frame by frame: median, p99 and worst frame. Returns its settings.
 fn online_driver(
     poser: &Poser,
-    frames: &[crate::signals::SensorFrame],
+    frames: &[ultrapose::signals::SensorFrame],
     push: &mut Push,
 ) -> anyhow::Result<OnlineSettings> {
     let cfg = &poser.model.info.config;
@@ -441,17 +440,17 @@ fn online_driver(
 
 /// One training step at the default batch on windows of the recording's motion.
 fn training_step(
-    cfg: &crate::poser::model::config::PoserConfig,
-    gt: &crate::body::Motion,
+    cfg: &ultrapose::poser::model::config::PoserConfig,
+    gt: &ultrapose::body::Motion,
     push: &mut Push,
 ) -> anyhow::Result<()> {
-    use crate::poser::train::{Adam, LaterTerms, TrainSettings, WindowSource, batch_loss};
+    use ultrapose::poser::train::{Adam, LaterTerms, TrainSettings, WindowSource, batch_loss};
     use rand::SeedableRng;
     let ts = TrainSettings::default();
     let train_model = LoadedModel::init("bench", cfg.clone(), Default::default())?;
     let src = WindowSource::new(std::slice::from_ref(&gt), None, &train_model, &ts)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-    let sched = crate::poser::sampling::schedule::Schedule::sqrt(cfg.diffusion_steps);
+    let sched = ultrapose::poser::sampling::schedule::Schedule::sqrt(cfg.diffusion_steps);
     let mut adam = Adam::new(&train_model, 1e-4, 0.0)?;
     let batch = src.batch(ts.batch, &mut rng, true);
     let mut step = || -> anyhow::Result<()> {
@@ -516,8 +515,8 @@ fn rerun_export(
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("long.rrd");
     let start = Instant::now();
-    let logger = crate::record::rerun_log::RerunLogger::new(
-        crate::record::rerun_log::Target::File(path.clone()),
+    let logger = ultrapose::record::rerun_log::RerunLogger::new(
+        ultrapose::record::rerun_log::Target::File(path.clone()),
     )?;
     logger.log_recording(&long)?;
     logger.finish()?;

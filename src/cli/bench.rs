@@ -69,7 +69,7 @@ pub(super) fn bench(args: BenchArgs) -> anyhow::Result<()> {
     } = args;
     let twins = torch
         .iter()
-        .map(|p| ultrapose::bench::TorchTwin::read(p))
+        .map(|p| crate::bench::TorchTwin::read(p))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let (rec, _) = ultrapose::record::read_recording(&recording)?;
     let m = ultrapose::poser::model::LoadedModel::load(&model)?;
@@ -80,11 +80,11 @@ pub(super) fn bench(args: BenchArgs) -> anyhow::Result<()> {
         rayon::current_num_threads(),
         m.info.name
     );
-    let mut report = ultrapose::bench::run(
+    let mut report = crate::bench::run(
         m,
         &rec,
         &recording.display().to_string(),
-        &ultrapose::bench::BenchOptions {
+        &crate::bench::BenchOptions {
             live,
             export_minutes,
         },
@@ -106,7 +106,7 @@ pub(super) fn results(a: ResultsArgs) -> anyhow::Result<()> {
             serde_json::from_str(&text)
                 .with_context(|| format!("{}: not an `ultrapose bench --json` report", p.display()))
         })
-        .collect::<anyhow::Result<Vec<ultrapose::bench::BenchReport>>>()?;
+        .collect::<anyhow::Result<Vec<crate::bench::BenchReport>>>()?;
     let r = match (&a.from_json, a.corpus) {
         (Some(j), _) => {
             let text =
@@ -115,7 +115,7 @@ pub(super) fn results(a: ResultsArgs) -> anyhow::Result<()> {
                 format!("{}: not an `ultrapose results --json` file", j.display())
             })?
         }
-        (None, corpus) => ultrapose::results::run(&ultrapose::results::ResultsOptions {
+        (None, corpus) => crate::results::run(&crate::results::ResultsOptions {
             model: a.model.clone(),
             corpus: corpus.expect("clap requires --corpus"),
             ablations: a.ablations,
@@ -128,7 +128,7 @@ pub(super) fn results(a: ResultsArgs) -> anyhow::Result<()> {
                 .join(" "),
         })?,
     };
-    std::fs::write(&a.out, ultrapose::results::markdown(&r, &benches))
+    std::fs::write(&a.out, crate::results::markdown(&r, &benches))
         .with_context(|| format!("writing {}", a.out.display()))?;
     if let Some(j) = &a.json {
         std::fs::write(j, serde_json::to_string_pretty(&r)? + "\n")

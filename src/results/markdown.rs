@@ -2,7 +2,7 @@
 //! the measured runs alone (so `ultrapose results --from-json` writes the same bytes again).
 
 use super::{Results, Run, is_network_alone};
-use crate::poser::model::config::JointRotations;
+use ultrapose::poser::model::config::JointRotations;
 use std::fmt::Write;
 
 fn row(s: &mut String, label: &str, r: &Run) {
@@ -100,7 +100,7 @@ fn intro(s: &mut String, r: &Results) {
             t.seconds / 3600.0,
             t.corpus,
             &t.corpus_sha256.get(..12).unwrap_or(""),
-            crate::eval::report::UNITS
+            ultrapose::eval::report::UNITS
         ),
     );
 }
@@ -172,7 +172,7 @@ fn joints(s: &mut String, r: &Results) {
     let mut order: Vec<usize> = (0..alone.joint_cm.len()).collect();
     order.sort_by(|&a, &b| alone.joint_cm[b].total_cmp(&alone.joint_cm[a]));
     for j in order {
-        let sip = match crate::eval::metrics::SIP_JOINTS.contains(&j) {
+        let sip = match ultrapose::eval::metrics::SIP_JOINTS.contains(&j) {
             true => " (SIP)",
             false => "",
         };
@@ -180,7 +180,7 @@ fn joints(s: &mut String, r: &Results) {
             s,
             format!(
                 "| {}{sip} | {:.2} | {:.2} | {:.2} | {:.2} |",
-                crate::body::skeleton::JOINT_NAMES[j],
+                ultrapose::body::skeleton::JOINT_NAMES[j],
                 alone.joint_cm[j],
                 alone.joint_deg[j],
                 guided.joint_cm[j],

@@ -3,13 +3,13 @@
 //! joint by joint), the samplers with their time per frame, the λ sweep, the ablations and the
 //! regressor baseline (network alone and guided) and, when given, benchmark runs.
 
-use crate::body::Motion;
-use crate::eval::{EvalPass, EvalReport, evaluate_clips};
-use crate::poser::drive::offline::Poser;
-use crate::poser::model::config::{Ablation, Objective};
-use crate::poser::model::{LoadedModel, ModelInfo};
-use crate::settings::{SampleSettings, Sampler};
-use crate::signals::NoiseModel;
+use ultrapose::body::Motion;
+use ultrapose::eval::{EvalPass, EvalReport, evaluate_clips};
+use ultrapose::poser::drive::offline::Poser;
+use ultrapose::poser::model::config::{Ablation, Objective};
+use ultrapose::poser::model::{LoadedModel, ModelInfo};
+use ultrapose::settings::{SampleSettings, Sampler};
+use ultrapose::signals::NoiseModel;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -71,7 +71,7 @@ fn by_dataset(report: &EvalReport, datasets: &[String]) -> Vec<DatasetMean> {
                 .map(|(r, _)| r)
                 .collect();
             let n = rows.len() as f64;
-            let mean = |f: fn(&crate::eval::SequenceMetrics) -> f64| {
+            let mean = |f: fn(&ultrapose::eval::SequenceMetrics) -> f64| {
                 rows.iter().map(|r| f(r)).sum::<f64>() / n
             };
             let viol: Vec<f64> = rows
@@ -159,14 +159,14 @@ impl Evaluator {
         online: bool,
     ) -> anyhow::Result<Run> {
         let model: NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
-        let picked = crate::eval::run::spread(&(0..self.clips.len()).collect::<Vec<_>>(), limit);
+        let picked = ultrapose::eval::run::spread(&(0..self.clips.len()).collect::<Vec<_>>(), limit);
         let clips: Vec<_> = picked.iter().map(|&i| self.clips[i].clone()).collect();
         let datasets: Vec<_> = picked.iter().map(|&i| self.datasets[i].clone()).collect();
         let pass = EvalPass {
             clips: &clips,
             noise: &model,
             noise_seed: 0,
-            driver: crate::poser::drive::frame_driver::Driver::pick(online, 0),
+            driver: ultrapose::poser::drive::frame_driver::Driver::pick(online, 0),
             progress: false,
         };
         let mut report = evaluate_clips(poser, sample, &pass, serde_json::to_value(sample)?)?;
@@ -205,7 +205,7 @@ fn sampler_label(s: &SampleSettings) -> String {
 
 /// Runs every experiment; prints each line as it finishes.
 pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
-    let corpus = crate::motion_io::corpus::Corpus::load(&opts.corpus)?;
+    let corpus = ultrapose::motion_io::corpus::Corpus::load(&opts.corpus)?;
     let ev = Evaluator {
         clips: corpus
             .info
@@ -225,7 +225,7 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
     let base = poser.model.info.sampling.clone();
     let mut out = Results {
         command: opts.command.clone(),
-        git_commit: crate::provenance::git_commit(),
+        git_commit: ultrapose::provenance::git_commit(),
         threads: rayon::current_num_threads(),
         model: ReportedModel::of(&opts.model, &poser.model),
         validation: Vec::new(),
@@ -263,7 +263,7 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
         )?);
     }
     let online =
-        crate::poser::drive::online::OnlineSettings::for_model(&poser.model.info.sampling).sample;
+        ultrapose::poser::drive::online::OnlineSettings::for_model(&poser.model.info.sampling).sample;
     out.samplers.push(ev.run(
         &poser,
         &format!("online, {}", sampler_label(&online)),

@@ -1,18 +1,20 @@
-//! The bodies of the fuzz targets (`fuzz/`), one per parser of untrusted input. They live in the
-//! library so CI's smoke test (`tests/fuzz_smoke.rs`) runs exactly what the fuzzer runs.
+//! The bodies of the fuzz targets, one per parser of untrusted input. Each target in
+//! `fuzz_targets/` and CI's smoke test (`tests/fuzz_smoke.rs`) include this file, so the smoke
+//! test runs exactly what the fuzzer runs; each fuzz binary uses one body of it.
+#![allow(dead_code)]
 
 use std::path::Path;
 
 /// A BVH file.
 pub fn bvh(data: &[u8]) {
-    let text = crate::motion_io::asf_amc::latin1(data);
-    if let Ok(b) = crate::motion_io::bvh::Bvh::parse(Path::new("fuzz.bvh"), &text) {
+    let text = ultrapose::motion_io::asf_amc::latin1(data);
+    if let Ok(b) = ultrapose::motion_io::bvh::Bvh::parse(Path::new("fuzz.bvh"), &text) {
         let clip = b.evaluate();
-        if let Ok(rig) = crate::motion_io::retarget::detect_rig(&clip.skeleton.names) {
-            let _ = crate::motion_io::retarget::retarget(
+        if let Ok(rig) = ultrapose::motion_io::retarget::detect_rig(&clip.skeleton.names) {
+            let _ = ultrapose::motion_io::retarget::retarget(
                 &clip,
                 rig,
-                crate::body::Skeleton::smpl_male(),
+                ultrapose::body::Skeleton::smpl_male(),
             );
         }
     }
@@ -22,8 +24,8 @@ pub fn bvh(data: &[u8]) {
 pub fn asf_amc(data: &[u8]) {
     let split = data.iter().position(|&b| b == 0).unwrap_or(data.len());
     let (asf, amc) = (&data[..split], data.get(split + 1..).unwrap_or(&[]));
-    let latin1 = crate::motion_io::asf_amc::latin1;
-    if let Ok(a) = crate::motion_io::asf_amc::Asf::parse(Path::new("fuzz.asf"), &latin1(asf)) {
+    let latin1 = ultrapose::motion_io::asf_amc::latin1;
+    if let Ok(a) = ultrapose::motion_io::asf_amc::Asf::parse(Path::new("fuzz.asf"), &latin1(asf)) {
         let _ = a.read_amc(Path::new("fuzz.amc"), &latin1(amc), 120.0);
     }
 }
@@ -31,15 +33,15 @@ pub fn asf_amc(data: &[u8]) {
 /// An AMASS `.npz`.
 pub fn amass_npz(data: &[u8]) {
     if let Ok(mut npz) =
-        crate::body::npz::Npz::from_reader(Path::new("fuzz.npz"), std::io::Cursor::new(data))
+        ultrapose::body::npz::Npz::from_reader(Path::new("fuzz.npz"), std::io::Cursor::new(data))
     {
-        let _ = crate::motion_io::amass::import_from(&mut npz, Path::new("fuzz.npz"), None);
+        let _ = ultrapose::motion_io::amass::import_from(&mut npz, Path::new("fuzz.npz"), None);
     }
 }
 
 /// A recording (`.mcap`).
 pub fn recording(data: &[u8]) {
-    let _ = crate::record::collector::read_recording_from(
+    let _ = ultrapose::record::collector::read_recording_from(
         std::io::Cursor::new(data),
         Path::new("fuzz.mcap"),
     );
@@ -47,7 +49,7 @@ pub fn recording(data: &[u8]) {
 
 /// A live datagram.
 pub fn datagram(data: &[u8]) {
-    let _ = crate::live::protocol::decode(data);
+    let _ = ultrapose::live::protocol::decode(data);
 }
 
 /// A sequence of datagrams with their arrival times through the live fuser: each record is an
@@ -55,7 +57,7 @@ pub fn datagram(data: &[u8]) {
 /// and contents, the fuser makes no more frames than the time that passed can hold (plus what a
 /// sender's clock may run ahead: half a second a packet at most) and nothing non-finite.
 pub fn fuser(data: &[u8]) {
-    use crate::live::fuser::{Fuser, FuserConfig, SLOT_NS};
+    use ultrapose::live::fuser::{Fuser, FuserConfig, SLOT_NS};
     let mut fuser = Fuser::new(FuserConfig::default());
     let (mut rest, mut at, mut packets, mut frames) = (data, 1_000_000_000u64, 0u64, Vec::new());
     while rest.len() >= 5 {
@@ -64,7 +66,7 @@ pub fn fuser(data: &[u8]) {
         let datagram = &rest[5..5 + len];
         rest = &rest[5 + len..];
         at += step * 1_000;
-        if let Ok(p) = crate::live::protocol::decode(datagram) {
+        if let Ok(p) = ultrapose::live::protocol::decode(datagram) {
             packets += 1;
             fuser.push(&p, at);
             frames.extend(fuser.ready());
@@ -73,7 +75,7 @@ pub fn fuser(data: &[u8]) {
     frames.extend(fuser.finish());
     let span_slots = (at - 1_000_000_000) / SLOT_NS;
     // each packet may carry the clock ahead by at most what it lets a capture time run ahead
-    let ahead_slots = crate::live::clock::AHEAD_NS as u64 / SLOT_NS + 1;
+    let ahead_slots = ultrapose::live::clock::AHEAD_NS as u64 / SLOT_NS + 1;
     assert!(
         frames.len() as u64 <= span_slots + ahead_slots * packets + 1,
         "{} frames from {packets} packets over {span_slots} slots",
@@ -89,14 +91,14 @@ pub fn fuser(data: &[u8]) {
 
 /// An Xsens DOT relay datagram.
 pub fn xsens_relay(data: &[u8]) {
-    let _ = crate::live::adapters::xsens_relay(data, &[0, 1, 2, 3, 4, 5], 1, 0);
+    let _ = ultrapose::live::adapters::xsens_relay(data, &[0, 1, 2, 3, 4, 5], 1, 0);
 }
 
 /// SlimeVR datagrams from one tracker that has shaken hands: `data` cut at each 0xA5 byte into
 /// datagrams, a millisecond apart, into the trackers' server, its packets encoded as the session
 /// records them.
 pub fn slimevr(data: &[u8]) {
-    use crate::live::slimevr::{packets, server::SlimeServer};
+    use ultrapose::live::slimevr::{packets, server::SlimeServer};
     let mut server = SlimeServer::new(vec![]);
     let from = std::net::SocketAddr::from(([127, 0, 0, 1], packets::PORT));
     let hello = packets::Handshake {
@@ -108,7 +110,7 @@ pub fn slimevr(data: &[u8]) {
     for (k, d) in data.split(|&b| b == 0xA5).enumerate() {
         let now = (k as u64 + 1) * 1_000_000;
         for p in server.take(d, from, now).packets {
-            crate::live::protocol::encode(&p);
+            ultrapose::live::protocol::encode(&p);
         }
         server.keepalive(now);
     }
@@ -118,12 +120,12 @@ pub fn slimevr(data: &[u8]) {
 /// A line of the DW3000 distance firmware.
 pub fn dw3000_line(data: &[u8]) {
     let map = |id: u32| (id < 6).then_some(id as u8);
-    let _ = crate::live::adapters::dw3000_line(&String::from_utf8_lossy(data), 5, &map, 2, 0, 0);
+    let _ = ultrapose::live::adapters::dw3000_line(&String::from_utf8_lossy(data), 5, &map, 2, 0, 0);
 }
 
 /// A research-dataset pickle, read as each format.
 pub fn research_pickle(data: &[u8]) {
-    use crate::record::research::{ResearchFormat, ResearchOptions, import_research_bytes};
+    use ultrapose::record::research::{ResearchFormat, ResearchOptions, import_research_bytes};
     for format in [
         ResearchFormat::DipImu,
         ResearchFormat::TotalCapture,
@@ -147,25 +149,25 @@ fn sensor_file(
         &Path,
         &str,
     ) -> Result<
-        crate::record::sensor_files::SensorTrack,
-        crate::record::sensor_files::SensorFileError,
+        ultrapose::record::sensor_files::SensorTrack,
+        ultrapose::record::sensor_files::SensorFileError,
     >,
 ) {
-    use crate::live::file_import::assemble;
+    use ultrapose::live::file_import::assemble;
     if let Ok(t) = parse(Path::new("Pelvis.txt"), &String::from_utf8_lossy(data)) {
-        let sites = [Some(crate::body::sensors::ROOT_SENSOR)];
+        let sites = [Some(ultrapose::body::sensors::ROOT_SENSOR)];
         let _ = assemble(std::slice::from_ref(&t), &sites, None);
     }
 }
 
 /// An Xsens DOT CSV export.
 pub fn xsens_dot_csv(data: &[u8]) {
-    sensor_file(data, crate::record::sensor_files::xsens_dot::parse);
+    sensor_file(data, ultrapose::record::sensor_files::xsens_dot::parse);
 }
 
 /// An MT Manager (MTw) text export.
 pub fn xsens_mtw_txt(data: &[u8]) {
-    sensor_file(data, crate::record::sensor_files::xsens_mtw::parse);
+    sensor_file(data, ultrapose::record::sensor_files::xsens_mtw::parse);
 }
 
 pub const TARGETS: [(&str, fn(&[u8])); 12] = [
