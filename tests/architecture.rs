@@ -261,6 +261,18 @@ fn comments_say_why_not_what_a_run_measured() {
 }
 
 #[test]
+fn the_library_returns_its_own_errors() {
+    // the library's errors name the file, field or setting (thiserror); `anyhow`, which erases
+    // what went wrong into a message, is for the binary that prints it
+    let using: Vec<String> = library_files()
+        .iter()
+        .filter(|f| std::fs::read_to_string(f).unwrap().contains("anyhow"))
+        .map(|f| f.display().to_string())
+        .collect();
+    assert!(using.is_empty(), "anyhow in the library: {using:?}");
+}
+
+#[test]
 fn the_library_has_no_command_line_crate() {
     // the command line is the binary's (`src/cli/`); the library's types name their own words
     // (`settings::Named`) for any front end to use

@@ -101,7 +101,10 @@ pub fn label(doing: &str, path: &std::path::Path) -> String {
 
 /// Reads a recording or imports a motion file and synthesizes its sensors; with a line on what
 /// a damaged recording lost.
-pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<(Recording, Option<String>)> {
+pub fn load_any(
+    path: &Path,
+    noise: &str,
+) -> Result<(Recording, Option<String>), super::AppError> {
     let is_mcap = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
@@ -110,7 +113,7 @@ pub fn load_any(path: &Path, noise: &str) -> anyhow::Result<(Recording, Option<S
         let damage = report.damage().map(|d| format!("{}: {d}", path.display()));
         return Ok((rec, damage));
     }
-    let noise: crate::signals::NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
+    let noise: crate::signals::NoiseModel = noise.parse()?;
     let clip = crate::motion_io::import(path, &Default::default())?;
     let rec = Recording::synthesized(
         &clip.motion,

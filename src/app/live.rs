@@ -57,7 +57,7 @@ impl LiveClient {
         setup: LiveSetup,
         online: OnlineSettings,
         notify: impl Fn() + Send + 'static,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, super::AppError> {
         let LiveSetup {
             listen,
             record,
@@ -71,7 +71,8 @@ impl LiveClient {
         };
         let mut vmc = vmc
             .map(|to| crate::live::vmc::VmcSender::new(to, crate::body::Skeleton::smpl_male()))
-            .transpose()?;
+            .transpose()
+            .map_err(super::AppError::Vmc)?;
         let mut rerun = rerun
             .then(|| {
                 crate::live::rerun_out::LiveRerun::new(crate::record::rerun_log::Target::Spawn)
@@ -148,7 +149,8 @@ impl LiveClient {
                     })
                     .map_err(|e| format!("{e:#}"));
                 let _ = tx.send(LiveEvent::Ended(summary));
-            })?;
+            })
+            .map_err(super::AppError::Thread)?;
         Ok(LiveClient {
             rx,
             control,

@@ -30,6 +30,30 @@ use state::{AppState, Run};
 use std::path::PathBuf;
 use worker::{RunRequest, Worker, WorkerEvent};
 
+/// Why the app could not open, or could not open a file or start a session (shown in its error
+/// window).
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error(
+        "no display ($DISPLAY and $WAYLAND_DISPLAY are unset): use the headless commands, e.g. `ultrapose infer recordings/demo.mcap -o out.mcap && ultrapose metrics out.mcap`, or run under xvfb-run"
+    )]
+    NoDisplay,
+    #[error("cannot open the window: {0}")]
+    Window(String),
+    #[error(transparent)]
+    Record(#[from] crate::record::mcap_io::RecordError),
+    #[error(transparent)]
+    Import(#[from] crate::motion_io::ImportError),
+    #[error(transparent)]
+    Noise(#[from] crate::signals::noise::UnknownNoise),
+    #[error("cannot open a socket to stream VMC from: {0}")]
+    Vmc(std::io::Error),
+    #[error("cannot start the live session's thread: {0}")]
+    Thread(std::io::Error),
+    #[error(transparent)]
+    Rerun(#[from] crate::record::rerun_log::RerunError),
+}
+
 /// How the app was started.
 #[derive(Clone, Debug, Default)]
 pub struct AppOptions {
@@ -187,7 +211,7 @@ impl UltraposeApp {
 
     /// Starts a live session posing with the model panel's settings under the online policy;
     /// the panel then shows and changes what the live poser uses.
-    fn start_live(&mut self, ctx: &egui::Context, setup: live::LiveSetup) -> anyhow::Result<()> {
+    fn start_live(&mut self, ctx: &egui::Context, setup: live::LiveSetup) -> Result<(), AppError> {
         let online =
             crate::poser::drive::online::OnlineSettings::for_model(&self.state.model.settings);
         let c = ctx.clone();
@@ -533,11 +557,9 @@ impl eframe::App for UltraposeApp {
 }
 
 /// Opens the app in a window. Without a display it says so and returns an error instead.
-pub fn run(options: AppOptions) -> anyhow::Result<()> {
+pub fn run(options: AppOptions) -> Result<(), AppError> {
     if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
-        anyhow::bail!(
-            "no display ($DISPLAY and $WAYLAND_DISPLAY are unset): use the headless commands, e.g. `ultrapose infer recordings/demo.mcap -o out.mcap && ultrapose metrics out.mcap`, or run under xvfb-run"
-        );
+        return Err(AppError::NoDisplay);
     }
     let native = eframe::NativeOptions {
         renderer: eframe::Renderer::Wgpu,
@@ -552,5 +574,5 @@ pub fn run(options: AppOptions) -> anyhow::Result<()> {
         native,
         Box::new(move |cc| Ok(Box::new(UltraposeApp::new(cc, options)))),
     )
-    .map_err(|e| anyhow::anyhow!("cannot open the window: {e}"))
+    .map_err(|e| AppError::Window(e.to_string()))
 }

@@ -8,10 +8,49 @@ use super::camera::OrbitCamera;
 use super::render::{Geometry, SceneCallback, SceneRenderer, VIEWPORT_BACKGROUND};
 use super::state::{AppState, Arrangement, Opened, RunsShown};
 use super::viewport::{Labels, recording_scene};
-use anyhow::{Context, bail};
 use eframe::egui_wgpu::wgpu;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
+
+/// Why a video was not made, naming the file or the option at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum VideoError {
+    #[error("--size {w}x{h}: width and height must be even and at least 16")]
+    Size { w: u32, h: u32 },
+    #[error("frames {first}..{end}: the recording has {frames}")]
+    Frames {
+        first: usize,
+        end: usize,
+        frames: usize,
+    },
+    #[error("{}: no prediction to draw: pose it first (ultrapose infer {} -o {})", .0.display(), .0.display(), .0.display())]
+    NoPrediction(PathBuf),
+    #[error("{}: {frames} frames, where {} has {has}: not a run of the same recording", file.display(), of.display())]
+    NotTheSameRecording {
+        file: PathBuf,
+        frames: usize,
+        of: PathBuf,
+        has: usize,
+    },
+    #[error("{}: no prediction to compare with", .0.display())]
+    NothingToCompare(PathBuf),
+    #[error(transparent)]
+    Record(#[from] crate::record::mcap_io::RecordError),
+    #[error("no graphics adapter (a GPU driver, or Mesa's software Vulkan, lavapipe): {0}")]
+    NoAdapter(String),
+    #[error("the graphics adapter gave no device: {0}")]
+    NoDevice(String),
+    #[error("reading a frame back: {0}")]
+    Readback(String),
+    #[error("the H.264 encoder: {0}")]
+    Encoder(#[from] openh264::Error),
+    #[error("the encoder's first frame has no SPS/PPS")]
+    NoParameterSets,
+    #[error("no frame was encoded")]
+    NoFrame,
+    #[error("{}: {error}", file.display())]
+    Mp4 { file: PathBuf, error: String },
+}
 
 #[derive(Clone, Debug)]
 pub struct VideoOptions {
@@ -31,12 +70,12 @@ pub struct Rendered {
 }
 
 /// A wgpu device without a window: the same adapter the app would take, or a software one.
-fn headless_device() -> anyhow::Result<(wgpu::Device, wgpu::Queue)> {
+fn headless_device() -> Result<(wgpu::Device, wgpu::Queue), VideoError> {
     let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
     let adapter = pollster::block_on(instance.request_adapter(&Default::default()))
-        .context("no graphics adapter (a GPU driver, or Mesa's software Vulkan, lavapipe)")?;
+        .map_err(|e| VideoError::NoAdapter(e.to_string()))?;
     pollster::block_on(adapter.request_device(&Default::default()))
-        .context("the graphics adapter gave no device")
+        .map_err(|e| VideoError::NoDevice(e.to_string()))
 }
 
 /// The recording opened as the app opens it, with its stored prediction as the run.
@@ -44,13 +83,10 @@ fn open(
     recording: &Path,
     rec: crate::record::Recording,
     opts: &VideoOptions,
-) -> anyhow::Result<AppState> {
+) -> Result<AppState, VideoError> {
     let settings = rec.prediction.as_ref().map(|p| p.settings.clone());
     let Some(settings) = settings else {
-        bail!(
-            "{}: no prediction to draw: pose it first (ultrapose infer {0} -o {0})",
-            recording.display()
-        );
+        return Err(VideoError::NoPrediction(recording.to_owned()));
     };
     let n = rec.frames.len();
     let mut state = AppState::new(settings);
@@ -60,16 +96,16 @@ fn open(
     if let Some(other) = &opts.compare {
         let (rec, _) = crate::record::read_recording(other)?;
         if rec.frames.len() != n {
-            bail!(
-                "{}: {} frames, where {} has {n}: not a run of the same recording",
-                other.display(),
-                rec.frames.len(),
-                recording.display()
-            );
+            return Err(VideoError::NotTheSameRecording {
+                file: other.clone(),
+                frames: rec.frames.len(),
+                of: recording.to_owned(),
+                has: n,
+            });
         }
         let run = Opened::prepare(other, rec).into_run();
         let Some(run) = run else {
-            bail!("{}: no prediction to compare with", other.display());
+            return Err(VideoError::NothingToCompare(other.clone()));
         };
         state.previous = Some(run);
         state.view.runs = RunsShown::Both;
@@ -91,7 +127,7 @@ pub fn render_video(
     out: &Path,
     opts: &VideoOptions,
     progress: impl FnMut(usize, usize),
-) -> anyhow::Result<Rendered> {
+) -> Result<Rendered, VideoError> {
     let (rec, _) = crate::record::read_recording(recording)?;
     render_recording(recording, rec, out, opts, progress)
 }
@@ -103,16 +139,20 @@ pub fn render_recording(
     out: &Path,
     opts: &VideoOptions,
     mut progress: impl FnMut(usize, usize),
-) -> anyhow::Result<Rendered> {
+) -> Result<Rendered, VideoError> {
     let [w, h] = opts.size;
     if w % 2 != 0 || h % 2 != 0 || w < 16 || h < 16 {
-        bail!("--size {w}x{h}: width and height must be even and at least 16");
+        return Err(VideoError::Size { w, h });
     }
     let mut state = open(path, rec, opts)?;
     let n = state.frames();
     let (first, end) = opts.frames.unwrap_or((0, n));
     if first >= end || end > n {
-        bail!("frames {first}..{end}: the recording has {n}");
+        return Err(VideoError::Frames {
+            first,
+            end,
+            frames: n,
+        });
     }
     let fps = state.loaded.as_ref().map_or(60.0, |l| l.fps());
     let (device, queue) = headless_device()?;
@@ -142,7 +182,7 @@ pub fn render_recording(
         };
         let rgba = renderer
             .read_frame(&device, &queue, &scene)
-            .map_err(|e| anyhow::anyhow!("reading a frame back: {e}"))?;
+            .map_err(|e| VideoError::Readback(e.to_string()))?;
         yuv.read_rgb(openh264::formats::RgbaSliceU8::new(
             &rgba,
             (w as usize, h as usize),
@@ -161,6 +201,7 @@ pub fn render_recording(
 /// The MP4 file: one H.264 track whose decoder configuration (SPS, PPS) comes from the first
 /// frame, each frame one sample of 1/fps.
 struct Mp4Out {
+    out: PathBuf,
     writer: Option<mp4::Mp4Writer<crate::staged::StagedFile>>,
     /// The MP4, renamed into place only when complete.
     file: Option<crate::staged::StagedFile>,
@@ -170,10 +211,13 @@ struct Mp4Out {
 }
 
 impl Mp4Out {
-    fn new(out: &Path, size: [u32; 2], fps: f32) -> anyhow::Result<Self> {
-        let file = crate::staged::StagedFile::create(out)
-            .with_context(|| format!("{}: cannot create", out.display()))?;
+    fn new(out: &Path, size: [u32; 2], fps: f32) -> Result<Self, VideoError> {
+        let file = crate::staged::StagedFile::create(out).map_err(|e| VideoError::Mp4 {
+            file: out.to_owned(),
+            error: format!("cannot create: {e}"),
+        })?;
         Ok(Mp4Out {
+            out: out.to_owned(),
             writer: None,
             file: Some(file),
             size,
@@ -182,7 +226,14 @@ impl Mp4Out {
         })
     }
 
-    fn frame(&mut self, annex_b: &[u8]) -> anyhow::Result<()> {
+    fn error(&self, error: impl std::fmt::Display) -> VideoError {
+        VideoError::Mp4 {
+            file: self.out.clone(),
+            error: error.to_string(),
+        }
+    }
+
+    fn frame(&mut self, annex_b: &[u8]) -> Result<(), VideoError> {
         let (mut sps, mut pps, mut sample, mut sync) = (None, None, Vec::new(), false);
         for nal in nal_units(annex_b).filter(|n| !n.is_empty()) {
             match nal[0] & 0x1f {
@@ -198,21 +249,21 @@ impl Mp4Out {
         }
         if self.writer.is_none() {
             let (Some(sps), Some(pps)) = (sps, pps) else {
-                bail!("the encoder's first frame has no SPS/PPS");
+                return Err(VideoError::NoParameterSets);
             };
             self.writer = Some(self.start(sps, pps)?);
         }
+        let sample = mp4::Mp4Sample {
+            start_time: self.samples,
+            duration: 1,
+            rendering_offset: 0,
+            is_sync: sync,
+            bytes: mp4::Bytes::from(sample),
+        };
         let w = self.writer.as_mut().expect("started");
-        w.write_sample(
-            1,
-            &mp4::Mp4Sample {
-                start_time: self.samples,
-                duration: 1,
-                rendering_offset: 0,
-                is_sync: sync,
-                bytes: mp4::Bytes::from(sample),
-            },
-        )?;
+        if let Err(e) = w.write_sample(1, &sample) {
+            return Err(self.error(e));
+        }
         self.samples += 1;
         Ok(())
     }
@@ -221,7 +272,7 @@ impl Mp4Out {
         &mut self,
         sps: Vec<u8>,
         pps: Vec<u8>,
-    ) -> anyhow::Result<mp4::Mp4Writer<crate::staged::StagedFile>> {
+    ) -> Result<mp4::Mp4Writer<crate::staged::StagedFile>, VideoError> {
         let brand = |s: &str| s.parse::<mp4::FourCC>().expect("four letters");
         let config = mp4::Mp4Config {
             major_brand: brand("isom"),
@@ -230,7 +281,7 @@ impl Mp4Out {
             timescale: 1000,
         };
         let file = self.file.take().expect("once");
-        let mut w = mp4::Mp4Writer::write_start(file, &config)?;
+        let mut w = mp4::Mp4Writer::write_start(file, &config).map_err(|e| self.error(e))?;
         w.add_track(&mp4::TrackConfig {
             track_type: mp4::TrackType::Video,
             timescale: self.fps.round() as u32,
@@ -241,18 +292,16 @@ impl Mp4Out {
                 seq_param_set: sps,
                 pic_param_set: pps,
             }),
-        })?;
+        })
+        .map_err(|e| self.error(e))?;
         Ok(w)
     }
 
-    fn finish(mut self) -> anyhow::Result<()> {
+    fn finish(mut self) -> Result<(), VideoError> {
         let Some(mut w) = self.writer.take() else {
-            bail!("no frame was encoded");
+            return Err(VideoError::NoFrame);
         };
-        w.write_end()?;
-        let file = w.into_writer();
-        let path = file.path().to_owned();
-        file.commit()
-            .with_context(|| format!("{}: cannot write", path.display()))
+        w.write_end().map_err(|e| self.error(e))?;
+        w.into_writer().commit().map_err(|e| self.error(e))
     }
 }

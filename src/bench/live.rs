@@ -51,8 +51,8 @@ pub(super) fn live_latency(
         });
         std::thread::sleep(std::time::Duration::from_millis(200));
         ultrapose::live::replay::replay(rec, listen, 1.0, 3, &Default::default())?;
-        h.join()
-            .map_err(|_| anyhow::anyhow!("live session panicked"))?
+        Ok(h.join()
+            .map_err(|_| anyhow::anyhow!("live session panicked"))??)
     })?;
     drop(sink);
     push(

@@ -203,6 +203,10 @@ pub fn run(
     if let Some(minutes) = opts.export_minutes {
         rerun_export(rec, minutes, &mut push)?;
     }
+    #[cfg(not(feature = "rerun"))]
+    if opts.export_minutes.is_some() {
+        anyhow::bail!("--export-minutes: this build has no Rerun support (built without `rerun`)");
+    }
     let peak = peak_rss_mb();
     push("peak resident memory", peak, "MB", String::new());
     Ok(BenchReport {

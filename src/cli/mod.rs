@@ -194,6 +194,7 @@ impl clap::Args for SamplingArgs {
 
 impl SamplingArgs {
     /// Whether any sampling setting was given (the model directory aside).
+    #[cfg(feature = "app")]
     pub fn overrides_any(&self) -> bool {
         !self.given.is_empty()
     }

@@ -89,7 +89,7 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
                 .and_then(|m| args.sampling.settings(&m.info.sampling).ok())
         })
         .flatten();
-    ultrapose::app::run(ultrapose::app::AppOptions {
+    Ok(ultrapose::app::run(ultrapose::app::AppOptions {
         recording: Some(
             args.file
                 .unwrap_or_else(|| PathBuf::from(super::DEMO_RECORDING)),
@@ -110,7 +110,7 @@ pub(super) fn view(args: ViewArgs) -> anyhow::Result<()> {
         both_runs: args.both_runs,
         joint_heatmap: args.joint_heatmap,
         folder: args.folder,
-    })
+    })?)
 }
 
 /// How the rendered viewport arranges the bodies.

@@ -3,7 +3,7 @@
 //! grow with the recording's length. The output goes to a temporary file moved over `out` at the
 //! end, so `out` may name the input and a failed run leaves no half-written recording.
 
-use super::frame_score;
+use super::{EvalError, frame_score};
 use crate::poser::drive::frame_driver::{Driver, FrameDriver};
 use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::record::frame_stream::StreamedFrame;
@@ -28,11 +28,14 @@ pub fn infer_recording(
     settings: &SampleSettings,
     kind: Driver,
     model_dir: &Path,
-) -> anyhow::Result<Inferred> {
+) -> Result<Inferred, EvalError> {
     // a first pass gathers what the output's header holds: the metadata and the gap marks
     let scan = scan_frames(input)?;
     if scan.frames == 0 {
-        anyhow::bail!("{}: holds no sensor frames", input.display());
+        return Err(EvalError::Lacks {
+            file: input.to_owned(),
+            reason: "holds no sensor frames",
+        });
     }
     let mut driver = FrameDriver::new(poser, settings, kind)?;
     let mut metadata = scan.metadata.clone();
@@ -59,14 +62,14 @@ pub fn infer_recording(
                 let f = waiting.pop_front().expect("a frame per pose");
                 w.write(&with_pose(f, p, poser))?;
             }
-            anyhow::Ok(())
+            Ok::<(), EvalError>(())
         })?;
         for p in driver.finish()? {
             let f = waiting.pop_front().expect("a frame per pose");
             w.write(&with_pose(f, p, poser))?;
         }
         w.finish()?;
-        Ok::<_, anyhow::Error>(())
+        Ok::<_, EvalError>(())
     })?;
     Ok(Inferred {
         frames: scan.frames,

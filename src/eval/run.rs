@@ -1,7 +1,7 @@
 //! Running the poser for evaluation: pose a recording's frames, and the paper's protocol over many
 //! clips (synthesize the sensors with a noise model, pose, score each clip, report the mean).
 
-use super::{EvalReport, SequenceMetrics, evaluate_sequence};
+use super::{EvalError, EvalReport, SequenceMetrics, evaluate_sequence};
 use crate::body::{Motion, SensorSites, Skeleton};
 use crate::poser::drive::frame_driver::{Driver, FrameDriver};
 use crate::poser::drive::offline::Poser;
@@ -15,7 +15,7 @@ pub fn predict(
     frames: &[SensorFrame],
     settings: &SampleSettings,
     driver: Driver,
-) -> anyhow::Result<Prediction> {
+) -> Result<Prediction, EvalError> {
     let kind = driver.kind();
     let mut driver = FrameDriver::new(poser, settings, driver)?;
     let mut posed = Vec::with_capacity(frames.len());
@@ -53,7 +53,7 @@ pub fn evaluate_clips(
     sample: &SampleSettings,
     pass: &EvalPass,
     settings: serde_json::Value,
-) -> anyhow::Result<EvalReport> {
+) -> Result<EvalReport, EvalError> {
     let skel = Skeleton::smpl_male();
     let sites = SensorSites::from_offsets(skel);
     let bar = if pass.progress {
@@ -68,7 +68,7 @@ pub fn evaluate_clips(
     };
     // one clip per core, each on one thread: a batch-1 window gains nothing from a second
     // thread (the pool's hand-offs cost more than they share), and the clips are independent
-    let score = |i: usize| -> anyhow::Result<(SequenceMetrics, f64, usize)> {
+    let score = |i: usize| -> Result<(SequenceMetrics, f64, usize), EvalError> {
         let (name, motion) = &pass.clips[i];
         let rec = Recording::synthesized(
             motion,
@@ -99,16 +99,19 @@ pub fn evaluate_clips(
 /// of its own thread (so the work inside runs on one thread); the first error wins.
 fn on_each_core<T: Send>(
     n: usize,
-    f: impl Fn(usize) -> anyhow::Result<T> + Sync,
-) -> anyhow::Result<Vec<T>> {
+    f: impl Fn(usize) -> Result<T, EvalError> + Sync,
+) -> Result<Vec<T>, EvalError> {
     let workers = rayon::current_num_threads().clamp(1, n.max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let done = std::sync::Mutex::new(Vec::with_capacity(n));
-    std::thread::scope(|scope| -> anyhow::Result<()> {
+    std::thread::scope(|scope| -> Result<(), EvalError> {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
-                scope.spawn(|| -> anyhow::Result<()> {
-                    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+                scope.spawn(|| -> Result<(), EvalError> {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .build()
+                        .map_err(|e| EvalError::Workers(e.to_string()))?;
                     pool.install(|| {
                         loop {
                             let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -128,7 +131,7 @@ fn on_each_core<T: Send>(
             .collect();
         for h in handles {
             h.join()
-                .map_err(|_| anyhow::anyhow!("an evaluation worker panicked"))??;
+                .map_err(|_| EvalError::Workers("a worker panicked".into()))??;
         }
         Ok(())
     })?;
@@ -159,7 +162,7 @@ pub fn checkpoint_clips(motions: &[crate::body::Motion]) -> Vec<(String, crate::
 pub fn score_checkpoint(
     dir: &std::path::Path,
     clips: &[(String, crate::body::Motion)],
-) -> anyhow::Result<(EvalReport, EvalReport)> {
+) -> Result<(EvalReport, EvalReport), EvalError> {
     let model = crate::poser::model::LoadedModel::load(dir)?;
     let guided = model.info.sampling.clone();
     let poser = Poser::new(model);

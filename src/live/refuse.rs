@@ -18,16 +18,16 @@ pub struct Refused {
 }
 
 /// Re-fuses `input`'s raw channel with `config` into `out` (whole or not at all).
-pub fn refuse(input: &Path, out: &Path, config: FuserConfig) -> anyhow::Result<Refused> {
+pub fn refuse(input: &Path, out: &Path, config: FuserConfig) -> Result<Refused, RecordError> {
     let mut done = None;
     crate::staged::replace_file(out, |tmp| {
         done = Some(refuse_into(input, tmp, config)?);
-        anyhow::Ok(())
+        Ok::<(), RecordError>(())
     })?;
     Ok(done.expect("written"))
 }
 
-fn refuse_into(input: &Path, out: &Path, config: FuserConfig) -> anyhow::Result<Refused> {
+fn refuse_into(input: &Path, out: &Path, config: FuserConfig) -> Result<Refused, RecordError> {
     let metadata = std::cell::RefCell::new(Metadata::new());
     let mut fuser = Fuser::new(config);
     let (mut writer, mut batch, mut done) = (
@@ -88,10 +88,10 @@ fn refuse_into(input: &Path, out: &Path, config: FuserConfig) -> anyhow::Result<
         },
     )?;
     let Some(mut w) = writer else {
-        anyhow::bail!(
-            "{}: no raw packets (only live recordings keep them)",
-            input.display()
-        );
+        return Err(RecordError::Lacks {
+            file: input.to_owned(),
+            msg: "no raw packets (only live recordings keep them)".into(),
+        });
     };
     let mut rest = fuser.ready();
     rest.extend(fuser.finish());

@@ -7,7 +7,7 @@
 use crate::body::Skeleton;
 use crate::body::fk::forward_kinematics;
 use crate::live::session::LiveFrame;
-use crate::record::rerun_log::{RerunLogger, Target};
+use crate::record::rerun_log::{RerunError, RerunLogger, Target};
 use crossbeam_channel::{Sender, TrySendError, bounded};
 use std::thread::JoinHandle;
 
@@ -21,7 +21,7 @@ enum Item {
 
 pub struct LiveRerun {
     tx: Option<Sender<Item>>,
-    thread: Option<JoinHandle<anyhow::Result<u64>>>,
+    thread: Option<JoinHandle<Result<u64, RerunError>>>,
     /// Frames and lines the queue had no room for.
     pub dropped: u64,
     /// The newest frame queued: index and sensor time, where status lines are logged.
@@ -30,12 +30,12 @@ pub struct LiveRerun {
 
 impl LiveRerun {
     /// A logger for `target` (a viewer spawned or connected to, or a file) on its own thread.
-    pub fn new(target: Target) -> anyhow::Result<Self> {
+    pub fn new(target: Target) -> Result<Self, RerunError> {
         let logger = RerunLogger::new(target)?;
         let (tx, rx) = bounded::<Item>(QUEUE_FRAMES);
         let thread = std::thread::Builder::new()
             .name("rerun-live".into())
-            .spawn(move || -> anyhow::Result<u64> {
+            .spawn(move || -> Result<u64, RerunError> {
                 let skel = Skeleton::smpl_male();
                 let mut logged = 0;
                 for item in rx {
@@ -62,7 +62,8 @@ impl LiveRerun {
                 }
                 logger.finish()?;
                 Ok(logged)
-            })?;
+            })
+            .map_err(|e| RerunError::Flush(format!("cannot start the logging thread: {e}")))?;
         Ok(LiveRerun {
             tx: Some(tx),
             thread: Some(thread),
@@ -94,11 +95,11 @@ impl LiveRerun {
     }
 
     /// Logs what is queued, flushes and closes the stream; the frames logged.
-    pub fn finish(mut self) -> anyhow::Result<u64> {
+    pub fn finish(mut self) -> Result<u64, RerunError> {
         drop(self.tx.take());
         match self.thread.take().expect("finished once").join() {
             Ok(r) => r,
-            Err(_) => anyhow::bail!("the Rerun logging thread panicked"),
+            Err(_) => Err(RerunError::Flush("the logging thread panicked".into())),
         }
     }
 }

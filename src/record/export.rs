@@ -44,10 +44,6 @@ pub const BVH_JOINT_NAMES: [&str; NUM_JOINTS] = [
 /// BVH files are written in centimetres, the unit most mocap tools expect.
 pub const BVH_UNITS_PER_METRE: f32 = 100.0;
 
-fn io(path: &Path, e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("{}: {e}", path.display())
-}
-
 /// BVH written as frames arrive: Y up, centimetres, ZYX Euler channels (R = Rz·Ry·Rx). Leaf
 /// joints end in a short End Site along their parent bone. The header states the frame count, so
 /// it is given up front.
@@ -147,8 +143,11 @@ impl<W: Write> BvhWriter<W> {
 
 /// Creates `path` for writing through a buffer, whole or not at all ([`StagedFile::commit`]
 /// renames it into place); errors name the file.
-pub fn create(path: &Path) -> anyhow::Result<StagedFile> {
-    StagedFile::create(path).map_err(|e| io(path, e))
+pub fn create(path: &Path) -> Result<StagedFile, super::export_stream::ExportError> {
+    StagedFile::create(path).map_err(|e| super::export_stream::ExportError::Write {
+        file: path.to_owned(),
+        error: e.to_string(),
+    })
 }
 
 /// ultrapose (x, y, z) Y-up → AMASS (x, −z, y) Z-up.

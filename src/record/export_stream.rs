@@ -4,8 +4,41 @@
 
 use super::collector::Collector;
 use super::frame_stream::stream_frames;
-use anyhow::Context;
+use super::mcap_io::RecordError;
 use std::path::{Path, PathBuf};
+
+/// Why an export stopped, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The recording reads, but holds nothing for the targets asked for.
+    #[error("{}: {reason}", file.display())]
+    Lacks { file: PathBuf, reason: &'static str },
+    #[error("{}: {error}", file.display())]
+    Write { file: PathBuf, error: String },
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[cfg(feature = "rerun")]
+    #[error(transparent)]
+    Rerun(#[from] super::rerun_log::RerunError),
+    #[error("this build has no Rerun support (built without the `rerun` feature)")]
+    NoRerun,
+}
+
+impl ExportError {
+    fn write(file: &Path, error: impl std::fmt::Display) -> Self {
+        ExportError::Write {
+            file: file.to_owned(),
+            error: error.to_string(),
+        }
+    }
+
+    fn lacks(file: &Path, reason: &'static str) -> Self {
+        ExportError::Lacks {
+            file: file.to_owned(),
+            reason,
+        }
+    }
+}
 
 /// A Rerun viewer to stream to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,7 +79,7 @@ const EXPORT_BLOCK_FRAMES: usize = 3600;
 fn rerun_targets(
     rrd: Option<&std::path::Path>,
     viewer: Option<RerunViewer>,
-) -> anyhow::Result<Vec<(RerunSink, String)>> {
+) -> Result<Vec<(RerunSink, String)>, ExportError> {
     use crate::record::rerun_log::Target;
     let mut targets = Vec::new();
     if let Some(p) = rrd {
@@ -64,9 +97,9 @@ fn rerun_targets(
 fn rerun_targets(
     rrd: Option<&std::path::Path>,
     viewer: Option<RerunViewer>,
-) -> anyhow::Result<Vec<(RerunSink, String)>> {
+) -> Result<Vec<(RerunSink, String)>, ExportError> {
     if rrd.is_some() || viewer.is_some() {
-        anyhow::bail!("this build has no Rerun support (built without the `rerun` feature)");
+        return Err(ExportError::NoRerun);
     }
     Ok(Vec::new())
 }
@@ -80,7 +113,7 @@ struct RerunSink {
 
 #[cfg(feature = "rerun")]
 impl RerunSink {
-    fn new(target: crate::record::rerun_log::Target) -> anyhow::Result<(Self, String)> {
+    fn new(target: crate::record::rerun_log::Target) -> Result<(Self, String), ExportError> {
         use crate::record::rerun_log::Target;
         let what = match &target {
             Target::File(p) => p.display().to_string(),
@@ -94,15 +127,16 @@ impl RerunSink {
         Ok((sink, what))
     }
 
-    fn block(&mut self, rec: &crate::record::Recording) -> anyhow::Result<()> {
-        self.logger
-            .log_block(rec, 0..rec.frames.len(), &mut self.state)
+    fn block(&mut self, rec: &crate::record::Recording) -> Result<(), ExportError> {
+        Ok(self
+            .logger
+            .log_block(rec, 0..rec.frames.len(), &mut self.state)?)
     }
 
-    fn finish(self, summary: &crate::record::frame_stream::StreamSummary) -> anyhow::Result<()> {
+    fn finish(self, summary: &crate::record::frame_stream::StreamSummary) -> Result<(), ExportError> {
         self.logger
             .log_events(&self.state, &summary.gaps, &summary.settings_changes)?;
-        self.logger.finish()
+        Ok(self.logger.finish()?)
     }
 }
 
@@ -112,41 +146,41 @@ enum RerunSink {}
 
 #[cfg(not(feature = "rerun"))]
 impl RerunSink {
-    fn block(&mut self, _: &crate::record::Recording) -> anyhow::Result<()> {
+    fn block(&mut self, _: &crate::record::Recording) -> Result<(), ExportError> {
         match *self {}
     }
-    fn finish(self, _: &crate::record::frame_stream::StreamSummary) -> anyhow::Result<()> {
+    fn finish(self, _: &crate::record::frame_stream::StreamSummary) -> Result<(), ExportError> {
         match self {}
     }
 }
 
 /// Exports `file` to `targets` a block of frames at a time. Returns a line for each file or
 /// viewer written, saying what went there.
-pub fn export_recording(file: &Path, targets: &ExportTargets) -> anyhow::Result<Vec<String>> {
+pub fn export_recording(file: &Path, targets: &ExportTargets) -> Result<Vec<String>, ExportError> {
     let start = std::time::Instant::now();
     // a first pass learns the frame count (a BVH header states it) and which motions there are
     let scan = crate::record::scan_frames(file)?;
     if scan.frames == 0 {
-        anyhow::bail!("{}: holds no sensor frames", file.display());
+        return Err(ExportError::lacks(file, "holds no sensor frames"));
     }
     let use_prediction = match targets.motion {
         Some(WhichMotion::Prediction) if !scan.has_prediction => {
-            anyhow::bail!("{}: no prediction in this recording", file.display())
+            return Err(ExportError::lacks(file, "no prediction in this recording"));
         }
         Some(WhichMotion::GroundTruth) if !scan.has_ground_truth => {
-            anyhow::bail!("{}: no ground truth in this recording", file.display())
+            return Err(ExportError::lacks(file, "no ground truth in this recording"));
         }
         Some(which) => which == WhichMotion::Prediction,
         None => scan.has_prediction,
     };
     let wants_motion = targets.bvh.is_some() || targets.npz.is_some() || targets.csv.is_some();
     if wants_motion && !scan.has_prediction && !scan.has_ground_truth {
-        anyhow::bail!("{}: holds no motion to export", file.display());
+        return Err(ExportError::lacks(file, "holds no motion to export"));
     }
     let frames = scan.frames as usize;
     let mut rerun = rerun_targets(targets.rrd.as_deref(), targets.rerun)?;
     let mut motion_files = MotionFiles::create(targets, frames)?;
-    let mut write_block = |rec: crate::record::Recording| -> anyhow::Result<()> {
+    let mut write_block = |rec: crate::record::Recording| -> Result<(), ExportError> {
         for (sink, _) in rerun.iter_mut() {
             sink.block(&rec)?;
         }
@@ -163,7 +197,7 @@ pub fn export_recording(file: &Path, targets: &ExportTargets) -> anyhow::Result<
         if block.len() == EXPORT_BLOCK_FRAMES {
             write_block(block.take())?;
         }
-        anyhow::Ok(())
+        Ok::<(), ExportError>(())
     })?;
     if !block.is_empty() {
         write_block(block.take())?;
@@ -201,12 +235,14 @@ struct MotionFiles<'a> {
 }
 
 impl<'a> MotionFiles<'a> {
-    fn create(targets: &'a ExportTargets, frames: usize) -> anyhow::Result<Self> {
+    fn create(targets: &'a ExportTargets, frames: usize) -> Result<Self, ExportError> {
         use super::export::{BvhWriter, JointsCsv, SensorsCsv, create};
         let fps = crate::body::motion::MODEL_FPS;
         let skel = crate::body::Skeleton::smpl_male();
         let bvh = match &targets.bvh {
-            Some(p) => Some(BvhWriter::new(create(p)?, skel, frames, fps)?),
+            Some(p) => Some(
+                BvhWriter::new(create(p)?, skel, frames, fps).map_err(|e| ExportError::write(p, e))?,
+            ),
             None => None,
         };
         let csv = match &targets.csv {
@@ -216,7 +252,8 @@ impl<'a> MotionFiles<'a> {
                     PathBuf::from(format!("{base}_joints.csv")),
                     PathBuf::from(format!("{base}_sensors.csv")),
                 );
-                let (jw, sw) = (JointsCsv::new(create(&j)?)?, SensorsCsv::new(create(&s)?)?);
+                let jw = JointsCsv::new(create(&j)?).map_err(|e| ExportError::write(&j, e))?;
+                let sw = SensorsCsv::new(create(&s)?).map_err(|e| ExportError::write(&s, e))?;
                 Some(((j, jw), (s, sw)))
             }
             None => None,
@@ -239,7 +276,7 @@ impl<'a> MotionFiles<'a> {
         &mut self,
         motion: Option<&crate::body::Motion>,
         sensors: &[crate::signals::SensorFrame],
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), ExportError> {
         let rest;
         let motion = match motion {
             Some(m) => m,
@@ -253,12 +290,12 @@ impl<'a> MotionFiles<'a> {
             }
         };
         if let (Some(w), Some(p)) = (self.bvh.as_mut(), &self.targets.bvh) {
-            w.write(motion).with_context(|| p.display().to_string())?;
+            w.write(motion).map_err(|e| ExportError::write(p, e))?;
         }
         if let Some(((jp, j), (sp, s))) = self.csv.as_mut() {
             j.write(motion, crate::body::Skeleton::smpl_male())
-                .with_context(|| jp.display().to_string())?;
-            s.write(sensors).with_context(|| sp.display().to_string())?;
+                .map_err(|e| ExportError::write(jp, e))?;
+            s.write(sensors).map_err(|e| ExportError::write(sp, e))?;
         }
         if let Some(all) = self.npz.as_mut() {
             all.local_rot.extend_from_slice(&motion.local_rot);
@@ -268,18 +305,18 @@ impl<'a> MotionFiles<'a> {
     }
 
     /// Finishes every file; a line for each, saying which motion (`which`) it holds.
-    fn finish(self, which: &str) -> anyhow::Result<Vec<String>> {
+    fn finish(self, which: &str) -> Result<Vec<String>, ExportError> {
         let mut done = Vec::new();
         let frames = self.frames;
         if let (Some(w), Some(p)) = (self.bvh, &self.targets.bvh) {
             w.finish()
                 .and_then(|f| f.commit())
-                .with_context(|| p.display().to_string())?;
+                .map_err(|e| ExportError::write(p, e))?;
             done.push(format!("{}: {frames} frames of BVH ({which})", p.display()));
         }
         if let (Some(m), Some(p)) = (self.npz, &self.targets.npz) {
             let y_up = self.targets.y_up;
-            super::export::write_amass_npz(p, &m, y_up)?;
+            super::export::write_amass_npz(p, &m, y_up).map_err(|e| ExportError::write(p, e))?;
             done.push(format!(
                 "{}: {} frames, AMASS layout, {} ({which})",
                 p.display(),
@@ -290,10 +327,10 @@ impl<'a> MotionFiles<'a> {
         if let Some(((jp, j), (sp, s))) = self.csv {
             j.finish()
                 .and_then(|f| f.commit())
-                .with_context(|| jp.display().to_string())?;
+                .map_err(|e| ExportError::write(&jp, e))?;
             s.finish()
                 .and_then(|f| f.commit())
-                .with_context(|| sp.display().to_string())?;
+                .map_err(|e| ExportError::write(&sp, e))?;
             done.push(format!("{}, {}", jp.display(), sp.display()));
         }
         Ok(done)

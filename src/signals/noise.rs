@@ -83,9 +83,16 @@ pub struct NoiseModel {
     pub kinds: Vec<NoiseKind>,
 }
 
+/// A noise model's name that names none.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown noise model '{0}' (expected clean, uip, nlos, dropout, mount, drift, uwb-bias, imu-noise, real, no-lw, no-rw, no-lk, no-rk, no-head, no-uwb, or a '+' combination)"
+)]
+pub struct UnknownNoise(pub String);
+
 impl std::str::FromStr for NoiseModel {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownNoise;
+    fn from_str(s: &str) -> Result<Self, UnknownNoise> {
         let mut kinds = Vec::new();
         for part in s.split('+').map(str::trim) {
             match part {
@@ -104,11 +111,7 @@ impl std::str::FromStr for NoiseModel {
                     .and_then(|site| SENSOR_NAMES.iter().position(|n| *n == site))
                 {
                     Some(s) if s != ROOT_SENSOR => kinds.push(NoiseKind::Without(s as u8)),
-                    _ => {
-                        return Err(format!(
-                            "unknown noise model '{other}' (expected clean, uip, nlos, dropout, mount, drift, uwb-bias, imu-noise, real, no-lw, no-rw, no-lk, no-rk, no-head, no-uwb, or a '+' combination)"
-                        ));
-                    }
+                    _ => return Err(UnknownNoise(other.to_owned())),
                 },
             }
         }
@@ -316,6 +319,7 @@ mod tests {
             "fog"
                 .parse::<NoiseModel>()
                 .unwrap_err()
+                .to_string()
                 .contains("unknown noise model 'fog'")
         );
     }

@@ -29,6 +29,25 @@ mod status;
 mod trackers;
 use status::{count_into, status_line};
 
+/// Why a live session stopped before its stream ended. A bad datagram or a failed write to the
+/// recording is none of these: the session counts it and goes on.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("cannot listen on {addr}: {error}")]
+    Listen {
+        addr: SocketAddr,
+        error: std::io::Error,
+    },
+    #[error(transparent)]
+    Record(#[from] crate::record::mcap_io::RecordError),
+    #[error("the online poser: {0}")]
+    Pose(#[from] candle_core::Error),
+    #[error("the calibration as metadata: {0}")]
+    Metadata(#[from] serde_json::Error),
+    #[error("live session: a pose came out for no frame taken")]
+    PoseForNoFrame,
+}
+
 /// Frames that may wait unshown while the poser is behind: half a second at 60 Hz.
 const MAX_WAITING: usize = 30;
 
@@ -170,7 +189,7 @@ pub fn run(
     opts: &LiveOptions,
     metadata: Metadata,
     stop: &AtomicBool,
-) -> anyhow::Result<LiveReport> {
+) -> Result<LiveReport, LiveError> {
     run_with(poser, opts, metadata, stop, None, &mut |_| {})
 }
 
@@ -183,7 +202,7 @@ pub fn run_with(
     stop: &AtomicBool,
     control: Option<&Receiver<LiveControl>>,
     on_event: &mut dyn FnMut(SessionEvent),
-) -> anyhow::Result<LiveReport> {
+) -> Result<LiveReport, LiveError> {
     let recv = listen(opts)?;
     let mut trackers = trackers::TrackerWatch::default();
     let mut fuser = Fuser::new(opts.fuser);
@@ -298,14 +317,16 @@ pub fn run_with(
 }
 
 /// The session's receiver on its address, speaking its wire, taking whom its admission takes.
-fn listen(opts: &LiveOptions) -> anyhow::Result<super::receiver::Receiver_> {
+fn listen(opts: &LiveOptions) -> Result<super::receiver::Receiver_, LiveError> {
     let admission = Admission::new(opts.admission.key.clone(), opts.admission.allow.clone());
     let wire = match &opts.slimevr {
         Some(map) => Wire::SlimeVr(SlimeServer::new(map.clone())),
         None => Wire::Ultrapose,
     };
-    spawn_receiver(opts.listen, admission, wire)
-        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))
+    spawn_receiver(opts.listen, admission, wire).map_err(|error| LiveError::Listen {
+        addr: opts.listen,
+        error,
+    })
 }
 
 /// Applies what the caller sent; whether it asked to resume a stopped recording.
@@ -361,7 +382,7 @@ struct Posing<'p> {
 impl<'p> Posing<'p> {
     /// The posing half of a session with `opts`; `metadata` gets the capture's description. With
     /// calibration the metadata is complete only after it: the file is opened then.
-    fn new(poser: &'p Poser, opts: &LiveOptions, metadata: &mut Metadata) -> anyhow::Result<Self> {
+    fn new(poser: &'p Poser, opts: &LiveOptions, metadata: &mut Metadata) -> Result<Self, LiveError> {
         capture_meta(metadata, "source", format!("live, UDP {}", opts.listen));
         capture_meta(metadata, "fuser", format!("{:?}", opts.fuser));
         if opts.calibrate.is_none() {
@@ -395,7 +416,7 @@ impl<'p> Posing<'p> {
         index: u64,
         metadata: &mut Metadata,
         record: Option<&std::path::Path>,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), LiveError> {
         capture_meta(metadata, "calibration", serde_json::to_string(c)?);
         capture_meta(metadata, "calibration_frame", index.to_string());
         if self.recorder.is_asked() {
@@ -415,7 +436,7 @@ impl<'p> Posing<'p> {
     }
 
     /// The settings change (if one waits) as an event at `f`, the first frame posed with it.
-    fn write_change(&mut self, f: &FusedFrame) -> anyhow::Result<()> {
+    fn write_change(&mut self, f: &FusedFrame) -> Result<(), LiveError> {
         let Some(s) = self.settings_changed.take() else {
             return Ok(());
         };
@@ -439,7 +460,7 @@ impl<'p> Posing<'p> {
     }
 
     /// Records a frame that is not posed (a calibration is under way).
-    fn record(&mut self, f: &FusedFrame, cal: Option<&Calibration>) -> anyhow::Result<()> {
+    fn record(&mut self, f: &FusedFrame, cal: Option<&Calibration>) -> Result<(), LiveError> {
         self.write_change(f)?;
         self.report.frames += 1;
         let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
@@ -450,7 +471,7 @@ impl<'p> Posing<'p> {
 
     /// Records the poses still held, finishes the recording and gives the counts: the stream
     /// has ended.
-    fn close(mut self) -> anyhow::Result<LiveReport> {
+    fn close(mut self) -> Result<LiveReport, LiveError> {
         let done = unix_ns();
         let late = std::mem::take(&mut self.unposed);
         let held: Vec<_> = self.taken.drain(..).zip(self.online.finish()).collect();
@@ -471,7 +492,7 @@ impl<'p> Posing<'p> {
         f: &FusedFrame,
         pose_it: bool,
         cal: Option<&Calibration>,
-    ) -> anyhow::Result<Option<PosedFrame>> {
+    ) -> Result<Option<PosedFrame>, LiveError> {
         self.write_change(f)?;
         let Posing {
             online,
@@ -507,7 +528,7 @@ impl<'p> Posing<'p> {
             return Ok(None);
         };
         let Some(of) = taken.pop_front() else {
-            anyhow::bail!("live session: a pose came out for no frame taken");
+            return Err(LiveError::PoseForNoFrame);
         };
         if !pose_it {
             report.behind += 1;

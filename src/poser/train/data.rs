@@ -99,7 +99,7 @@ impl WindowSource {
         weights: Option<&[f64]>,
         model: &LoadedModel,
         settings: &TrainSettings,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, super::TrainError> {
         Self::build(clips, vec![None; clips.len()], weights, model, settings)
     }
 
@@ -111,7 +111,7 @@ impl WindowSource {
         recordings: &[(Motion, Vec<SensorFrame>)],
         model: &LoadedModel,
         settings: &TrainSettings,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, super::TrainError> {
         let n = |m: &Motion, f: &[SensorFrame]| m.len().min(f.len());
         let clips: Vec<Motion> = recordings
             .iter()
@@ -130,14 +130,14 @@ impl WindowSource {
         weights: Option<&[f64]>,
         model: &LoadedModel,
         settings: &TrainSettings,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, super::TrainError> {
         let cfg = &model.info.config;
         let need = cfg.history + cfg.window + 2 * ACC_MARGIN;
         let keep: Vec<usize> = (0..clips.len())
             .filter(|&i| clips[i].len() >= need)
             .collect();
         if keep.is_empty() {
-            anyhow::bail!("no clip has the {need} frames a training window needs");
+            return Err(super::TrainError::ClipsTooShort { need });
         }
         let mut cumulative = Vec::with_capacity(keep.len());
         let mut total = 0.0;

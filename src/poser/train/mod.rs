@@ -20,7 +20,31 @@ pub use loss::{
 };
 pub use optim::Adam;
 
-use super::model::{LoadedModel, TrainingRecord};
+/// Why a training run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{}: cannot read: {error}", file.display())]
+    Read {
+        file: std::path::PathBuf,
+        error: std::io::Error,
+    },
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("training: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("the training log: {0}")]
+    Log(#[from] std::io::Error),
+    #[error("the run's state: {0}")]
+    State(#[from] serde_json::Error),
+    #[error("no clip has the {need} frames a training window needs")]
+    ClipsTooShort { need: usize },
+    #[error("the threads that make the windows stopped")]
+    Windows(#[from] crossbeam_channel::RecvError),
+    #[error("scoring the checkpoint: {0}")]
+    Scoring(Box<dyn std::error::Error + Send + Sync>),
+}
+
+use super::model::{LoadedModel, ModelError, TrainingRecord};
 use crate::poser::sampling::schedule::Schedule;
 use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -81,10 +105,13 @@ impl TrainingRecord {
         path: &std::path::Path,
         corpus: &crate::motion_io::corpus::Corpus,
         settings: &TrainSettings,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), TrainError> {
         self.corpus = path.display().to_string();
-        self.corpus_sha256 = crate::provenance::sha256_file(path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+        self.corpus_sha256 =
+            crate::provenance::sha256_file(path).map_err(|error| TrainError::Read {
+                file: path.to_owned(),
+                error,
+            })?;
         self.corpus_minutes = corpus.minutes();
         self.licences = corpus.licences();
         self.weights_licence = if self.licences.iter().any(|(l, _)| l.contains("NC")) {
@@ -132,12 +159,14 @@ impl TrainingRecord {
         base: &std::path::Path,
         files: &[std::path::PathBuf],
         frames: usize,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), TrainError> {
         use sha2::Digest;
         let mut hash = sha2::Sha256::new();
         for f in files {
-            let digest = crate::provenance::sha256_file(f)
-                .map_err(|e| anyhow::anyhow!("reading {}: {e}", f.display()))?;
+            let digest = crate::provenance::sha256_file(f).map_err(|error| TrainError::Read {
+                file: f.clone(),
+                error,
+            })?;
             hash.update(digest.as_bytes());
         }
         let names: Vec<String> = files.iter().map(|p| p.display().to_string()).collect();
@@ -230,8 +259,11 @@ pub fn train(
     val_source: Option<WindowSource>,
     settings: &TrainSettings,
     out: &std::path::Path,
-    mut on_epoch: impl FnMut(&std::path::Path, &EpochLog) -> anyhow::Result<Option<serde_json::Value>>,
-) -> anyhow::Result<TrainState> {
+    mut on_epoch: impl FnMut(
+        &std::path::Path,
+        &EpochLog,
+    ) -> Result<Option<serde_json::Value>, Box<dyn std::error::Error + Send + Sync>>,
+) -> Result<TrainState, TrainError> {
     use std::io::Write;
     let source = std::sync::Arc::new(source);
     let val_batches = val_source
@@ -318,7 +350,7 @@ pub fn train(
         model.info.training.seconds = state.seconds;
         model.info.training.tokens_per_second = entry.tokens_per_second;
         checkpoint(model, &adam, &state, out)?;
-        entry.metrics = on_epoch(out, &entry)?;
+        entry.metrics = on_epoch(out, &entry).map_err(TrainError::Scoring)?;
         if entry.metrics.is_some() {
             model.info.training.validation = entry.metrics.clone();
             model.save(out)?;
@@ -358,7 +390,7 @@ impl EpochSteps<'_> {
         adam: &mut Adam,
         batches: &crossbeam_channel::Receiver<Batch>,
         state: &mut TrainState,
-    ) -> anyhow::Result<Losses> {
+    ) -> Result<Losses, TrainError> {
         let bar = indicatif::ProgressBar::new(self.steps as u64).with_style(
             indicatif::ProgressStyle::with_template(
                 "epoch {prefix} [{bar:30}] {pos}/{len} {msg} ({eta})",
@@ -393,7 +425,7 @@ fn checkpoint(
     adam: &Adam,
     state: &TrainState,
     out: &std::path::Path,
-) -> anyhow::Result<()> {
+) -> Result<(), TrainError> {
     model.save(out)?;
     adam.save(&out.join(OPTIMIZER_FILE))?;
     let json = serde_json::to_string_pretty(state)?;

@@ -76,7 +76,7 @@ impl Adam {
         Ok(norm)
     }
 
-    pub fn save(&self, path: &std::path::Path) -> anyhow::Result<()> {
+    pub fn save(&self, path: &std::path::Path) -> std::result::Result<(), super::TrainError> {
         let mut map: HashMap<String, Tensor> = HashMap::new();
         for (i, (name, _)) in self.vars.iter().enumerate() {
             map.insert(format!("m.{name}"), self.m[i].clone());
@@ -93,7 +93,7 @@ impl Adam {
         Ok(())
     }
 
-    pub fn load(&mut self, path: &std::path::Path) -> anyhow::Result<()> {
+    pub fn load(&mut self, path: &std::path::Path) -> std::result::Result<(), super::TrainError> {
         let map = candle_core::safetensors::load(path, &Device::Cpu)?;
         for (i, (name, _)) in self.vars.iter().enumerate() {
             if let (Some(m), Some(v)) =

@@ -88,7 +88,7 @@ pub(super) struct Block<'a> {
 }
 
 impl Block<'_> {
-    pub fn send(&self) -> anyhow::Result<()> {
+    pub fn send(&self) -> Result<(), super::RerunError> {
         self.skeletons()?;
         self.sensors()?;
         self.axes_and_pairs()?;
@@ -124,7 +124,7 @@ impl Block<'_> {
         ]
     }
 
-    fn scalar(&self, path: String, rows: &[usize], values: Vec<f64>) -> anyhow::Result<()> {
+    fn scalar(&self, path: String, rows: &[usize], values: Vec<f64>) -> Result<(), super::RerunError> {
         if !rows.is_empty() {
             self.stream.send_columns(
                 path,
@@ -136,7 +136,7 @@ impl Block<'_> {
     }
 
     /// The ground-truth and predicted skeletons, as keypoints of the annotation context.
-    fn skeletons(&self) -> anyhow::Result<()> {
+    fn skeletons(&self) -> Result<(), super::RerunError> {
         for (path, class, gt) in [
             (entity::GT_SKELETON, GT_CLASS, true),
             (entity::PRED_SKELETON, PRED_CLASS, false),
@@ -164,7 +164,7 @@ impl Block<'_> {
     }
 
     /// The sensors at their sites on the body drawn, labelled.
-    fn sensors(&self) -> anyhow::Result<()> {
+    fn sensors(&self) -> Result<(), super::RerunError> {
         let rows = self.rows(|c| c.sensors.is_some());
         if rows.is_empty() {
             return Ok(());
@@ -187,7 +187,7 @@ impl Block<'_> {
     }
 
     /// Each sensor's orientation axes and the UWB pairs coloured by |d̂ − d|, at every frame.
-    fn axes_and_pairs(&self) -> anyhow::Result<()> {
+    fn axes_and_pairs(&self) -> Result<(), super::RerunError> {
         let all: Vec<usize> = self.range.clone().collect();
         let c = &self.contents;
         let cols = Arrows3D::update_fields()
@@ -210,7 +210,7 @@ impl Block<'_> {
     }
 
     /// The MDS layout and its mirrored candidate, beside the body.
-    fn layouts(&self) -> anyhow::Result<()> {
+    fn layouts(&self) -> Result<(), super::RerunError> {
         let rows = self.rows(|c| c.layout.is_some());
         if rows.is_empty() {
             return Ok(());
@@ -239,7 +239,7 @@ impl Block<'_> {
     }
 
     /// The per-frame metrics the recording carries.
-    fn scores(&self) -> anyhow::Result<()> {
+    fn scores(&self) -> Result<(), super::RerunError> {
         let scores = &self.rec.scores;
         let rows: Vec<usize> = self.range.clone().filter(|&f| f < scores.len()).collect();
         let metric = |name: &str, value: fn(&FrameMetrics) -> f32| {
@@ -255,7 +255,7 @@ impl Block<'_> {
     }
 
     /// Each pair's measured distance and the one the predicted pose implies.
-    fn distances(&self) -> anyhow::Result<()> {
+    fn distances(&self) -> Result<(), super::RerunError> {
         for k in 0..NUM_PAIRS {
             for (which, predicted) in [("measured", false), ("predicted", true)] {
                 let value = |c: &FrameContent| {
@@ -281,7 +281,7 @@ impl Block<'_> {
     }
 
     /// The poser's time per frame and its λ.
-    fn inference(&self) -> anyhow::Result<()> {
+    fn inference(&self) -> Result<(), super::RerunError> {
         let Some(p) = &self.rec.prediction else {
             return Ok(());
         };

@@ -35,6 +35,24 @@ pub mod entity {
     pub const EVENTS: &str = "/events";
 }
 
+/// What went wrong logging to Rerun: the target could not be opened, or the stream refused a
+/// row.
+#[derive(Debug, thiserror::Error)]
+pub enum RerunError {
+    #[error("{}: cannot write Rerun recording: {reason}", file.display())]
+    File { file: PathBuf, reason: String },
+    #[error("cannot spawn a Rerun viewer (is `rerun` on PATH?): {0}")]
+    Spawn(rerun::RecordingStreamError),
+    #[error("cannot connect to a Rerun viewer: {0}")]
+    Connect(rerun::RecordingStreamError),
+    #[error("logging to Rerun: {0}")]
+    Stream(#[from] rerun::RecordingStreamError),
+    #[error("logging to Rerun: {0}")]
+    Serialize(#[from] rerun::SerializationError),
+    #[error("flushing the Rerun stream: {0}")]
+    Flush(String),
+}
+
 pub const FRAME_TIMELINE: &str = "frame";
 pub const SENSOR_TIMELINE: &str = "sensor_time";
 
@@ -91,26 +109,23 @@ pub struct RerunLogger {
 }
 
 impl RerunLogger {
-    pub fn new(target: Target) -> anyhow::Result<Self> {
+    pub fn new(target: Target) -> Result<Self, RerunError> {
         let b = rerun::RecordingStreamBuilder::new("ultrapose");
         let staged = match &target {
             Target::File(p) => Some(crate::staged::Staged::new(p)),
             _ => None,
         };
         let rec = match target {
-            Target::File(p) => b.save(crate::staged::temporary(&p)).map_err(|e| {
-                anyhow::anyhow!("{}: cannot write Rerun recording: {e}", p.display())
-            })?,
-            Target::Spawn => b.spawn().map_err(|e| {
-                anyhow::anyhow!("cannot spawn a Rerun viewer (is `rerun` on PATH?): {e}")
-            })?,
+            Target::File(p) => b
+                .save(crate::staged::temporary(&p))
+                .map_err(|e| RerunError::File {
+                    file: p.clone(),
+                    reason: e.to_string(),
+                })?,
+            Target::Spawn => b.spawn().map_err(RerunError::Spawn)?,
             Target::Connect(addr) => match addr {
-                Some(a) => b
-                    .connect_grpc_opts(a)
-                    .map_err(|e| anyhow::anyhow!("cannot connect to a Rerun viewer: {e}"))?,
-                None => b
-                    .connect_grpc()
-                    .map_err(|e| anyhow::anyhow!("cannot connect to a Rerun viewer: {e}"))?,
+                Some(a) => b.connect_grpc_opts(a).map_err(RerunError::Connect)?,
+                None => b.connect_grpc().map_err(RerunError::Connect)?,
             },
         };
         let logger = RerunLogger {
@@ -123,7 +138,7 @@ impl RerunLogger {
         Ok(logger)
     }
 
-    fn statics(&self) -> anyhow::Result<()> {
+    fn statics(&self) -> Result<(), RerunError> {
         let rec = &self.rec;
         rec.log_static("/", &rerun::ViewCoordinates::RIGHT_HAND_Y_UP())?;
         let keypoints: Vec<rerun::AnnotationInfo> = JOINT_NAMES
@@ -184,7 +199,7 @@ impl RerunLogger {
     }
 
     /// An entry in `/events`.
-    pub fn event(&self, frame: usize, t: f64, text: &str, warn: bool) -> anyhow::Result<()> {
+    pub fn event(&self, frame: usize, t: f64, text: &str, warn: bool) -> Result<(), RerunError> {
         self.set_time(frame, t);
         let level = if warn {
             rerun::TextLogLevel::WARN
@@ -208,7 +223,7 @@ impl RerunLogger {
         metrics: Option<FrameMetrics>,
         inference_ms: Option<f32>,
         lambda: Option<f32>,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), RerunError> {
         let c = content(frame, gt, pred, layout, metrics, &self.sites);
         self.set_time(index, frame.time);
         let rec = &self.rec;
@@ -281,7 +296,7 @@ impl RerunLogger {
 
     /// A whole recording, as columns, a block of frames at a time (memory stays bounded by the
     /// block, not the recording's length).
-    pub fn log_recording(&self, rec: &Recording) -> anyhow::Result<()> {
+    pub fn log_recording(&self, rec: &Recording) -> Result<(), RerunError> {
         let mut state = BlockState::default();
         for start in (0..rec.frames.len()).step_by(BLOCK_FRAMES) {
             let end = (start + BLOCK_FRAMES).min(rec.frames.len());
@@ -297,7 +312,7 @@ impl RerunLogger {
         rec: &Recording,
         range: std::ops::Range<usize>,
         state: &mut BlockState,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), RerunError> {
         let base = state.next_frame;
         state.next_frame += range.len();
         if state.prediction_note.is_none()
@@ -332,7 +347,7 @@ impl RerunLogger {
         state: &BlockState,
         gaps: &[GapMark],
         changes: &[SettingsChange],
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), RerunError> {
         if let Some((t, note)) = &state.prediction_note {
             self.event(0, *t, note, false)?;
         }
@@ -370,7 +385,7 @@ impl RerunLogger {
         range: std::ops::Range<usize>,
         base: usize,
         tracker: &mut LayoutTracker,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), RerunError> {
         let pose = |m: Option<&crate::body::Motion>, f: usize| -> Option<Pose> {
             m.filter(|m| f < m.len()).map(|m| m.pose(&self.skel, f))
         };
@@ -399,22 +414,23 @@ impl RerunLogger {
         .send()
     }
 
-    pub fn flush(&self) -> anyhow::Result<()> {
+    pub fn flush(&self) -> Result<(), RerunError> {
         self.rec
             .flush_blocking()
-            .map_err(|e| anyhow::anyhow!("flushing the Rerun stream: {e}"))
+            .map_err(|e| RerunError::Flush(e.to_string()))
     }
 
     /// Flushes and closes the log; a file is renamed into place only now, complete.
-    pub fn finish(self) -> anyhow::Result<()> {
+    pub fn finish(self) -> Result<(), RerunError> {
         self.flush()?;
         let RerunLogger { rec, staged, .. } = self;
         // the stream closes its file here
         drop(rec);
         if let Some(s) = staged {
-            let path = s.path().to_owned();
-            s.commit().map_err(|e| {
-                anyhow::anyhow!("{}: cannot write Rerun recording: {e}", path.display())
+            let file = s.path().to_owned();
+            s.commit().map_err(|e| RerunError::File {
+                file,
+                reason: e.to_string(),
             })?;
         }
         Ok(())
