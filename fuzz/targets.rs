@@ -120,7 +120,8 @@ pub fn slimevr(data: &[u8]) {
 /// A line of the DW3000 distance firmware.
 pub fn dw3000_line(data: &[u8]) {
     let map = |id: u32| (id < 6).then_some(id as u8);
-    let _ = ultrapose::live::adapters::dw3000_line(&String::from_utf8_lossy(data), 5, &map, 2, 0, 0);
+    let _ =
+        ultrapose::live::adapters::dw3000_line(&String::from_utf8_lossy(data), 5, &map, 2, 0, 0);
 }
 
 /// A research-dataset pickle, read as each format.

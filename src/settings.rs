@@ -355,6 +355,24 @@ impl SampleSettings {
     }
 }
 
+/// A value given as text (a tracker's site, an allowed source, an outage, a sensor file's site)
+/// that does not read as what it names.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("'{text}': expected {expected}")]
+pub struct BadValue {
+    pub text: String,
+    pub expected: &'static str,
+}
+
+impl BadValue {
+    pub fn new(text: &str, expected: &'static str) -> Self {
+        BadValue {
+            text: text.to_owned(),
+            expected,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -263,13 +263,20 @@ fn comments_say_why_not_what_a_run_measured() {
 #[test]
 fn the_library_returns_its_own_errors() {
     // the library's errors name the file, field or setting (thiserror); `anyhow`, which erases
-    // what went wrong into a message, is for the binary that prints it
-    let using: Vec<String> = library_files()
-        .iter()
-        .filter(|f| std::fs::read_to_string(f).unwrap().contains("anyhow"))
-        .map(|f| f.display().to_string())
-        .collect();
-    assert!(using.is_empty(), "anyhow in the library: {using:?}");
+    // what went wrong into a message, is for the binary that prints it; nor is a bare `String`
+    // an error type
+    let mut erased = Vec::new();
+    for f in library_files() {
+        let text = std::fs::read_to_string(&f).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            let stringly = line.contains("Result<") && line.contains(", String>")
+                || line.contains("type Err = String");
+            if line.contains("anyhow") || stringly {
+                erased.push(format!("{}:{}: {}", f.display(), n + 1, line.trim()));
+            }
+        }
+    }
+    assert!(erased.is_empty(), "erased errors in the library: {erased:#?}");
 }
 
 #[test]

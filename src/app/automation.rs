@@ -23,7 +23,7 @@ impl UltraposeApp {
                 }
                 Err(e) => {
                     eprintln!("error: {e}");
-                    self.state.error = Some(e);
+                    self.state.error = Some(e.to_string());
                 }
             }
             if self.options.screenshot.is_some() {
@@ -92,7 +92,7 @@ impl UltraposeApp {
     ) {
         self.screenshot_pending = None;
         let ppp = ctx.pixels_per_point();
-        let (tx, rx) = std::sync::mpsc::channel::<Result<String, String>>();
+        let (tx, rx) = std::sync::mpsc::channel::<Result<String, super::AppError>>();
         ctx.request_screenshot(move |img| {
             let _ = tx.send(save_png(&path, &img, crop.map(|r| r * ppp)));
         });
@@ -105,7 +105,7 @@ fn save_png(
     path: &Path,
     img: &egui::ColorImage,
     crop: Option<egui::Rect>,
-) -> Result<String, String> {
+) -> Result<String, super::AppError> {
     let [w, h] = img.size;
     let (x0, y0, x1, y1) = match crop {
         Some(r) => (
@@ -130,7 +130,9 @@ fn save_png(
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d).ok();
     }
-    out.save(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    out.save(path).map_err(|error| super::AppError::Image {
+        file: path.to_owned(),
+        error,
+    })?;
     Ok(format!("saved {}", path.display()))
 }

@@ -24,8 +24,7 @@ impl UltraposeApp {
         let (path, noise) = (path.to_owned(), self.files.noise.clone());
         self.jobs.start(jobs::label("opening", &path), move || {
             let result = jobs::load_any(&path, &noise)
-                .map(|(rec, damage)| (Box::new(state::Opened::prepare(&path, rec)), damage))
-                .map_err(|e| format!("{e:#}"));
+                .map(|(rec, damage)| (Box::new(state::Opened::prepare(&path, rec)), damage));
             Outcome::Opened { result }
         });
     }
@@ -44,15 +43,15 @@ impl UltraposeApp {
                         self.state.body_mesh = Some(m);
                         self.state.view.show_mesh = true;
                     }
-                    Err(e) => self.state.error = Some(e),
+                    Err(e) => self.state.error = Some(e.to_string()),
                 },
                 Outcome::Folder { dir, result } => match result {
                     Ok(rows) => self.folder.show(dir, rows),
-                    Err(e) => self.state.error = Some(e),
+                    Err(e) => self.state.error = Some(e.to_string()),
                 },
                 Outcome::Written { path, result } => match result {
                     Ok(()) => self.state.status = format!("saved {}", path.display()),
-                    Err(e) => self.state.error = Some(e),
+                    Err(e) => self.state.error = Some(e.to_string()),
                 },
             }
         }
@@ -65,7 +64,7 @@ impl UltraposeApp {
         };
         let path = path.to_owned();
         self.jobs.start(jobs::label("saving", &path), move || {
-            let result = crate::record::write_recording(&path, &rec).map_err(|e| e.to_string());
+            let result = crate::record::write_recording(&path, &rec).map_err(Into::into);
             Outcome::Written { path, result }
         });
     }
@@ -85,7 +84,7 @@ impl UltraposeApp {
                 r.log_recording(&rec)?;
                 r.finish()
             })
-            .map_err(|e| format!("{e:#}"));
+            .map_err(Into::into);
             Outcome::Written { path, result }
         });
     }
@@ -116,7 +115,7 @@ impl UltraposeApp {
         self.jobs.start(jobs::label("rendering", &path), move || {
             let result = super::video::render_recording(&source, rec, &path, &opts, |_, _| {})
                 .map(|_| ())
-                .map_err(|e| format!("{e:#}"));
+                .map_err(Into::into);
             Outcome::Written { path, result }
         });
     }

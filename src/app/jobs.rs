@@ -14,21 +14,21 @@ use std::time::{Duration, Instant};
 pub enum Outcome {
     /// A recording ready to show, with a line on what a damaged file lost.
     Opened {
-        result: Result<(Box<Opened>, Option<String>), String>,
+        result: Result<(Box<Opened>, Option<String>), super::AppError>,
     },
     SmplModel {
         path: PathBuf,
-        result: Result<BodyMesh, String>,
+        result: Result<BodyMesh, super::AppError>,
     },
     /// A folder's recordings read and scored.
     Folder {
         dir: PathBuf,
-        result: Result<Vec<super::panels::folder::FolderRow>, String>,
+        result: Result<Vec<super::panels::folder::FolderRow>, super::AppError>,
     },
     /// A file written (a saved recording, a Rerun export, a video).
     Written {
         path: PathBuf,
-        result: Result<(), String>,
+        result: Result<(), super::AppError>,
     },
 }
 
@@ -101,10 +101,7 @@ pub fn label(doing: &str, path: &std::path::Path) -> String {
 
 /// Reads a recording or imports a motion file and synthesizes its sensors; with a line on what
 /// a damaged recording lost.
-pub fn load_any(
-    path: &Path,
-    noise: &str,
-) -> Result<(Recording, Option<String>), super::AppError> {
+pub fn load_any(path: &Path, noise: &str) -> Result<(Recording, Option<String>), super::AppError> {
     let is_mcap = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));

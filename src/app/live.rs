@@ -24,7 +24,7 @@ pub enum LiveEvent {
     RecordingStopped(String),
     /// It went on in a new file.
     RecordingResumed(String),
-    Ended(Result<String, String>),
+    Ended(Result<String, super::AppError>),
 }
 
 /// A running live session.
@@ -90,7 +90,7 @@ impl LiveClient {
                 let poser = match LoadedModel::load(&model_dir) {
                     Ok(model) => Poser::new(model),
                     Err(e) => {
-                        let _ = tx.send(LiveEvent::Ended(Err(format!("{e:#}"))));
+                        let _ = tx.send(LiveEvent::Ended(Err(e.into())));
                         notify();
                         return;
                     }
@@ -147,7 +147,7 @@ impl LiveClient {
                         Some(Err(e)) => format!("{line}; logging to Rerun failed: {e:#}"),
                         None => line,
                     })
-                    .map_err(|e| format!("{e:#}"));
+                    .map_err(Into::into);
                 let _ = tx.send(LiveEvent::Ended(summary));
             })
             .map_err(super::AppError::Thread)?;
@@ -194,11 +194,15 @@ impl Default for LiveDialog {
 
 impl LiveDialog {
     /// The session the fields ask for, or which field is wrong.
-    pub fn setup(&self) -> Result<LiveSetup, String> {
-        let addr = |what: &str, s: &str| {
+    pub fn setup(&self) -> Result<LiveSetup, super::AppError> {
+        let addr = |what: &'static str, s: &str| {
             s.trim()
                 .parse::<SocketAddr>()
-                .map_err(|e| format!("{what} '{s}': {e}"))
+                .map_err(|error| super::AppError::Address {
+                    what,
+                    text: s.to_owned(),
+                    error,
+                })
         };
         let vmc = self.vmc.trim();
         Ok(LiveSetup {

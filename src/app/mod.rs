@@ -52,6 +52,32 @@ pub enum AppError {
     Thread(std::io::Error),
     #[error(transparent)]
     Rerun(#[from] crate::record::rerun_log::RerunError),
+    #[error(transparent)]
+    Video(#[from] video::VideoError),
+    #[error(transparent)]
+    Model(#[from] crate::poser::model::ModelError),
+    #[error(transparent)]
+    Live(#[from] crate::live::session::LiveError),
+    #[error(transparent)]
+    SmplModel(#[from] crate::body::smpl_model::SmplModelError),
+    #[error("{}: no faces (`f`, (F,3)) in the model file; the body mesh needs them", .0.display())]
+    NoFaces(PathBuf),
+    #[error("{}: {error}", file.display())]
+    File {
+        file: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{}: {error}", file.display())]
+    Image {
+        file: PathBuf,
+        error: image::ImageError,
+    },
+    #[error("{what} '{text}': {error}")]
+    Address {
+        what: &'static str,
+        text: String,
+        error: std::net::AddrParseError,
+    },
 }
 
 /// How the app was started.
@@ -113,7 +139,7 @@ pub struct UltraposeApp {
     frames_after_result: usize,
     /// FPS measurement: (start, frames drawn, runs finished).
     fps: Option<(std::time::Instant, usize, usize)>,
-    pending_png: Option<std::sync::mpsc::Receiver<Result<String, String>>>,
+    pending_png: Option<std::sync::mpsc::Receiver<Result<String, AppError>>>,
     live: Option<(live::LiveClient, live::LiveView)>,
     /// The model panel's settings from before the live session, back when it ends (while live,
     /// the panel shows and changes the online poser's).
@@ -234,7 +260,7 @@ impl UltraposeApp {
     /// Shows a recording that finished opening (or why it did not open).
     fn opened(
         &mut self,
-        result: Result<(Box<state::Opened>, Option<String>), String>,
+        result: Result<(Box<state::Opened>, Option<String>), AppError>,
         startup: bool,
     ) {
         match result {
@@ -259,7 +285,7 @@ impl UltraposeApp {
                     self.rerun(false);
                 }
             }
-            Err(e) => self.state.error = Some(e),
+            Err(e) => self.state.error = Some(e.to_string()),
         }
     }
 
@@ -392,7 +418,7 @@ impl UltraposeApp {
                         self.open(&p);
                     }
                 }
-                Err(e) => self.state.error = Some(e),
+                Err(e) => self.state.error = Some(e.to_string()),
             }
         }
     }
@@ -430,7 +456,7 @@ impl UltraposeApp {
         });
         if start {
             match d.setup() {
-                Err(e) => self.state.error = Some(e),
+                Err(e) => self.state.error = Some(e.to_string()),
                 Ok(setup) => match self.start_live(ctx, setup) {
                     Ok(()) => self.live_dialog = None,
                     Err(e) => self.state.error = Some(format!("{e:#}")),

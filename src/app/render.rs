@@ -390,7 +390,8 @@ impl SceneRenderer {
         device: &wgpu::Device,
         queue: &wgpu::Queue,
         scene: &SceneCallback,
-    ) -> Result<Vec<u8>, String> {
+    ) -> Result<Vec<u8>, super::video::VideoError> {
+        let failed = |e: &dyn std::fmt::Display| super::video::VideoError::Readback(e.to_string());
         let mut encoder = device.create_command_encoder(&Default::default());
         self.draw(device, queue, &mut encoder, scene);
         let t = self.target.as_ref().expect("drawn");
@@ -431,16 +432,11 @@ impl SceneRenderer {
         });
         device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| e.to_string())?;
-        rx.recv()
-            .map_err(|e| e.to_string())?
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| failed(&e))?;
+        rx.recv().map_err(|e| failed(&e))?.map_err(|e| failed(&e))?;
         let mut out = Vec::with_capacity((4 * w * h) as usize);
         {
-            let data = buf
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| e.to_string())?;
+            let data = buf.slice(..).get_mapped_range().map_err(|e| failed(&e))?;
             for y in 0..h as usize {
                 let start = y * row as usize;
                 out.extend_from_slice(&data[start..start + 4 * w as usize]);

@@ -467,13 +467,10 @@ pub struct BodyMesh {
 
 impl BodyMesh {
     /// Loads a model `.npz`; it must carry the faces (`f`) to be drawn.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let model = SmplModel::load(path).map_err(|e| e.to_string())?;
+    pub fn load(path: &Path) -> Result<Self, super::AppError> {
+        let model = SmplModel::load(path)?;
         if model.faces.is_empty() {
-            return Err(format!(
-                "{}: no faces (`f`, (F,3)) in the model file; the body mesh needs them",
-                path.display()
-            ));
+            return Err(super::AppError::NoFaces(path.to_owned()));
         }
         let body = model.body(&[0.0; crate::body::smpl_model::NUM_BETAS]);
         Ok(BodyMesh {

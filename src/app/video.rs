@@ -180,9 +180,7 @@ pub fn render_recording(
             background: VIEWPORT_BACKGROUND,
             size_px: [w, h],
         };
-        let rgba = renderer
-            .read_frame(&device, &queue, &scene)
-            .map_err(|e| VideoError::Readback(e.to_string()))?;
+        let rgba = renderer.read_frame(&device, &queue, &scene)?;
         yuv.read_rgb(openh264::formats::RgbaSliceU8::new(
             &rgba,
             (w as usize, h as usize),

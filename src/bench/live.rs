@@ -30,8 +30,10 @@ pub(super) fn live_latency(
     let stop = std::sync::atomic::AtomicBool::new(false);
     // each pose also goes out as a VMC bundle, to a socket that takes it as a receiver would
     let sink = std::net::UdpSocket::bind("127.0.0.1:0")?;
-    let mut vmc =
-        ultrapose::live::vmc::VmcSender::new(sink.local_addr()?, ultrapose::body::Skeleton::smpl_male())?;
+    let mut vmc = ultrapose::live::vmc::VmcSender::new(
+        sink.local_addr()?,
+        ultrapose::body::Skeleton::smpl_male(),
+    )?;
     let mut vmc_ms = Vec::new();
     let mut on_event = |e| {
         if let ultrapose::live::session::SessionEvent::Frame(f) = e {

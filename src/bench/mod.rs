@@ -1,6 +1,9 @@
 //! `ultrapose bench`: time the kernels and the drivers on this machine and print a table (and
 //! JSON), so figures can be compared run to run. `RAYON_NUM_THREADS=1` measures one core.
 
+use candle_core::{DType, Device, Tensor};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
 use ultrapose::body::{SensorSites, Skeleton, forward_kinematics};
 use ultrapose::layout::{canonicalize, mds};
 use ultrapose::poser::drive::offline::{Hooks, Poser};
@@ -10,9 +13,6 @@ use ultrapose::poser::model::config::MOTION_DIM;
 use ultrapose::poser::sampling::guidance::{Guidance, WHOLE_TRUST};
 use ultrapose::record::Recording;
 use ultrapose::settings::{SampleSettings, Sampler};
-use candle_core::{DType, Device, Tensor};
-use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 mod live;
 use live::live_latency;
@@ -448,8 +448,8 @@ fn training_step(
     gt: &ultrapose::body::Motion,
     push: &mut Push,
 ) -> anyhow::Result<()> {
-    use ultrapose::poser::train::{Adam, LaterTerms, TrainSettings, WindowSource, batch_loss};
     use rand::SeedableRng;
+    use ultrapose::poser::train::{Adam, LaterTerms, TrainSettings, WindowSource, batch_loss};
     let ts = TrainSettings::default();
     let train_model = LoadedModel::init("bench", cfg.clone(), Default::default())?;
     let src = WindowSource::new(std::slice::from_ref(&gt), None, &train_model, &ts)?;

@@ -21,11 +21,13 @@ pub struct AllowedSource {
 }
 
 impl std::str::FromStr for AllowedSource {
-    type Err = String;
+    type Err = crate::settings::BadValue;
 
     /// `DEVICE@IP` or `DEVICE@IP:PORT`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("'{s}': expected DEVICE@IP or DEVICE@IP:PORT (e.g. 1@192.168.1.20)");
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || {
+            crate::settings::BadValue::new(s, "DEVICE@IP or DEVICE@IP:PORT (e.g. 1@192.168.1.20)")
+        };
         let (device, addr) = s.split_once('@').ok_or_else(bad)?;
         let device = device.trim().parse().map_err(|_| bad())?;
         let addr = addr.trim();

@@ -51,6 +51,21 @@ impl crate::settings::Named for CalibrationPose {
     ];
 }
 
+/// Why a still period gave no calibration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    #[error("{0} frames: hold still for at least half a second")]
+    TooShort(usize),
+    #[error("no pelvis (root) sensor: it sets the heading")]
+    NoPelvis,
+    #[error("sensor {0} dropped out while calibrating")]
+    DroppedOut(&'static str),
+    #[error(
+        "not still enough (acceleration spread {spread:.2} m/s², at most {STILL_LIMIT}): hold the pose and try again"
+    )]
+    Moved { spread: f32 },
+}
+
 /// Standard deviation above which a sensor was not still enough to calibrate on, m/s².
 pub const STILL_LIMIT: f32 = 0.35;
 
@@ -106,12 +121,12 @@ impl Calibration {
     /// From frames recorded while the wearer held `pose`; refuses if anyone moved. A sensor
     /// with no data in any of the frames is left out (a partial set); one that dropped out
     /// part way is an error, and so is a missing pelvis sensor, which sets the heading.
-    pub fn from_still(frames: &[SensorFrame], pose: CalibrationPose) -> Result<Self, String> {
+    pub fn from_still(
+        frames: &[SensorFrame],
+        pose: CalibrationPose,
+    ) -> Result<Self, CalibrationError> {
         if frames.len() < 30 {
-            return Err(format!(
-                "{} frames: hold still for at least half a second",
-                frames.len()
-            ));
+            return Err(CalibrationError::TooShort(frames.len()));
         }
         let present: [bool; NUM_SENSORS] =
             std::array::from_fn(|s| frames.iter().any(|f| f.imu_valid[s]));
@@ -121,13 +136,13 @@ impl Calibration {
         for s in 0..NUM_SENSORS {
             let name = crate::body::SENSOR_NAMES[s];
             if !present[s] && s == ROOT_SENSOR {
-                return Err("no pelvis (root) sensor: it sets the heading".into());
+                return Err(CalibrationError::NoPelvis);
             }
             if !present[s] {
                 continue;
             }
             if frames.iter().any(|f| !f.imu_valid[s]) {
-                return Err(format!("sensor {name} dropped out while calibrating"));
+                return Err(CalibrationError::DroppedOut(name));
             }
             let n = frames.len() as f32;
             let mean: Vec3 = frames.iter().map(|f| f.acc[s]).sum::<Vec3>() / n;
@@ -166,9 +181,7 @@ impl Calibration {
         };
         let worst = c.stillness();
         if worst > STILL_LIMIT {
-            return Err(format!(
-                "not still enough (acceleration spread {worst:.2} m/s², at most {STILL_LIMIT}): hold the pose and try again"
-            ));
+            return Err(CalibrationError::Moved { spread: worst });
         }
         Ok(c)
     }
@@ -199,7 +212,7 @@ pub enum CalibrationProgress {
     },
     Done(Calibration),
     /// It starts over after this (the countdown again).
-    Failed(String),
+    Failed(CalibrationError),
 }
 
 /// Frames of still data a calibration takes (one second).

@@ -182,27 +182,41 @@ fn encode_version(p: &Packet, version: u8) -> Vec<u8> {
 #[derive(Clone)]
 pub struct SessionKey(Vec<u8>);
 
+/// Why a session key was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum KeyError {
+    #[error("the key is {0} bytes; at least {MIN_KEY_LEN} are needed")]
+    TooShort(usize),
+    #[error("cannot read: {0}")]
+    Read(std::io::Error),
+    #[error("{}: {error}", file.display())]
+    File {
+        file: std::path::PathBuf,
+        error: Box<KeyError>,
+    },
+}
+
 /// Keys shorter than this are refused: a short secret is guessed.
 pub const MIN_KEY_LEN: usize = 16;
 
 impl SessionKey {
-    pub fn new(secret: &[u8]) -> Result<Self, String> {
+    pub fn new(secret: &[u8]) -> Result<Self, KeyError> {
         if secret.len() < MIN_KEY_LEN {
-            return Err(format!(
-                "the key is {} bytes; at least {MIN_KEY_LEN} are needed",
-                secret.len()
-            ));
+            return Err(KeyError::TooShort(secret.len()));
         }
         Ok(SessionKey(secret.to_vec()))
     }
 
     /// The key in a file (its bytes, a trailing newline dropped).
-    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
-        let bytes =
-            std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    pub fn from_file(path: &std::path::Path) -> Result<Self, KeyError> {
+        let in_file = |error| KeyError::File {
+            file: path.to_owned(),
+            error: Box::new(error),
+        };
+        let bytes = std::fs::read(path).map_err(|e| in_file(KeyError::Read(e)))?;
         let secret = bytes.strip_suffix(b"\n").unwrap_or(&bytes);
         let secret = secret.strip_suffix(b"\r").unwrap_or(secret);
-        SessionKey::new(secret).map_err(|e| format!("{}: {e}", path.display()))
+        SessionKey::new(secret).map_err(in_file)
     }
 
     fn mac(&self) -> hmac::Hmac<sha2::Sha256> {

@@ -25,6 +25,17 @@ pub const CORPUS_VERSION: u32 = 2;
 /// mirrored file shows up as tens of degrees.
 pub const MAX_RETARGET_ERROR_DEG: f32 = 15.0;
 
+/// Why a clip of the manifest stays out of the corpus (its reason in the corpus's rejects).
+#[derive(Debug, thiserror::Error)]
+enum Rejected {
+    #[error(transparent)]
+    Import(super::ImportError),
+    #[error("retarget error {0:.1}° exceeds {MAX_RETARGET_ERROR_DEG}°")]
+    Retarget(f32),
+    #[error("shorter than two frames at 60 Hz")]
+    TooShort,
+}
+
 /// One row of `shared/motion/manifest.csv`.
 #[derive(Clone, Debug, Deserialize)]
 pub struct ManifestRow {
@@ -274,7 +285,7 @@ pub fn build(
         ));
     }
     progress.set_length(rows.len() as u64);
-    let results: Vec<(ManifestRow, Result<(Motion, f32), String>)> = rows
+    let results: Vec<(ManifestRow, Result<(Motion, f32), Rejected>)> = rows
         .into_par_iter()
         .map(|row| {
             let path = root.join(&row.file);
@@ -283,15 +294,13 @@ pub fn build(
                 asf: None,
             };
             let r = import(&path, &opts)
-                .map_err(|e| e.to_string())
+                .map_err(Rejected::Import)
                 .and_then(|c| {
                     let q = c.quality.map_or(0.0, |q| q.mean_deg);
                     if q > MAX_RETARGET_ERROR_DEG {
-                        Err(format!(
-                            "retarget error {q:.1}° exceeds {MAX_RETARGET_ERROR_DEG}°"
-                        ))
+                        Err(Rejected::Retarget(q))
                     } else if c.motion.len() < 2 {
-                        Err("shorter than two frames at 60 Hz".into())
+                        Err(Rejected::TooShort)
                     } else {
                         Ok((c.motion, q))
                     }
@@ -331,9 +340,9 @@ pub fn build(
                 });
                 motions.push(m);
             }
-            Err(reason) => info.rejects.push(Reject {
+            Err(why) => info.rejects.push(Reject {
                 file: row.file,
-                reason,
+                reason: why.to_string(),
             }),
         }
     }

@@ -41,6 +41,24 @@ pub enum ImportError {
     Npz(#[from] NpzError),
 }
 
+/// What in a file's content breaks its format, said for whoever made the file; the caller adds
+/// which file ([`ImportError::Invalid`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Malformed(pub String);
+
+impl From<String> for Malformed {
+    fn from(s: String) -> Self {
+        Malformed(s)
+    }
+}
+
+impl From<&str> for Malformed {
+    fn from(s: &str) -> Self {
+        Malformed(s.to_owned())
+    }
+}
+
 /// What one motion file may ask of memory, so that a small hostile file cannot make a reader
 /// allocate gigabytes: more joints (or bones) than any capture rig has, and more joint-frames
 /// (joints × frames) than an hour-long take at 120 Hz with a full-body rig holds.
@@ -105,9 +123,9 @@ pub struct ImportedClip {
 
 pub fn import(path: &Path, opts: &ImportOptions) -> Result<ImportedClip, ImportError> {
     let skel = Skeleton::smpl_male();
-    let invalid = |msg: String| ImportError::Invalid {
+    let invalid = |msg: Malformed| ImportError::Invalid {
         file: path.to_owned(),
-        msg,
+        msg: msg.0,
     };
     let clip = match kind_of(path) {
         Some("bvh") => {
@@ -135,7 +153,9 @@ pub fn import(path: &Path, opts: &ImportOptions) -> Result<ImportedClip, ImportE
     let mut clip = clip;
     if let Some(fps) = opts.fps {
         if !(fps.is_finite() && (1.0..=1000.0).contains(&fps)) {
-            return Err(invalid(format!("frame rate {fps} is outside 1–1000 fps")));
+            return Err(invalid(
+                format!("frame rate {fps} is outside 1–1000 fps").into(),
+            ));
         }
         clip.fps = fps;
     }

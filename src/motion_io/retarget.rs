@@ -18,6 +18,7 @@ use crate::body::rotation::angle_between;
 use crate::body::skeleton::{
     ANKLE_HEIGHT, FOOT_HEIGHT, JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton, joint,
 };
+use crate::motion_io::Malformed;
 use glam::{Mat3, Quat, Vec3};
 
 /// Which source joint sits at each SMPL joint, for one family of rigs.
@@ -138,7 +139,7 @@ pub const RIGS: [Rig; 4] = [
 
 /// Picks the rig whose required joints the skeleton has; otherwise says what the closest one
 /// lacks.
-pub fn detect_rig(names: &[String]) -> Result<&'static Rig, String> {
+pub fn detect_rig(names: &[String]) -> Result<&'static Rig, Malformed> {
     let has = |n: &str| names.iter().any(|m| m == n);
     let mut best: Option<(&Rig, Vec<&str>)> = None;
     for rig in &RIGS {
@@ -163,7 +164,8 @@ pub fn detect_rig(names: &[String]) -> Result<&'static Rig, String> {
         if names.len() > 8 { ", …" } else { "" },
         rig.name,
         missing.join(", ")
-    ))
+    )
+    .into())
 }
 
 /// How faithfully the SMPL pose follows the source.
@@ -274,7 +276,7 @@ impl Source<'_> {
 }
 
 /// The source's up axis (neck above the ankles) and its scale (mean leg length), from geometry.
-fn source<'a>(clip: &'a SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Source<'a>, String> {
+fn source<'a>(clip: &'a SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Source<'a>, Malformed> {
     let nf = clip.num_frames();
     let mut joint: [Option<usize>; NUM_JOINTS] = [None; NUM_JOINTS];
     for &(j, name) in rig.joints {
@@ -501,7 +503,7 @@ fn quality(
     }
 }
 
-pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retargeted, String> {
+pub fn retarget(clip: &SourceClip, rig: &Rig, skel: &Skeleton) -> Result<Retargeted, Malformed> {
     if clip.num_frames() == 0 {
         return Err("no frames".into());
     }

@@ -3,10 +3,11 @@
 //! Tensors are resolved into arrays; nothing in the pickle is run.
 
 use super::pickle::{self, NdArray, Py};
+use crate::motion_io::Malformed;
 use std::collections::HashMap;
 
 /// The archive's object with every tensor replaced by its values.
-pub fn load(bytes: &[u8]) -> Result<Py, String> {
+pub fn load(bytes: &[u8]) -> Result<Py, Malformed> {
     if bytes.starts_with(b"\x80\x02\x8a\x0a") {
         return Err(
             "a legacy (before PyTorch 1.6) archive: load and save it again with torch.save".into(),
@@ -21,10 +22,10 @@ pub fn load(bytes: &[u8]) -> Result<Py, String> {
         .map(|n| n.into_owned())
         .ok_or("not a torch.save archive: no <name>/data.pkl")?;
     let prefix = pkl.trim_end_matches("data.pkl").to_owned();
-    let mut read = |name: &str| -> Result<Vec<u8>, String> {
+    let mut read = |name: &str| -> Result<Vec<u8>, Malformed> {
         let mut entry = zip.by_name(name).map_err(|e| format!("{name}: {e}"))?;
         // a compressed entry may inflate without bound: capped
-        crate::bounded::read_zip_entry(&mut entry).map_err(|e| format!("{name}: {e}"))
+        crate::bounded::read_zip_entry(&mut entry).map_err(|e| format!("{name}: {e}").into())
     };
     let root = pickle::parse(&read(&pkl)?).map_err(|e| format!("{pkl}: {e}"))?;
     let mut storages: HashMap<String, (Vec<u8>, &'static str)> = HashMap::new();
@@ -41,7 +42,7 @@ pub fn load(bytes: &[u8]) -> Result<Py, String> {
 }
 
 /// numpy-style type code of a typed storage class.
-fn storage_dtype(class: &str) -> Result<&'static str, String> {
+fn storage_dtype(class: &str) -> Result<&'static str, Malformed> {
     Ok(match class {
         "FloatStorage" => "f4",
         "DoubleStorage" => "f8",
@@ -50,7 +51,7 @@ fn storage_dtype(class: &str) -> Result<&'static str, String> {
         "ShortStorage" => "i2",
         "CharStorage" => "i1",
         "ByteStorage" | "BoolStorage" => "u1",
-        other => return Err(format!("tensors of {other} are not supported")),
+        other => return Err(format!("tensors of {other} are not supported").into()),
     })
 }
 
@@ -58,8 +59,8 @@ type Storage = (Vec<u8>, &'static str);
 
 fn resolve(
     v: Py,
-    storage: &mut impl FnMut(&str, &str) -> Result<Storage, String>,
-) -> Result<Py, String> {
+    storage: &mut impl FnMut(&str, &str) -> Result<Storage, Malformed>,
+) -> Result<Py, Malformed> {
     Ok(match v {
         Py::Call {
             callable,
@@ -91,7 +92,7 @@ fn resolve(
         Py::Dict(d) => Py::Dict(
             d.into_iter()
                 .map(|(k, x)| Ok((k, resolve(x, storage)?)))
-                .collect::<Result<_, String>>()?,
+                .collect::<Result<_, Malformed>>()?,
         ),
         other => other,
     })
@@ -100,8 +101,8 @@ fn resolve(
 /// `_rebuild_tensor_v2(storage, offset, size, stride, …)` read from its storage.
 fn tensor(
     args: &Py,
-    storage: &mut impl FnMut(&str, &str) -> Result<Storage, String>,
-) -> Result<NdArray, String> {
+    storage: &mut impl FnMut(&str, &str) -> Result<Storage, Malformed>,
+) -> Result<NdArray, Malformed> {
     let Py::Tuple(a) = args else {
         return Err("a tensor without its arguments".into());
     };
@@ -159,7 +160,8 @@ fn tensor(
                 return Err(format!(
                     "storage {key} holds {} items of {item} bytes; the tensor reads past them",
                     values.len()
-                ));
+                )
+                .into());
             }
         }
         // C order: the last axis runs fastest

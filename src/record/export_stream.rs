@@ -133,7 +133,10 @@ impl RerunSink {
             .log_block(rec, 0..rec.frames.len(), &mut self.state)?)
     }
 
-    fn finish(self, summary: &crate::record::frame_stream::StreamSummary) -> Result<(), ExportError> {
+    fn finish(
+        self,
+        summary: &crate::record::frame_stream::StreamSummary,
+    ) -> Result<(), ExportError> {
         self.logger
             .log_events(&self.state, &summary.gaps, &summary.settings_changes)?;
         Ok(self.logger.finish()?)
@@ -168,7 +171,10 @@ pub fn export_recording(file: &Path, targets: &ExportTargets) -> Result<Vec<Stri
             return Err(ExportError::lacks(file, "no prediction in this recording"));
         }
         Some(WhichMotion::GroundTruth) if !scan.has_ground_truth => {
-            return Err(ExportError::lacks(file, "no ground truth in this recording"));
+            return Err(ExportError::lacks(
+                file,
+                "no ground truth in this recording",
+            ));
         }
         Some(which) => which == WhichMotion::Prediction,
         None => scan.has_prediction,
@@ -241,7 +247,8 @@ impl<'a> MotionFiles<'a> {
         let skel = crate::body::Skeleton::smpl_male();
         let bvh = match &targets.bvh {
             Some(p) => Some(
-                BvhWriter::new(create(p)?, skel, frames, fps).map_err(|e| ExportError::write(p, e))?,
+                BvhWriter::new(create(p)?, skel, frames, fps)
+                    .map_err(|e| ExportError::write(p, e))?,
             ),
             None => None,
         };

@@ -231,7 +231,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                 };
                 let gt = topic == topics::GT_POSE;
                 if let (false, None, Some(s)) = (gt, &self.settings, &m.settings) {
-                    self.settings = Some(pose_source(s).map_err(bad)?);
+                    self.settings = Some(pose_source(s).map_err(|e| bad(e.to_string()))?);
                 }
                 if let Some(p) = self.parts(m.frame, false)? {
                     if gt {
@@ -266,7 +266,7 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                 self.settings_changes.push(SettingsChange {
                     frame: m.frame,
                     sensor_time: m.sensor_time,
-                    settings: pose_source(&s).map_err(bad)?.settings,
+                    settings: pose_source(&s).map_err(|e| bad(e.to_string()))?.settings,
                 });
             }
             _ => {}

@@ -154,36 +154,54 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
     ok.is_some()
 }
 
+/// Why a chunk's records were lost (the recording's report keeps it).
+#[derive(Debug, thiserror::Error)]
+enum ChunkError {
+    #[error("a chunk claims {0} bytes uncompressed")]
+    Claims(u64),
+    #[error("a chunk does not decompress: {0}")]
+    Decompress(std::io::Error),
+    #[error("unsupported chunk compression '{0}'")]
+    Compression(String),
+    #[error("a chunk holds {holds} bytes, its header says {says}")]
+    Size { holds: usize, says: u64 },
+    #[error("a chunk fails its CRC check (the file is damaged)")]
+    Crc,
+    #[error("a chunk {0}")]
+    Records(&'static str),
+    #[error("{0}")]
+    Record(String),
+}
+
 /// The records inside a chunk: decompressed here with a bounded output and checked against the
 /// chunk's CRC. (The mcap crate's own streaming decompression can spin forever on a damaged
 /// chunk, which a fuzzer found.)
 fn chunk_records(
     header: &mcap::records::ChunkHeader,
     data: &[u8],
-) -> Result<Vec<(u8, Vec<u8>)>, String> {
+) -> Result<Vec<(u8, Vec<u8>)>, ChunkError> {
     let size = header.uncompressed_size;
     if size > RECORD_LIMIT as u64 {
-        return Err(format!("a chunk claims {size} bytes uncompressed"));
+        return Err(ChunkError::Claims(size));
     }
     let plain = match header.compression.as_str() {
         "" => data.to_vec(),
-        "zstd" => zstd::bulk::decompress(data, size as usize)
-            .map_err(|e| format!("a chunk does not decompress: {e}"))?,
-        other => return Err(format!("unsupported chunk compression '{other}'")),
+        "zstd" => zstd::bulk::decompress(data, size as usize).map_err(ChunkError::Decompress)?,
+        other => return Err(ChunkError::Compression(other.to_owned())),
     };
     if plain.len() as u64 != size {
-        return Err(format!(
-            "a chunk holds {} bytes, its header says {size}",
-            plain.len()
-        ));
+        return Err(ChunkError::Size {
+            holds: plain.len(),
+            says: size,
+        });
     }
     if header.uncompressed_crc != 0 && crc32fast::hash(&plain) != header.uncompressed_crc {
-        return Err("a chunk fails its CRC check (the file is damaged)".into());
+        return Err(ChunkError::Crc);
     }
     split_records(&plain)
         .map(|r| {
             r.map(|(op, body)| (op, body.to_vec()))
-                .map_err(|why| format!("a chunk {why}"))
+                .map_err(ChunkError::Records)
         })
         .collect()
 }
@@ -445,7 +463,10 @@ impl Pass<'_> {
         let opened = chunk_records(header, data).and_then(|records| {
             records
                 .iter()
-                .map(|(op, body)| self.parse(*op, body).map_err(|e| e.to_string()))
+                .map(|(op, body)| {
+                    self.parse(*op, body)
+                        .map_err(|e| ChunkError::Record(e.to_string()))
+                })
                 .filter_map(Result::transpose)
                 .collect::<Result<Vec<_>, _>>()
         });
@@ -453,7 +474,7 @@ impl Pass<'_> {
             self.report.lost.push(LostChunk {
                 start_ns: header.message_start_time,
                 end_ns: header.message_end_time,
-                why,
+                why: why.to_string(),
             });
             Vec::new()
         })

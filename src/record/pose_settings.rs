@@ -4,7 +4,20 @@
 
 use super::proto;
 use super::recording::PoseSource;
-use crate::settings::{DriverKind, Named, SampleSettings, Sampler, SettingValue};
+use crate::settings::{DriverKind, Named, SampleSettings, Sampler, SettingError, SettingValue};
+
+/// Pose settings a file carries that do not read.
+#[derive(Debug, thiserror::Error)]
+pub enum PoseSettingsError {
+    #[error("pose settings: `{0}` is not a driver (offline or online)")]
+    Driver(String),
+    #[error("pose settings: sampler `{word}` {why}")]
+    Sampler { word: String, why: &'static str },
+    #[error("pose settings: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("pose settings: {0}")]
+    Setting(#[from] SettingError),
+}
 
 /// The settings a predicted pose carries: which model, driver and sampling produced it.
 pub fn pose_settings(model: &str, driver: DriverKind, s: &SampleSettings) -> proto::PoseSettings {
@@ -26,20 +39,14 @@ pub fn with_settings(p: &proto::PoseSettings, s: &SampleSettings) -> proto::Pose
 
 /// What a file says made its predicted poses; an unknown driver, sampler or setting is an
 /// error naming it.
-pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, String> {
-    let driver = DriverKind::from_word(&p.driver).ok_or_else(|| {
-        format!(
-            "pose settings: `{}` is not a driver (offline or online)",
-            p.driver
-        )
-    })?;
+pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, PoseSettingsError> {
+    let driver = DriverKind::from_word(&p.driver)
+        .ok_or_else(|| PoseSettingsError::Driver(p.driver.clone()))?;
     let settings = match p.settings.as_str() {
         "" => legacy_settings(p)?,
-        json => serde_json::from_str(json).map_err(|e| format!("pose settings: {e}"))?,
+        json => serde_json::from_str(json)?,
     };
-    settings
-        .validate()
-        .map_err(|e| format!("pose settings: {e}"))?;
+    settings.validate()?;
     Ok(PoseSource {
         model: p.model.clone(),
         driver,
@@ -48,9 +55,11 @@ pub fn pose_source(p: &proto::PoseSettings) -> Result<PoseSource, String> {
 }
 
 /// The settings as files from before the `settings` field carried them.
-fn legacy_settings(p: &proto::PoseSettings) -> Result<SampleSettings, String> {
-    let sampler = Sampler::parse(&p.sampler)
-        .map_err(|why| format!("pose settings: sampler `{}` {why}", p.sampler))?;
+fn legacy_settings(p: &proto::PoseSettings) -> Result<SampleSettings, PoseSettingsError> {
+    let sampler = Sampler::parse(&p.sampler).map_err(|why| PoseSettingsError::Sampler {
+        word: p.sampler.clone(),
+        why,
+    })?;
     Ok(SampleSettings {
         sampler,
         steps: p.steps as usize,
@@ -88,17 +97,32 @@ mod tests {
             settings: r#"{"lambda": 1.0, "warp": 2}"#.into(),
             ..written.clone()
         };
-        assert!(pose_source(&unknown).unwrap_err().contains("warp"));
+        assert!(
+            pose_source(&unknown)
+                .unwrap_err()
+                .to_string()
+                .contains("warp")
+        );
         let out_of_range = proto::PoseSettings {
             settings: r#"{"lambda": -1.0}"#.into(),
             ..written.clone()
         };
-        assert!(pose_source(&out_of_range).unwrap_err().contains("`lambda`"));
+        assert!(
+            pose_source(&out_of_range)
+                .unwrap_err()
+                .to_string()
+                .contains("`lambda`")
+        );
         let driver = proto::PoseSettings {
             driver: "batch".into(),
             ..written
         };
-        assert!(pose_source(&driver).unwrap_err().contains("`batch`"));
+        assert!(
+            pose_source(&driver)
+                .unwrap_err()
+                .to_string()
+                .contains("`batch`")
+        );
         // a file from before the settings field: its own fields, and its sampler checked
         let legacy = proto::PoseSettings {
             model: "m".into(),
@@ -117,6 +141,11 @@ mod tests {
             sampler: "euler".into(),
             ..legacy
         };
-        assert!(pose_source(&legacy).unwrap_err().contains("`euler`"));
+        assert!(
+            pose_source(&legacy)
+                .unwrap_err()
+                .to_string()
+                .contains("`euler`")
+        );
     }
 }

@@ -3,6 +3,7 @@
 //! take gets so that a whole split can be imported into one folder.
 
 use super::research::ResearchFormat;
+use crate::motion_io::ImportError;
 use crate::settings::Named;
 use std::path::{Path, PathBuf};
 
@@ -36,11 +37,11 @@ pub fn split_files(
     format: ResearchFormat,
     root: &Path,
     split: Split,
-) -> Result<Vec<PathBuf>, String> {
+) -> Result<Vec<PathBuf>, ImportError> {
     if !root.is_dir() {
-        return Err(format!(
-            "{}: not a folder (with --split, point at the dataset's folder)",
-            root.display()
+        return Err(not_laid_out(
+            root,
+            "not a folder (with --split, point at the dataset's folder)".into(),
         ));
     }
     let files = match format {
@@ -54,9 +55,9 @@ pub fn split_files(
             for s in subjects {
                 let dir = root.join(format!("s_{s:02}"));
                 if !dir.is_dir() {
-                    return Err(format!(
-                        "{}: no folder s_{s:02} (point at DIP_IMU/, which holds s_01 … s_10)",
-                        root.display()
+                    return Err(not_laid_out(
+                        root,
+                        format!("no folder s_{s:02} (point at DIP_IMU/, which holds s_01 … s_10)"),
                     ));
                 }
                 files.extend(with_extension(&dir, "pkl")?);
@@ -65,9 +66,10 @@ pub fn split_files(
         }
         ResearchFormat::TotalCapture => {
             if split != Split::Test {
-                return Err(
+                return Err(not_laid_out(
+                    root,
                     "TotalCapture is a test set only in the UDP protocol (use --split test)".into(),
-                );
+                ));
             }
             with_extension(root, "pkl")?
                 .into_iter()
@@ -79,7 +81,7 @@ pub fn split_files(
                 Split::Train => &UIP_TRAIN,
                 Split::Test => &UIP_TEST,
                 Split::Validation => {
-                    return Err("UIP-DB has no validation split: the reference selects models on its test split (use --split test)".into());
+                    return Err(not_laid_out(root, "UIP-DB has no validation split: the reference selects models on its test split (use --split test)".into()));
                 }
             };
             let mut files = Vec::new();
@@ -95,9 +97,9 @@ pub fn split_files(
                 }
             }
             if files.is_empty() {
-                return Err(format!(
-                    "{}: no <subject>/<motion>/processed_*.pkl for subjects {subjects:?}",
-                    root.display()
+                return Err(not_laid_out(
+                    root,
+                    format!("no <subject>/<motion>/processed_*.pkl for subjects {subjects:?}"),
                 ));
             }
             files
@@ -113,18 +115,19 @@ pub fn split_files(
                 // reference's merge concatenates them
                 persons.to_vec()
             } else {
-                return Err(format!(
-                    "{}: neither {n}.pt (UIP-DB, DIP, TotalCapture) nor {n}/person1/{n}.pt and {n}/person2/{n}.pt (GIP-DB)",
-                    root.display()
+                return Err(not_laid_out(
+                    root,
+                    format!(
+                        "neither {n}.pt (UIP-DB, DIP, TotalCapture) nor {n}/person1/{n}.pt and {n}/person2/{n}.pt (GIP-DB)"
+                    ),
                 ));
             }
         }
     };
     if files.is_empty() {
-        return Err(format!(
-            "{}: no files of the {} split",
-            root.display(),
-            split.word()
+        return Err(not_laid_out(
+            root,
+            format!("no files of the {} split", split.word()),
         ));
     }
     Ok(files)
@@ -164,20 +167,31 @@ fn trailing_number(p: &Path) -> Option<u32> {
     name[digits..].parse().ok()
 }
 
-fn entries(dir: &Path) -> Result<Vec<PathBuf>, String> {
+/// A dataset folder not laid out as its format's splits are.
+fn not_laid_out(root: &Path, msg: String) -> ImportError {
+    ImportError::Invalid {
+        file: root.to_owned(),
+        msg,
+    }
+}
+
+fn entries(dir: &Path) -> Result<Vec<PathBuf>, ImportError> {
     let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: cannot list: {e}", dir.display()))?
+        .map_err(|source| ImportError::Io {
+            file: dir.to_owned(),
+            source,
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .collect();
     out.sort();
     Ok(out)
 }
 
-fn subfolders(dir: &Path) -> Result<Vec<PathBuf>, String> {
+fn subfolders(dir: &Path) -> Result<Vec<PathBuf>, ImportError> {
     Ok(entries(dir)?.into_iter().filter(|p| p.is_dir()).collect())
 }
 
-fn with_extension(dir: &Path, ext: &str) -> Result<Vec<PathBuf>, String> {
+fn with_extension(dir: &Path, ext: &str) -> Result<Vec<PathBuf>, ImportError> {
     Ok(entries(dir)?
         .into_iter()
         .filter(|p| p.is_file() && p.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)))
@@ -217,7 +231,9 @@ mod tests {
             7
         );
         std::fs::remove_dir_all(d.path().join("s_09")).unwrap();
-        let e = split_files(ResearchFormat::DipImu, d.path(), Split::Test).unwrap_err();
+        let e = split_files(ResearchFormat::DipImu, d.path(), Split::Test)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("s_09"), "{e}");
     }
 
@@ -229,7 +245,9 @@ mod tests {
         }
         let test = split_files(ResearchFormat::TotalCapture, d.path(), Split::Test).unwrap();
         assert_eq!(rel(d.path(), test), ["s1_acting1", "s5_walking2"]);
-        let e = split_files(ResearchFormat::TotalCapture, d.path(), Split::Train).unwrap_err();
+        let e = split_files(ResearchFormat::TotalCapture, d.path(), Split::Train)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("test set only"), "{e}");
     }
 
@@ -264,7 +282,9 @@ mod tests {
         touch(g.path(), "test/person2/test.pt");
         let f = split_files(ResearchFormat::ProcessedPt, g.path(), Split::Test).unwrap();
         assert_eq!(rel(g.path(), f), ["test_person1_test", "test_person2_test"]);
-        let e = split_files(ResearchFormat::ProcessedPt, g.path(), Split::Train).unwrap_err();
+        let e = split_files(ResearchFormat::ProcessedPt, g.path(), Split::Train)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("train/person1/train.pt"), "{e}");
     }
 }

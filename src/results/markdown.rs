@@ -2,8 +2,8 @@
 //! the measured runs alone (so `ultrapose results --from-json` writes the same bytes again).
 
 use super::{Results, Run, is_network_alone};
-use ultrapose::poser::model::config::JointRotations;
 use std::fmt::Write;
+use ultrapose::poser::model::config::JointRotations;
 
 fn row(s: &mut String, label: &str, r: &Run) {
     let m = &r.report.mean;

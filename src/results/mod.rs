@@ -3,6 +3,8 @@
 //! joint by joint), the samplers with their time per frame, the λ sweep, the ablations and the
 //! regressor baseline (network alone and guided) and, when given, benchmark runs.
 
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 use ultrapose::body::Motion;
 use ultrapose::eval::{EvalPass, EvalReport, evaluate_clips};
 use ultrapose::poser::drive::offline::Poser;
@@ -10,8 +12,6 @@ use ultrapose::poser::model::config::{Ablation, Objective};
 use ultrapose::poser::model::{LoadedModel, ModelInfo};
 use ultrapose::settings::{SampleSettings, Sampler};
 use ultrapose::signals::NoiseModel;
-use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
 
 mod markdown;
 pub use markdown::markdown;
@@ -159,7 +159,8 @@ impl Evaluator {
         online: bool,
     ) -> anyhow::Result<Run> {
         let model: NoiseModel = noise.parse().map_err(anyhow::Error::msg)?;
-        let picked = ultrapose::eval::run::spread(&(0..self.clips.len()).collect::<Vec<_>>(), limit);
+        let picked =
+            ultrapose::eval::run::spread(&(0..self.clips.len()).collect::<Vec<_>>(), limit);
         let clips: Vec<_> = picked.iter().map(|&i| self.clips[i].clone()).collect();
         let datasets: Vec<_> = picked.iter().map(|&i| self.datasets[i].clone()).collect();
         let pass = EvalPass {
@@ -263,7 +264,8 @@ pub fn run(opts: &ResultsOptions) -> anyhow::Result<Results> {
         )?);
     }
     let online =
-        ultrapose::poser::drive::online::OnlineSettings::for_model(&poser.model.info.sampling).sample;
+        ultrapose::poser::drive::online::OnlineSettings::for_model(&poser.model.info.sampling)
+            .sample;
     out.samplers.push(ev.run(
         &poser,
         &format!("online, {}", sampler_label(&online)),

@@ -18,9 +18,12 @@ pub struct FolderRow {
 }
 
 /// Reads every `.mcap` in `dir` (a file job: seconds for a large folder).
-pub fn scan_folder(dir: &Path) -> Result<Vec<FolderRow>, String> {
+pub fn scan_folder(dir: &Path) -> Result<Vec<FolderRow>, crate::app::AppError> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .map_err(|error| crate::app::AppError::File {
+            file: dir.to_owned(),
+            error,
+        })?
         .flatten()
         .map(|e| e.path())
         .filter(|p| {

@@ -382,7 +382,11 @@ struct Posing<'p> {
 impl<'p> Posing<'p> {
     /// The posing half of a session with `opts`; `metadata` gets the capture's description. With
     /// calibration the metadata is complete only after it: the file is opened then.
-    fn new(poser: &'p Poser, opts: &LiveOptions, metadata: &mut Metadata) -> Result<Self, LiveError> {
+    fn new(
+        poser: &'p Poser,
+        opts: &LiveOptions,
+        metadata: &mut Metadata,
+    ) -> Result<Self, LiveError> {
         capture_meta(metadata, "source", format!("live, UDP {}", opts.listen));
         capture_meta(metadata, "fuser", format!("{:?}", opts.fuser));
         if opts.calibrate.is_none() {

@@ -29,11 +29,11 @@ pub struct Outage {
 }
 
 impl std::str::FromStr for Outage {
-    type Err = String;
+    type Err = crate::settings::BadValue;
 
     /// `SITE@FROM-TO` in seconds, e.g. `lk@2-3.5`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("'{s}': expected SITE@FROM-TO in seconds (e.g. lk@2-3.5)");
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || crate::settings::BadValue::new(s, "SITE@FROM-TO in seconds (e.g. lk@2-3.5)");
         let (site, span) = s.split_once('@').ok_or_else(bad)?;
         let site = SENSOR_NAMES
             .iter()

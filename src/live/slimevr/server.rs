@@ -62,16 +62,16 @@ pub struct TrackerAssignment {
 }
 
 impl std::str::FromStr for TrackerAssignment {
-    type Err = String;
+    type Err = crate::settings::BadValue;
 
     /// `MAC=SITE`, `IP=SITE`, either with `/SENSOR` (e.g. `24:6F:28:01:02:03=lk`,
     /// `192.168.1.31/1=rk`).
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         let bad = || {
-            format!(
-                "'{s}': expected TRACKER=SITE, TRACKER a MAC (24:6F:28:01:02:03) or an IP, \
-                 optionally /SENSOR, SITE one of {}",
-                SENSOR_NAMES.join(", ")
+            crate::settings::BadValue::new(
+                s,
+                "TRACKER=SITE, TRACKER a MAC (24:6F:28:01:02:03) or an IP, optionally /SENSOR, \
+                 SITE one of lw, rw, lk, rk, head, root",
             )
         };
         let (tracker, site) = s.split_once('=').ok_or_else(bad)?;

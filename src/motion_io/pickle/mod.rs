@@ -7,6 +7,7 @@
 mod machine;
 mod numpy;
 
+use crate::motion_io::Malformed;
 pub use machine::{PickleError, parse};
 pub use numpy::NdArray;
 use std::sync::Arc;
@@ -93,7 +94,7 @@ impl Py {
     }
 
     /// A numpy array (any numeric dtype) as f64 in C order, or a resolved tensor.
-    pub fn ndarray(&self) -> Result<NdArray, String> {
+    pub fn ndarray(&self) -> Result<NdArray, Malformed> {
         numpy::ndarray(self)
     }
 

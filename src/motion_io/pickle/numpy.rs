@@ -2,9 +2,10 @@
 //! `(version, shape, dtype, order, data)` state becomes a C-order array of f64.
 
 use super::Py;
+use crate::motion_io::Malformed;
 
 /// A numpy array (any numeric dtype) as f64 in C order, or a resolved tensor.
-pub(super) fn ndarray(value: &Py) -> Result<NdArray, String> {
+pub(super) fn ndarray(value: &Py) -> Result<NdArray, Malformed> {
     if let Py::Array(a) = value {
         return Ok(a.clone());
     }
@@ -14,11 +15,11 @@ pub(super) fn ndarray(value: &Py) -> Result<NdArray, String> {
         ..
     } = value
     else {
-        return Err(format!("not a numpy array ({})", value.kind()));
+        return Err(format!("not a numpy array ({})", value.kind()).into());
     };
     match callable.global_name() {
         Some((m, "_reconstruct")) if m.starts_with("numpy") => {}
-        _ => return Err(format!("not a numpy array ({})", value.kind())),
+        _ => return Err(format!("not a numpy array ({})", value.kind()).into()),
     }
     let Py::Tuple(st) = state.as_ref() else {
         return Err("numpy array without its state tuple".into());
@@ -44,7 +45,8 @@ pub(super) fn ndarray(value: &Py) -> Result<NdArray, String> {
             "numpy array of shape {shape:?} and {size}-byte items holds {} bytes, expected {}",
             raw.len(),
             count * size
-        ));
+        )
+        .into());
     }
     let mut values: Vec<f64> = raw
         .chunks_exact(size)
@@ -76,7 +78,7 @@ pub(super) fn ndarray(value: &Py) -> Result<NdArray, String> {
 }
 
 /// (kind, item size, big endian) of a pickled `numpy.dtype`.
-fn dtype_of(d: &Py) -> Result<(char, usize, bool), String> {
+fn dtype_of(d: &Py) -> Result<(char, usize, bool), Malformed> {
     let Py::Call {
         callable,
         args,
@@ -104,7 +106,7 @@ fn dtype_of(d: &Py) -> Result<(char, usize, bool), String> {
         ('f', 4 | 8) | ('i', 1 | 2 | 4 | 8) | ('u', 1 | 2 | 4 | 8) | ('b', 1)
     );
     if !supported {
-        return Err(format!("numpy dtype {code:?} is not supported"));
+        return Err(format!("numpy dtype {code:?} is not supported").into());
     }
     // the byte order is in the state; a dtype met again through the memo has none: native (<)
     let big = match state.as_deref() {

@@ -262,7 +262,10 @@ pub fn train(
     mut on_epoch: impl FnMut(
         &std::path::Path,
         &EpochLog,
-    ) -> Result<Option<serde_json::Value>, Box<dyn std::error::Error + Send + Sync>>,
+    ) -> Result<
+        Option<serde_json::Value>,
+        Box<dyn std::error::Error + Send + Sync>,
+    >,
 ) -> Result<TrainState, TrainError> {
     use std::io::Write;
     let source = std::sync::Arc::new(source);

@@ -124,7 +124,12 @@ impl Block<'_> {
         ]
     }
 
-    fn scalar(&self, path: String, rows: &[usize], values: Vec<f64>) -> Result<(), super::RerunError> {
+    fn scalar(
+        &self,
+        path: String,
+        rows: &[usize],
+        values: Vec<f64>,
+    ) -> Result<(), super::RerunError> {
         if !rows.is_empty() {
             self.stream.send_columns(
                 path,

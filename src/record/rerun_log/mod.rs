@@ -116,12 +116,13 @@ impl RerunLogger {
             _ => None,
         };
         let rec = match target {
-            Target::File(p) => b
-                .save(crate::staged::temporary(&p))
-                .map_err(|e| RerunError::File {
-                    file: p.clone(),
-                    reason: e.to_string(),
-                })?,
+            Target::File(p) => {
+                b.save(crate::staged::temporary(&p))
+                    .map_err(|e| RerunError::File {
+                        file: p.clone(),
+                        reason: e.to_string(),
+                    })?
+            }
             Target::Spawn => b.spawn().map_err(RerunError::Spawn)?,
             Target::Connect(addr) => match addr {
                 Some(a) => b.connect_grpc_opts(a).map_err(RerunError::Connect)?,

@@ -4,10 +4,11 @@
 use super::{ACC_RATIO_RANGE, AccUnit, ORDER_MARGIN};
 use crate::body::rotation::angle_between;
 use crate::body::sensors::{NUM_SENSORS, SENSOR_JOINTS, SENSOR_NAMES};
+use crate::motion_io::Malformed;
 use crate::record::Recording;
 use glam::Quat;
 
-pub(super) fn check_acc_ratio(ratio: f32, unit: AccUnit) -> Result<(), String> {
+pub(super) fn check_acc_ratio(ratio: f32, unit: AccUnit) -> Result<(), Malformed> {
     let (lo, hi) = ACC_RATIO_RANGE;
     if (lo..=hi).contains(&ratio) {
         return Ok(());
@@ -23,7 +24,7 @@ pub(super) fn check_acc_ratio(ratio: f32, unit: AccUnit) -> Result<(), String> {
     };
     Err(format!(
         "accelerations are {ratio:.2}× what the ground-truth motion implies (expected {lo}–{hi}×).{hint}"
-    ))
+    ).into())
 }
 
 /// Rotation speed (rad per frame) of a sequence of orientations.
@@ -55,7 +56,7 @@ pub(super) fn check_order(
     poses: &[crate::body::fk::Pose],
     order: &[usize; NUM_SENSORS],
     user_order: bool,
-) -> Result<[f32; NUM_SENSORS], String> {
+) -> Result<[f32; NUM_SENSORS], Malformed> {
     let sensor: Vec<Vec<f32>> = (0..NUM_SENSORS)
         .map(|s| rotation_speed(rec.frames.iter().map(|f| f.ori[s])))
         .collect();
@@ -106,7 +107,8 @@ pub(super) fn check_order(
             } else {
                 " (the default order was assumed)"
             }
-        ));
+        )
+        .into());
     }
     Ok(std::array::from_fn(|s| c[s][s]))
 }
@@ -128,7 +130,7 @@ fn permutations(
 }
 
 /// Parses `--sensor-order 7,8,11,12,0,2`.
-pub fn parse_order(s: &str) -> Result<[usize; NUM_SENSORS], String> {
+pub fn parse_order(s: &str) -> Result<[usize; NUM_SENSORS], Malformed> {
     let v: Vec<usize> = s
         .split(',')
         .map(|x| {
@@ -144,7 +146,7 @@ pub fn parse_order(s: &str) -> Result<[usize; NUM_SENSORS], String> {
         )
     })?;
     if (1..NUM_SENSORS).any(|i| order[..i].contains(&order[i])) {
-        return Err(format!("{s}: a stored sensor is named twice"));
+        return Err(format!("{s}: a stored sensor is named twice").into());
     }
     Ok(order)
 }

@@ -8,6 +8,7 @@ mod checks;
 mod take;
 
 use super::Recording;
+use crate::motion_io::Malformed;
 pub use checks::parse_order;
 use take::take_recording;
 
@@ -206,9 +207,9 @@ pub fn import_research_bytes(
     bytes: &[u8],
     opts: &ResearchOptions,
 ) -> Result<Vec<ResearchImport>, ImportError> {
-    let bad = |msg: String| ImportError::Invalid {
+    let bad = |msg: Malformed| ImportError::Invalid {
         file: path.to_owned(),
-        msg,
+        msg: msg.0,
     };
     let lay = opts.format.layout();
     let stem = path
@@ -216,14 +217,14 @@ pub fn import_research_bytes(
         .map_or("take".into(), |s| s.to_string_lossy().to_string());
     if opts.format == ResearchFormat::ProcessedPt {
         let root = crate::motion_io::torch_pt::load(bytes).map_err(bad)?;
-        let list = |key: &str| -> Result<&[Py], String> {
+        let list = |key: &str| -> Result<&[Py], Malformed> {
             match root.get(key) {
                 Some(Py::List(l)) => Ok(l),
-                Some(_) => Err(format!("key `{key}` is not a list of takes")),
+                Some(_) => Err(format!("key `{key}` is not a list of takes").into()),
                 None => Err(format!(
                     "no key `{key}` (a processed split has `acc`, `ori`, `pose`, `tran` and `vuwb`; this one has {:?})",
                     root.keys()
-                )),
+                ).into()),
             }
         };
         let takes = list(lay.acc).map_err(bad)?.len();
@@ -236,7 +237,7 @@ pub fn import_research_bytes(
                     .get(i)
                     .ok_or_else(|| format!("key `{key}` holds {} takes, `acc` {takes}", l.len()))?;
                 v.ndarray()
-                    .map_err(|e| format!("key `{key}` take {i}: {e}"))
+                    .map_err(|e| format!("key `{key}` take {i}: {e}").into())
             })
             .map_err(bad)?;
             let name = match names {
@@ -260,8 +261,8 @@ pub fn import_research_bytes(
         return Ok(out);
     }
     let root = pickle::parse(bytes)
-        .map_err(|e| bad(format!("not a readable {} pickle: {e}", lay.name)))?;
-    let take = |key: &str| -> Result<NdArray, String> {
+        .map_err(|e| bad(format!("not a readable {} pickle: {e}", lay.name).into()))?;
+    let take = |key: &str| -> Result<NdArray, Malformed> {
         let v = root.get(key).ok_or_else(|| {
             format!(
                 "no key `{key}` (a {} file has `{}`, `{}` and `{}`; this one has {:?})",
@@ -272,7 +273,7 @@ pub fn import_research_bytes(
                 root.keys()
             )
         })?;
-        v.ndarray().map_err(|e| format!("key `{key}`: {e}"))
+        v.ndarray().map_err(|e| format!("key `{key}`: {e}").into())
     };
     let arrays = TakeArrays::gather(&lay, take).map_err(bad)?;
     let mut one = take_recording(path, &lay, opts, arrays)?;
@@ -293,8 +294,8 @@ impl TakeArrays {
     /// The layout's arrays, fetched by key.
     fn gather(
         lay: &Layout,
-        mut get: impl FnMut(&str) -> Result<NdArray, String>,
-    ) -> Result<Self, String> {
+        mut get: impl FnMut(&str) -> Result<NdArray, Malformed>,
+    ) -> Result<Self, Malformed> {
         Ok(TakeArrays {
             acc: get(lay.acc)?,
             ori: get(lay.ori)?,

@@ -10,6 +10,7 @@ use crate::body::rotation::axis_angle_to_quat;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS};
 use crate::body::skeleton::Skeleton;
 use crate::motion_io::ImportError;
+use crate::motion_io::Malformed;
 use crate::motion_io::pickle::NdArray;
 use crate::record::Recording;
 use crate::signals::NoiseModel;
@@ -40,9 +41,9 @@ pub(super) fn take_recording(
     opts: &ResearchOptions,
     arrays: TakeArrays,
 ) -> Result<ResearchImport, ImportError> {
-    let bad = |msg: String| ImportError::Invalid {
+    let bad = |msg: Malformed| ImportError::Invalid {
         file: path.to_owned(),
-        msg,
+        msg: msg.0,
     };
     let uwb = check_shapes(lay, &arrays).map_err(bad)?;
     let order = opts.sensor_order.unwrap_or(lay.order);
@@ -50,7 +51,8 @@ pub(super) fn take_recording(
         return Err(bad(format!(
             "sensor order names stored sensor {s}, but the file stores {}",
             lay.stored
-        )));
+        )
+        .into()));
     }
     // the arrays can differ in length (TotalCapture): the shortest wins
     let a = &arrays;
@@ -103,7 +105,7 @@ pub(super) fn take_recording(
 }
 
 /// The arrays' shapes against the layout; the measured UWB's layout where the take has UWB.
-fn check_shapes(lay: &Layout, a: &TakeArrays) -> Result<Option<UwbLayout>, String> {
+fn check_shapes(lay: &Layout, a: &TakeArrays) -> Result<Option<UwbLayout>, Malformed> {
     expect_shape(&a.acc, &[lay.stored, 3], lay.acc)?;
     expect_shape(&a.ori, &[lay.stored, 3, 3], lay.ori)?;
     // axis-angle per joint, flat (F, 72) or (F, 24, 3)
@@ -112,7 +114,8 @@ fn check_shapes(lay: &Layout, a: &TakeArrays) -> Result<Option<UwbLayout>, Strin
         return Err(format!(
             "key `{}` has shape {:?}, expected (F, 72) or (F, 24, 3)",
             lay.pose, gt.shape
-        ));
+        )
+        .into());
     }
     if let (Some(t), Some(k)) = (&a.trans, lay.trans) {
         expect_shape(t, &[3], k)?;
@@ -129,7 +132,8 @@ fn check_shapes(lay: &Layout, a: &TakeArrays) -> Result<Option<UwbLayout>, Strin
         _ => Err(format!(
             "key `{k}` has shape {:?}, expected (M, 15), (M, 15, 1) or (F, 6, 6)",
             u.shape
-        )),
+        )
+        .into()),
     }
 }
 
@@ -163,7 +167,7 @@ fn stored_sensors(
 
 /// The ground-truth motion, `lay.trim` frames dropped at each end, translation relative to the
 /// first kept frame (as the reference prepares it).
-fn ground_truth(a: &TakeArrays, lay: &Layout, frames: usize) -> Result<Motion, String> {
+fn ground_truth(a: &TakeArrays, lay: &Layout, frames: usize) -> Result<Motion, Malformed> {
     let gt_rows: Vec<[f32; 72]> = (0..frames)
         .map(|f| std::array::from_fn(|k| a.pose.data[f * 72 + k] as f32))
         .collect();
@@ -174,13 +178,14 @@ fn ground_truth(a: &TakeArrays, lay: &Layout, frames: usize) -> Result<Motion, S
         return Err(format!(
             "`{}` has a missing or infinite value at frame {f}",
             lay.pose
-        ));
+        )
+        .into());
     }
     let trim = lay.trim;
     if frames <= 2 * trim + 2 {
-        return Err(format!(
-            "{frames} frames: too short (the protocol drops {trim} at each end)"
-        ));
+        return Err(
+            format!("{frames} frames: too short (the protocol drops {trim} at each end)").into(),
+        );
     }
     let keep = trim..frames - trim;
     let roots: Vec<Vec3> = match &a.trans {
@@ -328,7 +333,7 @@ fn stored_pair(a: usize, b: usize) -> usize {
     a * (2 * NUM_SENSORS - a - 1) / 2 + (b - a - 1)
 }
 
-fn expect_shape(a: &NdArray, tail: &[usize], key: &str) -> Result<(), String> {
+fn expect_shape(a: &NdArray, tail: &[usize], key: &str) -> Result<(), Malformed> {
     if a.shape.len() != tail.len() + 1 || a.shape[1..] != *tail {
         let want: Vec<String> = std::iter::once("F".to_string())
             .chain(tail.iter().map(|d| d.to_string()))
@@ -337,7 +342,8 @@ fn expect_shape(a: &NdArray, tail: &[usize], key: &str) -> Result<(), String> {
             "key `{key}` has shape {:?}, expected ({})",
             a.shape,
             want.join(", ")
-        ));
+        )
+        .into());
     }
     Ok(())
 }

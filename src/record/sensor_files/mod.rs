@@ -12,6 +12,7 @@ pub mod xsens_dot;
 pub mod xsens_mtw;
 
 use crate::body::sensors::{ROOT_SENSOR, SENSOR_NAMES};
+use crate::settings::BadValue;
 use glam::{Mat3, Quat, Vec3};
 use std::path::{Path, PathBuf};
 
@@ -173,7 +174,7 @@ const SEGMENT_SITES: [(&str, usize); 16] = [
 ];
 
 /// A site by its ultrapose name (`lw`, …, `root`), or `None` for `skip`.
-pub fn parse_site(s: &str) -> Result<Option<usize>, String> {
+pub fn parse_site(s: &str) -> Result<Option<usize>, BadValue> {
     if s == "skip" {
         return Ok(None);
     }
@@ -181,14 +182,14 @@ pub fn parse_site(s: &str) -> Result<Option<usize>, String> {
         .iter()
         .position(|n| *n == s)
         .map(Some)
-        .ok_or_else(|| format!("'{s}' is not a site (lw, rw, lk, rk, head, root or skip)"))
+        .ok_or_else(|| BadValue::new(s, "a site (lw, rw, lk, rk, head, root or skip)"))
 }
 
 /// `KEY=SITE` of `--map`: the files whose name holds KEY (a serial, a segment) go to SITE.
-pub fn parse_map_entry(s: &str) -> Result<(String, Option<usize>), String> {
+pub fn parse_map_entry(s: &str) -> Result<(String, Option<usize>), BadValue> {
     let (k, v) = s
         .split_once('=')
-        .ok_or_else(|| format!("'{s}' is not KEY=SITE (e.g. 00B42279=root)"))?;
+        .ok_or_else(|| BadValue::new(s, "KEY=SITE (e.g. 00B42279=root)"))?;
     Ok((k.to_owned(), parse_site(v)?))
 }
 
