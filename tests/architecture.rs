@@ -276,7 +276,10 @@ fn the_library_returns_its_own_errors() {
             }
         }
     }
-    assert!(erased.is_empty(), "erased errors in the library: {erased:#?}");
+    assert!(
+        erased.is_empty(),
+        "erased errors in the library: {erased:#?}"
+    );
 }
 
 #[test]

@@ -558,6 +558,7 @@ mod tests {
         assert!(
             bad.setup()
                 .unwrap_err()
+                .to_string()
                 .starts_with("VMC address 'vseeface'")
         );
     }

@@ -366,6 +366,7 @@ mod tests {
         assert!(
             Calibration::from_still(&shaky, CalibrationPose::TPose)
                 .unwrap_err()
+                .to_string()
                 .contains("not still enough")
         );
     }

@@ -158,7 +158,17 @@ mod tests {
     #[test]
     fn orders_parse_and_repeats_are_refused() {
         assert_eq!(parse_order("7,8,11,12,0,2").unwrap(), [7, 8, 11, 12, 0, 2]);
-        assert!(parse_order("1,2,3").unwrap_err().contains("3 indices"));
-        assert!(parse_order("0,0,1,2,3,4").unwrap_err().contains("twice"));
+        assert!(
+            parse_order("1,2,3")
+                .unwrap_err()
+                .to_string()
+                .contains("3 indices")
+        );
+        assert!(
+            parse_order("0,0,1,2,3,4")
+                .unwrap_err()
+                .to_string()
+                .contains("twice")
+        );
     }
 }

@@ -213,7 +213,7 @@ fn map_entries_name_a_mac_or_an_ip_a_sensor_and_a_site() {
         "lk",
         "10.0.0.7/x=lk",
     ] {
-        let e = bad.parse::<TrackerAssignment>().unwrap_err();
+        let e = bad.parse::<TrackerAssignment>().unwrap_err().to_string();
         assert!(e.contains(bad), "{e}");
     }
 }
