@@ -162,10 +162,7 @@ pub(super) fn train(args: TrainArgs) -> anyhow::Result<()> {
     let clips = ultrapose::eval::run::checkpoint_clips(&val_motions);
     let on_epoch = |dir: &std::path::Path,
                     _: &ultrapose::poser::train::EpochLog|
-     -> Result<
-        Option<serde_json::Value>,
-        Box<dyn std::error::Error + Send + Sync>,
-    > {
+     -> ultrapose::poser::train::EpochScores {
         if clips.is_empty() {
             return Ok(None);
         }

@@ -20,6 +20,10 @@ pub use loss::{
 };
 pub use optim::Adam;
 
+/// What a run's caller makes of each saved epoch (its scores, for the log and the model's
+/// config), or why it could not.
+pub type EpochScores = Result<Option<serde_json::Value>, Box<dyn std::error::Error + Send + Sync>>;
+
 /// Why a training run stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -259,13 +263,7 @@ pub fn train(
     val_source: Option<WindowSource>,
     settings: &TrainSettings,
     out: &std::path::Path,
-    mut on_epoch: impl FnMut(
-        &std::path::Path,
-        &EpochLog,
-    ) -> Result<
-        Option<serde_json::Value>,
-        Box<dyn std::error::Error + Send + Sync>,
-    >,
+    mut on_epoch: impl FnMut(&std::path::Path, &EpochLog) -> EpochScores,
 ) -> Result<TrainState, TrainError> {
     use std::io::Write;
     let source = std::sync::Arc::new(source);
