@@ -2,7 +2,7 @@
 # Can the network fit its own training data? The shipped model, network alone (no guidance, no
 # refinement, no orientation term), on one training clip before and after fine-tuning on that
 # clip alone; then the same on 200 training clips against the validation split. Prints the
-# `mean` rows (SIP°, angle°, JPE cm, …) that docs/method.md ("Why the network alone is weak")
+# `mean` rows (SIP°, angle°, JPE cm, …) that docs/experiments.md ("Why the network alone is weak")
 # quotes. Needs ../shared/motion; trains on 2 threads for about 7 minutes.
 #
 #   benches/overfit-one-clip.sh [CLIP]     (a manifest path, default cmu/asfamc/02/02_06.amc.gz)

@@ -255,7 +255,8 @@ sample_settings! {
     /// Number of sampling steps (DDPM uses every step of the schedule when equal to T).
     steps: usize = 10;
     /// Guidance weight λ (0 turns UWB guidance off); chosen on the validation split with the
-    /// noise-aware term (docs/method.md), where the reference's 500 diverges.
+    /// noise-aware term (docs/results.md, "Guidance weight λ"), where the reference's
+    /// 500 diverges.
     lambda: f32 = 20.0;
     /// Guidance acts on schedule steps up to this one (the reference: 20).
     guided_max_step: usize = 20;

@@ -90,3 +90,108 @@ fn paths_are_told_from_commands_and_placeholders() {
         ["docs/method.md", "staged.rs", "poser/kernels/"]
     );
 }
+
+/// The sections of a doc that `text` cites as `docs/NAME.md, "Title"` or `docs/NAME.md
+/// ("Title")` (the title may wrap over comment lines): (doc, title) each.
+fn cited_sections(text: &str) -> Vec<(String, String)> {
+    // a wrapped comment's markers are not part of the title
+    let flat: String = text
+        .lines()
+        .map(|l| {
+            l.trim_start()
+                .trim_start_matches("///")
+                .trim_start_matches("//!")
+                .trim_start_matches("//")
+                .trim_start_matches('#')
+                .trim()
+        })
+        .collect::<Vec<_>>()
+        .join(" ");
+    let mut cited = Vec::new();
+    for (i, _) in flat.match_indices("docs/") {
+        let rest = &flat[i..];
+        let Some(end) = rest.find(".md") else {
+            continue;
+        };
+        let doc = &rest[..end + 3];
+        if doc.contains([' ', '`']) {
+            continue;
+        }
+        let after = rest[end + 3..].trim_start_matches('`');
+        let Some(quoted) = after
+            .strip_prefix(", \"")
+            .or_else(|| after.strip_prefix(" (\""))
+        else {
+            continue;
+        };
+        if let Some(close) = quoted.find('"') {
+            cited.push((doc.to_owned(), quoted[..close].to_owned()));
+        }
+    }
+    cited
+}
+
+#[test]
+fn every_section_the_code_and_docs_cite_exists() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = vec![root.join("README.md")];
+    let mut dirs = vec![
+        root.join("src"),
+        root.join("docs"),
+        root.join("benches"),
+        root.join("tests"),
+        root.join("screenshots"),
+    ];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p
+                .extension()
+                .is_some_and(|x| ["rs", "md", "sh"].contains(&x.to_str().unwrap()))
+            {
+                files.push(p);
+            }
+        }
+    }
+    let mut missing = Vec::new();
+    for f in &files {
+        if f.ends_with("docs_paths.rs") {
+            continue;
+        }
+        let text = std::fs::read_to_string(f).unwrap();
+        for (doc, title) in cited_sections(&text) {
+            let headings = std::fs::read_to_string(root.join(&doc)).unwrap_or_default();
+            let found = headings
+                .lines()
+                .filter_map(|l| l.strip_prefix('#'))
+                .any(|h| h.trim_start_matches('#').trim().starts_with(title.as_str()));
+            if !found {
+                let file = f.strip_prefix(root).unwrap().display();
+                missing.push(format!("{file}: {doc}, \"{title}\""));
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "cited sections that are not there:\n{}",
+        missing.join("\n")
+    );
+}
+
+#[test]
+fn citations_are_read_across_wrapped_comment_lines() {
+    let text = "/// holds feet that slide (docs/experiments.md, \"The root from\n/// the feet\").\n\
+                // see docs/method.md (\"Ablations\") and `docs/results.md`";
+    assert_eq!(
+        cited_sections(text),
+        [
+            (
+                "docs/experiments.md".to_owned(),
+                "The root from the feet".to_owned()
+            ),
+            ("docs/method.md".to_owned(), "Ablations".to_owned()),
+        ]
+    );
+}

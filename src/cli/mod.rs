@@ -227,7 +227,7 @@ pub const DEMO_RECORDING: &str = "recordings/demo.mcap";
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     // Posing is batch 1: candle's pool for elementwise ops hands small tensors between threads
-    // and costs more than it shares (docs/method.md, "The batch-1 recurrence"), and the
+    // and costs more than it shares (docs/experiments.md, "The batch-1 recurrence"), and the
     // evaluations run a clip per core besides. Training's large tensors keep the pool.
     let keeps_pool = matches!(cli.command, Some(Command::Train(_) | Command::Bench(_)));
     if !keeps_pool && std::env::var_os("CANDLE_NUM_THREADS").is_none() {

@@ -77,7 +77,7 @@ struct Limb {
 
 /// The fit cost (m²) at which [`limb_trust`] halves: between what clean sensors' layouts cost
 /// and what noisy ones do, whose limbs are far off (`cargo run --release --example body_fit [--
-/// --uip]` prints both spreads; docs/method.md, "The limbs from the layout").
+/// --uip]` prints both spreads; docs/experiments.md, "The limbs from the layout").
 pub const LIMB_TRUST_COST: f32 = 0.02;
 
 /// How much of the limbs a layout fitted at `cost` (m²) gives ([`BodyFit::limbs`]):

@@ -14,7 +14,7 @@ use glam::{Quat, Vec3};
 /// body's angular acceleration × frame time²): the filter's process noise. The body's own RMS
 /// (`cargo run --release --example turn_change`) is a few times smaller, but it is the fast
 /// moments where a filter's lag costs the pose; this is where the filter costs the online poses
-/// no accuracy (docs/method.md, "Online poses under orientation noise").
+/// no accuracy (docs/experiments.md, "Online poses under orientation noise").
 pub const TURN_CHANGE: f32 = 0.05;
 
 /// The α-β gains at tracking index λ = process noise / measurement noise (Kalata's steady

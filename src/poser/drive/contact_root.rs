@@ -13,7 +13,7 @@ use glam::{Quat, Vec3};
 
 /// A foot's contact value (of the network's x̂₀, ground truth 0 or 1) above which it holds the
 /// foot: a foot held only where the network is sure leaves the root least drift; a lower
-/// threshold, or the value as a weight, holds feet that slide (docs/method.md, "The root from
+/// threshold, or the value as a weight, holds feet that slide (docs/experiments.md, "The root from
 /// the feet").
 pub const CONTACT_THRESHOLD: f32 = 0.95;
 

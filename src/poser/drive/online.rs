@@ -65,12 +65,12 @@ fn default_online_smoothing() -> f32 {
     ONLINE_SMOOTHING
 }
 
-/// The online policy's pose smoothing (docs/method.md).
+/// The online policy's pose smoothing (docs/method.md, "The online driver").
 pub const ONLINE_SMOOTHING: f32 = 0.6;
 
 /// Stage weight of the causal smoother of the refinement's correction: the stand-in for the
 /// offline refinement's temporal smoothing of its correction, without which each frame fits its
-/// own measurement noise (docs/method.md).
+/// own measurement noise (docs/method.md, "Where ultrapose differs from the reference code").
 pub const CORRECTION_SMOOTHING: f32 = 0.6;
 
 /// Per frame, the fraction of a new window's root offset that remains: after 30 frames 4 %.

@@ -160,7 +160,7 @@ pub enum Objective {
     #[default]
     Diffusion,
     /// Predict the motion from the condition and history alone: the network sees x_t = 0 at a
-    /// fixed step token, so one pass is the answer (the same-size baseline of docs/method.md).
+    /// fixed step token, so one pass is the answer (the same-size baseline of docs/method.md, "Ablations").
     Regression,
 }
 

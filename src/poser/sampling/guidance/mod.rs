@@ -48,7 +48,7 @@ mod lanes;
 /// excess counts less than squared ([`OUTLIER_SCALE`]). UWB errors lengthen ranges (the `uip`
 /// noise is positive-only, NLOS and body shadowing add path, real DWM1001 ranges read 4–10 cm
 /// long), so a range longer than the pose is weak evidence and a shorter one strong: a band of
-/// a tenth of σ posed better than a whole σ clean and under every noise model (docs/method.md,
+/// a tenth of σ posed better than a whole σ clean and under every noise model (docs/experiments.md,
 /// "The noise-aware distance term").
 pub const OUTLIER_BAND: f32 = 0.1;
 
@@ -57,7 +57,7 @@ pub const OUTLIER_BAND: f32 = 0.1;
 /// pair's σ; the loss is bounded. Body shadowing adds 5-30 cm to a pair for as long as the
 /// torso is in the way, and a pull that does not fade (Huber's) bent the pose toward it, worse
 /// than no guidance under `nlos`; fading past 2σ costs clean and `uip` ranges little
-/// (docs/method.md, "Body shadowing, and a pull that fades").
+/// (docs/experiments.md, "Body shadowing, and a pull that fades").
 pub const OUTLIER_SCALE: f32 = 2.0;
 
 /// Every pair's distance trusted whole.
@@ -412,7 +412,7 @@ impl Guidance {
             "one x̂₀ row per frame"
         );
         // on the calling thread: a second thread's hand-offs cost more than a window's frames
-        // take on one (docs/method.md, "The guidance in SIMD lanes")
+        // take on one (docs/experiments.md, "The guidance in SIMD lanes")
         let frame_gradients = |raw: &mut [f32]| {
             self.frames(Isa::best(), x0, raw, None);
             raw.iter_mut().for_each(|v| *v = -*v);
