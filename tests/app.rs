@@ -349,6 +349,7 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         status_every_s: 1e9,
         slimevr: None,
         admission: Default::default(),
+        without_uwb: None,
     };
     let poser = Poser::new(LoadedModel::load(std::path::Path::new(DEFAULT_MODEL)).unwrap());
     let stop = std::sync::atomic::AtomicBool::new(false);

@@ -41,6 +41,7 @@ fn session(listen: SocketAddr, record: Option<&Path>, key: Option<SessionKey>) -
             key,
             allow: Vec::new(),
         },
+        without_uwb: None,
     }
 }
 

@@ -53,6 +53,7 @@ fn replay_and_check(lookahead: usize) {
         status_every_s: 1.0,
         slimevr: None,
         admission: Default::default(),
+        without_uwb: None,
     };
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let stop = AtomicBool::new(false);
@@ -384,6 +385,7 @@ fn recording_session(listen: std::net::SocketAddr, out: &Path) -> LiveOptions {
         status_every_s: 1.0,
         slimevr: None,
         admission: Default::default(),
+        without_uwb: None,
     }
 }
 

@@ -110,6 +110,7 @@ fn sample_recording(n: usize) -> Recording {
         settings_changes: vec![SettingsChange {
             frame: 20,
             sensor_time: 12.9,
+            model: "udp-compact-imu".into(),
             settings: SampleSettings {
                 sampler: Sampler::Ddim,
                 steps: 5,

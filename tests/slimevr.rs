@@ -34,6 +34,7 @@ fn six_slimevr_trackers_are_posed_and_a_lost_one_is_marked() {
         status_every_s: 0.5,
         slimevr: Some(vec![]),
         admission: Default::default(),
+        without_uwb: None,
     };
     let model = ultrapose::poser::model::model_without_uwb(Path::new(
         ultrapose::poser::model::DEFAULT_MODEL,

@@ -24,6 +24,8 @@ pub enum LiveEvent {
     RecordingStopped(String),
     /// It went on in a new file.
     RecordingResumed(String),
+    /// The stream has no UWB: the IMU-only model poses it.
+    WithoutUwb(String),
     Ended(Result<String, super::AppError>),
 }
 
@@ -65,9 +67,14 @@ impl LiveClient {
             vmc,
             rerun,
         } = setup;
-        let model_dir = match slimevr {
-            true => crate::poser::model::model_without_uwb(&model_dir),
-            false => model_dir,
+        // SlimeVR trackers have no UWB; our own protocol's stream may lack it, and says so
+        let imu_only = crate::poser::model::model_without_uwb(&model_dir);
+        let (model_dir, without_uwb) = match slimevr {
+            true => (imu_only, None),
+            false => {
+                let other = (imu_only != model_dir).then_some(imu_only);
+                (model_dir, other)
+            }
         };
         let mut vmc = vmc
             .map(|to| crate::live::vmc::VmcSender::new(to, crate::body::Skeleton::smpl_male()))
@@ -106,6 +113,7 @@ impl LiveClient {
                     status_every_s: f64::INFINITY,
                     slimevr: slimevr.then(Vec::new),
                     admission: Default::default(),
+                    without_uwb,
                 };
                 let result = crate::live::session::run_with(
                     &poser,
@@ -128,6 +136,7 @@ impl LiveClient {
                             SessionEvent::Frame(f) => LiveEvent::Frame(f),
                             SessionEvent::RecordingStopped(why) => LiveEvent::RecordingStopped(why),
                             SessionEvent::RecordingResumed(msg) => LiveEvent::RecordingResumed(msg),
+                            SessionEvent::WithoutUwb(line) => LiveEvent::WithoutUwb(line),
                             SessionEvent::Status(_) => return,
                         };
                         let _ = tx.try_send(event);

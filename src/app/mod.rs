@@ -355,6 +355,7 @@ impl UltraposeApp {
                     view.recording_stopped = false;
                     self.state.status = msg;
                 }
+                live::LiveEvent::WithoutUwb(line) => self.state.status = line,
                 live::LiveEvent::Ended(r) => ended = Some(r),
             }
         }

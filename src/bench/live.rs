@@ -26,6 +26,7 @@ pub(super) fn live_latency(
         status_every_s: 1e9,
         slimevr: None,
         admission: Default::default(),
+        without_uwb: None,
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
     // each pose also goes out as a VMC bundle, to a socket that takes it as a receiver would

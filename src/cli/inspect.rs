@@ -114,9 +114,10 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
     }
     for c in summary.settings_changes.iter().take(20) {
         println!(
-            "  frame {} (t = {:.3} s): {}",
+            "  frame {} (t = {:.3} s): {}, {}",
             c.frame,
             c.sensor_time,
+            c.model,
             c.settings.summary()
         );
     }

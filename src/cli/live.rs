@@ -150,8 +150,12 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
     use ultrapose::live::session::{LiveOptions, run_with};
     // the online policy's settings, as `infer --online` poses
     let mut sampling = args.sampling.clone();
+    // SlimeVR trackers have no UWB; our own protocol's stream may lack it, and says so
+    let imu_only = ultrapose::poser::model::model_without_uwb(&sampling.model);
+    let mut without_uwb = (imu_only != sampling.model).then(|| imu_only.clone());
     if args.slimevr.is_some() {
-        sampling.model = ultrapose::poser::model::model_without_uwb(&sampling.model);
+        sampling.model = imu_only;
+        without_uwb = None;
     }
     let (poser, settings) = super::load_poser(&sampling, true)?;
     let listen = args.slimevr.unwrap_or(args.listen);
@@ -173,6 +177,7 @@ pub(super) fn live(args: LiveArgs) -> anyhow::Result<()> {
             key: session_key(args.key.as_ref())?,
             allow: args.allow.clone(),
         },
+        without_uwb,
     };
     let mut meta = ultrapose::record::recording::Metadata::new();
     meta.entry("model".into())
@@ -357,6 +362,9 @@ fn print_report(r: &ultrapose::live::session::LiveReport) {
         r.wall_seconds
     );
     println!("{} datagrams taken from {}", r.taken, r.sources.join(", "));
+    if let Some(line) = &r.without_uwb {
+        println!("{line}");
+    }
     if let Some(deg) = &r.heading_drift_deg {
         println!(
             "{}",
@@ -481,6 +489,7 @@ impl EventPrinter {
             SessionEvent::Status(line) => println!("{line}"),
             SessionEvent::RecordingStopped(why) => eprintln!("error: {why}"),
             SessionEvent::RecordingResumed(msg) => println!("{msg}"),
+            SessionEvent::WithoutUwb(line) => println!("{line}"),
             SessionEvent::Frame(f) => match &f.calibration {
                 Some(CalibrationProgress::Countdown { pose, .. }) if !self.counting_down => {
                     self.counting_down = true;

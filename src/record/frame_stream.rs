@@ -263,10 +263,12 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
             topics::SETTINGS => {
                 let m = proto::SettingsChange::decode(data).map_err(decode_error)?;
                 let s = m.settings.ok_or_else(|| bad("no settings".into()))?;
+                let source = pose_source(&s).map_err(|e| bad(e.to_string()))?;
                 self.settings_changes.push(SettingsChange {
                     frame: m.frame,
                     sensor_time: m.sensor_time,
-                    settings: pose_source(&s).map_err(|e| bad(e.to_string()))?.settings,
+                    model: source.model,
+                    settings: source.settings,
                 });
             }
             _ => {}

@@ -44,7 +44,10 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
             w.write_gap(g, recv)?;
         }
         while let Some(c) = self.changes.next_if(|c| c.frame <= i) {
-            let s = with_settings(&self.pose, &c.settings);
+            let s = proto::PoseSettings {
+                model: c.model.clone(),
+                ..with_settings(&self.pose, &c.settings)
+            };
             w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
         }
         w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;

@@ -47,11 +47,13 @@ pub struct GapMark {
 }
 
 /// The sampling settings changed while posing: the poses from `frame` on were made with
-/// `settings` (a live session's model panel moved).
+/// `settings` by `model` (a live session's model panel moved, or a stream without UWB went to
+/// the IMU-only model).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SettingsChange {
     pub frame: u64,
     pub sensor_time: f64,
+    pub model: String,
     pub settings: SampleSettings,
 }
 

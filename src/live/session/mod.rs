@@ -12,6 +12,7 @@ use super::recorder::Recorder;
 use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
+use crate::poser::model::LoadedModel;
 use crate::record::pose_settings::{pose_settings, with_settings};
 use crate::record::recording::{GapMark, Metadata};
 use crate::settings::{DriverKind, SampleSettings};
@@ -27,6 +28,7 @@ pub use super::receiver::QUEUE_CAPACITY;
 pub mod estimates;
 mod status;
 mod trackers;
+pub mod without_uwb;
 use status::{count_into, status_line};
 
 /// Why a live session stopped before its stream ended. A bad datagram or a failed write to the
@@ -46,6 +48,8 @@ pub enum LiveError {
     Metadata(#[from] serde_json::Error),
     #[error("live session: a pose came out for no frame taken")]
     PoseForNoFrame,
+    #[error(transparent)]
+    Model(#[from] crate::poser::model::ModelError),
 }
 
 /// Frames that may wait unshown while the poser is behind: half a second at 60 Hz.
@@ -66,6 +70,9 @@ pub struct LiveOptions {
     /// Listen as the SlimeVR trackers' server instead, the trackers assigned to sites by these
     /// entries (and by the body positions they announce).
     pub slimevr: Option<Vec<TrackerAssignment>>,
+    /// The model to go on with where the stream carries no UWB (the IMU-only model;
+    /// [`without_uwb`]); `None`: the session's model poses whatever comes.
+    pub without_uwb: Option<PathBuf>,
 }
 
 /// The session key (only datagrams signed with it are taken) and the allowed sources (none
@@ -112,6 +119,8 @@ pub struct LiveReport {
     pub record_parts: Vec<PathBuf>,
     /// Each sensor's heading drift taken off by the end, degrees ([`estimates`]).
     pub heading_drift_deg: Option<[f32; crate::body::sensors::NUM_SENSORS]>,
+    /// Where the stream carried no UWB: from which frame, and by which model, it was posed.
+    pub without_uwb: Option<String>,
 }
 
 impl LiveReport {
@@ -177,6 +186,8 @@ pub enum SessionEvent {
     RecordingStopped(String),
     /// The recording went on in a new file (its path and the frame it starts at).
     RecordingResumed(String),
+    /// The stream carries no UWB: the IMU-only model poses from here on (the line says so).
+    WithoutUwb(String),
 }
 
 /// The live recording is flushed this often, s: a process killed at any moment loses at most
@@ -206,6 +217,9 @@ pub fn run_with(
     let recv = listen(opts)?;
     let mut trackers = trackers::TrackerWatch::default();
     let mut fuser = Fuser::new(opts.fuser);
+    // (loaded only where the stream has no UWB; it outlives the posing that borrows it)
+    let imu_only: std::cell::OnceCell<Poser> = std::cell::OnceCell::new();
+    let mut uwb = without_uwb::UwbWatch::default();
     let mut posing = Posing::new(poser, opts, &mut metadata)?;
     let mut cal = Calibrator::new(opts.calibrate);
     let start = Instant::now();
@@ -265,6 +279,15 @@ pub fn run_with(
                 // a frame is shown when it is the newest, or when the frames waiting would
                 // otherwise hold their poses back for longer than MAX_WAITING frames
                 let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
+                if let Some(dir) = &opts.without_uwb
+                    && f.gap.is_none()
+                    && uwb.decides_none(&f.frame)
+                {
+                    let _ = imu_only.set(Poser::new(LoadedModel::load(dir)?));
+                    let model = imu_only.get().expect("set above");
+                    let line = posing.pose_with(model, f.index, &mut metadata)?;
+                    on_event(SessionEvent::WithoutUwb(line));
+                }
                 posing.process(&f, pose_it, cal.in_use())?
             };
             trackers.frame_done(&f);
@@ -437,6 +460,37 @@ impl<'p> Posing<'p> {
         self.settings = with_settings(&self.settings, &s);
         self.online.set_sample_settings(s.clone());
         self.settings_changed = Some(s);
+    }
+
+    /// Poses from frame `index` on with `poser` (the stream has no UWB): the poses the session's
+    /// model still holds are recorded, the new model goes into the recording as a settings
+    /// change at the next frame posed and into its capture metadata; a line says so.
+    fn pose_with(
+        &mut self,
+        poser: &'p Poser,
+        index: u64,
+        metadata: &mut Metadata,
+    ) -> Result<String, LiveError> {
+        let settings = self.online.settings().clone();
+        let mut before = std::mem::replace(&mut self.online, OnlinePoser::new(poser, settings)?);
+        let done = unix_ns();
+        let held: Vec<_> = self.taken.drain(..).zip(before.finish()).collect();
+        self.report.posed += held.len() as u64;
+        for ((index, time, _), p) in held {
+            write_pose(&mut self.recorder, (index, time), done, &p, &self.settings);
+        }
+        let (name, sample) = (
+            &poser.model.info.name,
+            self.online.settings().sample.clone(),
+        );
+        self.settings = pose_settings(name, DriverKind::Online, &sample);
+        self.settings_changed = Some(sample);
+        let line = format!("no UWB in the stream: posed by {name} from frame {index}");
+        capture_meta(metadata, "without_uwb", line.clone());
+        self.recorder
+            .write(|w| w.write_metadata("capture", &metadata["capture"]));
+        self.report.without_uwb = Some(line.clone());
+        Ok(line)
     }
 
     /// The settings change (if one waits) as an event at `f`, the first frame posed with it.

@@ -201,6 +201,10 @@ impl<'a> OnlinePoser<'a> {
             .then(|| self.heading.corrections())
     }
 
+    pub fn settings(&self) -> &OnlineSettings {
+        &self.settings
+    }
+
     pub fn set_sample_settings(&mut self, sample: SampleSettings) {
         let steps =
             |s: &SampleSettings| schedule(s, self.poser.model.net.config.diffusion_steps).timesteps;
