@@ -8,7 +8,7 @@ use std::path::Path;
 use ultrapose::body::Motion;
 use ultrapose::eval::FrameMetrics;
 use ultrapose::record::mcap_io::RecordingWriter;
-use ultrapose::record::recording::{GapMark, SettingsChange};
+use ultrapose::record::recording::{GapMark, SensorEstimates, SettingsChange};
 use ultrapose::record::write_recording;
 use ultrapose::record::{Prediction, Recording, read_recording};
 use ultrapose::settings::{SampleSettings, Sampler};
@@ -125,6 +125,16 @@ fn sample_recording(n: usize) -> Recording {
                 ..SampleSettings::default()
             },
         }],
+        // a live session's estimates, one with the heading correction off
+        estimates: [(0, true), (30, false)]
+            .into_iter()
+            .map(|(frame, drift)| SensorEstimates {
+                frame,
+                sensor_time: 12.5 + frame as f64 / 60.0,
+                heading_drift_deg: drift.then_some([0.0, -1.25, 3.5, 0.0, 0.125, 0.0]),
+                pair_noise_cm: std::array::from_fn(|k| 0.5 * k as f32),
+            })
+            .collect(),
         receive_ns: (0..n)
             .map(|i| 1_000_000_000 + i as u64 * 16_666_667 + 1_234)
             .collect(),
@@ -152,6 +162,7 @@ fn every_message_type_round_trips_bit_exactly() {
     assert_eq!(back.scores, rec.scores);
     assert_eq!(back.gaps, rec.gaps);
     assert_eq!(back.settings_changes, rec.settings_changes);
+    assert_eq!(back.estimates, rec.estimates);
     assert_eq!(back.receive_ns, rec.receive_ns);
     assert_eq!(back.origins, rec.origins);
     assert_eq!(back.metadata, rec.metadata);
@@ -165,6 +176,7 @@ fn every_message_type_round_trips_bit_exactly() {
         "/world/gt/skeleton",
         "/world/sensors",
         "/events/settings",
+        "/events/estimates",
     ] {
         assert!(topics.contains(&t), "{t} in {topics:?}");
     }

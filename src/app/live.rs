@@ -260,7 +260,8 @@ pub struct LiveView {
     /// The SlimeVR trackers, in a SlimeVR session.
     pub trackers: Vec<crate::live::slimevr::server::TrackerStatus>,
     /// Each sensor's heading drift taken off so far, degrees.
-    pub heading_drift_deg: Option<[f32; crate::body::sensors::NUM_SENSORS]>,
+    /// The session's newest estimates of its sensors.
+    pub estimates: Option<crate::record::recording::SensorEstimates>,
 }
 
 /// A device that sent nothing for this long is shown as stopped.
@@ -316,8 +317,8 @@ impl LiveView {
         if !f.trackers.is_empty() {
             self.trackers = f.trackers;
         }
-        if f.heading_drift_deg.is_some() {
-            self.heading_drift_deg = f.heading_drift_deg;
+        if f.estimates.is_some() {
+            self.estimates = f.estimates;
         }
         self.index = f.index;
         if let Some(s) = f.settings {
@@ -476,9 +477,14 @@ impl LiveView {
 
     /// The newest frame's sensors and pairs, and the heading drift taken off so far.
     fn sensors_ui(&self, ui: &mut egui::Ui) {
-        if let Some(deg) = &self.heading_drift_deg {
-            ui.label(crate::live::session::estimates::heading_drift_line(deg))
-                .on_hover_text("each knee and wrist sensor's heading drift, read off its hinge against the posed limb and taken off its orientation");
+        use crate::live::session::estimates::{heading_drift_line, pair_noise_line};
+        if let Some(e) = &self.estimates {
+            if let Some(deg) = &e.heading_drift_deg {
+                ui.label(heading_drift_line(deg))
+                    .on_hover_text("each knee and wrist sensor's heading drift, read off its hinge against the posed limb and taken off its orientation");
+            }
+            ui.label(pair_noise_line(&e.pair_noise_cm))
+                .on_hover_text("each pair's ranging noise, read off how far its fresh ranges fall short of the pose and of their neighbours: the guidance trusts a noisy pair less");
         }
         if let Some(f) = &self.frame {
             ui.label(format!(

@@ -106,6 +106,18 @@ pub(super) fn info(file: &std::path::Path) -> anyhow::Result<()> {
         println!("samples     IMU {imu}");
         println!("            UWB {uwb}");
     }
+    if let Some(e) = summary.estimates.last() {
+        use ultrapose::live::session::estimates::{heading_drift_line, pair_noise_line};
+        println!(
+            "estimates   {} while posing; at frame {}: {}",
+            summary.estimates.len(),
+            e.frame,
+            pair_noise_line(&e.pair_noise_cm)
+        );
+        if let Some(deg) = &e.heading_drift_deg {
+            println!("            {}", heading_drift_line(deg));
+        }
+    }
     if !summary.settings_changes.is_empty() {
         println!(
             "settings    changed {} times while posing",

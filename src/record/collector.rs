@@ -163,5 +163,6 @@ pub fn read_recording_from(
     rec.metadata = summary.metadata;
     rec.gaps = summary.gaps;
     rec.settings_changes = summary.settings_changes;
+    rec.estimates = summary.estimates;
     Ok((rec, summary.report))
 }

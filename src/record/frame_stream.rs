@@ -7,7 +7,7 @@ use super::mcap_read::{ReadReport, for_each_message_in, open};
 use super::pose_settings::pose_source;
 use super::proto;
 use super::recording::FrameMetrics;
-use super::recording::{GapMark, Metadata, PoseSource, SettingsChange};
+use super::recording::{GapMark, Metadata, PoseSource, SensorEstimates, SettingsChange};
 use super::topics;
 use crate::body::motion::FramePose;
 use crate::body::motion::MODEL_FPS;
@@ -45,6 +45,8 @@ pub struct StreamSummary {
     pub gaps: Vec<GapMark>,
     /// Where the sampling settings changed while posing, by frame.
     pub settings_changes: Vec<SettingsChange>,
+    /// What a live session's estimators learnt as it went, by frame.
+    pub estimates: Vec<SensorEstimates>,
     /// Settings of the first predicted pose.
     pub prediction_settings: Option<PoseSource>,
     pub frames: u64,
@@ -105,6 +107,7 @@ struct Sequencer<F> {
     /// The file's own gap marks and settings changes, as read.
     file_gaps: Vec<GapMark>,
     settings_changes: Vec<SettingsChange>,
+    estimates: Vec<SensorEstimates>,
     on_frame: F,
 }
 
@@ -271,6 +274,27 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
                     settings: source.settings,
                 });
             }
+            topics::ESTIMATES => {
+                let m = proto::SensorEstimates::decode(data).map_err(decode_error)?;
+                let heading_drift_deg = match m.heading_drift_deg.len() {
+                    0 => None,
+                    _ => Some(m.heading_drift_deg.try_into().map_err(|_| {
+                        bad(format!(
+                            "heading drift for other than {NUM_SENSORS} sensors"
+                        ))
+                    })?),
+                };
+                let pair_noise_cm = m
+                    .pair_noise_cm
+                    .try_into()
+                    .map_err(|_| bad(format!("ranging noise for other than {NUM_PAIRS} pairs")))?;
+                self.estimates.push(SensorEstimates {
+                    frame: m.frame,
+                    sensor_time: m.sensor_time,
+                    heading_drift_deg,
+                    pair_noise_cm,
+                });
+            }
             _ => {}
         }
         Ok(())
@@ -333,11 +357,14 @@ impl<F: FnMut(StreamedFrame) -> Result<(), RecordError>> Sequencer<F> {
         gaps.sort_by_key(|g| g.frame);
         let mut settings_changes = self.settings_changes;
         settings_changes.sort_by_key(|c| c.frame);
+        let mut estimates = self.estimates;
+        estimates.sort_by_key(|e| e.frame);
         StreamSummary {
             report,
             metadata,
             gaps,
             settings_changes,
+            estimates,
             prediction_settings: self.settings,
             frames: self.next,
             has_ground_truth: self.has_ground_truth,
@@ -368,6 +395,7 @@ pub fn stream_frames_from(
         has_prediction: false,
         file_gaps: Vec::new(),
         settings_changes: Vec::new(),
+        estimates: Vec::new(),
         on_frame,
     };
     let mut counts: HashMap<String, usize> = HashMap::new();

@@ -7,7 +7,7 @@ use super::frame_stream::StreamedFrame;
 use super::mcap_io::{RecordError, RecordingWriter, ns};
 use super::pose_settings::{pose_settings, with_settings};
 use super::proto;
-use super::recording::{GapMark, PoseSource, Recording, SettingsChange};
+use super::recording::{GapMark, PoseSource, Recording, SensorEstimates, SettingsChange};
 use crate::body::motion::FramePose;
 use std::io::{Seek, Write};
 use std::iter::Peekable;
@@ -18,6 +18,7 @@ pub struct FrameWriter<'a, W: Write + Seek> {
     w: RecordingWriter<W>,
     gaps: Peekable<Iter<'a, GapMark>>,
     changes: Peekable<Iter<'a, SettingsChange>>,
+    estimates: Peekable<Iter<'a, SensorEstimates>>,
     /// What the predictions were made with (model, driver, sampling), as the file writes it.
     pose: proto::PoseSettings,
 }
@@ -33,8 +34,16 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
             w,
             gaps: gaps.iter().peekable(),
             changes: changes.iter().peekable(),
+            estimates: [].iter().peekable(),
             pose: pose_settings(&source.model, source.driver, &source.settings),
         }
+    }
+
+    /// The estimates a live session made of its sensors, written with the frames they were
+    /// made at (a posing pass of its own makes none: it is not given them).
+    pub fn with_estimates(mut self, estimates: &'a [SensorEstimates]) -> Self {
+        self.estimates = estimates.iter().peekable();
+        self
     }
 
     pub fn write(&mut self, f: &StreamedFrame) -> Result<(), RecordError> {
@@ -51,6 +60,9 @@ impl<'a, W: Write + Seek> FrameWriter<'a, W> {
             w.write_settings_change(c.frame, c.sensor_time, recv, &s)?;
         }
         w.write_frame(i, &f.sensor, f.origins.as_ref(), recv)?;
+        while let Some(e) = self.estimates.next_if(|e| e.frame <= i) {
+            w.write_estimates(e, recv)?;
+        }
         if let Some(g) = &f.ground_truth {
             w.write_ground_truth(i, t, recv, &g.local_rot, g.root)?;
         }
@@ -99,7 +111,8 @@ fn write_whole(path: &Path, rec: &Recording) -> Result<(), RecordError> {
         .as_ref()
         .map_or_else(Default::default, |p| p.source());
     let w = RecordingWriter::create(path, &rec.metadata)?;
-    let mut w = FrameWriter::new(w, &rec.gaps, &rec.settings_changes, pose);
+    let mut w =
+        FrameWriter::new(w, &rec.gaps, &rec.settings_changes, pose).with_estimates(&rec.estimates);
     for (i, sensor) in rec.frames.iter().enumerate() {
         let gt = rec.ground_truth.as_ref().filter(|m| i < m.len());
         let pred = rec.prediction.as_ref().filter(|p| i < p.motion.len());

@@ -60,6 +60,7 @@ struct Channels {
     score: u16,
     gaps: u16,
     settings: u16,
+    estimates: u16,
     tf: u16,
     gt_skeleton: u16,
     pred_skeleton: u16,
@@ -149,6 +150,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let s_score = ours(&mut w, "ultrapose.FrameScore")?;
         let s_gap = ours(&mut w, "ultrapose.Gap")?;
         let s_settings = ours(&mut w, "ultrapose.SettingsChange")?;
+        let s_estimates = ours(&mut w, "ultrapose.SensorEstimates")?;
         let s_raw = ours(&mut w, "ultrapose.RawPacket")?;
         let s_tf = fox(&mut w, foxglove::schemas::FrameTransforms::get_schema())?;
         let s_scene = fox(&mut w, foxglove::schemas::SceneUpdate::get_schema())?;
@@ -166,6 +168,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             score: chan(s_score, topics::PRED_SCORE)?,
             gaps: chan(s_gap, topics::GAPS)?,
             settings: chan(s_settings, topics::SETTINGS)?,
+            estimates: chan(s_estimates, topics::ESTIMATES)?,
             tf: chan(s_tf, topics::TF)?,
             gt_skeleton: chan(s_scene, topics::GT_SKELETON)?,
             pred_skeleton: chan(s_scene, topics::PRED_SKELETON)?,
@@ -461,6 +464,26 @@ impl<W: Write + Seek> RecordingWriter<W> {
             self.ch.settings,
             receive_ns,
             ns(sensor_time),
+            &msg.encode_to_vec(),
+        )
+    }
+
+    /// What the session's estimators had learnt of the sensors by `e.frame`.
+    pub fn write_estimates(
+        &mut self,
+        e: &super::recording::SensorEstimates,
+        receive_ns: u64,
+    ) -> Result<(), RecordError> {
+        let msg = proto::SensorEstimates {
+            frame: self.frame(e.frame),
+            sensor_time: e.sensor_time,
+            heading_drift_deg: e.heading_drift_deg.map_or(Vec::new(), |d| d.to_vec()),
+            pair_noise_cm: e.pair_noise_cm.to_vec(),
+        };
+        self.put(
+            self.ch.estimates,
+            receive_ns,
+            ns(e.sensor_time),
             &msg.encode_to_vec(),
         )
     }

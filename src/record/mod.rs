@@ -33,6 +33,7 @@ pub mod topics {
     pub const PRED_SCORE: &str = "/plots/pred";
     pub const GAPS: &str = "/events/gaps";
     pub const SETTINGS: &str = "/events/settings";
+    pub const ESTIMATES: &str = "/events/estimates";
     pub const TF: &str = "/tf";
     pub const GT_SKELETON: &str = "/world/gt/skeleton";
     pub const PRED_SKELETON: &str = "/world/pred/skeleton";

@@ -2,6 +2,7 @@
 //! per-frame scores and capture metadata.
 
 use crate::body::motion::Motion;
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS};
 use crate::settings::{DriverKind, SampleSettings};
 use crate::signals::{SampleOrigins, SensorFrame};
 use std::collections::BTreeMap;
@@ -57,6 +58,17 @@ pub struct SettingsChange {
     pub settings: SampleSettings,
 }
 
+/// What a live session's estimators had learnt of its sensors by `frame`: the heading drift
+/// taken off each sensor (degrees, by site; `None` with the correction off) and each pair's
+/// ranging noise as the session read it (cm, by pair).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorEstimates {
+    pub frame: u64,
+    pub sensor_time: f64,
+    pub heading_drift_deg: Option<[f32; NUM_SENSORS]>,
+    pub pair_noise_cm: [f32; NUM_PAIRS],
+}
+
 /// From the first frame's start to the last frame's end.
 pub fn duration_s(frames: &[SensorFrame], fps: f32) -> f64 {
     match (frames.first(), frames.last()) {
@@ -74,6 +86,8 @@ pub struct Recording {
     pub scores: Vec<FrameMetrics>,
     pub gaps: Vec<GapMark>,
     pub settings_changes: Vec<SettingsChange>,
+    /// What a live session's estimators learnt of the sensors as it went, by frame.
+    pub estimates: Vec<SensorEstimates>,
     /// Receive time of each frame (ns), where it differs from the capture time (live capture).
     pub receive_ns: Vec<u64>,
     /// How each frame's samples were made (live capture); empty where the file does not say.

@@ -30,7 +30,8 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
     let pose = scan.prediction_settings.clone().unwrap_or_default();
     write_staged(out, |tmp| {
         let w = RecordingWriter::create(tmp, &scan.metadata)?;
-        let mut w = FrameWriter::new(w, &scan.gaps, &scan.settings_changes, pose);
+        let mut w = FrameWriter::new(w, &scan.gaps, &scan.settings_changes, pose)
+            .with_estimates(&scan.estimates);
         stream_frames(input, |f| w.write(&f))?;
         w.finish().map(drop)
     })?;

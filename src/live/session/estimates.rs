@@ -1,13 +1,15 @@
 //! What the session's estimators have learned of the sensors while posing: each limb sensor's
-//! heading drift, read off its hinge and taken off its orientation (`poser::drive::heading_drift`).
-//! The live frames carry it every [`super::trackers::TRACKERS_EVERY`]th frame (the app's live
-//! panel shows it), the report ends with it, and the recording keeps the session's last
-//! estimate in its capture metadata (`heading_drift_deg`: degrees per sensor, by site).
+//! heading drift, read off its hinge and taken off its orientation (`poser::drive::heading_drift`),
+//! and each pair's ranging noise, read off the shortfalls of its fresh ranges
+//! (`poser::sampling::range_trust`). Every [`ESTIMATES_EVERY`]th frame they go into the recording
+//! as an event and out with the live frame (the app's live panel shows them); the report ends
+//! with the heading drift, and the recording keeps the session's last estimate of it in its
+//! capture metadata (`heading_drift_deg`: degrees per sensor, by site).
 
-use crate::body::sensors::{NUM_SENSORS, SENSOR_NAMES};
+use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES};
 use crate::live::recorder::Recorder;
 use crate::poser::drive::online::OnlinePoser;
-use crate::record::recording::Metadata;
+use crate::record::recording::{Metadata, SensorEstimates};
 use std::collections::BTreeMap;
 
 /// Corrections smaller than this (degrees) are not news.
@@ -18,12 +20,51 @@ pub fn heading_drift_deg(online: &OnlinePoser) -> Option<[f32; NUM_SENSORS]> {
     online.heading_corrections().map(|c| c.map(f32::to_degrees))
 }
 
-/// The estimate a live frame carries: on every [`super::trackers::TRACKERS_EVERY`]th.
-pub fn on_frame(online: &OnlinePoser, index: u64) -> Option<[f32; NUM_SENSORS]> {
-    (index % super::trackers::TRACKERS_EVERY == 0)
-        .then(|| heading_drift_deg(online))
-        .flatten()
+/// Frames between two estimates in the recording and the live frames (half a second).
+pub const ESTIMATES_EVERY: u64 = 30;
+
+/// The estimates of frame `index` (at `sensor_time`), on every [`ESTIMATES_EVERY`]th frame;
+/// into the recording, for the live frame.
+pub fn on_frame(
+    online: &OnlinePoser,
+    (index, sensor_time): (u64, f64),
+    recorder: &mut Recorder,
+    receive_ns: u64,
+) -> Option<SensorEstimates> {
+    if index % ESTIMATES_EVERY != 0 {
+        return None;
+    }
+    let e = SensorEstimates {
+        frame: index,
+        sensor_time,
+        heading_drift_deg: heading_drift_deg(online),
+        pair_noise_cm: online.pair_noise().map(|m| 100.0 * m),
+    };
+    recorder.write(|w| w.write_estimates(&e, receive_ns));
+    Some(e)
 }
+
+/// One line for the live panel: the pairs whose ranges are noisiest, cm, the worst first.
+pub fn pair_noise_line(noise_cm: &[f32; NUM_PAIRS]) -> String {
+    let mut pairs: Vec<(usize, f32)> = noise_cm.iter().copied().enumerate().collect();
+    pairs.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let shown: Vec<String> = pairs
+        .iter()
+        .take(4)
+        .filter(|(_, cm)| *cm >= NOISE_SHOWN_FROM_CM)
+        .map(|&(k, cm)| {
+            let (i, j) = PAIRS[k];
+            format!("{}–{} {cm:.1}", SENSOR_NAMES[i], SENSOR_NAMES[j])
+        })
+        .collect();
+    match shown.is_empty() {
+        true => "ranging noise: under a centimetre on every pair".into(),
+        false => format!("ranging noise σ, cm: {}", shown.join(", ")),
+    }
+}
+
+/// Ranging noise under this (cm) is the pose's own roughness, not the radios'.
+const NOISE_SHOWN_FROM_CM: f32 = 1.0;
 
 /// The session's last estimate, kept in the recording; for the report.
 pub fn finish(
@@ -81,6 +122,24 @@ mod tests {
         assert_eq!(
             heading_drift_line(&deg),
             "heading drift taken off: rw -0.5°, lk +3.2°"
+        );
+    }
+
+    #[test]
+    fn the_noise_line_names_the_noisiest_pairs_first() {
+        let mut cm = [0.3; NUM_PAIRS];
+        assert!(pair_noise_line(&cm).contains("under a centimetre"));
+        cm[0] = 2.5;
+        cm[14] = 7.04;
+        assert_eq!(
+            pair_noise_line(&cm),
+            format!(
+                "ranging noise σ, cm: {}–{} 7.0, {}–{} 2.5",
+                SENSOR_NAMES[PAIRS[14].0],
+                SENSOR_NAMES[PAIRS[14].1],
+                SENSOR_NAMES[PAIRS[0].0],
+                SENSOR_NAMES[PAIRS[0].1]
+            )
         );
     }
 }

@@ -172,7 +172,9 @@ pub struct LiveFrame {
     pub trackers: Vec<super::slimevr::server::TrackerStatus>,
     /// Each sensor's heading drift taken off so far, degrees, on the frames the trackers'
     /// list goes with ([`estimates`]).
-    pub heading_drift_deg: Option<[f32; crate::body::sensors::NUM_SENSORS]>,
+    /// What the session's estimators have learnt of the sensors, on every
+    /// [`estimates::ESTIMATES_EVERY`]th frame.
+    pub estimates: Option<crate::record::recording::SensorEstimates>,
 }
 
 /// What a running session tells its caller as it goes.
@@ -304,7 +306,12 @@ pub fn run_with(
                 calibration: progress,
                 calibrated: new_calibration,
                 trackers: trackers::statuses(recv.slimevr.as_deref(), f.index),
-                heading_drift_deg: estimates::on_frame(&posing.online, f.index),
+                estimates: estimates::on_frame(
+                    &posing.online,
+                    (f.index, f.frame.time),
+                    &mut posing.recorder,
+                    f.receive_ns,
+                ),
             })));
         }
         // a status line always follows a flush: what it counts is on disk

@@ -201,6 +201,11 @@ impl<'a> OnlinePoser<'a> {
             .then(|| self.heading.corrections())
     }
 
+    /// Each pair's ranging noise as the session reads it, m ([`RangeTrust::noise_sigma`]).
+    pub fn pair_noise(&self) -> [f32; NUM_PAIRS] {
+        self.range_trust.noise_sigma()
+    }
+
     pub fn settings(&self) -> &OnlineSettings {
         &self.settings
     }

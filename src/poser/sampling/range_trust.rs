@@ -21,6 +21,9 @@ use std::collections::VecDeque;
 /// trust at σ ≈ 2.6 cm and leaves an eighth at 7 cm; clean ranges (the pose's own roughness, a
 /// few mm) keep nearly all of it.
 pub const TOLERANCE_M: f32 = 0.01;
+/// The shortfall's RMS as a share of Gaussian ranging noise's σ (below four others with p = 1/5,
+/// by about σ then): how a pair's σ is read off its shortfall.
+pub const SHORTFALL_PER_SIGMA: f32 = 0.39;
 /// Neighbours a sample is compared with.
 const NEIGHBOURS: usize = 4;
 /// Fresh samples the online estimate averages over (about 5 s of 20 Hz ranging).
@@ -102,6 +105,12 @@ impl RangeTrust {
     pub fn trust(&self) -> [f32; NUM_PAIRS] {
         self.mean_square.map(trust_of)
     }
+
+    /// Each pair's ranging noise so far, m: the σ of Gaussian noise that falls short by as much
+    /// (0 before there is evidence; long-reading errors add none).
+    pub fn noise_sigma(&self) -> [f32; NUM_PAIRS] {
+        self.mean_square.map(|m| m.sqrt() / SHORTFALL_PER_SIGMA)
+    }
 }
 
 #[cfg(test)]
@@ -153,5 +162,36 @@ mod tests {
         for t in [both, both_online] {
             assert!((0.09..0.16).contains(&t), "{t}");
         }
+    }
+
+    #[test]
+    fn the_noise_read_off_a_pair_is_its_sigma_both_ways_and_none_for_long_readings() {
+        for sigma in [0.03f32, 0.07] {
+            let gaussian = Normal::new(0.0f32, sigma).unwrap();
+            let mut online = RangeTrust::default();
+            for (i, x) in residuals(|_, r| gaussian.sample(r)).into_iter().enumerate() {
+                let mut f = SensorFrame::empty(i as f64 / 20.0);
+                f.uwb_valid = [true; NUM_PAIRS];
+                f.dist = [1.0 + x; NUM_PAIRS];
+                online.push(&f, &[1.0; NUM_PAIRS]);
+            }
+            let read = online.noise_sigma()[0];
+            assert!((read / sigma - 1.0).abs() < 0.25, "σ {sigma}: read {read}");
+        }
+        let mut shadowed = RangeTrust::default();
+        for (i, x) in residuals(|i, _| if i % 100 < 20 { 0.15 } else { 0.0 })
+            .into_iter()
+            .enumerate()
+        {
+            let mut f = SensorFrame::empty(i as f64 / 20.0);
+            f.uwb_valid = [true; NUM_PAIRS];
+            f.dist = [1.0 + x; NUM_PAIRS];
+            shadowed.push(&f, &[1.0; NUM_PAIRS]);
+        }
+        assert!(
+            shadowed.noise_sigma()[0] < 0.01,
+            "{:?}",
+            shadowed.noise_sigma()
+        );
     }
 }

@@ -1,5 +1,6 @@
-//! A live stream without UWB goes on with the IMU-only model: the demo's IMU samples replayed
-//! over loopback UDP with no ranging, into a session given the IMU-only model for that case.
+//! What a live session learns of its stream, and what it does with it: the demo replayed over
+//! loopback UDP, with its ranges and without; the session's estimates of the sensors go into its
+//! recording every half second, and a stream without UWB goes on with the IMU-only model.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -52,6 +53,16 @@ fn a_stream_without_uwb_goes_on_with_the_imu_only_model_and_the_recording_says_s
     assert_eq!(report.without_uwb, None);
     let (rec, _) = read_recording(&with).unwrap();
     assert!(rec.settings_changes.is_empty());
+    // the session's estimates are in its recording, every half second
+    let frames: Vec<u64> = rec.estimates.iter().map(|e| e.frame).collect();
+    assert_eq!(frames, [0, 30, 60, 90, 120]);
+    let last = rec.estimates.last().unwrap();
+    assert!(last.heading_drift_deg.is_some(), "{last:?}");
+    assert!(
+        last.pair_noise_cm
+            .iter()
+            .all(|cm| cm.is_finite() && *cm >= 0.0)
+    );
     // without them, a second in, the IMU-only model
     for f in &mut clip.frames {
         f.uwb_valid = [false; NUM_PAIRS];
