@@ -7,6 +7,11 @@ use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, ScreenDescriptor
 use glam::Mat4;
 use std::sync::Arc;
 
+/// A frame drawn offscreen that could not be read back from the graphics device.
+#[derive(Debug, thiserror::Error)]
+#[error("reading a frame back: {0}")]
+pub struct ReadbackError(String);
+
 /// One vertex: position and linear RGBA colour.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
@@ -390,8 +395,8 @@ impl SceneRenderer {
         device: &wgpu::Device,
         queue: &wgpu::Queue,
         scene: &SceneCallback,
-    ) -> Result<Vec<u8>, super::video::VideoError> {
-        let failed = |e: &dyn std::fmt::Display| super::video::VideoError::Readback(e.to_string());
+    ) -> Result<Vec<u8>, ReadbackError> {
+        let failed = |e: &dyn std::fmt::Display| ReadbackError(e.to_string());
         let mut encoder = device.create_command_encoder(&Default::default());
         self.draw(device, queue, &mut encoder, scene);
         let t = self.target.as_ref().expect("drawn");

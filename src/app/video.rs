@@ -40,8 +40,8 @@ pub enum VideoError {
     NoAdapter(String),
     #[error("the graphics adapter gave no device: {0}")]
     NoDevice(String),
-    #[error("reading a frame back: {0}")]
-    Readback(String),
+    #[error(transparent)]
+    Readback(#[from] super::render::ReadbackError),
     #[error("the H.264 encoder: {0}")]
     Encoder(#[from] openh264::Error),
     #[error("the encoder's first frame has no SPS/PPS")]

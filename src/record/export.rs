@@ -12,6 +12,7 @@ use glam::{EulerRot, Quat, Vec3};
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::Path;
+use std::path::PathBuf;
 
 /// SMPL joint names as SMPL-based BVH files spell them.
 pub const BVH_JOINT_NAMES: [&str; NUM_JOINTS] = [
@@ -40,6 +41,39 @@ pub const BVH_JOINT_NAMES: [&str; NUM_JOINTS] = [
     "L_Hand",
     "R_Hand",
 ];
+
+/// Why an export stopped, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The recording reads, but holds nothing for the targets asked for.
+    #[error("{}: {reason}", file.display())]
+    Lacks { file: PathBuf, reason: &'static str },
+    #[error("{}: {error}", file.display())]
+    Write { file: PathBuf, error: String },
+    #[error(transparent)]
+    Record(#[from] super::mcap_io::RecordError),
+    #[cfg(feature = "rerun")]
+    #[error(transparent)]
+    Rerun(#[from] super::rerun_log::RerunError),
+    #[error("this build has no Rerun support (built without the `rerun` feature)")]
+    NoRerun,
+}
+
+impl ExportError {
+    pub(super) fn write(file: &Path, error: impl std::fmt::Display) -> Self {
+        ExportError::Write {
+            file: file.to_owned(),
+            error: error.to_string(),
+        }
+    }
+
+    pub(super) fn lacks(file: &Path, reason: &'static str) -> Self {
+        ExportError::Lacks {
+            file: file.to_owned(),
+            reason,
+        }
+    }
+}
 
 /// BVH files are written in centimetres, the unit most mocap tools expect.
 pub const BVH_UNITS_PER_METRE: f32 = 100.0;
@@ -143,11 +177,8 @@ impl<W: Write> BvhWriter<W> {
 
 /// Creates `path` for writing through a buffer, whole or not at all ([`StagedFile::commit`]
 /// renames it into place); errors name the file.
-pub fn create(path: &Path) -> Result<StagedFile, super::export_stream::ExportError> {
-    StagedFile::create(path).map_err(|e| super::export_stream::ExportError::Write {
-        file: path.to_owned(),
-        error: e.to_string(),
-    })
+pub fn create(path: &Path) -> Result<StagedFile, ExportError> {
+    StagedFile::create(path).map_err(|e| ExportError::write(path, e))
 }
 
 /// ultrapose (x, y, z) Y-up → AMASS (x, −z, y) Z-up.

@@ -3,42 +3,9 @@
 //! arrays are written whole).
 
 use super::collector::Collector;
+pub use super::export::ExportError;
 use super::frame_stream::stream_frames;
-use super::mcap_io::RecordError;
 use std::path::{Path, PathBuf};
-
-/// Why an export stopped, naming the file.
-#[derive(Debug, thiserror::Error)]
-pub enum ExportError {
-    /// The recording reads, but holds nothing for the targets asked for.
-    #[error("{}: {reason}", file.display())]
-    Lacks { file: PathBuf, reason: &'static str },
-    #[error("{}: {error}", file.display())]
-    Write { file: PathBuf, error: String },
-    #[error(transparent)]
-    Record(#[from] RecordError),
-    #[cfg(feature = "rerun")]
-    #[error(transparent)]
-    Rerun(#[from] super::rerun_log::RerunError),
-    #[error("this build has no Rerun support (built without the `rerun` feature)")]
-    NoRerun,
-}
-
-impl ExportError {
-    fn write(file: &Path, error: impl std::fmt::Display) -> Self {
-        ExportError::Write {
-            file: file.to_owned(),
-            error: error.to_string(),
-        }
-    }
-
-    fn lacks(file: &Path, reason: &'static str) -> Self {
-        ExportError::Lacks {
-            file: file.to_owned(),
-            reason,
-        }
-    }
-}
 
 /// A Rerun viewer to stream to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

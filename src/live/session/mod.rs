@@ -24,33 +24,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 pub use super::receiver::QUEUE_CAPACITY;
+pub use error::LiveError;
 
+mod error;
 pub mod estimates;
 mod status;
 mod trackers;
 pub mod without_uwb;
 use status::{count_into, status_line};
-
-/// Why a live session stopped before its stream ended. A bad datagram or a failed write to the
-/// recording is none of these: the session counts it and goes on.
-#[derive(Debug, thiserror::Error)]
-pub enum LiveError {
-    #[error("cannot listen on {addr}: {error}")]
-    Listen {
-        addr: SocketAddr,
-        error: std::io::Error,
-    },
-    #[error(transparent)]
-    Record(#[from] crate::record::mcap_io::RecordError),
-    #[error("the online poser: {0}")]
-    Pose(#[from] candle_core::Error),
-    #[error("the calibration as metadata: {0}")]
-    Metadata(#[from] serde_json::Error),
-    #[error("live session: a pose came out for no frame taken")]
-    PoseForNoFrame,
-    #[error(transparent)]
-    Model(#[from] crate::poser::model::ModelError),
-}
 
 /// Frames that may wait unshown while the poser is behind: half a second at 60 Hz.
 const MAX_WAITING: usize = 30;
@@ -467,37 +448,6 @@ impl<'p> Posing<'p> {
         self.settings = with_settings(&self.settings, &s);
         self.online.set_sample_settings(s.clone());
         self.settings_changed = Some(s);
-    }
-
-    /// Poses from frame `index` on with `poser` (the stream has no UWB): the poses the session's
-    /// model still holds are recorded, the new model goes into the recording as a settings
-    /// change at the next frame posed and into its capture metadata; a line says so.
-    fn pose_with(
-        &mut self,
-        poser: &'p Poser,
-        index: u64,
-        metadata: &mut Metadata,
-    ) -> Result<String, LiveError> {
-        let settings = self.online.settings().clone();
-        let mut before = std::mem::replace(&mut self.online, OnlinePoser::new(poser, settings)?);
-        let done = unix_ns();
-        let held: Vec<_> = self.taken.drain(..).zip(before.finish()).collect();
-        self.report.posed += held.len() as u64;
-        for ((index, time, _), p) in held {
-            write_pose(&mut self.recorder, (index, time), done, &p, &self.settings);
-        }
-        let (name, sample) = (
-            &poser.model.info.name,
-            self.online.settings().sample.clone(),
-        );
-        self.settings = pose_settings(name, DriverKind::Online, &sample);
-        self.settings_changed = Some(sample);
-        let line = format!("no UWB in the stream: posed by {name} from frame {index}");
-        capture_meta(metadata, "without_uwb", line.clone());
-        self.recorder
-            .write(|w| w.write_metadata("capture", &metadata["capture"]));
-        self.report.without_uwb = Some(line.clone());
-        Ok(line)
     }
 
     /// The settings change (if one waits) as an event at `f`, the first frame posed with it.

@@ -3,6 +3,13 @@
 //! A session given an IMU-only model watches its first frames: if a second of them holds no
 //! valid pair, it goes on with that model, says so, and marks the change in its recording.
 
+use super::{LiveError, Posing, capture_meta, write_pose};
+use crate::live::clock::unix_ns;
+use crate::poser::drive::offline::Poser;
+use crate::poser::drive::online::OnlinePoser;
+use crate::record::pose_settings::pose_settings;
+use crate::record::recording::Metadata;
+use crate::settings::DriverKind;
 use crate::signals::SensorFrame;
 
 /// Frames without one valid pair after which a session takes the IMU-only model: a second at
@@ -29,6 +36,39 @@ impl UwbWatch {
         self.without += 1;
         self.decided = self.without >= NO_UWB_FRAMES;
         self.decided
+    }
+}
+
+impl<'p> Posing<'p> {
+    /// Poses from frame `index` on with `poser` (the stream has no UWB): the poses the session's
+    /// model still holds are recorded, the new model goes into the recording as a settings
+    /// change at the next frame posed and into its capture metadata; a line says so.
+    pub(super) fn pose_with(
+        &mut self,
+        poser: &'p Poser,
+        index: u64,
+        metadata: &mut Metadata,
+    ) -> Result<String, LiveError> {
+        let settings = self.online.settings().clone();
+        let mut before = std::mem::replace(&mut self.online, OnlinePoser::new(poser, settings)?);
+        let done = unix_ns();
+        let held: Vec<_> = self.taken.drain(..).zip(before.finish()).collect();
+        self.report.posed += held.len() as u64;
+        for ((index, time, _), p) in held {
+            write_pose(&mut self.recorder, (index, time), done, &p, &self.settings);
+        }
+        let (name, sample) = (
+            &poser.model.info.name,
+            self.online.settings().sample.clone(),
+        );
+        self.settings = pose_settings(name, DriverKind::Online, &sample);
+        self.settings_changed = Some(sample);
+        let line = format!("no UWB in the stream: posed by {name} from frame {index}");
+        capture_meta(metadata, "without_uwb", line.clone());
+        self.recorder
+            .write(|w| w.write_metadata("capture", &metadata["capture"]));
+        self.report.without_uwb = Some(line.clone());
+        Ok(line)
     }
 }
 
