@@ -19,6 +19,4 @@ pub enum LiveError {
     Metadata(#[from] serde_json::Error),
     #[error("live session: a pose came out for no frame taken")]
     PoseForNoFrame,
-    #[error(transparent)]
-    Model(#[from] crate::poser::model::ModelError),
 }

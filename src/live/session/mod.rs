@@ -12,7 +12,6 @@ use super::recorder::Recorder;
 use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
-use crate::poser::model::LoadedModel;
 use crate::record::pose_settings::{pose_settings, with_settings};
 use crate::record::recording::{GapMark, Metadata};
 use crate::settings::{DriverKind, SampleSettings};
@@ -151,8 +150,6 @@ pub struct LiveFrame {
     /// The SlimeVR trackers, in a SlimeVR session, every half second (empty on the frames
     /// between: trackers are never forgotten, so an empty list is never news).
     pub trackers: Vec<super::slimevr::server::TrackerStatus>,
-    /// Each sensor's heading drift taken off so far, degrees, on the frames the trackers'
-    /// list goes with ([`estimates`]).
     /// What the session's estimators have learnt of the sensors, on every
     /// [`estimates::ESTIMATES_EVERY`]th frame.
     pub estimates: Option<crate::record::recording::SensorEstimates>,
@@ -262,53 +259,26 @@ pub fn run_with(
                 // a frame is shown when it is the newest, or when the frames waiting would
                 // otherwise hold their poses back for longer than MAX_WAITING frames
                 let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
-                if let Some(dir) = &opts.without_uwb
-                    && f.gap.is_none()
-                    && uwb.decides_none(&f.frame)
-                {
-                    let _ = imu_only.set(Poser::new(LoadedModel::load(dir)?));
-                    let model = imu_only.get().expect("set above");
-                    let line = posing.pose_with(model, f.index, &mut metadata)?;
+                let dir = opts.without_uwb.as_deref();
+                let watch = (&mut uwb, dir, &imu_only);
+                if let Some(line) = without_uwb::go_on(&mut posing, watch, &f, &mut metadata)? {
                     on_event(SessionEvent::WithoutUwb(line));
                 }
                 posing.process(&f, pose_it, cal.in_use())?
             };
             trackers.frame_done(&f);
-            let latency_ms = pose.map(|_| *posing.report.latency_ms.last().unwrap_or(&0.0));
-            on_event(SessionEvent::Frame(Box::new(LiveFrame {
-                index: f.index,
-                frame: f.frame,
-                pose,
-                gap: f.gap.clone(),
-                latency_ms,
-                ready_ns: pose.map(|_| posing.ready_ns),
-                devices: fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect(),
-                settings: posing.settings_applied.take(),
-                calibration: progress,
-                calibrated: new_calibration,
-                trackers: trackers::statuses(recv.slimevr.as_deref(), f.index),
-                estimates: estimates::on_frame(
-                    &posing.online,
-                    (f.index, f.frame.time),
-                    &mut posing.recorder,
-                    f.receive_ns,
-                ),
-            })));
+            let mut live = posing.live_frame(&f, pose, &fuser);
+            (live.calibration, live.calibrated) = (progress, new_calibration);
+            live.trackers = trackers::statuses(recv.slimevr.as_deref(), f.index);
+            on_event(SessionEvent::Frame(Box::new(live)));
         }
-        // a status line always follows a flush: what it counts is on disk
-        let status_due = last_status.elapsed().as_secs_f64() >= opts.status_every_s;
-        posing.recorder.flush_every(FLUSH_EVERY_S, status_due);
-        if let Some(why) = posing.recorder.take_unreported() {
-            on_event(SessionEvent::RecordingStopped(why));
-        }
-        if status_due {
-            last_status = Instant::now();
-            on_event(SessionEvent::Status(status_line(
-                &fuser,
-                &posing.report,
-                &recv,
-            )));
-        }
+        flush_and_tell(
+            &mut posing,
+            (&fuser, &recv),
+            opts,
+            &mut last_status,
+            on_event,
+        );
     }
     recv.stop.store(true, Ordering::Relaxed);
     for f in fuser.finish() {
@@ -325,6 +295,30 @@ pub fn run_with(
     report.cpu_seconds = cpu_seconds() - cpu0;
     report.calibration = cal.in_use().copied();
     Ok(report)
+}
+
+/// Flushes the recording as it is due and tells what there is to tell: a recording that stopped,
+/// the status line when one is due (after a flush, so what it counts is on disk).
+fn flush_and_tell(
+    posing: &mut Posing,
+    (fuser, recv): (&Fuser, &super::receiver::Receiver_),
+    opts: &LiveOptions,
+    last_status: &mut Instant,
+    on_event: &mut dyn FnMut(SessionEvent),
+) {
+    let status_due = last_status.elapsed().as_secs_f64() >= opts.status_every_s;
+    posing.recorder.flush_every(FLUSH_EVERY_S, status_due);
+    if let Some(why) = posing.recorder.take_unreported() {
+        on_event(SessionEvent::RecordingStopped(why));
+    }
+    if status_due {
+        *last_status = Instant::now();
+        on_event(SessionEvent::Status(status_line(
+            fuser,
+            &posing.report,
+            recv,
+        )));
+    }
 }
 
 /// The session's receiver on its address, speaking its wire, taking whom its admission takes.
@@ -482,6 +476,27 @@ impl<'p> Posing<'p> {
         self.recorder
             .write(|w| w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns));
         Ok(())
+    }
+
+    /// What the caller is told of frame `f`, posed as `pose`: the frame, the pose and its
+    /// latency, the devices, a settings change that took effect, the estimates when due (into
+    /// the recording too). The calibration's progress and the trackers are the session's.
+    fn live_frame(&mut self, f: &FusedFrame, pose: Option<PosedFrame>, fuser: &Fuser) -> LiveFrame {
+        let time = (f.index, f.frame.time);
+        LiveFrame {
+            index: f.index,
+            frame: f.frame,
+            pose,
+            gap: f.gap.clone(),
+            latency_ms: pose.map(|_| *self.report.latency_ms.last().unwrap_or(&0.0)),
+            ready_ns: pose.map(|_| self.ready_ns),
+            devices: fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect(),
+            settings: self.settings_applied.take(),
+            calibration: None,
+            calibrated: None,
+            trackers: Vec::new(),
+            estimates: estimates::on_frame(&self.online, time, &mut self.recorder, f.receive_ns),
+        }
     }
 
     /// Records the poses still held, finishes the recording and gives the counts: the stream

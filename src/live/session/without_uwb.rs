@@ -5,12 +5,16 @@
 
 use super::{LiveError, Posing, capture_meta, write_pose};
 use crate::live::clock::unix_ns;
+use crate::live::fuser::FusedFrame;
 use crate::poser::drive::offline::Poser;
 use crate::poser::drive::online::OnlinePoser;
+use crate::poser::model::LoadedModel;
 use crate::record::pose_settings::pose_settings;
 use crate::record::recording::Metadata;
 use crate::settings::DriverKind;
 use crate::signals::SensorFrame;
+use std::cell::OnceCell;
+use std::path::Path;
 
 /// Frames without one valid pair after which a session takes the IMU-only model: a second at
 /// 60 Hz, where UWB radios range at 10–20 Hz, so a stream with UWB shows a pair well within it.
@@ -37,6 +41,25 @@ impl UwbWatch {
         self.decided = self.without >= NO_UWB_FRAMES;
         self.decided
     }
+}
+
+/// Where the session has an IMU-only model in `dir` and the stream has shown no UWB by `f`:
+/// poses with it from `f` on (loaded into `imu_only`, which outlives the posing); the line that
+/// says so. A model that does not load leaves the session's own posing, and the line says that.
+pub(super) fn go_on<'p>(
+    posing: &mut Posing<'p>,
+    (watch, dir, imu_only): (&mut UwbWatch, Option<&Path>, &'p OnceCell<Poser>),
+    f: &FusedFrame,
+    metadata: &mut Metadata,
+) -> Result<Option<String>, LiveError> {
+    let Some(dir) = dir.filter(|_| f.gap.is_none() && watch.decides_none(&f.frame)) else {
+        return Ok(None);
+    };
+    let line = match LoadedModel::load(dir) {
+        Ok(m) => posing.pose_with(imu_only.get_or_init(|| Poser::new(m)), f.index, metadata)?,
+        Err(e) => format!("no UWB in the stream, and {e}: the session's model goes on"),
+    };
+    Ok(Some(line))
 }
 
 impl<'p> Posing<'p> {
