@@ -1,7 +1,7 @@
 //! A live session logged to Rerun as it poses, checked by the real Rerun tool: a Rerun server
 //! (`rerun --save`) receives what `live --rerun connect=…` sends while the demo is replayed into
 //! it; what it saved, made a complete file by `rerun rrd merge`, passes `rerun rrd verify` and
-//! holds a predicted skeleton for every frame the session logged.
+//! holds a predicted skeleton for every frame the session logged, and its sensor estimates.
 
 mod common;
 
@@ -84,4 +84,13 @@ fn a_rerun_server_receives_every_frame_a_live_session_logs() {
         })
         .sum();
     assert_eq!(rows, logged, "a predicted skeleton for every frame logged");
+    // and the session's estimates of its sensors, as they came
+    let noise = "/plots/estimates/pair_noise_cm/head-root";
+    let printed = rerun(&["rrd", "print", "--entity", noise, merged.to_str().unwrap()]);
+    assert!(
+        printed
+            .lines()
+            .any(|l| l.starts_with("Chunk(") && l.contains(noise)),
+        "no {noise} in {printed}"
+    );
 }

@@ -41,6 +41,9 @@ impl LiveRerun {
                 for item in rx {
                     match item {
                         Item::Frame(f) => {
+                            if let Some(e) = &f.estimates {
+                                logger.log_estimates(e)?;
+                            }
                             let Some(p) = &f.pose else { continue };
                             let pose = forward_kinematics(skel, &p.pose.local_rot, p.pose.root);
                             logger.log_frame(

@@ -106,6 +106,9 @@ impl RerunSink {
     ) -> Result<(), ExportError> {
         self.logger
             .log_events(&self.state, &summary.gaps, &summary.settings_changes)?;
+        for e in &summary.estimates {
+            self.logger.log_estimates(e)?;
+        }
         Ok(self.logger.finish()?)
     }
 }

@@ -6,7 +6,7 @@
 //! live logging sends one frame at a time through the same per-frame content.
 
 use super::recording::FrameMetrics;
-use super::recording::{GapMark, Recording, SettingsChange};
+use super::recording::{GapMark, Recording, SensorEstimates, SettingsChange};
 use crate::body::fk::Pose;
 use crate::body::sensors::{NUM_PAIRS, NUM_SENSORS, PAIRS, SENSOR_NAMES, SensorSites};
 use crate::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton};
@@ -32,6 +32,7 @@ pub mod entity {
     pub const DISTANCE: &str = "/plots/distance";
     pub const INFERENCE_MS: &str = "/plots/inference_ms";
     pub const LAMBDA: &str = "/plots/lambda";
+    pub const ESTIMATES: &str = "/plots/estimates";
     pub const EVENTS: &str = "/events";
 }
 
@@ -178,6 +179,9 @@ impl RerunLogger {
                 TimeSeriesView::new("inference time")
                     .with_origin(entity::INFERENCE_MS)
                     .into(),
+                TimeSeriesView::new("sensor estimates")
+                    .with_origin(entity::ESTIMATES)
+                    .into(),
                 TextLogView::new("events")
                     .with_origin(entity::EVENTS)
                     .into(),
@@ -209,6 +213,25 @@ impl RerunLogger {
         };
         self.rec
             .log(entity::EVENTS, &TextLog::new(text).with_level(level))?;
+        Ok(())
+    }
+
+    /// What a live session's estimators had learnt of the sensors by `e.frame`: each sensor's
+    /// heading drift taken off (degrees) and each pair's ranging noise (cm), as scalars.
+    pub fn log_estimates(&self, e: &SensorEstimates) -> Result<(), RerunError> {
+        self.set_time(e.frame as usize, e.sensor_time);
+        for (s, deg) in e.heading_drift_deg.iter().flatten().enumerate() {
+            let path = format!(
+                "{}/heading_drift_deg/{}",
+                entity::ESTIMATES,
+                SENSOR_NAMES[s]
+            );
+            self.rec.log(path, &Scalars::single(*deg as f64))?;
+        }
+        for (k, cm) in e.pair_noise_cm.iter().enumerate() {
+            let path = format!("{}/pair_noise_cm/{}", entity::ESTIMATES, pair_name(k));
+            self.rec.log(path, &Scalars::single(*cm as f64))?;
+        }
         Ok(())
     }
 
@@ -303,7 +326,8 @@ impl RerunLogger {
             let end = (start + BLOCK_FRAMES).min(rec.frames.len());
             self.log_block(rec, start..end, &mut state)?;
         }
-        self.log_events(&state, &rec.gaps, &rec.settings_changes)
+        self.log_events(&state, &rec.gaps, &rec.settings_changes)?;
+        rec.estimates.iter().try_for_each(|e| self.log_estimates(e))
     }
 
     /// Frames `range` of `rec` as columns; `state` carries the layout tracking, the frame
@@ -356,7 +380,11 @@ impl RerunLogger {
             self.event(
                 c.frame as usize,
                 c.sensor_time,
-                &format!("settings from here on: {}", c.settings.summary()),
+                &format!(
+                    "settings from here on: {}, {}",
+                    c.model,
+                    c.settings.summary()
+                ),
                 false,
             )?;
         }
