@@ -116,8 +116,13 @@ impl UltraposeApp {
         let ctx = cc.egui_ctx.clone();
         let jobs = FileJobs::new(move || ctx.request_repaint());
         let ctx = cc.egui_ctx.clone();
+        let imu_only = crate::poser::model::model_without_uwb(&options.model);
+        let without_uwb = (imu_only != options.model).then_some(imu_only);
         let (worker, error) = match LoadedModel::load(&options.model) {
-            Ok(m) => (Some(Worker::spawn(m, move || ctx.request_repaint())), None),
+            Ok(m) => (
+                Some(Worker::spawn(m, without_uwb, move || ctx.request_repaint())),
+                None,
+            ),
             Err(e) => (None, Some(format!("{e:#} (playback only)"))),
         };
         let settings = options
@@ -279,11 +284,17 @@ impl UltraposeApp {
                 WorkerEvent::Result(r) if Some(r.id) == self.state.model.running => {
                     let frames = self.state.frames();
                     let partial = r.partial.is_some();
+                    let by_another = (r.model != w.model_name).then(|| r.model.clone());
                     let run = Run::from_result(*r, frames, self.state.current.as_ref());
                     self.state.current = Some(run);
                     if !partial {
                         self.state.model.running = None;
-                        self.state.status = "poser finished".into();
+                        self.state.status = match by_another {
+                            Some(m) => {
+                                format!("poser finished: no UWB in the recording, posed by {m}")
+                            }
+                            None => "poser finished".into(),
+                        };
                         self.frames_after_result = 0;
                     }
                 }
@@ -309,10 +320,7 @@ impl UltraposeApp {
             rec.prediction = Some(crate::record::Prediction {
                 motion: run.motion.clone(),
                 contacts: vec![[0.0; 4]; run.motion.len()],
-                model: self
-                    .worker
-                    .as_ref()
-                    .map_or(String::new(), |w| w.model_name.clone()),
+                model: run.model.clone(),
                 settings: run.settings.clone(),
                 driver: crate::settings::DriverKind::Offline,
                 inference_ms: vec![

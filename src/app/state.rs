@@ -114,6 +114,8 @@ impl Loaded {
 /// A finished (or partly finished) run of the poser, ready to draw.
 #[derive(Clone)]
 pub struct Run {
+    /// The model that posed it.
+    pub model: String,
     pub settings: SampleSettings,
     pub motion: Motion,
     /// Which frames hold a pose of this run (a preview covers only the focus window).
@@ -168,6 +170,7 @@ impl Run {
         let seq = r.sequence;
         match r.partial {
             None => Run {
+                model: r.model,
                 posed: vec![true; seq.motion.len()],
                 motion: seq.motion,
                 oriented: seq.oriented,
@@ -183,6 +186,7 @@ impl Run {
                 // patch the preview window into the previous run (or into an empty one)
                 let mut run = match previous.filter(|p| p.motion.len() == frames) {
                     Some(p) => Run {
+                        model: r.model.clone(),
                         settings: r.settings.clone(),
                         motion: p.motion.clone(),
                         posed: p.posed.clone(),
@@ -195,6 +199,7 @@ impl Run {
                         joint_errors: Default::default(),
                     },
                     None => Run {
+                        model: r.model.clone(),
                         settings: r.settings.clone(),
                         motion: Motion::new(
                             60.0,
@@ -442,6 +447,7 @@ impl Opened {
                 )
             });
             Run {
+                model: p.model.clone(),
                 settings: p.settings.clone(),
                 posed: vec![true; p.motion.len()],
                 motion: p.motion.clone(),

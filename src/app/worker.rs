@@ -1,5 +1,7 @@
 //! The poser on a worker thread, behind a small API: submit a run, receive progress and results,
-//! cancel. A newer submission cancels the one in flight. The UI never touches tensors.
+//! cancel. A newer submission cancels the one in flight. The UI never touches tensors. Frames
+//! without a single UWB range are posed by the IMU-only model where the worker has one (loaded
+//! the first time such frames come): the shipped model leans on the ranges.
 
 use crate::body::motion::Motion;
 use crate::body::sensors::SensorSites;
@@ -25,6 +27,8 @@ pub struct RunRequest {
 
 pub struct RunResult {
     pub id: u64,
+    /// The model that posed it (the IMU-only one for frames without UWB).
+    pub model: String,
     pub settings: SampleSettings,
     pub sequence: PosedSequence,
     pub per_frame: Vec<FrameMetrics>,
@@ -50,7 +54,12 @@ pub struct Worker {
 
 impl Worker {
     /// Starts the thread; `notify` is called whenever an event is ready (e.g. to repaint).
-    pub fn spawn(model: LoadedModel, notify: impl Fn() + Send + Sync + 'static) -> Self {
+    /// `without_uwb`: the IMU-only model's directory, for frames without UWB.
+    pub fn spawn(
+        model: LoadedModel,
+        without_uwb: Option<std::path::PathBuf>,
+        notify: impl Fn() + Send + Sync + 'static,
+    ) -> Self {
         let model_name = model.info.name.clone();
         let default_settings = model.info.sampling.clone();
         let (jobs, job_rx) = unbounded::<(u64, RunRequest, Arc<AtomicBool>)>();
@@ -66,6 +75,7 @@ impl Worker {
                     libc::setpriority(libc::PRIO_PROCESS, 0, 10);
                 }
                 let poser = Poser::new(model);
+                let mut imu_only: Option<Poser> = None;
                 let skel = Skeleton::smpl_male().clone();
                 let sites = SensorSites::from_offsets(&skel);
                 while let Ok(mut job) = job_rx.recv() {
@@ -73,7 +83,16 @@ impl Worker {
                     while let Ok(newer) = job_rx.try_recv() {
                         job = newer;
                     }
-                    run(&poser, &skel, &sites, job, &tx, &notify);
+                    let ranged = job.1.frames.iter().any(|f| f.valid_pairs() > 0);
+                    if let Some(dir) = without_uwb
+                        .as_ref()
+                        .filter(|_| !ranged && imu_only.is_none())
+                    {
+                        // a model that does not load leaves the frames to the session's model
+                        imu_only = LoadedModel::load(dir).ok().map(Poser::new);
+                    }
+                    let chosen = imu_only.as_ref().filter(|_| !ranged).unwrap_or(&poser);
+                    run(chosen, &skel, &sites, job, &tx, &notify);
                 }
             })
             .expect("spawn poser thread");
@@ -175,6 +194,7 @@ fn run(
             let (per_frame, summary) = score(&seq, range.clone());
             let _ = tx.send(WorkerEvent::Result(Box::new(RunResult {
                 id,
+                model: poser.model.info.name.clone(),
                 settings: req.settings.clone(),
                 sequence: seq,
                 per_frame,
@@ -200,6 +220,7 @@ fn run(
             let (per_frame, summary) = score(&seq, 0..n);
             let _ = tx.send(WorkerEvent::Result(Box::new(RunResult {
                 id,
+                model: poser.model.info.name.clone(),
                 settings: req.settings,
                 sequence: seq,
                 per_frame,
