@@ -13,7 +13,7 @@ use super::slimevr::server::{SlimeServer, TrackerAssignment};
 use crate::poser::drive::offline::{PosedFrame, Poser};
 use crate::poser::drive::online::{OnlinePoser, OnlineSettings};
 use crate::record::pose_settings::{pose_settings, with_settings};
-use crate::record::recording::{GapMark, Metadata};
+use crate::record::recording::Metadata;
 use crate::settings::{DriverKind, SampleSettings};
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use std::collections::VecDeque;
@@ -27,6 +27,7 @@ pub use error::LiveError;
 
 mod error;
 pub mod estimates;
+mod recording;
 mod status;
 mod trackers;
 pub mod without_uwb;
@@ -236,14 +237,14 @@ pub fn run_with(
             }
             Err(RecvTimeoutError::Disconnected) => break,
         }
-        let recorder = (&mut posing.recorder, &mut metadata);
+        let recorder = (&mut posing.recording.file, &mut metadata);
         trackers.poll(recv.slimevr.as_deref(), &mut cal, recorder, on_event);
         // when frames wait, the poser is behind real time: pose only the newest
         let newest = pending.iter().rposition(|f| f.gap.is_none());
         for (i, f) in pending.drain(..).enumerate() {
             // what the caller asked applies from the next frame on
             let resume_asked = apply_controls(control, &mut posing, &mut cal, &recv);
-            if let Some(msg) = posing.recorder.resume_if_due(f.index, resume_asked) {
+            if let Some(msg) = posing.recording.file.resume_if_due(f.index, resume_asked) {
                 on_event(SessionEvent::RecordingResumed(msg));
             }
             let (progress, new_calibration) = cal.take(&f);
@@ -253,7 +254,7 @@ pub fn run_with(
             // a frame taken by a calibration (or before the first one asked for) is not posed
             let pose = if progress.is_some() || (opts.calibrate.is_some() && cal.in_use().is_none())
             {
-                posing.record(&f, cal.in_use())?;
+                posing.record(&f, cal.in_use());
                 None
             } else {
                 // a frame is shown when it is the newest, or when the frames waiting would
@@ -286,8 +287,9 @@ pub fn run_with(
             posing.process(&f, true, cal.in_use())?;
         }
     }
-    trackers.finish(&mut posing.recorder, &mut metadata);
-    let heading_drift = estimates::finish(&posing.online, &mut posing.recorder, &mut metadata);
+    let file = &mut posing.recording.file;
+    trackers.finish(file, &mut metadata);
+    let heading_drift = estimates::finish(&posing.online, file, &mut metadata);
     let mut report = posing.close()?;
     report.heading_drift_deg = heading_drift;
     count_into(&recv, &fuser, &mut report);
@@ -307,8 +309,9 @@ fn flush_and_tell(
     on_event: &mut dyn FnMut(SessionEvent),
 ) {
     let status_due = last_status.elapsed().as_secs_f64() >= opts.status_every_s;
-    posing.recorder.flush_every(FLUSH_EVERY_S, status_due);
-    if let Some(why) = posing.recorder.take_unreported() {
+    let file = &mut posing.recording.file;
+    file.flush_every(FLUSH_EVERY_S, status_due);
+    if let Some(why) = file.take_unreported() {
         on_event(SessionEvent::RecordingStopped(why));
     }
     if status_due {
@@ -364,12 +367,11 @@ fn capture_meta(m: &mut Metadata, key: &str, value: String) {
         .insert(key.into(), value);
 }
 
-/// The posing half of a session: the online poser, the recording and the counts.
+/// The posing half of a session: the online poser, the frames it holds, the counts; and the
+/// recording it hands what it takes and poses.
 struct Posing<'p> {
     online: OnlinePoser<'p>,
-    recorder: Recorder,
-    /// What the predictions are written with (model, driver, sampling).
-    settings: crate::record::proto::PoseSettings,
+    recording: recording::SessionRecording,
     /// New sampling settings not yet applied to a frame: the next frame carries the change.
     settings_changed: Option<SampleSettings>,
     /// The change applied, with the first frame posed with it, for the next `LiveFrame`.
@@ -397,17 +399,15 @@ impl<'p> Posing<'p> {
         if opts.calibrate.is_none() {
             capture_meta(metadata, "calibration", "none".into());
         }
+        let file = match &opts.record {
+            Some(p) if opts.calibrate.is_none() => Recorder::create(p, metadata)?,
+            _ => Recorder::default(),
+        };
+        let name = &poser.model.info.name;
+        let settings = pose_settings(name, DriverKind::Online, &opts.online.sample);
         Ok(Posing {
             online: OnlinePoser::new(poser, opts.online.clone())?,
-            recorder: match &opts.record {
-                Some(p) if opts.calibrate.is_none() => Recorder::create(p, metadata)?,
-                _ => Recorder::default(),
-            },
-            settings: pose_settings(
-                &poser.model.info.name,
-                DriverKind::Online,
-                &opts.online.sample,
-            ),
+            recording: recording::SessionRecording::new(file, settings),
             settings_changed: None,
             settings_applied: None,
             report: LiveReport::default(),
@@ -428,54 +428,44 @@ impl<'p> Posing<'p> {
     ) -> Result<(), LiveError> {
         capture_meta(metadata, "calibration", serde_json::to_string(c)?);
         capture_meta(metadata, "calibration_frame", index.to_string());
-        if self.recorder.is_asked() {
-            self.recorder
-                .write(|w| w.write_metadata("capture", &metadata["capture"]));
+        let file = &mut self.recording.file;
+        if file.is_asked() {
+            file.write(|w| w.write_metadata("capture", &metadata["capture"]));
         } else if let Some(p) = record {
-            self.recorder = Recorder::create(p, metadata)?;
+            *file = Recorder::create(p, metadata)?;
         }
         Ok(())
     }
 
     /// New sampling settings, for the next frame on.
     fn change_settings(&mut self, s: SampleSettings) {
-        self.settings = with_settings(&self.settings, &s);
+        let changed = with_settings(self.recording.pose_settings(), &s);
+        self.recording.set_pose_settings(changed);
         self.online.set_sample_settings(s.clone());
         self.settings_changed = Some(s);
     }
 
     /// The settings change (if one waits) as an event at `f`, the first frame posed with it.
-    fn write_change(&mut self, f: &FusedFrame) -> Result<(), LiveError> {
-        let Some(s) = self.settings_changed.take() else {
-            return Ok(());
-        };
-        let (frame, time) = (f.index, f.frame.time);
-        let settings = &self.settings;
-        self.recorder
-            .write(|w| w.write_settings_change(frame, time, f.receive_ns, settings));
-        self.settings_applied = Some((frame, s));
-        Ok(())
+    fn write_change(&mut self, f: &FusedFrame) {
+        if let Some(s) = self.settings_changed.take() {
+            self.recording.change_at(f);
+            self.settings_applied = Some((f.index, s));
+        }
     }
 
     /// A datagram of the session's `batch` into the fuser, and as it was received into the
     /// recording's raw channel.
     fn take(&mut self, r: &Received, batch: u64, fuser: &mut Fuser) {
-        let p = &r.packet;
-        let id = (p.device, p.sequence, batch);
-        // (the closure runs only while a recording is written)
-        self.recorder
-            .write(|w| w.write_raw(r.at, &r.from.to_string(), id, &r.datagram));
-        fuser.push(p, r.at);
+        self.recording.raw(r, batch);
+        fuser.push(&r.packet, r.at);
     }
 
     /// Records a frame that is not posed (a calibration is under way).
-    fn record(&mut self, f: &FusedFrame, cal: Option<&Calibration>) -> Result<(), LiveError> {
-        self.write_change(f)?;
+    fn record(&mut self, f: &FusedFrame, cal: Option<&Calibration>) {
+        self.write_change(f);
         self.report.frames += 1;
         let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
-        self.recorder
-            .write(|w| w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns));
-        Ok(())
+        self.recording.frame(f, &frame);
     }
 
     /// What the caller is told of frame `f`, posed as `pose`: the frame, the pose and its
@@ -495,7 +485,12 @@ impl<'p> Posing<'p> {
             calibration: None,
             calibrated: None,
             trackers: Vec::new(),
-            estimates: estimates::on_frame(&self.online, time, &mut self.recorder, f.receive_ns),
+            estimates: estimates::on_frame(
+                &self.online,
+                time,
+                &mut self.recording.file,
+                f.receive_ns,
+            ),
         }
     }
 
@@ -508,11 +503,12 @@ impl<'p> Posing<'p> {
         self.report.posed_late += late.len() as u64;
         self.report.posed += held.len() as u64;
         for ((index, time, _), p) in late.into_iter().chain(held) {
-            write_pose(&mut self.recorder, (index, time), done, &p, &self.settings);
+            self.recording.pose((index, time), done, &p);
         }
-        self.recorder.finish();
-        self.report.record_error = self.recorder.failed().map(str::to_owned);
-        self.report.record_parts = self.recorder.parts.clone();
+        let file = &mut self.recording.file;
+        file.finish();
+        self.report.record_error = file.failed().map(str::to_owned);
+        self.report.record_parts = file.parts.clone();
         Ok(self.report)
     }
 
@@ -523,11 +519,10 @@ impl<'p> Posing<'p> {
         pose_it: bool,
         cal: Option<&Calibration>,
     ) -> Result<Option<PosedFrame>, LiveError> {
-        self.write_change(f)?;
+        self.write_change(f);
         let Posing {
             online,
-            recorder,
-            settings,
+            recording,
             report,
             taken,
             unposed,
@@ -538,22 +533,13 @@ impl<'p> Posing<'p> {
         let frame = cal.map_or(f.frame, |c| c.apply(&f.frame));
         if let Some(reason) = &f.gap {
             report.gaps += 1;
-            let gap = GapMark {
-                frame: f.index,
-                sensor_time: frame.time,
-                frames: 1,
-                what: reason.clone(),
-            };
-            recorder.write(|w| {
-                w.write_gap(&gap, f.receive_ns)?;
-                w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns)
-            });
+            recording.gap(f, &frame, reason);
             return Ok(None);
         }
         // with a lookahead k the pose that comes out is that of the frame taken k frames ago
         taken.push_back((f.index, frame.time, f.capture_ns));
         let posed = online.push(&frame)?;
-        recorder.write(|w| w.write_frame(f.index, &frame, Some(&f.origins), f.receive_ns));
+        recording.frame(f, &frame);
         let Some(pose) = posed else {
             return Ok(None);
         };
@@ -575,19 +561,8 @@ impl<'p> Posing<'p> {
             report
                 .latency_ms
                 .push(done.saturating_sub(capture_ns) as f64 / 1e6);
-            write_pose(recorder, (index, time), done, &p, settings);
+            recording.pose((index, time), done, &p);
         }
         Ok(Some(pose))
     }
-}
-
-/// Writes a frame's pose, ready at `ready_ns`, into the live recording where one is written.
-fn write_pose(
-    recorder: &mut Recorder,
-    (index, time): (u64, f64),
-    ready_ns: u64,
-    p: &PosedFrame,
-    settings: &crate::record::proto::PoseSettings,
-) {
-    recorder.write(|w| w.write_prediction(index, time, ready_ns, &p.pose, settings));
 }

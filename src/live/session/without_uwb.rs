@@ -3,7 +3,7 @@
 //! A session given an IMU-only model watches its first frames: if a second of them holds no
 //! valid pair, it goes on with that model, says so, and marks the change in its recording.
 
-use super::{LiveError, Posing, capture_meta, write_pose};
+use super::{LiveError, Posing, capture_meta};
 use crate::live::clock::unix_ns;
 use crate::live::fuser::FusedFrame;
 use crate::poser::drive::offline::Poser;
@@ -78,17 +78,19 @@ impl<'p> Posing<'p> {
         let held: Vec<_> = self.taken.drain(..).zip(before.finish()).collect();
         self.report.posed += held.len() as u64;
         for ((index, time, _), p) in held {
-            write_pose(&mut self.recorder, (index, time), done, &p, &self.settings);
+            self.recording.pose((index, time), done, &p);
         }
         let (name, sample) = (
             &poser.model.info.name,
             self.online.settings().sample.clone(),
         );
-        self.settings = pose_settings(name, DriverKind::Online, &sample);
+        let changed = pose_settings(name, DriverKind::Online, &sample);
+        self.recording.set_pose_settings(changed);
         self.settings_changed = Some(sample);
         let line = format!("no UWB in the stream: posed by {name} from frame {index}");
         capture_meta(metadata, "without_uwb", line.clone());
-        self.recorder
+        self.recording
+            .file
             .write(|w| w.write_metadata("capture", &metadata["capture"]));
         self.report.without_uwb = Some(line.clone());
         Ok(line)
