@@ -12,7 +12,7 @@ impl UltraposeApp {
     pub fn open_smpl_model(&mut self, path: &Path) {
         let path = path.to_owned();
         self.jobs.start(jobs::label("loading", &path), move || {
-            let result = state::BodyMesh::load(&path);
+            let result = super::body_mesh::BodyMesh::load(&path);
             Outcome::SmplModel { path, result }
         });
     }

@@ -3,7 +3,8 @@
 //! through a channel the UI polls every frame, so the window keeps drawing while a long recording
 //! opens, and the status bar shows what is in flight and for how long.
 
-use super::state::{BodyMesh, Opened};
+use super::body_mesh::BodyMesh;
+use super::state::Opened;
 use crate::record::Recording;
 use crossbeam_channel::{Receiver, Sender, unbounded};
 use std::path::{Path, PathBuf};

@@ -4,6 +4,7 @@
 //! reachable from the CLI (`infer`, `metrics`, `export`).
 
 mod automation;
+mod body_mesh;
 pub mod camera;
 mod error;
 mod file_work;

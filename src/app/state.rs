@@ -1,11 +1,11 @@
 //! The app's plain state: the open recording, the timeline, what to show, the model settings and
 //! the runs. Panels read and change it; nothing here draws.
 
+use super::body_mesh::BodyMesh;
 use super::worker::RunResult;
 use crate::body::fk::Pose;
 use crate::body::motion::Motion;
 use crate::body::sensors::NUM_PAIRS;
-use crate::body::smpl_model::{ShapedBody, SmplModel};
 use crate::eval::{FrameMetrics, SequenceMetrics};
 use crate::layout::{LayoutPair, LayoutTracker};
 use crate::record::Recording;
@@ -464,40 +464,6 @@ impl Opened {
     }
 }
 
-/// A user-supplied SMPL model file with the body the recordings use (mean shape, β = 0).
-pub struct BodyMesh {
-    pub path: PathBuf,
-    model: SmplModel,
-    body: ShapedBody,
-}
-
-impl BodyMesh {
-    /// Loads a model `.npz`; it must carry the faces (`f`) to be drawn.
-    pub fn load(path: &Path) -> Result<Self, super::AppError> {
-        let model = SmplModel::load(path)?;
-        if model.faces.is_empty() {
-            return Err(super::AppError::NoFaces(path.to_owned()));
-        }
-        let body = model.body(&[0.0; crate::body::smpl_model::NUM_BETAS]);
-        Ok(BodyMesh {
-            path: path.to_owned(),
-            model,
-            body,
-        })
-    }
-
-    pub fn faces(&self) -> &[[u32; 3]] {
-        &self.model.faces
-    }
-
-    /// The skinned vertices of `motion` at frame `f`, and the root joint they hang from.
-    pub fn vertices(&self, motion: &Motion, f: usize) -> (Vec<Vec3>, Vec3) {
-        let pose = motion.pose(&self.body.skeleton, f);
-        (self.model.skin(&self.body, &pose), pose.joints[0])
-    }
-}
-
-/// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
 /// Per frame, the distances of the UWB pairs between a motion's sensor sites (the sites the
 /// guidance and the evaluation use), where `posed` says the frame has a pose.
 fn site_distances(motion: &Motion, posed: Option<&[bool]>) -> Vec<Option<[f32; NUM_PAIRS]>> {
@@ -537,6 +503,7 @@ fn missing_banner(frames: &[SensorFrame]) -> Option<String> {
     ))
 }
 
+/// The runs of consecutive frames for which `flags` is true, so a marker is one rectangle per run.
 fn runs(flags: impl Iterator<Item = bool>) -> Vec<Range<usize>> {
     let mut out: Vec<Range<usize>> = Vec::new();
     for (k, on) in flags.enumerate() {
