@@ -418,6 +418,8 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         h.get_by_label_contains("posing since frame");
         // the heading-drift estimate is shown (nothing to take off before the 30th second)
         h.get_by_label_contains("heading drift: none taken off yet");
+        // and each pair's ranging noise as the session reads it
+        h.get_by_label_contains("ranging noise");
         // another second of posing with the new settings, then stop
         step_until(&mut h, "posed motion", |a| {
             a.live_view().unwrap().index > applied + 60
@@ -437,6 +439,12 @@ fn the_live_panel_calibrates_and_its_settings_reach_the_live_poser() {
         drift.len(),
         6,
         "each sensor's heading drift taken off: {drift:?}"
+    );
+    // the estimates, every half second of the session, are in the recording too
+    assert!(
+        back.estimates.len() > 4,
+        "{} estimates",
+        back.estimates.len()
     );
     let change = back
         .settings_changes
