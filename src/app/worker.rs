@@ -75,7 +75,8 @@ impl Worker {
                     libc::setpriority(libc::PRIO_PROCESS, 0, 10);
                 }
                 let poser = Poser::new(model);
-                let mut imu_only: Option<Poser> = None;
+                // loaded once, the first time frames without UWB come (`None`: it did not load)
+                let imu_only: std::cell::OnceCell<Option<Poser>> = std::cell::OnceCell::new();
                 let skel = Skeleton::smpl_male().clone();
                 let sites = SensorSites::from_offsets(&skel);
                 while let Ok(mut job) = job_rx.recv() {
@@ -84,14 +85,14 @@ impl Worker {
                         job = newer;
                     }
                     let ranged = job.1.frames.iter().any(|f| f.valid_pairs() > 0);
-                    if let Some(dir) = without_uwb
-                        .as_ref()
-                        .filter(|_| !ranged && imu_only.is_none())
-                    {
-                        // a model that does not load leaves the frames to the session's model
-                        imu_only = LoadedModel::load(dir).ok().map(Poser::new);
-                    }
-                    let chosen = imu_only.as_ref().filter(|_| !ranged).unwrap_or(&poser);
+                    let load =
+                        |dir: &std::path::PathBuf| LoadedModel::load(dir).ok().map(Poser::new);
+                    let imu = match (&without_uwb, ranged) {
+                        (Some(dir), false) => imu_only.get_or_init(|| load(dir)).as_ref(),
+                        _ => None,
+                    };
+                    // a model that did not load leaves the frames to the worker's own
+                    let chosen = imu.unwrap_or(&poser);
                     run(chosen, &skel, &sites, job, &tx, &notify);
                 }
             })

@@ -79,6 +79,11 @@ fn legacy_settings(p: &proto::PoseSettings) -> Result<SampleSettings, PoseSettin
 mod tests {
     use super::*;
 
+    /// Why `p` does not read.
+    fn why(p: &proto::PoseSettings) -> String {
+        pose_source(p).unwrap_err().to_string()
+    }
+
     #[test]
     fn pose_settings_read_back_as_written_and_name_what_is_wrong() {
         let settings = SampleSettings {
@@ -97,32 +102,17 @@ mod tests {
             settings: r#"{"lambda": 1.0, "warp": 2}"#.into(),
             ..written.clone()
         };
-        assert!(
-            pose_source(&unknown)
-                .unwrap_err()
-                .to_string()
-                .contains("warp")
-        );
+        assert!(why(&unknown).contains("warp"));
         let out_of_range = proto::PoseSettings {
             settings: r#"{"lambda": -1.0}"#.into(),
             ..written.clone()
         };
-        assert!(
-            pose_source(&out_of_range)
-                .unwrap_err()
-                .to_string()
-                .contains("`lambda`")
-        );
+        assert!(why(&out_of_range).contains("`lambda`"));
         let driver = proto::PoseSettings {
             driver: "batch".into(),
             ..written
         };
-        assert!(
-            pose_source(&driver)
-                .unwrap_err()
-                .to_string()
-                .contains("`batch`")
-        );
+        assert!(why(&driver).contains("`batch`"));
         // a file from before the settings field: its own fields, and its sampler checked
         let legacy = proto::PoseSettings {
             model: "m".into(),
@@ -141,11 +131,6 @@ mod tests {
             sampler: "euler".into(),
             ..legacy
         };
-        assert!(
-            pose_source(&legacy)
-                .unwrap_err()
-                .to_string()
-                .contains("`euler`")
-        );
+        assert!(why(&legacy).contains("`euler`"));
     }
 }

@@ -200,7 +200,7 @@ pub fn run_with(
     let mut fuser = Fuser::new(opts.fuser);
     // (loaded only where the stream has no UWB; it outlives the posing that borrows it)
     let imu_only: std::cell::OnceCell<Poser> = std::cell::OnceCell::new();
-    let mut uwb = without_uwb::UwbWatch::default();
+    let mut uwb = without_uwb::UwbWatch::new(opts.without_uwb.clone());
     let mut posing = Posing::new(poser, opts, &mut metadata)?;
     let mut cal = Calibrator::new(opts.calibrate);
     let start = Instant::now();
@@ -260,26 +260,18 @@ pub fn run_with(
                 // a frame is shown when it is the newest, or when the frames waiting would
                 // otherwise hold their poses back for longer than MAX_WAITING frames
                 let pose_it = Some(i) == newest || posing.unposed.len() + 1 >= MAX_WAITING;
-                let dir = opts.without_uwb.as_deref();
-                let watch = (&mut uwb, dir, &imu_only);
-                if let Some(line) = without_uwb::go_on(&mut posing, watch, &f, &mut metadata)? {
+                if let Some(line) = uwb.go_on(&mut posing, &imu_only, &f, &mut metadata)? {
                     on_event(SessionEvent::WithoutUwb(line));
                 }
                 posing.process(&f, pose_it, cal.in_use())?
             };
             trackers.frame_done(&f);
-            let mut live = posing.live_frame(&f, pose, &fuser);
-            (live.calibration, live.calibrated) = (progress, new_calibration);
-            live.trackers = trackers::statuses(recv.slimevr.as_deref(), f.index);
+            let tracked = trackers::statuses(recv.slimevr.as_deref(), f.index);
+            let calibration = (progress, new_calibration);
+            let live = posing.live_frame(&f, pose, &fuser, calibration, tracked);
             on_event(SessionEvent::Frame(Box::new(live)));
         }
-        flush_and_tell(
-            &mut posing,
-            (&fuser, &recv),
-            opts,
-            &mut last_status,
-            on_event,
-        );
+        flush_and_tell(&mut posing, &fuser, &recv, opts, &mut last_status, on_event);
     }
     recv.stop.store(true, Ordering::Relaxed);
     for f in fuser.finish() {
@@ -303,7 +295,8 @@ pub fn run_with(
 /// the status line when one is due (after a flush, so what it counts is on disk).
 fn flush_and_tell(
     posing: &mut Posing,
-    (fuser, recv): (&Fuser, &super::receiver::Receiver_),
+    fuser: &Fuser,
+    recv: &super::receiver::Receiver_,
     opts: &LiveOptions,
     last_status: &mut Instant,
     on_event: &mut dyn FnMut(SessionEvent),
@@ -470,8 +463,16 @@ impl<'p> Posing<'p> {
 
     /// What the caller is told of frame `f`, posed as `pose`: the frame, the pose and its
     /// latency, the devices, a settings change that took effect, the estimates when due (into
-    /// the recording too). The calibration's progress and the trackers are the session's.
-    fn live_frame(&mut self, f: &FusedFrame, pose: Option<PosedFrame>, fuser: &Fuser) -> LiveFrame {
+    /// the recording too), with the calibration's progress (and a calibration that came into
+    /// use) and the trackers the session gives.
+    fn live_frame(
+        &mut self,
+        f: &FusedFrame,
+        pose: Option<PosedFrame>,
+        fuser: &Fuser,
+        (calibration, calibrated): (Option<CalibrationProgress>, Option<Calibration>),
+        trackers: Vec<super::slimevr::server::TrackerStatus>,
+    ) -> LiveFrame {
         let time = (f.index, f.frame.time);
         LiveFrame {
             index: f.index,
@@ -482,9 +483,9 @@ impl<'p> Posing<'p> {
             ready_ns: pose.map(|_| self.ready_ns),
             devices: fuser.devices.iter().map(|(k, v)| (*k, v.clone())).collect(),
             settings: self.settings_applied.take(),
-            calibration: None,
-            calibrated: None,
-            trackers: Vec::new(),
+            calibration,
+            calibrated,
+            trackers,
             estimates: estimates::on_frame(
                 &self.online,
                 time,

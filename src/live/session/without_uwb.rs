@@ -14,20 +14,50 @@ use crate::record::recording::Metadata;
 use crate::settings::DriverKind;
 use crate::signals::SensorFrame;
 use std::cell::OnceCell;
-use std::path::Path;
+use std::path::PathBuf;
 
 /// Frames without one valid pair after which a session takes the IMU-only model: a second at
 /// 60 Hz, where UWB radios range at 10–20 Hz, so a stream with UWB shows a pair well within it.
 pub const NO_UWB_FRAMES: u32 = 60;
 
-/// Whether the stream carries UWB, decided once.
+/// Whether the stream carries UWB, decided once, and the model to go on with where it does not.
 #[derive(Default)]
 pub(super) struct UwbWatch {
+    /// The IMU-only model's directory (`None`: the session's model poses whatever comes).
+    model: Option<PathBuf>,
     without: u32,
     decided: bool,
 }
 
 impl UwbWatch {
+    pub(super) fn new(model: Option<PathBuf>) -> Self {
+        UwbWatch {
+            model,
+            ..Default::default()
+        }
+    }
+
+    /// Where the stream has shown no UWB by `f` (a gap is no evidence): poses with the IMU-only
+    /// model from `f` on (loaded into `imu_only`, which outlives the posing); the line that says
+    /// so. A model that does not load leaves the session's own posing, and the line says that.
+    pub(super) fn go_on<'p>(
+        &mut self,
+        posing: &mut Posing<'p>,
+        imu_only: &'p OnceCell<Poser>,
+        f: &FusedFrame,
+        metadata: &mut Metadata,
+    ) -> Result<Option<String>, LiveError> {
+        if self.model.is_none() || f.gap.is_some() || !self.decides_none(&f.frame) {
+            return Ok(None);
+        }
+        let dir = self.model.as_deref().expect("checked above");
+        let line = match LoadedModel::load(dir) {
+            Ok(m) => posing.pose_with(imu_only.get_or_init(|| Poser::new(m)), f.index, metadata)?,
+            Err(e) => format!("no UWB in the stream, and {e}: the session's model goes on"),
+        };
+        Ok(Some(line))
+    }
+
     /// Takes a frame (not a gap); true once, at the frame that decides the stream has no UWB.
     pub(super) fn decides_none(&mut self, f: &SensorFrame) -> bool {
         if self.decided {
@@ -41,25 +71,6 @@ impl UwbWatch {
         self.decided = self.without >= NO_UWB_FRAMES;
         self.decided
     }
-}
-
-/// Where the session has an IMU-only model in `dir` and the stream has shown no UWB by `f`:
-/// poses with it from `f` on (loaded into `imu_only`, which outlives the posing); the line that
-/// says so. A model that does not load leaves the session's own posing, and the line says that.
-pub(super) fn go_on<'p>(
-    posing: &mut Posing<'p>,
-    (watch, dir, imu_only): (&mut UwbWatch, Option<&Path>, &'p OnceCell<Poser>),
-    f: &FusedFrame,
-    metadata: &mut Metadata,
-) -> Result<Option<String>, LiveError> {
-    let Some(dir) = dir.filter(|_| f.gap.is_none() && watch.decides_none(&f.frame)) else {
-        return Ok(None);
-    };
-    let line = match LoadedModel::load(dir) {
-        Ok(m) => posing.pose_with(imu_only.get_or_init(|| Poser::new(m)), f.index, metadata)?,
-        Err(e) => format!("no UWB in the stream, and {e}: the session's model goes on"),
-    };
-    Ok(Some(line))
 }
 
 impl<'p> Posing<'p> {
