@@ -1,6 +1,8 @@
 //! The live path end to end over loopback UDP: the demo recording replayed with 10 % loss, jitter
 //! and reordering into a live session that poses and records; then the recording is checked.
 
+mod common;
+
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use ultrapose::body::{SensorSites, Skeleton};
@@ -372,23 +374,6 @@ fn a_live_recording_that_hits_the_file_size_limit_stops_goes_on_posing_and_resum
     assert!(d < 0.02, "frame {k}: {d} rad off");
 }
 
-/// A session on `listen` recording to `out`, ending a second after the stream.
-fn recording_session(listen: std::net::SocketAddr, out: &Path) -> LiveOptions {
-    LiveOptions {
-        listen,
-        record: Some(out.to_owned()),
-        duration_s: Some(60.0),
-        idle_timeout_s: 1.0,
-        online: OnlineSettings::default(),
-        calibrate: None,
-        fuser: Default::default(),
-        status_every_s: 1.0,
-        slimevr: None,
-        admission: Default::default(),
-        without_uwb: None,
-    }
-}
-
 /// A loopback address with a port no one listens on now.
 fn free_loopback_addr() -> String {
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -437,7 +422,7 @@ fn a_session_takes_only_its_own_sensors() {
                 key: signed.then(|| key.clone()),
                 allow: Vec::new(),
             },
-            ..recording_session(listen, &out)
+            ..common::recording_session(listen, &out)
         };
         let stop = AtomicBool::new(false);
         let (report, foreign) = std::thread::scope(|s| {
@@ -570,7 +555,7 @@ fn with_a_fifth_of_the_datagrams_lost_the_recording_says_what_was_filled_in() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("lossy.mcap");
     let listen: std::net::SocketAddr = free_loopback_addr().parse().unwrap();
-    let opts = recording_session(listen, &out);
+    let opts = common::recording_session(listen, &out);
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let stop = AtomicBool::new(false);
     let loss = Impairments {

@@ -2,6 +2,8 @@
 //! loopback UDP, with its ranges and without; the session's estimates of the sensors go into its
 //! recording every half second, and a stream without UWB goes on with the IMU-only model.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use ultrapose::body::sensors::NUM_PAIRS;
@@ -15,21 +17,10 @@ use ultrapose::record::{Recording, read_recording};
 /// Replays `clip` into a session of the shipped model that may go on with the IMU-only one,
 /// recording to `out`.
 fn session(clip: &Recording, out: &Path) -> LiveReport {
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let listen = socket.local_addr().unwrap();
-    drop(socket);
+    let listen = common::free_udp_addr();
     let opts = LiveOptions {
-        listen,
-        record: Some(out.to_owned()),
-        duration_s: Some(60.0),
-        idle_timeout_s: 1.0,
-        online: Default::default(),
-        calibrate: None,
-        fuser: Default::default(),
-        status_every_s: 1.0,
-        slimevr: None,
-        admission: Default::default(),
         without_uwb: Some(PathBuf::from(IMU_ONLY_MODEL)),
+        ..common::recording_session(listen, out)
     };
     let poser = Poser::new(LoadedModel::load(Path::new(DEFAULT_MODEL)).unwrap());
     let stop = AtomicBool::new(false);

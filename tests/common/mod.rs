@@ -30,6 +30,26 @@ pub fn free_udp_addr() -> std::net::SocketAddr {
         .unwrap()
 }
 
+/// A session on `listen` recording to `out`, ending a second after the stream.
+pub fn recording_session(
+    listen: std::net::SocketAddr,
+    out: &std::path::Path,
+) -> ultrapose::live::session::LiveOptions {
+    ultrapose::live::session::LiveOptions {
+        listen,
+        record: Some(out.to_owned()),
+        duration_s: Some(60.0),
+        idle_timeout_s: 1.0,
+        online: Default::default(),
+        calibrate: None,
+        fuser: Default::default(),
+        status_every_s: 1.0,
+        slimevr: None,
+        admission: Default::default(),
+        without_uwb: None,
+    }
+}
+
 /// Runs `ultrapose live` with `args` on a free address while the demo is replayed into it at
 /// twice real time; the session must succeed. Returns what it printed.
 pub fn live_session_on_the_demo(args: &[&str]) -> String {
